@@ -1,0 +1,88 @@
+"""The result of a simulated throw: named signals with units, events, metadata, summary, CSV, plot."""
+
+from __future__ import annotations
+
+import io
+from dataclasses import asdict
+
+import numpy as np
+
+from .io import write_text_atomic
+
+
+class SimulationResult:
+    """Signals on the output grid: ``res.t``, ``res["toe_a"]``, ``res.summary()``, ``res.to_csv()``."""
+
+    def __init__(self, t, signals, units, X, Z, U, events, metadata, deflection):
+        self.t = t
+        self.signals, self.units = signals, units
+        self.X, self.Z, self.U = X, Z, U
+        self.events = events
+        self.metadata = metadata
+        self.deflection = deflection   # {"A": (n_t, N+1), "B": ...}, heel first, metres
+
+    @classmethod
+    def from_run(cls, model, t, X, Z, U, T0, p, params, events, integ, wall, profile):
+        Y = np.asarray(model.output_function((t - T0)[None, :], X.T, Z.T, U.T, p))
+        signals = {name: Y[i] for i, name in enumerate(model.outputs)}
+        signals.update({name: X[:, i] for i, name in enumerate(model.states) if name not in signals})
+        units = {**model.outputs.units, **model.states.units}
+        defl = model.deflection_function(X.T)
+        deflection = {b: np.asarray(defl[k]).T for k, b in enumerate(("A", "B"))}
+        metadata = {"solver": integ.solver, "rtol": integ.rtol, "atol": integ.atol,
+                    "solver_stats": dict(integ.stats), "wall_time_s": wall, "n_elements": model.n_elements,
+                    "voltage_profile": profile, "parameters": params.as_dict(),
+                    "states": len(model.states), "algebraics": len(model.algebraics)}
+        return cls(t, signals, units, X, Z, U, events, metadata, deflection)
+
+    def __getitem__(self, name: str) -> np.ndarray:
+        try:
+            return self.signals[name]
+        except KeyError:
+            raise KeyError(f"no signal {name!r}; outputs: {', '.join(list(self.signals)[:16])}, ...") from None
+
+    def signal_at(self, name: str, time: float) -> float:
+        return float(np.interp(time, self.t, self[name]))
+
+    def summary(self) -> dict:
+        """The throw's key figures (JSON-ready): events, peaks, energy, final positions."""
+        ev = self.events
+        throw = None if ev.closed_at is None else ev.closed_at - ev.switched_on_at
+        landing = None if ev.closed_at is None else self.signal_at("toe_a_velocity", ev.closed_at)
+        contact = np.maximum.reduce([self["contact_force_a"], self["contact_force_b"], self["obstruction_force"]])
+        return {
+            "closed": ev.closed_at is not None,
+            "closed_at_s": ev.closed_at, "detected_at_s": ev.detected_at,
+            "motor_off_at_s": ev.motor_off_at, "off_reason": ev.off_reason,
+            "throw_time_s": throw,
+            "peak_current_A": float(np.max(np.abs(self["current"]))),
+            "energy_J": float(np.trapezoid(self["power"], self.t)),
+            "peak_contact_force_N": float(np.max(contact)),
+            "peak_penetration_m": float(max(np.max(self["penetration_a"]), np.max(self["penetration_b"]))),
+            "landing_speed_m_s": landing,
+            "final_toe_a_m": float(self["toe_a"][-1]), "final_toe_b_m": float(self["toe_b"][-1]),
+            "simulated_s": float(self.t[-1] - self.t[0]),
+            "wall_time_s": self.metadata["wall_time_s"],
+            "realtime_factor": float((self.t[-1] - self.t[0]) / self.metadata["wall_time_s"]),
+            "solver": self.metadata["solver"],
+        }
+
+    def events_dict(self) -> dict:
+        return asdict(self.events)
+
+    def to_csv(self, path, signals: list[str] | None = None) -> None:
+        """CSV with a header naming each signal with its unit, e.g. ``toe_a [m]``; written atomically."""
+        names = signals or [n for n in self.signals if "." not in n or n.startswith("act")]
+        data = np.column_stack([self.t] + [self[n] for n in names])
+        header = ",".join(["t [s]"] + [f"{n} [{self.units.get(n, '-')}]" for n in names])
+        buf = io.StringIO()
+        np.savetxt(buf, data, delimiter=",", header=header, comments="", fmt="%.10g")
+        write_text_atomic(path, buf.getvalue())
+
+    def plot(self, path=None):
+        """Toe displacement and motor current against time (the paper's Fig 7); saved if path given."""
+        from .plotting import throw_figure, save_figure
+        fig = throw_figure(self)
+        if path is not None:
+            save_figure(fig, path)
+        return fig

@@ -1,0 +1,153 @@
+"""Supply voltage profiles and the supervisory cut-off logic of a throw.
+
+Every profile is piecewise linear in time, so that within one piece the supply is
+``voltage + voltage_rate * t`` with constant inputs and the integrator never restarts
+inside it; a constant, a step, a list of knots or any function of time (sampled) all reduce
+to that. The cut-off rule (paper: "once the blade closes the gap ... the current will rise
+and the motor will be switched off"):
+
+* closure: the closing toe (blade A) reaches its stock rail (gap <= 0);
+* detection: the closing toe within ``detection_gap`` (4 mm) of the rail;
+* the motor circuit opens ``cutoff_delay`` after closure (end-of-stroke contact), or at an
+  overload (|current| > ``trip_current`` later than ``trip_blanking`` after switch-on), or
+  ``throw_timeout`` after switch-on if the switch has not closed; after that the armature
+  is shorted through R_brake and the non-back-drivable screw holds the toes.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from .errors import ParameterError
+
+
+class VoltageProfile:
+    """A piecewise-linear supply voltage through knots (t_i, V_i); equal times make a jump."""
+
+    def __init__(self, times, values, description: str = "piecewise-linear"):
+        times, values = np.asarray(times, dtype=float), np.asarray(values, dtype=float)
+        if times.ndim != 1 or times.shape != values.shape or len(times) == 0:
+            raise ParameterError("voltage profile: times and values must be 1-D arrays of the same length")
+        if not (np.all(np.isfinite(times)) and np.all(np.isfinite(values))):
+            raise ParameterError("voltage profile: times and values must be finite")
+        if np.any(np.diff(times) < 0):
+            raise ParameterError("voltage profile: times must not decrease")
+        self.times, self.values, self.description = times, values, description
+
+    def pieces(self, t_start: float, t_end: float) -> list[tuple[float, float, float, float]]:
+        """Linear pieces (start, end, voltage at start, slope) covering [t_start, t_end]."""
+        cuts = sorted({t_start, t_end, *(t for t in self.times if t_start < t < t_end)})
+        out = []
+        for a, b in zip(cuts[:-1], cuts[1:], strict=True):
+            va, vb = self.value_right(a), self.value_left(b)
+            out.append((a, b, va, (vb - va) / (b - a)))
+        return out
+
+    def value_right(self, t: float) -> float:
+        """V(t+): the value just after t (after a jump at t)."""
+        k = np.searchsorted(self.times, t, side="right")
+        return self._interp(t, k)
+
+    def value_left(self, t: float) -> float:
+        """V(t-): the value just before t."""
+        k = np.searchsorted(self.times, t, side="left")
+        return self._interp(t, k)
+
+    def _interp(self, t: float, k: int) -> float:
+        if k == 0:
+            return float(self.values[0])
+        if k >= len(self.times):
+            return float(self.values[-1])
+        t0, t1, v0, v1 = self.times[k - 1], self.times[k], self.values[k - 1], self.values[k]
+        return float(v0 + (v1 - v0) * (t - t0) / (t1 - t0)) if t1 > t0 else float(v1)
+
+    def switch_on_time(self) -> float:
+        """First time the supply is non-zero (start of the throw), or inf."""
+        nonzero = np.flatnonzero(self.values != 0)
+        if len(nonzero) == 0:
+            return float("inf")
+        k = nonzero[0]
+        return float(self.times[k - 1] if k > 0 and self.times[k - 1] < self.times[k] else self.times[k])
+
+
+def constant(voltage: float) -> VoltageProfile:
+    return VoltageProfile([0.0], [voltage], f"constant {voltage:g} V")
+
+
+def step(voltage: float, t_step: float) -> VoltageProfile:
+    """0 V until t_step, then ``voltage`` (the paper's Fig 7 input: 120 V at 1 s)."""
+    return VoltageProfile([0.0, t_step, t_step], [0.0, 0.0, voltage], f"{voltage:g} V step at {t_step:g} s")
+
+
+def sampled(function: Callable[[float], float], t_end: float, dt: float) -> VoltageProfile:
+    """Any function of time, sampled every dt and joined linearly between samples."""
+    times = np.linspace(0.0, t_end, int(round(t_end / dt)) + 1)
+    values = np.array([float(function(t)) for t in times])
+    return VoltageProfile(times, values, f"sampled {getattr(function, '__name__', 'function')}")
+
+
+def as_profile(voltage, t_step: float, t_end: float, dt: float) -> VoltageProfile:
+    """Turn the simulate() voltage argument (number, profile, knots or callable) into a profile."""
+    if isinstance(voltage, VoltageProfile):
+        return voltage
+    if isinstance(voltage, int | float) and not isinstance(voltage, bool):
+        if not np.isfinite(voltage):
+            raise ParameterError(f"voltage = {voltage!r} must be finite")
+        return step(float(voltage), t_step) if t_step > 0 else constant(float(voltage))
+    if callable(voltage):
+        return sampled(voltage, t_end, dt)
+    try:
+        times, values = zip(*voltage, strict=True)
+    except (TypeError, ValueError):
+        raise ParameterError(f"voltage = {voltage!r}: give a number (V), a VoltageProfile, "
+                             "[(t, V), ...] knots, or a function of time") from None
+    return VoltageProfile(times, values)
+
+
+@dataclass
+class ThrowEvents:
+    """What the supervisor saw during a throw (times in s, None if it did not happen)."""
+
+    switched_on_at: float
+    closed_at: float | None = None
+    detected_at: float | None = None
+    motor_off_at: float | None = None
+    off_reason: str | None = None
+
+
+class Supervisor:
+    """Watches the closing toe and the current, and decides when the motor circuit opens."""
+
+    def __init__(self, params, profile: VoltageProfile):
+        self.p = params
+        self.events = ThrowEvents(switched_on_at=profile.switch_on_time())
+        self.scheduled_off: tuple[float, str] = (self.events.switched_on_at + params.throw_timeout, "timeout")
+
+    def observe(self, t: np.ndarray, gap: np.ndarray, current: np.ndarray) -> tuple[float, str] | None:
+        """Record closure/detection in samples t; return (time, reason) of a cut-off within them."""
+        ev, p = self.events, self.p
+        if ev.detected_at is None:
+            ev.detected_at = _first_crossing(t, p.detection_gap - gap)
+        if ev.closed_at is None:
+            ev.closed_at = _first_crossing(t, -gap)
+            if ev.closed_at is not None:
+                self.scheduled_off = min(self.scheduled_off, (ev.closed_at + p.cutoff_delay, "end of stroke"))
+        armed = t >= ev.switched_on_at + p.trip_blanking
+        trip = _first_crossing(t, np.where(armed, np.abs(current) - p.trip_current, -1.0))
+        candidates = [c for c in (self.scheduled_off, (trip, "overload trip") if trip is not None else None)
+                      if c is not None and c[0] <= t[-1]]
+        return min(candidates) if candidates else None
+
+
+def _first_crossing(t: np.ndarray, g: np.ndarray) -> float | None:
+    """First time g becomes >= 0, linearly interpolated between samples."""
+    hits = np.flatnonzero(g >= 0)
+    if len(hits) == 0:
+        return None
+    k = hits[0]
+    if k == 0:
+        return float(t[0])
+    return float(t[k - 1] + (t[k] - t[k - 1]) * (-g[k - 1]) / (g[k] - g[k - 1]))
