@@ -3,11 +3,20 @@
 from .blade import StretcherBar
 from .drivetrain import Actuator
 from .errors import ParameterError, SimulationError, SwitchCasadiError
+from .integrate import Integrator
 from .model import SwitchModel
 from .parameters import SwitchParameters
 from .simulate import simulate
-from .integrate import Integrator
 
-__all__ = ["Actuator", "ParameterError", "SimulationError", "StretcherBar", "SwitchCasadiError",
-           "SwitchModel", "SwitchParameters", "Integrator", "simulate"]
+__all__ = [
+           "Actuator",
+           "Integrator",
+           "ParameterError",
+           "SimulationError",
+           "StretcherBar",
+           "SwitchCasadiError",
+           "SwitchModel",
+           "SwitchParameters",
+           "simulate",
+]
 __version__ = "0.1.0"

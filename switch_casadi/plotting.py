@@ -8,9 +8,9 @@ from pathlib import Path
 import matplotlib
 
 matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
+import matplotlib.pyplot as plt
 
-from .io import write_bytes_atomic  # noqa: E402
+from .io import write_bytes_atomic
 
 
 def save_figure(fig, path) -> None:

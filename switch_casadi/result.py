@@ -81,7 +81,7 @@ class SimulationResult:
 
     def plot(self, path=None):
         """Toe displacement and motor current against time (the paper's Fig 7); saved if path given."""
-        from .plotting import throw_figure, save_figure
+        from .plotting import save_figure, throw_figure
         fig = throw_figure(self)
         if path is not None:
             save_figure(fig, path)

@@ -16,6 +16,7 @@ and the motor will be switched off"):
 
 from __future__ import annotations
 
+import itertools
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -41,7 +42,7 @@ class VoltageProfile:
         """Linear pieces (start, end, voltage at start, slope) covering [t_start, t_end]."""
         cuts = sorted({t_start, t_end, *(t for t in self.times if t_start < t < t_end)})
         out = []
-        for a, b in zip(cuts[:-1], cuts[1:], strict=True):
+        for a, b in itertools.pairwise(cuts):
             va, vb = self.value_right(a), self.value_left(b)
             out.append((a, b, va, (vb - va) / (b - a)))
         return out
@@ -84,7 +85,7 @@ def step(voltage: float, t_step: float) -> VoltageProfile:
 
 def sampled(function: Callable[[float], float], t_end: float, dt: float) -> VoltageProfile:
     """Any function of time, sampled every dt and joined linearly between samples."""
-    times = np.linspace(0.0, t_end, int(round(t_end / dt)) + 1)
+    times = np.linspace(0.0, t_end, round(t_end / dt) + 1)
     values = np.array([float(function(t)) for t in times])
     return VoltageProfile(times, values, f"sampled {getattr(function, '__name__', 'function')}")
 

@@ -1,0 +1,215 @@
+"""Operating points of the switch for linear analysis: held, moving mid-throw, closed, or given.
+
+Each is found by Newton's method on the model's own equations (model.dae_function, eq 25 and
+eqs 1-8) with exact CasADi Jacobians, with a few outputs pinned (toe position, toe speed,
+contact force) and the supply voltage (and its rate) as unknowns.
+
+- **held**: the blades at rest, bent to a toe position, the motor stalled by a constant
+  voltage. With the chairs' friction at rest the held point is not unique: any force within
+  +-mu*m*g per blade of the bending force holds the blades still. We take the centre of that
+  sticking band, where friction carries no force (the smoothed friction of contact.py is zero
+  at v = 0): the voltage that balances the bending force alone.
+- **moving**: a steady throw at constant toe speed. Positions grow, so this is not an
+  equilibrium; but mid-stroke the model's nonlinearities (friction, screw lock, contact) depend
+  only on velocities, which stay constant, so an exact trajectory exists that is affine in time,
+  x(t) = x0 + xdot*t, with a supply ramp V0 + V_rate*t (the bending force grows with the toe
+  position, and so must the motor torque). The linearisation about that trajectory is exactly
+  time-invariant; its toe-position output has a near-integrator (the drive is a speed source
+  with a small droop under the growing bending load).
+- **closed**: toe A against its stock rail, held by a constant voltage with a given contact
+  preload (the model's stiff contact K_r, eq 9 corrected, in full contact).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import casadi as ca
+import numpy as np
+
+from ..errors import ParameterError, SwitchCasadiError
+
+MAX_ITERATIONS = 30
+
+
+@dataclass(frozen=True)
+class OperatingPoint:
+    """A point (x, z, u, p) of the model to linearise about, at local time t = 0.
+
+    xdot: rate of the states along the operating trajectory (zero for an equilibrium).
+    friction: the friction treatment that suits this point (linearise() uses it by default).
+    """
+
+    x: np.ndarray
+    z: np.ndarray
+    u: np.ndarray
+    p: np.ndarray
+    description: str
+    kind: str = "custom"
+    xdot: np.ndarray = field(default=None)
+    friction: str = "viscous"
+
+    def outputs(self, model) -> dict[str, float]:
+        """The model's outputs at this point, {name: value}."""
+        y = np.asarray(model.output_function(0.0, self.x, self.z, self.u, self.p)).ravel()
+        return dict(zip(model.outputs.names, y.tolist(), strict=True))
+
+
+def operating_point(model, x, u, params=None, description: str = "custom point") -> OperatingPoint:
+    """Any state and input the user gives (consistent accelerations computed from them)."""
+    x, u = _vector(x, len(model.states), "x"), _vector(u, len(model.inputs), "u")
+    p = model.parameter_vector(params)
+    z = model.consistent_algebraics(x, u, p)
+    xdot = np.asarray(model.dae_function(0.0, x, z, u, p)[0]).ravel()
+    return OperatingPoint(x, z, u, p, description, "custom", xdot, "smoothed")
+
+
+def operating_point_held(model, toe: float = 0.05, params=None) -> OperatingPoint:
+    """Blades at rest with toe A at ``toe`` (m), the motor stalled by a constant voltage."""
+    stroke = _params(model, params).stroke
+    _check_range("toe", toe, 0.0, stroke, "m (toe A must lie strictly inside the stroke)")
+    x, u, p = _held(model, params, "toe_a", toe)
+    return OperatingPoint(x, np.zeros(len(model.algebraics)), u, p,
+                          f"held at toe = {toe * 1e3:.1f} mm by {u[_voltage(model)]:.3f} V", "held",
+                          np.zeros_like(x), "viscous")
+
+
+def operating_point_closed(model, contact_force: float = 1000.0, params=None) -> OperatingPoint:
+    """Toe A pressed against its stock rail with ``contact_force`` (N), held by a constant voltage.
+
+    1 kN is about the pair's bending force at full stroke (8.6 N/mm x 100 mm): a modest preload
+    that keeps the contact closed under small disturbances.
+    """
+    _check_range("contact_force", contact_force, 0.0, 1e6, "N")
+    prm = _params(model, params)
+    # start in full contact (the contact force has no slope out of contact): toe at the rail
+    # plus the penetration of the rail's spring alone
+    x0, u0, _ = _held(model, params, "toe_a", prm.stroke + contact_force / prm.K_r + prm.contact_smoothing)
+    x, u, p = _held(model, params, "contact_force_a", contact_force, x0, u0)
+    return OperatingPoint(x, np.zeros(len(model.algebraics)), u, p,
+                          f"closed, {contact_force:.0f} N on the stock rail, {u[_voltage(model)]:.3f} V", "closed",
+                          np.zeros_like(x), "viscous")
+
+
+def operating_point_moving(model, speed: float = 0.035, params=None, toe: float | None = None) -> OperatingPoint:
+    """Steady throw: toe A passing ``toe`` (default mid-stroke) at constant ``speed`` (m/s).
+
+    The supply is V0 + V_rate*t (inputs act0.voltage, act0.voltage_rate); xdot is the rate of
+    every state along the affine trajectory.
+    """
+    prm = _params(model, params)
+    toe = prm.stroke / 2 if toe is None else toe
+    _check_range("toe", toe, 0.0, prm.stroke, "m (toe A must lie strictly inside the stroke)")
+    _check_range("speed", speed, 0.0, 0.5, "m/s (the screw lock forbids reverse motion; the no-load speed "
+                 "at 120 V is about 0.036 m/s)")
+    x_h, u_h, p = _held(model, params, "toe_a", toe)
+    x0, u0 = _moving_guess(model, prm, x_h, u_h, toe, speed)
+    free = [_voltage(model), model.inputs.index("act0.voltage_rate")]
+    x, u = _solve(model, p, x0, u0, free, _moving_residuals, {"toe_a": toe, "toe_a_velocity": speed},
+                  f"moving at {speed} m/s through toe = {toe} m")
+    z = np.zeros(len(model.algebraics))
+    xdot = np.asarray(model.dae_function(0.0, x, z, u, p)[0]).ravel()
+    rate = u[free[1]]
+    return OperatingPoint(x, z, u, p, f"moving at {speed * 1e3:.1f} mm/s through toe = {toe * 1e3:.1f} mm, "
+                          f"supply {u[free[0]]:.3f} V + {rate:.4f} V/s * t", "moving", xdot, "sliding")
+
+
+# ---------------------------------------------------------------------------- solving
+def _held(model, params, pin_name, pin_value, x0=None, u0=None):
+    """(x, u, p) of a static equilibrium with one output pinned and the voltage free."""
+    p = model.parameter_vector(params)
+    x0 = model.rest_state() if x0 is None else x0
+    u0 = model.input_vector(0.0) if u0 is None else u0
+    return (*_solve(model, p, x0, u0, [_voltage(model)], _static_residuals, {pin_name: pin_value},
+                    f"{pin_name} = {pin_value}"), p)
+
+
+def _static_residuals(model, t, x, u, p):
+    """Equilibrium: every rate zero (eqs 1-8) and the force balance with a = 0 (eq 25)."""
+    ode, alg = model.dae_function(t, x, ca.DM.zeros(len(model.algebraics)), u, p)
+    return ca.vertcat(ode, alg)
+
+
+def _moving_residuals(model, t, x, u, p):
+    """Affine trajectory: force balance with a = 0 (eq 25), and no rate changes along it."""
+    ode, alg = model.dae_function(t, x, ca.DM.zeros(len(model.algebraics)), u, p)
+    both = ca.vertcat(ode, alg)
+    change = ca.jtimes(both, x, ode) + ca.jacobian(both, t)
+    return ca.vertcat(alg, change)
+
+
+def _solve(model, p, x0, u0, free: list[int], residuals, pins: dict[str, float], what: str):
+    """Gauss-Newton on residuals(x, u) = 0 and the pinned outputs, unknowns x and u[free].
+
+    The systems are consistent (and mostly overdetermined by trivial rows), so least squares
+    steps converge quadratically; columns are scaled by the model's nominal magnitudes.
+    """
+    t = ca.SX.sym("t")
+    x, uf = ca.SX.sym("x", len(model.states)), ca.SX.sym("uf", len(free))
+    u = ca.SX(ca.DM(u0))
+    for k, i in enumerate(free):
+        u[i] = uf[k]
+    y = model.output_function(t, x, ca.DM.zeros(len(model.algebraics)), u, p)
+    pinned = [y[model.outputs.index(name)] - value for name, value in pins.items()]
+    res = ca.substitute(ca.vertcat(residuals(model, t, x, u, p), *pinned), t, 0)
+    w = ca.vertcat(x, uf)
+    F = ca.Function("op_newton", [w], [res, ca.jacobian(res, w)])
+    scale = np.r_[model.nominal_magnitudes()[0], [100.0] * len(free)]
+    wk = np.r_[x0, u0[free]]
+    for _ in range(MAX_ITERATIONS):
+        r, J = (np.asarray(v) for v in F(wk))
+        r = r.ravel()
+        Js = J * scale
+        rows = np.linalg.norm(Js, axis=1)
+        rows[rows == 0] = 1.0
+        step = np.linalg.lstsq(Js / rows[:, None], -r / rows, rcond=None)[0]
+        wk = wk + step * scale
+        if np.max(np.abs(step)) < 1e-12:
+            break
+    r = np.asarray(F(wk)[0]).ravel()
+    if not np.all(np.isfinite(wk)) or np.max(np.abs(r / rows)) > 1e-8:
+        raise SwitchCasadiError(f"no operating point found for {what}: residual {np.max(np.abs(r)):.3g}")
+    u = np.array(u0, dtype=float)
+    u[free] = wk[len(model.states):]
+    return wk[:len(model.states)], u
+
+
+def _moving_guess(model, prm, x_h, u_h, toe, speed):
+    """Start Newton from the held shape with every blade DOF moving in proportion to it."""
+    n = model.mesh.n_dofs
+    x = np.array(x_h)
+    x[n:2 * n] = x_h[:n] * speed / toe
+    omega = speed / prm.screw_ratio
+    for name in ("act0.omega_m", "act0.omega_g"):
+        x[model.states.index(name)] = omega
+    u = np.array(u_h)
+    u[_voltage(model)] += prm.K_e * omega
+    return x, u
+
+
+# ---------------------------------------------------------------------------- checks
+def _voltage(model) -> int:
+    if len(model.actuators) != 1:
+        raise ParameterError(f"operating points need a model with one actuator, this one has "
+                             f"{len(model.actuators)}")
+    return model.inputs.index("act0.voltage")
+
+
+def _params(model, params):
+    from ..parameters import SwitchParameters
+    params = model.params if params is None else params
+    if not isinstance(params, SwitchParameters):
+        raise ParameterError(f"params must be a SwitchParameters, got {type(params).__name__}")
+    return params
+
+
+def _check_range(name, value, lo, hi, unit):
+    if isinstance(value, bool) or not isinstance(value, int | float) or not lo < value < hi:
+        raise ParameterError(f"{name} = {value!r} is outside the allowed range ({lo:g}, {hi:g}) {unit}")
+
+
+def _vector(value, n, name):
+    v = np.asarray(value, dtype=float).ravel()
+    if v.shape != (n,) or not np.all(np.isfinite(v)):
+        raise ParameterError(f"{name} must be {n} finite numbers, got shape {np.shape(value)}")
+    return v
