@@ -92,26 +92,51 @@ def operating_point_closed(model, contact_force: float = 1000.0, params=None) ->
 
 
 def operating_point_moving(model, speed: float = 0.035, params=None, toe: float | None = None) -> OperatingPoint:
-    """Steady throw: toe A passing ``toe`` (default mid-stroke) at constant ``speed`` (m/s).
+    """A point of a throw: toe A passing ``toe`` (default mid-stroke) at ``speed`` (m/s).
 
-    The supply is V0 + V_rate*t (inputs act0.voltage, act0.voltage_rate); xdot is the rate of
-    every state along the affine trajectory.
+    The throw is simulated from rest under the constant voltage that gives that speed there
+    (found by the secant method); the point is the simulated state at the crossing. xdot is
+    the rate of every state there (the toe still decelerates slowly as the bending load grows).
     """
     prm = _params(model, params)
     toe = prm.stroke / 2 if toe is None else toe
     _check_range("toe", toe, 0.0, prm.stroke, "m (toe A must lie strictly inside the stroke)")
     _check_range("speed", speed, 0.0, 0.5, "m/s (the screw lock forbids reverse motion; the no-load speed "
                  "at 120 V is about 0.036 m/s)")
-    x_h, u_h, p = _held(model, params, "toe_a", toe)
-    x0, u0 = _moving_guess(model, prm, x_h, u_h, toe, speed)
-    free = [_voltage(model), model.inputs.index("act0.voltage_rate")]
-    x, u = _solve(model, p, x0, u0, free, _moving_residuals, {"toe_a": toe, "toe_a_velocity": speed},
-                  f"moving at {speed} m/s through toe = {toe} m")
-    z = np.zeros(len(model.algebraics))
-    xdot = np.asarray(model.dae_function(0.0, x, z, u, p)[0]).ravel()
-    rate = u[free[1]]
-    return OperatingPoint(x, z, u, p, f"moving at {speed * 1e3:.1f} mm/s through toe = {toe * 1e3:.1f} mm, "
-                          f"supply {u[free[0]]:.3f} V + {rate:.4f} V/s * t", "moving", xdot, "sliding")
+    from ..integrate import Integrator
+    p = model.parameter_vector(prm)
+    integ = Integrator(model, "idas", rtol=1e-8, atol=1e-8)
+    no_load = speed / prm.screw_ratio * prm.K_e            # back-emf at that speed, eq 1
+    volts = [no_load, 1.05 * no_load]
+    found = [_crossing(model, integ, p, v, toe, speed) for v in volts]
+    for _ in range(MAX_ITERATIONS):
+        (v0, (_, s0)), (v1, (x1, s1)) = zip(volts[-2:], found[-2:], strict=True)
+        if abs(s1 - speed) < 1e-9 * max(speed, 1e-3):
+            break
+        volts.append(v1 + (speed - s1) * (v1 - v0) / (s1 - s0))
+        found.append(_crossing(model, integ, p, volts[-1], toe, speed))
+    else:
+        raise SwitchCasadiError(f"no constant voltage gives {speed} m/s at toe = {toe} m")
+    u = model.input_vector(volts[-1])
+    z = model.consistent_algebraics(x1, u, p)
+    xdot = np.asarray(model.dae_function(0.0, x1, z, u, p)[0]).ravel()
+    return OperatingPoint(x1, z, u, p, f"throw at {volts[-1]:.3f} V passing toe = {toe * 1e3:.1f} mm at "
+                          f"{speed * 1e3:.2f} mm/s", "moving", xdot, "sliding")
+
+
+def _crossing(model, integ, p, voltage, toe, speed):
+    """(state, toe speed) where a throw from rest at constant ``voltage`` first reaches ``toe``."""
+    from ..simulate import simulate
+    res = simulate(model, voltage=voltage, t_step=0.0, t_end=1.5 * toe / speed + 0.5, dt=2e-3,
+                   integrator=integ, supervise=False)
+    k = int(np.argmax(res["toe_a"] >= toe)) - 1
+    if k < 0:
+        raise SwitchCasadiError(f"the throw at {voltage:.3f} V does not reach toe = {toe} m")
+    t_cross = np.interp(toe, res["toe_a"][k:k + 2], res.t[k:k + 2])
+    u = model.input_vector(voltage)
+    X, _ = integ.run(res.X[k], res.Z[k], u, p, res.t[k], t_cross, 1)
+    i = model.dof_index("A", model.n_elements)
+    return X[-1], X[-1][model.mesh.n_dofs + i]
 
 
 # ---------------------------------------------------------------------------- solving
@@ -128,14 +153,6 @@ def _static_residuals(model, t, x, u, p):
     """Equilibrium: every rate zero (eqs 1-8) and the force balance with a = 0 (eq 25)."""
     ode, alg = model.dae_function(t, x, ca.DM.zeros(len(model.algebraics)), u, p)
     return ca.vertcat(ode, alg)
-
-
-def _moving_residuals(model, t, x, u, p):
-    """Affine trajectory: force balance with a = 0 (eq 25), and no rate changes along it."""
-    ode, alg = model.dae_function(t, x, ca.DM.zeros(len(model.algebraics)), u, p)
-    both = ca.vertcat(ode, alg)
-    change = ca.jtimes(both, x, ode) + ca.jacobian(both, t)
-    return ca.vertcat(alg, change)
 
 
 def _solve(model, p, x0, u0, free: list[int], residuals, pins: dict[str, float], what: str):
@@ -172,19 +189,6 @@ def _solve(model, p, x0, u0, free: list[int], residuals, pins: dict[str, float],
     u = np.array(u0, dtype=float)
     u[free] = wk[len(model.states):]
     return wk[:len(model.states)], u
-
-
-def _moving_guess(model, prm, x_h, u_h, toe, speed):
-    """Start Newton from the held shape with every blade DOF moving in proportion to it."""
-    n = model.mesh.n_dofs
-    x = np.array(x_h)
-    x[n:2 * n] = x_h[:n] * speed / toe
-    omega = speed / prm.screw_ratio
-    for name in ("act0.omega_m", "act0.omega_g"):
-        x[model.states.index(name)] = omega
-    u = np.array(u_h)
-    u[_voltage(model)] += prm.K_e * omega
-    return x, u
 
 
 # ---------------------------------------------------------------------------- checks

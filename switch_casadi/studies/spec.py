@@ -1,0 +1,250 @@
+"""Sweep specifications: a TOML file read into a validated, immutable SweepSpec.
+
+    [sweep]
+    name = "friction"            # label
+    method = "lhs"               # grid | random | lhs
+    samples = 200                # random and lhs
+    seed = 1
+    scenarios = ["healthy", "dry_chairs:2"]   # fault library names ("name:k": severity k)
+    traces = false               # also store current, power, toe position per case
+    trace_rate = 100.0           # Hz
+    flush_every = 16             # cases per Parquet part (a killed run loses at most these)
+
+    [throw]                      # simulate() settings shared by every case
+    t_end = 8.0
+    dt = 0.002
+
+    [parameters.mu]              # any model parameter, or "voltage"
+    low = 0.1
+    high = 0.5                   # grid also takes num = 5, or values = [...]; log = true for log spacing
+
+Every error is a ParameterError naming the key (e.g. ``parameters.mu.low``).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import math
+import tomllib
+from dataclasses import dataclass
+from pathlib import Path
+
+from ..errors import ParameterError
+from ..parameters import SwitchParameters, describe
+from .faults import THROW_SETTINGS, scenario
+
+METHODS = ("grid", "random", "lhs")
+THROW_KEYS = {"voltage": 120.0, "t_step": 1.0, "t_end": 8.0, "dt": 2e-3, "solver": "idas", "rtol": 1e-6,
+              "atol": 1e-6, "n_elements": 20}
+SWEEP_KEYS = ("name", "method", "samples", "seed", "scenarios", "traces", "trace_rate", "trace_signals",
+              "flush_every")
+TRACE_SIGNALS = ("current", "power", "toe_a")
+TRACEABLE = ("current", "power", "toe_a", "toe_b", "toe_a_velocity", "toe_b_velocity", "gap_a", "supply_voltage",
+             "motor_speed", "actuator_force", "contact_force_a", "contact_force_b", "obstruction_force")
+VOLTAGE_RANGE = (0.0, 1000.0)
+
+
+@dataclass(frozen=True)
+class ParameterRange:
+    """One swept quantity: explicit values, or [low, high] (num points for a grid; log spacing)."""
+
+    name: str
+    low: float | None = None
+    high: float | None = None
+    num: int | None = None
+    values: tuple[float, ...] | None = None
+    log: bool = False
+
+
+@dataclass(frozen=True)
+class SweepSpec:
+    name: str
+    method: str
+    ranges: tuple[ParameterRange, ...]
+    scenarios: tuple[str, ...] = ("healthy",)
+    samples: int | None = None
+    seed: int = 0
+    throw: tuple[tuple[str, object], ...] = tuple(THROW_KEYS.items())
+    traces: bool = False
+    trace_rate: float = 100.0
+    trace_signals: tuple[str, ...] = TRACE_SIGNALS
+    flush_every: int = 16
+    text: str = ""
+
+    @property
+    def throw_settings(self) -> dict:
+        return dict(self.throw)
+
+    @property
+    def digest(self) -> str:
+        """Identity of the sweep (its TOML text): an output folder belongs to one sweep."""
+        return hashlib.sha256(self.text.encode()).hexdigest()[:16]
+
+
+def load_spec(path: str | Path) -> SweepSpec:
+    path = Path(path)
+    if not path.is_file():
+        raise ParameterError(f"sweep spec {str(path)!r} does not exist")
+    return parse_spec(path.read_text(encoding="utf-8"), origin=str(path))
+
+
+def parse_spec(text: str, origin: str = "<spec>") -> SweepSpec:
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ParameterError(f"{origin} is not valid TOML: {exc}") from None
+    _only(data, ("sweep", "throw", "parameters"), origin, "top level")
+    sweep = _table(data, "sweep", origin)
+    _only(sweep, SWEEP_KEYS, origin, "[sweep]")
+    method = sweep.get("method", "grid")
+    if method not in METHODS:
+        raise ParameterError(f"{origin}: sweep.method = {method!r}; allowed: {', '.join(METHODS)}")
+    ranges = tuple(_range(name, table, method, origin)
+                   for name, table in _table(data, "parameters", origin).items())
+    samples = sweep.get("samples")
+    if method == "grid":
+        if samples is not None:
+            raise ParameterError(f"{origin}: sweep.samples is for random and lhs; a grid's size is set by "
+                                 "each parameter's values or num")
+    else:
+        samples = _integer(samples, f"{origin}: sweep.samples", 1)
+        if not ranges:
+            raise ParameterError(f"{origin}: sweep.method = {method!r} needs at least one [parameters.NAME] table")
+    return SweepSpec(
+        name=str(sweep.get("name", Path(origin).stem)), method=method, ranges=ranges,
+        scenarios=_scenarios(sweep.get("scenarios", ["healthy"]), origin),
+        samples=samples, seed=_integer(sweep.get("seed", 0), f"{origin}: sweep.seed", 0),
+        throw=_throw(_table(data, "throw", origin), origin),
+        traces=_boolean(sweep.get("traces", False), f"{origin}: sweep.traces"),
+        trace_rate=_number(sweep.get("trace_rate", 100.0), f"{origin}: sweep.trace_rate", 1e-3, 1e6),
+        trace_signals=_trace_signals(sweep.get("trace_signals", list(TRACE_SIGNALS)), origin),
+        flush_every=_integer(sweep.get("flush_every", 16), f"{origin}: sweep.flush_every", 1),
+        text=text)
+
+
+# ----------------------------------------------------------------------------- pieces
+def _table(data: dict, key: str, origin: str) -> dict:
+    table = data.get(key, {})
+    if not isinstance(table, dict):
+        raise ParameterError(f"{origin}: {key} must be a table ([{key}])")
+    return table
+
+
+def _only(table: dict, allowed, origin: str, where: str) -> None:
+    for key in table:
+        if key not in allowed:
+            raise ParameterError(f"{origin}: unknown key {key!r} in {where}; allowed: {', '.join(allowed)}")
+
+
+def _number(value, where: str, lo: float = -math.inf, hi: float = math.inf) -> float:
+    if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
+        raise ParameterError(f"{where} = {value!r} must be a finite number")
+    if not lo <= value <= hi:
+        raise ParameterError(f"{where} = {value!r} must lie in [{lo:g}, {hi:g}]")
+    return float(value)
+
+
+def _integer(value, where: str, lo: int) -> int:
+    if isinstance(value, bool) or not isinstance(value, int) or value < lo:
+        raise ParameterError(f"{where} = {value!r} must be a whole number >= {lo}")
+    return value
+
+
+def _boolean(value, where: str) -> bool:
+    if not isinstance(value, bool):
+        raise ParameterError(f"{where} = {value!r} must be true or false")
+    return value
+
+
+def _scenarios(value, origin: str) -> tuple[str, ...]:
+    if isinstance(value, str) or not isinstance(value, list) or not value:
+        raise ParameterError(f"{origin}: sweep.scenarios must be a non-empty list of fault names")
+    for item in value:
+        try:
+            scenario(item)
+        except ParameterError as exc:
+            raise ParameterError(f"{origin}: sweep.scenarios: {exc}") from None
+    if len(set(value)) != len(value):
+        raise ParameterError(f"{origin}: sweep.scenarios lists a scenario twice: {value}")
+    return tuple(value)
+
+
+def _trace_signals(value, origin: str) -> tuple[str, ...]:
+    allowed = TRACEABLE
+    if isinstance(value, str) or not isinstance(value, list) or not value:
+        raise ParameterError(f"{origin}: sweep.trace_signals must be a non-empty list of output names")
+    for item in value:
+        if item not in allowed:
+            raise ParameterError(f"{origin}: sweep.trace_signals: unknown signal {item!r}; allowed: "
+                                 f"{', '.join(allowed)}")
+    return tuple(value)
+
+
+def _throw(table: dict, origin: str) -> tuple[tuple[str, object], ...]:
+    _only(table, tuple(THROW_KEYS), origin, "[throw]")
+    out = dict(THROW_KEYS)
+    for key, value in table.items():
+        where = f"{origin}: throw.{key}"
+        if key == "solver":
+            if value not in ("idas", "cvodes"):
+                raise ParameterError(f"{where} = {value!r}; allowed: idas, cvodes")
+            out[key] = value
+        elif key == "n_elements":
+            out[key] = _integer(value, where, 2)
+        elif key == "voltage":
+            out[key] = _number(value, where, *VOLTAGE_RANGE)
+        else:
+            out[key] = _number(value, where, 0.0)
+    if not 0 <= out["t_step"] < out["t_end"]:
+        raise ParameterError(f"{origin}: throw.t_step = {out['t_step']} must lie in [0, t_end = {out['t_end']})")
+    if not 0 < out["dt"] <= out["t_end"]:
+        raise ParameterError(f"{origin}: throw.dt = {out['dt']} must lie in (0, t_end]")
+    return tuple(out.items())
+
+
+def _range(name: str, table, method: str, origin: str) -> ParameterRange:
+    where = f"{origin}: parameters.{name}"
+    if not isinstance(table, dict):
+        raise ParameterError(f"{where} must be a table ([parameters.{name}]) with low/high, num or values")
+    _only(table, ("low", "high", "num", "values", "log"), origin, f"[parameters.{name}]")
+    log = _boolean(table.get("log", False), f"{where}.log")
+    if "values" in table:
+        if method != "grid":
+            raise ParameterError(f"{where}.values: explicit values are for a grid; {method} needs low and high")
+        if set(table) - {"values"}:
+            raise ParameterError(f"{where}: give either values or low/high(/num), not both")
+        values = table["values"]
+        if not isinstance(values, list) or not values:
+            raise ParameterError(f"{where}.values must be a non-empty list of numbers")
+        checked = tuple(_check_value(name, _number(v, f"{where}.values"), f"{where}.values") for v in values)
+        return ParameterRange(name, values=checked)
+    for key in ("low", "high"):
+        if key not in table:
+            raise ParameterError(f"{where}.{key} is missing (or give values = [...] for a grid)")
+    low = _check_value(name, _number(table["low"], f"{where}.low"), f"{where}.low")
+    high = _check_value(name, _number(table["high"], f"{where}.high"), f"{where}.high")
+    if not low < high:
+        raise ParameterError(f"{where}: low = {low} must be smaller than high = {high}")
+    if log and low <= 0:
+        raise ParameterError(f"{where}.log = true needs low > 0, got {low}")
+    num = None
+    if method == "grid":
+        num = _integer(table.get("num"), f"{where}.num", 2)
+    elif "num" in table:
+        raise ParameterError(f"{where}.num is for a grid; {method} draws sweep.samples points")
+    return ParameterRange(name, low, high, num, log=log)
+
+
+def _check_value(name: str, value: float, where: str) -> float:
+    """The value must be allowed for that parameter (its range in parameters.py) or a sane voltage."""
+    if name in THROW_SETTINGS:
+        return _number(value, where, *VOLTAGE_RANGE)
+    known = {row["name"] for row in describe()}
+    if name not in known:
+        raise ParameterError(f"{where}: unknown parameter {name!r}; allowed: voltage or a parameter name "
+                             f"(switch-casadi params)")
+    try:
+        SwitchParameters().replace(**{name: value})
+    except ParameterError as exc:
+        raise ParameterError(f"{where}: {exc}") from None
+    return value
