@@ -2,15 +2,27 @@
 
 CasADi integrators have their output grid fixed when they are built, and restart whenever
 a piecewise-constant input changes. So one integrator is built per number of output
-intervals n (powers of two), over normalised time tau in [0, 1] with the interval length h
-as an extra parameter: x' = h f(h tau, ...). Any stretch of a uniform grid is then covered by
-a few cached integrators, and inputs stay constant within each call.
+intervals n, over normalised time tau in [0, 1] with the interval length h as an extra
+parameter: x' = h f(h tau, ...). Any stretch of a uniform grid is then covered by a few
+cached integrators (long stretches in chunks of MAX_CHUNK samples, the rest in powers of
+two), and inputs stay constant within each call.
+
+What keeps a call cheap (benchmarks/bench_throw.py measures it):
+
+* arrays go in and out through CasADi function buffers, not DM conversions;
+* the algebraic equations 0 = M a + C v + K q - F are divided row by row by their largest
+  coefficient, so the sparse LU's partial pivoting keeps the diagonal pivots of the banded
+  iteration matrix instead of picking the stiffness entries (which grow as N^3 and filled
+  the factors in: cost grew as N^2.7 from 80 to 160 elements before this scaling);
+* a steady state of time-invariant inputs (the switch at rest before the voltage step) is
+  returned as it is, without starting SUNDIALS: the exact solution is constant.
 """
 
 from __future__ import annotations
 
 import re
 import time
+import weakref
 
 import casadi as ca
 import numpy as np
@@ -18,11 +30,20 @@ import numpy as np
 from .errors import ParameterError, SimulationError
 
 SOLVERS = ("idas", "cvodes")
-MAX_CHUNK = 256
+MAX_CHUNK = 1024
+SAMPLE_BLOCK = 256
+# CasADi's cumulative timers of an integrator -> names in Integrator.stats (per-call shares summed)
+_TIMERS = {"n_call_daeF": "residual_evals", "t_wall_daeF": "residual_s",
+           "n_call_jacF": "jacobian_evals", "t_wall_jacF": "jacobian_s"}
+_EVALUATORS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
 
 
 class Integrator:
-    """Integrates a model over stretches of time with constant inputs (idas or cvodes)."""
+    """Integrates a model over stretches of time with constant inputs (idas or cvodes).
+
+    Not thread-safe: each call reuses the same input and output buffers (use one Integrator
+    per thread or process).
+    """
 
     def __init__(self, model, solver: str = "idas", rtol: float = 1e-6, atol: float = 1e-6,
                  options: dict | None = None):
@@ -33,22 +54,27 @@ class Integrator:
                 raise ParameterError(f"{name} = {value!r} must be a number in (0, 1)")
         self.model, self.solver, self.rtol, self.atol = model, solver, rtol, atol
         self.options = dict(options or {})
-        self._cache: dict[int, ca.Function] = {}
+        self._cache: dict[int, _Call] = {}
         self._scaled = self._scaled_dae()
-        self.stats = {"calls": 0, "steps": 0, "build_s": 0.0}
+        self._residual = SampleEvaluator(model.dae_function, per_sample=(False,) * 5, block=1)
+        self._accelerations = SampleEvaluator(model.acceleration_function, per_sample=(False,) * 4, block=1)
+        # calls, steps, build_s; time inside SUNDIALS (solver_s) and in the residual and
+        # Jacobian evaluations it made (residual_s, jacobian_s, with their counts)
+        self.stats = {"calls": 0, "steps": 0, "build_s": 0.0, "solver_s": 0.0}
 
     def _scaled_dae(self) -> dict:
         m = self.model
         tau, h = ca.SX.sym("tau"), ca.SX.sym("h")
         if self.solver == "idas":
             ode, alg = m.dae_function(h * tau, m.x, m.z, m.u, m.p)
-            return {"t": tau, "x": m.x, "z": m.z, "u": m.u, "p": ca.vertcat(m.p, h), "ode": h * ode, "alg": alg}
+            return {"t": tau, "x": m.x, "z": m.z, "u": m.u, "p": ca.vertcat(m.p, h), "ode": h * ode,
+                    "alg": alg * ca.DM(_row_scales(m))}
         d = m.ode()
         hm, taum = ca.MX.sym("h"), ca.MX.sym("tau")
         ode = ca.substitute(d["ode"], d["t"], hm * taum)
         return {"t": taum, "x": d["x"], "u": d["u"], "p": ca.vertcat(d["p"], hm), "ode": hm * ode}
 
-    def _function(self, n: int) -> ca.Function:
+    def _call(self, n: int) -> _Call:
         if n not in self._cache:
             t0 = time.perf_counter()
             x_nom, z_nom = self.model.nominal_magnitudes()
@@ -61,9 +87,14 @@ class Integrator:
                 opts.update(abstol=self.atol * 1e-2)
             opts.update(self.options)
             grid = np.arange(1, n + 1) / n
-            self._cache[n] = ca.integrator(f"switch_{self.solver}_{n}", self.solver, self._scaled, 0.0, grid, opts)
+            F = ca.integrator(f"switch_{self.solver}_{n}", self.solver, self._scaled, 0.0, grid, opts)
+            self._cache[n] = _Call(F, n)
             self.stats["build_s"] += time.perf_counter() - t0
         return self._cache[n]
+
+    def _function(self, n: int) -> ca.Function:
+        """The CasADi integrator for n output intervals (built on first use, then cached)."""
+        return self._call(n).F
 
     def run(self, x0, z0, u, p, t0: float, t1: float, n: int):
         """States at the n equally spaced times in (t0, t1], inputs constant; local time starts at 0.
@@ -73,24 +104,34 @@ class Integrator:
 
         Returns (X, Z): arrays of shape (n, nx) and (n, nz).
         """
-        F = self._function(n)
-        args = {"x0": x0, "u": u, "p": np.concatenate([p, [t1 - t0]])}
-        if self.solver == "idas":
-            args["z0"] = z0
+        x0, u, p = (np.asarray(a, dtype=float).ravel() for a in (x0, u, p))
+        z0 = np.asarray(z0, dtype=float).ravel()
+        if self._at_steady_state(x0, z0, u, p):
+            self.stats["calls"] += 1
+            return np.tile(x0, (n, 1)), np.tile(z0, (n, 1))
+        call = self._call(n)
         try:
-            out = F(**args)
+            X, Z, stats = call(x0, z0, u, np.r_[p, t1 - t0])
         except RuntimeError as exc:
             raise SimulationError(_time_reached(str(exc), t0, t1 - t0), self.solver, _solver_message(str(exc))) \
                 from None
-        X = np.asarray(out["xf"]).T
         # cvodes has no algebraic variables: zeros stand in (no output depends on them)
-        Z = np.asarray(out["zf"]).T if self.solver == "idas" else np.zeros((n, len(self.model.algebraics)))
+        if self.solver != "idas":
+            Z = np.zeros((n, len(self.model.algebraics)))
         self.stats["calls"] += 1
-        self.stats["steps"] += int(F.stats().get("nsteps", 0))
+        for key, value in stats.items():
+            self.stats[key] = self.stats.get(key, 0) + value
         if not (np.all(np.isfinite(X)) and np.all(np.isfinite(Z))):
             bad = np.flatnonzero(~np.all(np.isfinite(X), axis=1))[0]
             raise SimulationError(t0 + (t1 - t0) * bad / n, self.solver, "the solution became NaN or infinite")
         return X, Z
+
+    def _at_steady_state(self, x0, z0, u, p) -> bool:
+        """True if the inputs do not change with time and every DAE residual is exactly zero."""
+        if not np.array_equal(self.model.shift_inputs(u, 1.0), u):
+            return False
+        ode, alg = self._residual(np.zeros(1), x0, z0, u, p)
+        return not (np.any(ode) or (self.solver == "idas" and np.any(alg)))
 
     def chunks(self, x0, z0, u, p, t0: float, t1: float, dt: float):
         """Integrate [t0, t1] with outputs on the global grid k*dt and at t1; yields (t, X, Z) chunks.
@@ -106,11 +147,143 @@ class Integrator:
         while k < len(cuts) - 1:
             spacing = np.diff(cuts[k:k + MAX_CHUNK + 1])
             uniform = int(np.argmax(np.abs(spacing - spacing[0]) > 1e-9 * dt)) or len(spacing)
-            n = 1 << int(np.log2(uniform))
-            X, Z = self.run(x, z, self.model.shift_inputs(u, cuts[k] - t0), p, cuts[k], cuts[k + n], n)
+            u_k = self.model.shift_inputs(u, cuts[k] - t0)
+            if k and self.solver == "idas":
+                # the interpolated Z[-1] is consistent only to the tolerance, which a tight-tolerance
+                # restart (tiny first steps) cannot always repair: restart from exact accelerations
+                z = self._accelerations(np.zeros(1), x, u_k, p)[0].ravel()
+            X, Z = self._stretch(x, z, u_k, p, cuts[k], spacing[0], uniform, k + uniform == len(cuts) - 1)
+            n = len(X)
             yield cuts[k + 1:k + n + 1], X, Z
             x, z = X[-1], Z[-1]
             k += n
+
+    def _stretch(self, x, z, u, p, t0: float, h: float, uniform: int, to_end: bool):
+        """The first samples of a uniform stretch t0 + h*(1..uniform), in one call where possible.
+
+        A power of two of them is integrated exactly. If the stretch runs to the end of the
+        integration, the remainder is done in one call of the next power of two instead of up
+        to log2(MAX_CHUNK) restarts: past the end the inputs simply hold and those samples are
+        dropped (should the solver fail there, the exact split is used instead).
+        """
+        n = 1 << int(np.log2(uniform))
+        if to_end and n < uniform:
+            try:
+                X, Z = self.run(x, z, u, p, t0, t0 + 2 * n * h, 2 * n)
+                return X[:uniform], Z[:uniform]
+            except SimulationError:
+                pass
+        return self.run(x, z, u, p, t0, t0 + n * h, n)
+
+
+class _Call:
+    """One cached integrator with its buffers: numpy arrays in and out, no DM conversion."""
+
+    def __init__(self, F: ca.Function, n: int):
+        self.F, self.n = F, n
+        self.buf, self.eval = F.buffer()
+        self.args = {name: np.zeros(F.nnz_in(name)) for name in ("x0", "z0", "p", "u")}
+        for name, a in self.args.items():
+            if a.size:
+                self.buf.set_arg(F.index_in(name), memoryview(a))
+        self._totals = dict.fromkeys(_TIMERS, 0.0)
+
+    def __call__(self, x0, z0, u, p):
+        """(X (n, nx), Z (n, nz), stats of this call); u is held over all n intervals."""
+        a = self.args
+        a["x0"][:] = x0
+        a["z0"][:] = z0[:a["z0"].size]
+        a["p"][:] = p
+        a["u"].reshape(self.n, -1)[:] = u
+        res = {name: np.empty(self.F.nnz_out(name)) for name in ("xf", "zf")}   # fresh: returned as they are
+        for name, r in res.items():
+            if r.size:
+                self.buf.set_res(self.F.index_out(name), memoryview(r))
+        wall = time.perf_counter()
+        self.eval()
+        wall = time.perf_counter() - wall
+        return res["xf"].reshape(self.n, -1), res["zf"].reshape(self.n, -1), self._stats(wall)
+
+    def _stats(self, wall: float) -> dict:
+        """Steps of this call, and its share of CasADi's timers (which add up over calls)."""
+        raw = self.buf.stats()
+        out = {"steps": int(raw.get("nsteps", 0)), "solver_s": wall}
+        for key, name in _TIMERS.items():
+            total = raw.get(key, 0.0)
+            out[name], self._totals[key] = total - self._totals[key], total
+        return out
+
+
+class SampleEvaluator:
+    """Evaluates a CasADi Function at many samples (columns) through buffers, block by block.
+
+    per_sample[i] says whether input i has one column per sample (given as a (n, rows)
+    array, time down) or is shared by all samples (a vector). Returns each output as an
+    array (rows, n). A fixed block size keeps the mapped function small; the last block
+    is padded by repeating its final sample.
+    """
+
+    def __init__(self, f: ca.Function, per_sample: tuple[bool, ...], block: int = SAMPLE_BLOCK):
+        if len(per_sample) != f.n_in():
+            raise ValueError(f"per_sample needs {f.n_in()} entries for {f.name()}")
+        shared = [i for i, s in enumerate(per_sample) if not s]
+        g = f.map(f"{f.name()}_block", "serial", block, shared, []) if block > 1 else f
+        if block > 1 and f.is_a("SXFunction"):
+            g = g.expand()   # one flat SX function: no per-sample call overhead (2.5x faster)
+        self.block, self.per_sample = block, per_sample
+        self.rows_in = [f.nnz_in(i) for i in range(f.n_in())]
+        self.rows_out = [f.nnz_out(i) for i in range(f.n_out())]
+        self.buf, self.eval = g.buffer()
+        self.args = [np.zeros(r * (block if s else 1)) for r, s in zip(self.rows_in, per_sample, strict=True)]
+        self.res = [np.zeros(r * block) for r in self.rows_out]
+        for i, a in enumerate(self.args):
+            if a.size:
+                self.buf.set_arg(i, memoryview(a))
+        for i, a in enumerate(self.res):
+            if a.size:
+                self.buf.set_res(i, memoryview(a))
+
+    def __call__(self, *inputs) -> list[np.ndarray]:
+        cols = [np.asarray(a, dtype=float).reshape(-1, r) if s else np.asarray(a, dtype=float).ravel()
+                for a, r, s in zip(inputs, self.rows_in, self.per_sample, strict=True)]
+        n = max([len(c) for c, s in zip(cols, self.per_sample, strict=True) if s], default=1)
+        out = [np.empty((n, r)) for r in self.rows_out]
+        for arg, c, s in zip(self.args, cols, self.per_sample, strict=True):
+            if not s:
+                arg[:] = c
+        for k in range(0, n, self.block):
+            m = min(self.block, n - k)
+            for arg, c, s in zip(self.args, cols, self.per_sample, strict=True):
+                if s and arg.size:
+                    view = arg.reshape(self.block, -1)
+                    view[:m] = c[k:k + m]
+                    view[m:] = c[k + m - 1]
+            self.eval()
+            for o, r in zip(out, self.res, strict=True):
+                o[k:k + m] = r.reshape(self.block, -1)[:m]
+        return [o.T for o in out]
+
+
+def sample_evaluator(model, function: str, per_sample: tuple[bool, ...]) -> SampleEvaluator:
+    """The model's Function ``function`` (e.g. "output_function") as a SampleEvaluator, cached per model."""
+    cache = _EVALUATORS.setdefault(model, {})
+    key = (function, per_sample)
+    if key not in cache:
+        cache[key] = SampleEvaluator(getattr(model, function), per_sample)
+    return cache[key]
+
+
+def _row_scales(model) -> np.ndarray:
+    """1 / the largest |coefficient| of each algebraic equation in x, at rest with the default parameters.
+
+    Dividing an equation by a constant changes neither its solution nor the error test (IDAS
+    weighs the variables, not the residuals); it only balances the iteration matrix's rows.
+    """
+    _, alg = model.dae_function(model.t, model.x, model.z, model.u, model.p)
+    jac = ca.Function("alg_jac_x", [model.x, model.z, model.p], [ca.jacobian(alg, model.x)])
+    J = np.abs(np.array(jac(model.rest_state(), np.zeros(len(model.algebraics)), model.parameter_vector())))
+    biggest = J.max(axis=1)
+    return np.where(biggest > 0, 1.0 / np.where(biggest > 0, biggest, 1.0), 1.0)
 
 
 def _solver_message(text: str) -> str:

@@ -7,6 +7,7 @@ from dataclasses import asdict
 
 import numpy as np
 
+from .integrate import sample_evaluator
 from .io import write_text_atomic
 
 
@@ -19,16 +20,25 @@ class SimulationResult:
         self.X, self.Z, self.U = X, Z, U
         self.events = events
         self.metadata = metadata
-        self.deflection = deflection   # {"A": (n_t, N+1), "B": ...}, heel first, metres
+        self._deflection = deflection   # a dict, or a function of X that makes it on first use
+
+    @property
+    def deflection(self) -> dict:
+        """{"A": (n_t, N+1), "B": ...}: node deflections, heel first, metres (computed when first asked)."""
+        if callable(self._deflection):
+            self._deflection = self._deflection(self.X)
+        return self._deflection
 
     @classmethod
     def from_run(cls, model, t, X, Z, U, T0, p, params, events, integ, wall, profile):
-        Y = np.asarray(model.output_function((t - T0)[None, :], X.T, Z.T, U.T, p))
+        Y = sample_evaluator(model, "output_function", (True, True, True, True, False))(t - T0, X, Z, U, p)[0]
         signals = {name: Y[i] for i, name in enumerate(model.outputs)}
         signals.update({name: X[:, i] for i, name in enumerate(model.states) if name not in signals})
         units = {**model.outputs.units, **model.states.units}
-        defl = model.deflection_function(X.T)
-        deflection = {b: np.asarray(defl[k]).T for k, b in enumerate(("A", "B"))}
+        evaluate = sample_evaluator(model, "deflection_function", (True,))
+
+        def deflection(X):
+            return {b: d.T for b, d in zip(("A", "B"), evaluate(X), strict=True)}
         metadata = {"solver": integ.solver, "rtol": integ.rtol, "atol": integ.atol,
                     "solver_stats": dict(integ.stats), "wall_time_s": wall, "n_elements": model.n_elements,
                     "voltage_profile": profile, "parameters": params.as_dict(),

@@ -13,7 +13,7 @@ import time
 import numpy as np
 
 from .errors import ParameterError
-from .integrate import Integrator
+from .integrate import Integrator, sample_evaluator
 from .parameters import SwitchParameters
 from .result import SimulationResult
 from .supervisor import Supervisor, as_profile
@@ -91,12 +91,13 @@ def _run_piece(model, integ, trace, supervisor, u, p, a, b, dt):
     gap, current = model.outputs.index("gap_a"), model.outputs.index("current")
     t_last, x, _ = trace.last
     z = model.consistent_algebraics(x, u, p, t_last - a)
-    y_last = np.asarray(model.output_function(t_last - a, x, z, u, p)).ravel()
+    outputs = sample_evaluator(model, "output_function", (True, True, True, False, False))
+    y_last = outputs([t_last - a], x, z, u, p)[0][:, 0]
     for t, X, Z in integ.chunks(x, z, u, p, a, b, dt):
         if supervisor is None:
             trace.add(t, X, Z, u, a)
             continue
-        Y = np.asarray(model.output_function((t - a)[None, :], X.T, Z.T, u, p))
+        Y = outputs(t - a, X, Z, u, p)[0]
         off = supervisor.observe(np.r_[t_last, t], np.r_[y_last[gap], Y[gap]], np.r_[y_last[current], Y[current]])
         if off is None:
             trace.add(t, X, Z, u, a)

@@ -127,8 +127,8 @@ class Supervisor:
         self.events = ThrowEvents(switched_on_at=profile.switch_on_time())
         self.scheduled_off: tuple[float, str] = (self.events.switched_on_at + params.throw_timeout, "timeout")
 
-    def observe(self, t: np.ndarray, gap: np.ndarray, current: np.ndarray) -> tuple[float, str] | None:
-        """Record closure/detection in samples t; return (time, reason) of a cut-off within them."""
+    def record(self, t: np.ndarray, gap: np.ndarray) -> None:
+        """Note detection and closure in samples t of the closing toe's gap (also after cut-off)."""
         ev, p = self.events, self.p
         if ev.detected_at is None:
             ev.detected_at = _first_crossing(t, p.detection_gap - gap)
@@ -136,6 +136,11 @@ class Supervisor:
             ev.closed_at = _first_crossing(t, -gap)
             if ev.closed_at is not None:
                 self.scheduled_off = min(self.scheduled_off, (ev.closed_at + p.cutoff_delay, "end of stroke"))
+
+    def observe(self, t: np.ndarray, gap: np.ndarray, current: np.ndarray) -> tuple[float, str] | None:
+        """Record closure/detection in samples t; return (time, reason) of a cut-off within them."""
+        ev, p = self.events, self.p
+        self.record(t, gap)
         armed = t >= ev.switched_on_at + p.trip_blanking
         trip = _first_crossing(t, np.where(armed, np.abs(current) - p.trip_current, -1.0))
         candidates = [c for c in (self.scheduled_off, (trip, "overload trip") if trip is not None else None)

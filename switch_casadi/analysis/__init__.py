@@ -1,0 +1,24 @@
+"""Linear analysis of the switch: operating points, exact linearisation, poles, reduction.
+
+    op = operating_point_moving(model, speed=0.035)
+    sys = linearise(model, op, inputs=("act0.voltage",), outputs=("toe_a", "current"))
+    red = reduce_model(sys, order=12, method="balanced")
+
+Signal names in the control.StateSpace objects are the model's with '.' as '_'.
+"""
+
+from .linearise import FRICTION, linearise, signal_name
+from .modes import analytic_blade_modes, blade_modes, pole_meanings
+from .operating import (
+                        OperatingPoint,
+                        operating_point,
+                        operating_point_closed,
+                        operating_point_held,
+                        operating_point_moving,
+)
+from .reduce import frequency_error, minimal_order, reduce_model
+from .validate import step_validation
+
+__all__ = ["FRICTION", "OperatingPoint", "analytic_blade_modes", "blade_modes", "frequency_error", "linearise",
+           "minimal_order", "operating_point", "operating_point_closed", "operating_point_held",
+           "operating_point_moving", "pole_meanings", "reduce_model", "signal_name", "step_validation"]

@@ -111,7 +111,7 @@ def operating_point_moving(model, speed: float = 0.035, params=None, toe: float 
     found = [_crossing(model, integ, p, v, toe, speed) for v in volts]
     for _ in range(MAX_ITERATIONS):
         (v0, (_, s0)), (v1, (x1, s1)) = zip(volts[-2:], found[-2:], strict=True)
-        if abs(s1 - speed) < 1e-9 * max(speed, 1e-3):
+        if abs(s1 - speed) < 1e-7 * speed:
             break
         volts.append(v1 + (speed - s1) * (v1 - v0) / (s1 - s0))
         found.append(_crossing(model, integ, p, volts[-1], toe, speed))

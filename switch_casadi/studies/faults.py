@@ -127,16 +127,18 @@ FAULTS: dict[str, Fault] = {f.name: f for f in (
           "reference for the failed-drive fault (the same structure with both drives supplied)",
           structure=DUAL_DRIVE),
     Fault("dry_chairs", "chair_friction", "slide chairs gone dry (lubricant washed out or not renewed)",
-          "eq 24: the friction load is mu*m*g per blade, so the current plateau during the stroke rises "
-          "by (delta mu) m g (lead/2 pi n)/K_t and the throw slows; dry steel on cast-iron chairs "
-          "reaches mu 0.3-0.5", ({"mu": 0.3}, {"mu": 0.4}, {"mu": 0.5})),
+          "eq 24: the friction load is mu*m*g per blade; by virtual work each element's share reaches the "
+          "drive weighted by its travel (w_e/w_toe, 3/8 on average), so the current plateau during the "
+          "stroke rises by about (delta mu) g 3/8 (2m) (lead/2 pi n)/K_t and the throw slows slightly; dry "
+          "steel on cast-iron chairs reaches mu 0.3-0.5", ({"mu": 0.3}, {"mu": 0.4}, {"mu": 0.5})),
     Fault("contaminated_chairs", "chair_friction", "slide chairs contaminated with sand, grit or rust",
           "the same physics as dry chairs in this model (one uniform mu, eq 24), at the high end of "
           "the range: abrasive contamination gives mu 0.45-0.6", ({"mu": 0.45}, {"mu": 0.55}, {"mu": 0.6})),
     Fault("obstruction", "obstruction", "a ballast stone jammed between the closing toe and its stock rail",
-          "a stiff contact (K_obstruction) obstruction_gap before the rail: the toe stalls on it, the "
-          "current rises to the stall current, the overload trip opens the circuit and detection "
-          "(4 mm) is never made for stones thicker than 4 mm",
+          "a stiff contact (K_obstruction) obstruction_gap before the rail: the toe stops on it, the "
+          "current climbs as the drive winds up its linkage against the stone until the overload trip "
+          "(30 A) or the throw timeout (10 s) opens the circuit; detection (4 mm) is never made for "
+          "stones thicker than 4 mm, and closure never",
           ({"obstruction_gap": 0.002}, {"obstruction_gap": 0.005}, {"obstruction_gap": 0.01})),
     Fault("toe_bar_lost", "stretcher_bar", "the stretcher bar at the toe broken or disconnected",
           "eqs 27-28 without the toe bar: blade B is pulled only through the bar at node 15, so its toe "

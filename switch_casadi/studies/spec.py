@@ -229,7 +229,9 @@ def _range(name: str, table, method: str, origin: str) -> ParameterRange:
         raise ParameterError(f"{where}.log = true needs low > 0, got {low}")
     num = None
     if method == "grid":
-        num = _integer(table.get("num"), f"{where}.num", 2)
+        if "num" not in table:
+            raise ParameterError(f"{where}.num is missing: a grid needs num (points from low to high) or values")
+        num = _integer(table["num"], f"{where}.num", 2)
     elif "num" in table:
         raise ParameterError(f"{where}.num is for a grid; {method} draws sweep.samples points")
     return ParameterRange(name, low, high, num, log=log)

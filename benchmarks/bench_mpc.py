@@ -1,0 +1,58 @@
+"""MPC solve time per control step (median, max) on the nominal closed-loop throw at 100 Hz.
+
+Run: /work/venv/bin/python benchmarks/bench_mpc.py [--repeats 3]
+Baseline in the same run: one step of the full plant (IDAS, 165 states) over the same period, the
+work the harness does per sample; the target (issue 5) is median <= 5 ms and max <= 20 ms per step.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+
+import numpy as np
+
+from controllers.harness import run_closed_loop
+from controllers.mpc import NonlinearMPC
+from controllers.scenarios import SCENARIOS
+from switch_casadi.integrate import Integrator
+from switch_casadi.model import SwitchModel
+
+
+def plant_step_times(model, integ, n: int = 100, dt: float = 0.01) -> np.ndarray:
+    p = model.parameter_vector()
+    x, u = model.rest_state(), model.input_vector(120.0)
+    out = []
+    for k in range(n):
+        z = model.consistent_algebraics(x, u, p)
+        t0 = time.perf_counter()
+        X, _ = integ.run(x, z, u, p, k * dt, (k + 1) * dt, 10)
+        out.append(time.perf_counter() - t0)
+        x = X[-1]
+    return np.asarray(out)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--repeats", type=int, default=3, help="closed-loop throws to time (default 3)")
+    args = ap.parse_args()
+    model = SwitchModel()
+    integ = Integrator(model)
+    solve = []
+    for _ in range(args.repeats):
+        mpc = NonlinearMPC()
+        run_closed_loop(model, mpc, SCENARIOS["nominal"], integrator=integ)
+        solve.extend(mpc.solve_times)
+    solve_ms = np.asarray(solve) * 1e3
+    plant_ms = plant_step_times(model, integ) * 1e3
+    print(json.dumps({"steps": len(solve_ms), "mpc_solve_ms_median": float(np.median(solve_ms)),
+                      "mpc_solve_ms_p95": float(np.percentile(solve_ms, 95)),
+                      "mpc_solve_ms_max": float(np.max(solve_ms)),
+                      "plant_step_ms_median": float(np.median(plant_ms)),
+                      "ratio_mpc_to_plant_median": float(np.median(solve_ms) / np.median(plant_ms)),
+                      "meets_target": bool(np.median(solve_ms) <= 5.0 and np.max(solve_ms) <= 20.0)}, indent=2))
+
+
+if __name__ == "__main__":
+    main()

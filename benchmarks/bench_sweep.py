@@ -1,0 +1,148 @@
+"""Sweep throughput on Dask: 2 workers against 1, Dask's overhead per case, a 1000-case sweep.
+
+    python benchmarks/bench_sweep.py [--cases 1000] [--batch 24] [--repeats 3] [--t-end 8] [--dt 0.002]
+
+Cases are a Latin hypercube over chair friction, supply voltage and Young's modulus (a Monte
+Carlo of real throws: each closes, cuts off and brakes). Every figure is measured in this run:
+
+* serial: the same cases through ``run_case`` in this process (no Dask): the baseline;
+* 1 and 2 workers: the batch through ``client.map(run_case)`` on a warm LocalCluster (models
+  built, integrators cached), wall time from submission to the last result; medians of repeats;
+* overhead per case: (wall x workers / cases - time inside run_case) / time inside run_case;
+* the full engine (``run_sweep``: spec, progress, Parquet parts) on --cases cases, 2 workers,
+  cluster start-up included.
+
+Targets (issue 6): 2 workers >= 1.6x one worker; overhead < 10 %; 1000 cases < 2 minutes.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import statistics
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+from switch_casadi.studies.spec import parse_spec
+from switch_casadi.studies.sweep import dask_client, expand, run_case, run_sweep
+
+SPEC = """
+[sweep]
+name = "bench"
+method = "lhs"
+samples = {n}
+seed = 11
+flush_every = 50
+
+[throw]
+t_end = {t_end}
+dt = {dt}
+
+[parameters.mu]
+low = 0.1
+high = 0.5
+
+[parameters.voltage]
+low = 100.0
+high = 130.0
+
+[parameters.E]
+low = 1.8e11
+high = 2.6e11
+"""
+
+
+def _spec(n: int, t_end: float, dt: float):
+    return parse_spec(SPEC.format(n=n, t_end=t_end, dt=dt), origin="bench")
+
+
+def serial(cases, throw) -> tuple[float, list[float]]:
+    """Wall time of the cases run one after another in this process, and each case's own time."""
+    run_case(cases[0], throw)                                  # build the model and integrators first
+    start = time.perf_counter()
+    inside = [run_case(c, throw)[0]["case_wall_s"] for c in cases]
+    return time.perf_counter() - start, inside
+
+
+def on_dask(client, cases, throw) -> tuple[float, list[float]]:
+    """Wall time of the batch on the client's workers, and each case's time inside its worker."""
+    from distributed import wait
+    futures = client.map(run_case, cases, throw=throw, pure=False)
+    start = time.perf_counter()
+    wait(futures)
+    wall = time.perf_counter() - start
+    rows = [f.result()[0] for f in futures]
+    assert all(r["status"] == "done" for r in rows), [r["error"] for r in rows if r["status"] != "done"]
+    return wall, [r["case_wall_s"] for r in rows]
+
+
+def warm(client, cases, throw, workers: int) -> None:
+    """One case per worker first, so every worker has built its model and integrators."""
+    from distributed import wait
+    for address in list(client.scheduler_info()["workers"])[:workers]:
+        wait(client.submit(run_case, cases[0], throw, pure=False, workers=[address]))
+
+
+def measure(workers: int, cases, throw, repeats: int) -> dict:
+    with dask_client(workers=workers) as client:
+        warm(client, cases, throw, workers)
+        runs = [on_dask(client, cases, throw) for _ in range(repeats)]
+    wall = statistics.median(w for w, _ in runs)
+    inside = statistics.median(statistics.mean(t) for _, t in runs)
+    per_case = wall * workers / len(cases)
+    return {"workers": workers, "wall_s": wall, "cases_per_s": len(cases) / wall, "inside_case_s": inside,
+            "overhead_frac": (per_case - inside) / inside}
+
+
+def full_sweep(n: int, t_end: float, dt: float, workers: int) -> dict:
+    spec = _spec(n, t_end, dt)
+    with tempfile.TemporaryDirectory() as tmp:
+        start = time.perf_counter()
+        counts = run_sweep(spec, Path(tmp) / "out", workers=workers, progress=False)
+        wall = time.perf_counter() - start
+    return {"cases": n, "workers": workers, "wall_s": wall, "done": counts["done"], "failed": counts["failed"]}
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--batch", type=int, default=60, help="cases per throughput measurement (default 60)")
+    ap.add_argument("--repeats", type=int, default=3, help="repeats of each throughput measurement (median)")
+    ap.add_argument("--cases", type=int, default=1000, help="cases of the full-engine sweep (0: skip)")
+    ap.add_argument("--t-end", type=float, default=8.0, help="simulated seconds per throw (default 8)")
+    ap.add_argument("--dt", type=float, default=2e-3, help="output interval, s (default 0.002)")
+    ap.add_argument("--json", action="store_true", help="print the figures as JSON")
+    args = ap.parse_args(argv)
+
+    spec = _spec(args.batch, args.t_end, args.dt)
+    cases, throw = expand(spec), spec.throw_settings
+    serial_runs = [serial(cases, throw) for _ in range(args.repeats)]
+    base_wall = statistics.median(w for w, _ in serial_runs)
+    one, two = (measure(n, cases, throw, args.repeats) for n in (1, 2))
+    result = {"machine_cpus": os.cpu_count(), "t_end_s": args.t_end, "dt_s": args.dt,
+              "batch": args.batch, "repeats": args.repeats,
+              "serial": {"wall_s": base_wall, "per_case_s": base_wall / len(cases)},
+              "one_worker": one, "two_workers": two, "speedup_2_vs_1": one["wall_s"] / two["wall_s"],
+              "one_worker_vs_serial": base_wall / one["wall_s"]}
+    if args.cases:
+        result["full_sweep"] = full_sweep(args.cases, args.t_end, args.dt, 2)
+    if args.json:
+        print(json.dumps(result, indent=2))
+        return 0
+    print(f"{len(cases)} cases ({args.t_end:g} s throws, dt {args.dt:g} s), medians of {args.repeats}:")
+    print(f"  serial, in process   {base_wall:7.2f} s   {base_wall / len(cases):.3f} s/case")
+    for r in (one, two):
+        print(f"  dask, {r['workers']} worker(s)     {r['wall_s']:7.2f} s   {r['cases_per_s']:.2f} cases/s   "
+              f"inside case {r['inside_case_s']:.3f} s   overhead {100 * r['overhead_frac']:.1f} %")
+    print(f"  speed-up 2 vs 1 worker: {result['speedup_2_vs_1']:.2f}x (target >= 1.6x)")
+    if args.cases:
+        fs = result["full_sweep"]
+        print(f"  run_sweep {fs['cases']} cases, 2 workers (start-up, Parquet): {fs['wall_s']:.1f} s "
+              f"({fs['done']} done, {fs['failed']} failed; target < 120 s)")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,132 @@
+"""``switch-casadi control``: open loop vs PID vs optimal profile vs MPC in every scenario (issue 5, item 6)."""
+
+from __future__ import annotations
+
+import json
+import sys
+
+import numpy as np
+
+from switch_casadi.errors import ParameterError
+
+CONTROLLERS = ("open-loop", "pid", "optimal", "mpc")
+ROW_KEYS = ("controller", "scenario", "success", "closed_at_s", "peak_current_A", "energy_J",
+            "landing_speed_m_s", "peak_contact_force_N")
+
+
+def make_controller(name: str):
+    """A fresh controller by its command-line name."""
+    from .mpc import NonlinearMPC
+    from .openloop import OpenLoop
+    from .optimal import ProfilePlayer
+    from .pid import CascadePID
+    makers = {"open-loop": OpenLoop, "pid": CascadePID, "optimal": ProfilePlayer, "mpc": NonlinearMPC}
+    if name not in makers:
+        raise ParameterError(f"controller {name!r} is unknown; allowed: {', '.join(CONTROLLERS)}")
+    return makers[name]()
+
+
+def compare(controllers=CONTROLLERS, scenarios=None, n_elements: int = 20, progress=None) -> dict:
+    """Every controller through the harness in every scenario: {"rows", "results", MPC solve times}."""
+    from switch_casadi.integrate import Integrator
+    from switch_casadi.model import SwitchModel
+
+    from . import scenarios as scenario_mod
+    from .harness import run_closed_loop
+    chosen = scenario_mod.get(scenarios)
+    model = SwitchModel(n_elements=n_elements)
+    integ = Integrator(model)
+    made = [make_controller(name) for name in controllers]
+    results, solve = [], []
+    for controller in made:
+        for scenario in chosen:
+            res = run_closed_loop(model, controller, scenario, integrator=integ)
+            results.append(res)
+            if controller.name == "MPC":
+                solve.extend(res.solve_times_s)
+            if progress:
+                progress()
+    ms = np.asarray(solve) * 1e3
+    return {"rows": [{k: r.row()[k] for k in ROW_KEYS} for r in results], "results": results,
+            "mpc_solve_ms_median": float(np.median(ms)) if len(ms) else None,
+            "mpc_solve_ms_max": float(np.max(ms)) if len(ms) else None}
+
+
+def format_table(out: dict) -> str:
+    head = (f"{'controller':10s} {'scenario':14s} {'ok':3s} {'closed at s':>11s} {'peak I A':>9s} {'energy J':>9s} "
+            f"{'landing mm/s':>12s} {'contact N':>10s}")
+    lines = [head, "-" * len(head)]
+    for r in out["rows"]:
+        def f(v, fmt):
+            return format("-", ">" + fmt.split(".")[0]) if v is None else format(v, fmt)
+        lines.append(f"{r['controller']:10s} {r['scenario']:14s} {'yes' if r['success'] else 'NO':3s} "
+                     f"{f(r['closed_at_s'], '11.3f')} {r['peak_current_A']:9.1f} {r['energy_J']:9.0f} "
+                     f"{f(None if r['landing_speed_m_s'] is None else r['landing_speed_m_s'] * 1e3, '12.1f')} "
+                     f"{r['peak_contact_force_N']:10.0f}")
+    if out["mpc_solve_ms_median"] is not None:
+        lines.append(f"MPC solve time per step: median {out['mpc_solve_ms_median']:.2f} ms, "
+                     f"max {out['mpc_solve_ms_max']:.2f} ms")
+    return "\n".join(lines)
+
+
+def plot(out: dict, directory) -> list:
+    """One figure per scenario: toe position and current of every controller (control_<scenario>.png)."""
+    from pathlib import Path
+
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from switch_casadi.plotting import save_figure
+    directory = Path(directory)
+    directory.mkdir(parents=True, exist_ok=True)
+    paths = []
+    for name in dict.fromkeys(r.scenario.name for r in out["results"]):
+        fig, (ax1, ax2) = plt.subplots(2, 1, sharex=True, figsize=(7, 5))
+        for r in (r for r in out["results"] if r.scenario.name == name):
+            ax1.plot(r.sim.t, r.sim["toe_a"] * 1e3, label=r.controller)
+            ax2.plot(r.sim.t, r.sim["current"], label=r.controller)
+        ax1.set_ylabel("toe A (mm)")
+        ax2.set_ylabel("current (A)")
+        ax2.set_xlabel("time (s)")
+        ax1.set_title(f"throw control: {name}")
+        ax1.legend()
+        path = directory / f"control_{name}.png"
+        save_figure(fig, path)
+        plt.close(fig)
+        paths.append(path)
+    return paths
+
+
+def cmd_control(args) -> int:
+    from tqdm import tqdm
+
+    from . import scenarios as scenario_mod
+    n = len(args.controllers) * len(scenario_mod.get(args.scenarios))
+    bar = tqdm(total=n, desc="closed-loop throws", disable=args.json, file=sys.stderr, leave=False)
+    out = compare(args.controllers, args.scenarios, args.elements, progress=lambda: bar.update(1))
+    bar.close()
+    if args.plot:
+        plot(out, args.plot)
+    if args.json:
+        print(json.dumps({k: v for k, v in out.items() if k != "results"}, indent=2, default=float))
+    else:
+        print(format_table(out))
+    return 0 if all(r["success"] for r in out["rows"]) else 1
+
+
+def register(subparsers) -> None:
+    from .scenarios import SCENARIOS
+    par = subparsers.add_parser("control", help="compare throw controllers (open loop, PID, optimal, MPC)",
+                                description="Run each controller through the closed-loop harness on the full "
+                                            "model in each scenario and print success, closure time, peak "
+                                            "current, energy, landing speed and peak contact force.")
+    par.add_argument("--controllers", nargs="+", default=list(CONTROLLERS), choices=CONTROLLERS,
+                     help=f"controllers to run (default: all of {', '.join(CONTROLLERS)})")
+    par.add_argument("--scenarios", nargs="+", default=None, choices=[*SCENARIOS, "all"],
+                     help="scenarios (default: all)")
+    par.add_argument("--elements", type=int, default=20, help="elements per blade of the plant (default 20)")
+    par.add_argument("--json", action="store_true",
+                     help='print {"rows": [...], "mpc_solve_ms_median", "mpc_solve_ms_max"} as JSON')
+    par.add_argument("--plot", metavar="DIR", help="write control_<scenario>.png (toe and current) here")
+    par.set_defaults(func=cmd_control)

@@ -1,0 +1,136 @@
+"""Cascade position / speed / current control of the throw, tuned on the reduced model (issue 5, item 3).
+
+The drive is a speed source (reduced.py): with its force multiplication, the blades barely load
+it, and what lands on the stock rail is the rotor's kinetic energy. So the outer loop is a
+braking envelope, the square-root position controller of positioning drives: the toe speed
+reference is
+
+    v_ref(gap) = min(v_cruise, sqrt(v_land^2 + 2 a gap))      (gap > 0),   0 once closed,
+
+which reaches the rail at v_land after a constant deceleration a from cruise. A PI speed loop
+with back-EMF feedforward (V = K_e omega_ref + kp e + ki int e) follows it; the current limit is
+a voltage window around the measured back-EMF, K_e omega +- R i_max (eq 1 in steady state), and
+the integrator stops while the output sits on a limit (conditional integration: anti-windup).
+
+Tuning (python-control, reduced model linearised mid-throw): the PI zero cancels the mechanical
+pole, kp sets the crossover; margins are those of the sampled loop (ZOH plant at the control rate).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from switch_casadi.errors import ParameterError
+
+from .reduced import ReducedModel
+
+
+@dataclass(frozen=True)
+class SpeedLoopDesign:
+    """PI gains (V per rad/s, V per rad) and the sampled loop's margins (python-control margin)."""
+
+    kp: float
+    ki: float
+    dt: float
+    gain_margin_dB: float
+    phase_margin_deg: float
+    crossover_rad_s: float
+
+
+def speed_plant(reduced: ReducedModel, speed: float = 300.0):
+    """Voltage -> motor speed of the reduced model linearised at a steady ``speed`` (rad/s), mid-stroke.
+
+    The nut position is left out: it feeds back only through the bending stiffness, r^2 k_pair/J
+    = 6e-3 1/s^2, a pole pair far below the loop's crossover.
+    """
+    import control
+    c = reduced.c
+    x = np.array([0.05, speed, 0.0])
+    x[2] = float(np.asarray(reduced.f(x, [0.0, 0.0]))[1, 0]) * -c.J / c.K_t  # the current that holds the load
+    sys = reduced.linearise(x, [c.R * x[2] + c.K_e * speed, 0.0])
+    return control.ss(sys.A[1:, 1:], sys.B[1:], [[1.0, 0.0]], [[0.0]], inputs=["voltage"], outputs=["omega"])
+
+
+def sampled_pi(kp: float, ki: float, dt: float):
+    """Discrete PI, backward-Euler integrator: kp + ki dt z/(z - 1)."""
+    import control
+    return control.tf([kp + ki * dt, -kp], [1.0, -1.0], dt)
+
+
+def tune_speed_loop(reduced: ReducedModel, dt: float, crossover_rad_s: float = 40.0) -> SpeedLoopDesign:
+    """PI speed loop: zero on the mechanical pole, gain for the crossover; margins of the sampled loop."""
+    import control
+    if not 0 < crossover_rad_s < np.pi / dt:
+        raise ParameterError(f"crossover_rad_s = {crossover_rad_s!r} must lie in (0, pi/dt = {np.pi / dt:.0f})")
+    plant = speed_plant(reduced)
+    mech = np.min(np.abs(np.real(control.poles(plant))))   # the mechanical pole, ~8 1/s (electrical ~230)
+    kp = 1.0 / abs(control.evalfr(plant * control.tf([1.0, mech], [1.0, 0.0]), 1j * crossover_rad_s))
+    ki = kp * mech
+    loop = sampled_pi(kp, ki, dt) * control.sample_system(plant, dt, "zoh")
+    gm, pm, _, wc = control.margin(loop)
+    return SpeedLoopDesign(kp, ki, dt, float(20 * np.log10(gm)) if np.isfinite(gm) else float("inf"),
+                           float(pm), float(wc))
+
+
+def envelope_loop_margins(reduced: ReducedModel, design: SpeedLoopDesign, v_land: float, decel: float) -> dict:
+    """Margins of the outer (position) loop at the rail, where the envelope's slope a/v_land is steepest.
+
+    Locally v_ref = v_land + (a/v_land) gap, so the position loop is (a/v_land) r T_speed(z) / integrator.
+    """
+    import control
+    plant = control.sample_system(speed_plant(reduced), design.dt, "zoh")
+    pi = sampled_pi(design.kp, design.ki, design.dt)
+    speed_closed = control.feedback(pi * plant, 1)
+    integrator = control.tf([reduced.c.r * design.dt, 0.0], [1.0, -1.0], design.dt)  # toe from motor speed
+    gm, pm, _, wc = control.margin(decel / v_land / reduced.c.r * speed_closed * integrator)
+    return {"gain_margin_dB": float(20 * np.log10(gm)) if np.isfinite(gm) else float("inf"),
+            "phase_margin_deg": float(pm), "crossover_rad_s": float(wc)}
+
+
+class CascadePID:
+    """Braking-envelope position loop, PI speed loop with feedforward, current-limit window, anti-windup.
+
+    v_land: toe speed aimed at on the rail (m/s); decel: the envelope's deceleration (m/s^2);
+    i_max: the current the controller allows itself (A; below the supervisor's 30 A overload trip).
+    """
+
+    name = "PID"
+
+    def __init__(self, v_land: float = 5e-3, decel: float = 0.06, i_max: float = 20.0,
+                 crossover_rad_s: float = 40.0):
+        for label, value in (("v_land", v_land), ("decel", decel), ("i_max", i_max)):
+            if not (isinstance(value, int | float) and value > 0):
+                raise ParameterError(f"{label} = {value!r} must be a positive number")
+        self.v_land, self.decel, self.i_max, self.crossover = v_land, decel, i_max, crossover_rad_s
+        self.solve_times: list[float] = []
+        self.design: SpeedLoopDesign | None = None
+
+    def reset(self, context) -> None:
+        self.reduced = ReducedModel(context.model.params, context.model.n_elements)
+        self.design = tune_speed_loop(self.reduced, context.dt, self.crossover)
+        self.dt, self.v_max = context.dt, context.v_max
+        self.i_max_now = min(self.i_max, context.current_limit_A)
+        self.integral = 0.0
+
+    def speed_reference(self, toe: float) -> float:
+        """Motor speed reference (rad/s) from the braking envelope at the measured toe position."""
+        c = self.reduced.c
+        gap = c.stroke - toe
+        if gap <= 0:
+            return 0.0
+        cruise = c.no_load_speed(self.v_max)
+        return min(cruise, np.sqrt(self.v_land**2 + 2 * self.decel * gap)) / c.r
+
+    def step(self, m) -> float:
+        c, d = self.reduced.c, self.design
+        ref = self.speed_reference(m.toe)
+        error = ref - m.speed
+        lo = max(-self.v_max, c.K_e * m.speed - c.R * self.i_max_now)
+        hi = min(self.v_max, c.K_e * m.speed + c.R * self.i_max_now)
+        command = c.K_e * ref + d.kp * error + self.integral + d.ki * d.dt * error
+        volts = float(np.clip(command, lo, hi))
+        if lo < command < hi or (command >= hi and error < 0) or (command <= lo and error > 0):
+            self.integral += d.ki * d.dt * error
+        return volts

@@ -1,0 +1,184 @@
+"""A three-state control-oriented model of the throw, validated against the full model.
+
+Why three states suffice: the screw and gearbox make the blades nearly invisible to the motor.
+With r = lead/(2 pi n_gear) = 8.5e-5 m/rad, the two blades' 553 kg appear at the motor as
+553 r^2 = 4e-6 kg m^2 against J_m + J_g + J_b/n^2 = 1.05e-2 kg m^2, and their load (friction
+~0.4 x 2 mu m g ~ 0.45 kN plus bending 8.6 N/mm x 0.1 m) as r F ~ 0.17 N m against the motor's 34 N m
+stall torque. The blade modes are overdamped (physics.md, Rayleigh damping) and the shaft mode
+sits near 120 Hz, far above a 100 Hz loop's reach. What is left is eqs 1-7 with a rigid shaft,
+gearbox and linkage, loaded by the blades' quasi-static force:
+
+    L di/dt     = V - R i - K_e omega                                   (eq 1)
+    J dω/dt     = K_t i - D omega - r (F_blades + F_contact + d)         (eqs 2-7, rigid)
+    ds/dt       = r omega                                                (nut position s)
+    y           = (K_b s - F_f)/(K_b + k_pair)                           (toe A, quasi-static eq 8)
+    F_blades    = k_pair y + F_f,  F_f = 2 mu m g v / sqrt(v^2 + eps^2)   (eq 24 by virtual work, Table 2)
+    F_contact   = contact_force(y - stroke) with K_r and K_b in series   (eq 9 corrected)
+
+with J = J_m + J_g + J_b/n^2, D = D_m + D_g + D_b/n^2 (friction of motor, gearbox, screw), and
+d an unmodelled load force (N) that an estimator can track (scenarios change mu and E).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import casadi as ca
+import numpy as np
+
+from switch_casadi.blade import element_sections
+from switch_casadi.contact import contact_force, smooth_sign
+from switch_casadi.parameters import SwitchParameters
+from switch_casadi.static import blade_static, toe_stiffness
+
+STATES = ("nut", "omega", "current")
+INPUTS = ("voltage", "disturbance")
+
+
+@dataclass(frozen=True)
+class ReducedParameters:
+    """The lumped constants of the reduced model (SI units), derived from SwitchParameters."""
+
+    R: float
+    L: float
+    K_e: float
+    K_t: float
+    J: float
+    D: float
+    r: float
+    k_pair: float
+    friction: float
+    friction_smoothing: float
+    k_contact: float
+    k_b: float
+    c_contact: float
+    contact_smoothing: float
+    stroke: float
+
+    @classmethod
+    def from_switch(cls, p: SwitchParameters, n_elements: int = 20, friction_smoothing: float = 2e-3):
+        """Lump the full model's parameters. friction_smoothing (m/s) is wider than the full model's
+        1 mm/s so that a 5 ms RK4 step stays well inside its stability region near standstill."""
+        return cls(R=p.R_m, L=p.L_m, K_e=p.K_e, K_t=p.K_t, J=p.J_m + p.J_g + p.J_b / p.n_gear**2,
+                   D=p.D_m + p.D_g + p.D_b / p.n_gear**2, r=p.lead / (2 * math.pi * p.n_gear),
+                   k_pair=toe_stiffness(p, n_elements), friction=2 * effective_friction(p, n_elements),
+                   friction_smoothing=friction_smoothing, k_contact=p.K_r * p.K_b / (p.K_r + p.K_b), k_b=p.K_b,
+                   c_contact=p.C_r, contact_smoothing=p.contact_smoothing, stroke=p.stroke)
+
+    def no_load_speed(self, voltage: float) -> float:
+        """Toe speed (m/s) at which the back-EMF balances ``voltage`` (the fastest steady throw)."""
+        return voltage / self.K_e * self.r
+
+
+def effective_friction(p: SwitchParameters, n_elements: int = 20) -> float:
+    """Slide-chair friction of one blade as seen at its toe (N), by virtual work.
+
+    Each element's friction mu m_e g (eq 24) is saturated wherever the blade moves faster than
+    the smoothing width, but it does work only through the element's share of the toe motion,
+    phi = w(z)/w(toe), the static deflected shape under a toe load: sum mu m_e g phi_e, about
+    0.4 mu m g (for a uniform cantilever, mean of (3 xi^2 - xi^3)/2 = 3/8).
+    """
+    shape = blade_static(p, [(p.length, 1.0)], n_elements)
+    phi = (shape[:-1] + shape[1:]) / 2 / shape[-1]
+    masses = np.array([m_e for _, _, m_e in element_sections(p, n_elements)])
+    return float(p.mu * p.g * masses @ phi)
+
+
+class ReducedModel:
+    """The reduced model as CasADi functions: f(x, u) -> xdot, an RK4 step, outputs, linearisation."""
+
+    def __init__(self, params: SwitchParameters | None = None, n_elements: int = 20):
+        self.switch_params = params if params is not None else SwitchParameters()
+        self.c = ReducedParameters.from_switch(self.switch_params, n_elements)
+        x, u = ca.SX.sym("x", 3), ca.SX.sym("u", 2)
+        self.f = ca.Function("reduced_ode", [x, u], [self._rhs(x, u)], ["x", "u"], ["xdot"])
+        self.output = ca.Function("reduced_outputs", [x], [ca.vertcat(self.toe(x), x[1], x[2])], ["x"], ["y"])
+        self.output_forward = ca.Function("reduced_outputs_forward", [x], [ca.vertcat(self.toe(x, 1.0), x[1], x[2])],
+                                          ["x"], ["y"])
+
+    def toe(self, x, friction_sign=None):
+        """Toe A position (m): the nut less the linkage's quasi-static compression (eq 8, ~0.4-1 mm).
+
+        friction_sign: None for the friction's smoothed sign at the current speed (the physics);
+        1.0 for a toe moving forward (a throw). An optimiser must use 1.0: with the smoothed sign the
+        toe seems to gain 0.4 mm when the motor reverses (the linkage unloads), a spurious local optimum.
+        """
+        c = self.c
+        sign = smooth_sign(c.r * x[1], c.friction_smoothing) if friction_sign is None else friction_sign
+        return (c.k_b * x[0] - c.friction * sign) / (c.k_b + c.k_pair)
+
+    def _rhs(self, x, u):
+        c = self.c
+        omega, current = x[1], x[2]
+        voltage, disturbance = u[0], u[1]
+        v, toe = c.r * omega, self.toe(x)
+        load = (c.k_pair * toe + c.friction * smooth_sign(v, c.friction_smoothing)
+                + contact_force(toe - c.stroke, v, c.k_contact, c.c_contact, c.contact_smoothing) + disturbance)
+        di = (voltage - c.R * current - c.K_e * omega) / c.L
+        domega = (c.K_t * current - c.D * omega - c.r * load) / c.J
+        return ca.vertcat(v, domega, di)
+
+    def rk4(self, dt: float, substeps: int = 2) -> ca.Function:
+        """x_next = F(x, u): explicit RK4 over dt with inputs held (the shape an NLP can embed).
+
+        The fastest pole is the electrical one, -R/L = -241 1/s; RK4 is stable for h*|lambda| < 2.78,
+        so h = dt/substeps must stay below ~11 ms; the default 5 ms at 100 Hz keeps h*|lambda| = 1.2.
+        """
+        x, u = ca.SX.sym("x", 3), ca.SX.sym("u", 2)
+        h, xk = dt / substeps, x
+        for _ in range(substeps):
+            k1 = self.f(xk, u)
+            k2 = self.f(xk + h / 2 * k1, u)
+            k3 = self.f(xk + h / 2 * k2, u)
+            k4 = self.f(xk + h * k3, u)
+            xk = xk + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+        return ca.Function("reduced_rk4", [x, u], [xk], ["x", "u"], ["x_next"])
+
+    def simulate(self, voltage, t: np.ndarray, disturbance: float = 0.0) -> np.ndarray:
+        """States on the grid t (from rest at t[0]) for voltage(t) held over each interval (CVODES)."""
+        x, u, h = ca.SX.sym("x", 3), ca.SX.sym("u", 2), ca.SX.sym("h")
+        step = ca.integrator("reduced_sim", "cvodes", {"x": x, "p": ca.vertcat(u, h), "ode": h * self.f(x, u)},
+                             0.0, 1.0, {"reltol": 1e-8, "abstol": 1e-10})
+        X = np.zeros((len(t), 3))
+        for k in range(len(t) - 1):
+            X[k + 1] = np.asarray(step(x0=X[k], p=[voltage(t[k]), disturbance, t[k + 1] - t[k]])["xf"]).ravel()
+        return X
+
+    def linearise(self, x, u):
+        """control.StateSpace from voltage to (toe, omega, current) about (x, u)."""
+        import control
+        xs, us = ca.SX.sym("x", 3), ca.SX.sym("u", 2)
+        rhs, y = self.f(xs, us), self.output(xs)
+        jac = ca.Function("reduced_jacobians", [xs, us],
+                          [ca.jacobian(rhs, xs), ca.jacobian(rhs, us[0]), ca.jacobian(y, xs)])
+        A, B, C = (np.asarray(m) for m in jac(x, u))
+        return control.ss(A, B, C, np.zeros((3, 1)), inputs=["voltage"], outputs=["toe", "omega", "current"])
+
+
+def validate(full_model, reduced: ReducedModel, voltage: float = 120.0, t_step: float = 1.0,
+             t_end: float = 4.5, dt: float = 1e-3) -> dict:
+    """Compare the reduced model with the full one on the paper's throw (120 V step at 1 s).
+
+    The full run is unsupervised up to the closure so that both see the same input. Returns the
+    closure times (s), their difference, the largest toe error before closure (m) and the peak
+    currents (A): the figures the reduced model is trusted on.
+    """
+    from switch_casadi.simulate import simulate
+    res = simulate(full_model, voltage=voltage, t_step=t_step, t_end=t_end, dt=dt, supervise=False)
+    Xr = reduced.simulate(lambda t: voltage if t >= t_step - 1e-12 else 0.0, res.t)
+    toe = np.asarray(reduced.output(Xr.T))[0]
+    stroke = reduced.c.stroke
+    closed_full, closed_red = _crossing(res.t, res["toe_a"], stroke), _crossing(res.t, toe, stroke)
+    before = res.t <= min(closed_full or t_end, closed_red or t_end)
+    return {"closed_at_full_s": closed_full, "closed_at_reduced_s": closed_red,
+            "closure_error_s": None if closed_full is None or closed_red is None else closed_red - closed_full,
+            "max_toe_error_m": float(np.max(np.abs(res["toe_a"][before] - toe[before]))),
+            "peak_current_full_A": float(np.max(np.abs(res["current"]))),
+            "peak_current_reduced_A": float(np.max(np.abs(Xr[:, 2]))),
+            "max_speed_error_rad_s": float(np.max(np.abs(res["motor_speed"][before] - Xr[before, 1])))}
+
+
+def _crossing(t, x, level):
+    hits = np.flatnonzero(x >= level)
+    return None if len(hits) == 0 else float(t[hits[0]])

@@ -1,0 +1,427 @@
+"""Performance benchmark (issue 3): the throw, a scipy baseline, a mesh sweep, a batch, build times.
+
+Everything is measured in one run on the machine at hand, as medians over repeats, and every
+ratio is between two figures of the same run, so a machine shared with other work slows both
+sides alike. ``switch-casadi bench [--quick] [--json]`` and ``benchmarks/bench_throw.py`` run it.
+
+* throw: the paper's Fig 7 throw (2 blades x 20 elements, 120 V at 1 s, 6 s, 1 ms output)
+  with the fastest configuration (FAST, chosen by the accuracy study below), and its
+  real-time factor; a profile of where its time goes.
+* accuracy: the same throw at a range of tolerances against a tight reference (REFERENCE):
+  wall time and the largest toe difference, the figure FAST must keep under 0.1 mm.
+* scipy: the same equations, the model's own CasADi ODE right-hand side and its sparse
+  Jacobian (model.ode_function), integrated by solve_ivp (BDF, Radau, LSODA) at FAST's
+  tolerances, through the same input pieces as the CasADi run (the cut-off time is handed
+  over, which spares scipy the event search); speed-up and largest toe difference.
+* mesh: 10 ... 160 elements per blade, wall time per simulated second and the fitted
+  exponent of cost against N (from 20 elements up, as the issue asks).
+* batch: throws with varied friction, voltage and blade stiffness, one after the other on
+  one core, then on two cores by forked processes; and CasADi map with threads over one
+  integrator call of the batch, to see which parallelises better.
+* build: model construction plus integrator set-up (the first throw's extra time over a
+  warm throw), in a fresh Python process (cold: imports included) and in this one (warm).
+"""
+
+from __future__ import annotations
+
+import json
+import multiprocessing
+import statistics
+import subprocess
+import sys
+import time
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass
+
+import casadi as ca
+import numpy as np
+
+from .errors import ParameterError
+from .integrate import Integrator, SampleEvaluator, sample_evaluator
+from .model import SwitchModel
+from .parameters import SwitchParameters
+from .simulate import simulate
+
+FAST = {"rtol": 1e-3, "atol": 1e-3}        # fastest tolerances with the toe well within 0.1 mm
+REFERENCE = {"rtol": 1e-9, "atol": 1e-9}   # the tight reference of the accuracy study
+TOE_LIMIT_M = 1e-4
+
+
+@dataclass(frozen=True)
+class Sizes:
+    """How much to measure: repeats, meshes, batch size, the throw itself."""
+
+    repeats: int = 9
+    scipy_repeats: int = 3
+    meshes: tuple[int, ...] = (10, 20, 40, 80, 160)
+    mesh_repeats: int = 5
+    batch: int = 64
+    tolerances: tuple[float, ...] = (1e-6, 1e-5, 1e-4, 1e-3, 3e-3, 1e-2)
+    elements: int = 20
+    t_end: float = 6.0
+    dt: float = 1e-3
+    cold_repeats: int = 3
+    scipy_methods: tuple[str, ...] = ("BDF", "Radau", "LSODA")
+
+
+FULL = Sizes()
+QUICK = Sizes(repeats=5, scipy_repeats=1, mesh_repeats=2, batch=16, tolerances=(1e-6, 1e-4, 1e-3, 3e-3),
+              cold_repeats=1)
+
+
+def median_time(run, repeats: int) -> tuple[float, object]:
+    """Median wall time of run() over repeats (after one warm-up call), and the last result."""
+    out = run()
+    times = []
+    for _ in range(repeats):
+        start = time.perf_counter()
+        out = run()
+        times.append(time.perf_counter() - start)
+    return statistics.median(times), out
+
+
+def toe_difference(a, b) -> float:
+    """Largest |toe_a| or |toe_b| difference (m) between two results on the same sample times."""
+    return float(max(np.max(np.abs(a["toe_a"] - b["toe_a"])), np.max(np.abs(a["toe_b"] - b["toe_b"]))))
+
+
+def throw_case(model, integ, sizes: Sizes, **kwargs):
+    return simulate(model, t_end=sizes.t_end, dt=sizes.dt, integrator=integ, **kwargs)
+
+
+# ---------------------------------------------------------------- throw, profile, accuracy
+def bench_throw(model, sizes: Sizes) -> dict:
+    integ = Integrator(model, **FAST)
+    wall, res = median_time(lambda: throw_case(model, integ, sizes), sizes.repeats)
+    return {"throw_wall_s": wall, "realtime_factor": sizes.t_end / wall, "result": res,
+            "profile": profile_throw(model, integ, sizes)}
+
+
+def profile_throw(model, integ, sizes: Sizes) -> dict:
+    """Where one warm throw's time goes: inside SUNDIALS (residuals, Jacobians, the rest) and outside."""
+    rows = []
+    for _ in range(max(3, sizes.repeats // 2)):
+        before = dict(integ.stats)
+        start = time.perf_counter()
+        throw_case(model, integ, sizes)
+        wall = time.perf_counter() - start
+        rows.append({"wall_s": wall, **{k: integ.stats.get(k, 0) - before.get(k, 0) for k in integ.stats}})
+    med = {k: statistics.median(r[k] for r in rows) for k in rows[0]}
+    return {"wall_s": med["wall_s"], "steps": med["steps"], "integrator_calls": med["calls"],
+            "residual_evals": med.get("residual_evals", 0), "jacobian_evals": med.get("jacobian_evals", 0),
+            "residual_s": med.get("residual_s", 0.0), "jacobian_s": med.get("jacobian_s", 0.0),
+            "linear_algebra_and_sundials_s": med["solver_s"] - med.get("residual_s", 0.0) - med.get("jacobian_s", 0.0),
+            "outside_sundials_s": med["wall_s"] - med["solver_s"]}
+
+
+def bench_accuracy(model, sizes: Sizes) -> tuple[list[dict], object]:
+    reference = throw_case(model, Integrator(model, **REFERENCE), sizes)
+    rows = []
+    for tol in sizes.tolerances:
+        integ = Integrator(model, rtol=tol, atol=tol)
+        wall, res = median_time(lambda integ=integ: throw_case(model, integ, sizes), max(1, sizes.repeats // 2))
+        s, s0 = res.summary(), reference.summary()
+        rows.append({"rtol": tol, "atol": tol, "wall_s": wall, "max_toe_diff_m": toe_difference(res, reference),
+                     "closure_diff_s": _diff(s["closed_at_s"], s0["closed_at_s"]),
+                     "peak_current_diff_A": s["peak_current_A"] - s0["peak_current_A"]})
+    return rows, reference
+
+
+def _diff(a, b):
+    return None if a is None or b is None else a - b
+
+
+# ---------------------------------------------------------------- scipy baseline
+class ScipyODE:
+    """The model's ODE right-hand side and sparse Jacobian (CasADi, through buffers) for solve_ivp."""
+
+    def __init__(self, model):
+        import scipy.sparse as sp
+        f = model.ode_function
+        t, x, u, p = (ca.MX.sym(n, f.sparsity_in(i)) for i, n in enumerate("txup"))
+        jac = ca.Function("ode_jac", [t, x, u, p], [ca.jacobian(f(t, x, u, p), x)])
+        self.rows, self.cols = jac.sparsity_out(0).get_triplet()
+        self.shape = jac.sparsity_out(0).shape
+        self._f = sample_evaluator(model, "ode_function", (False,) * 4)
+        self._jac = SampleEvaluator(jac, (False,) * 4, block=1)
+        self._csc = sp.csc_matrix
+
+    def rhs(self, u, p, t_piece):
+        return lambda t, x: self._f(np.array([t - t_piece]), x, u, p)[0].ravel()
+
+    def jacobian(self, u, p, t_piece, dense: bool):
+        def jac(t, x):
+            values = self._jac(np.array([t - t_piece]), x, u, p)[0].ravel()
+            m = self._csc((values, (self.rows, self.cols)), shape=self.shape)
+            return m.toarray() if dense else m
+        return jac
+
+
+def scipy_throw(model, ode: ScipyODE, res, method: str, sizes: Sizes):
+    """The CasADi run's input pieces replayed with solve_ivp; toe positions at the same sample times."""
+    from scipy.integrate import solve_ivp
+    p = model.parameter_vector()
+    x_nom, _ = model.nominal_magnitudes()
+    ev = res.events
+    t_on = 1.0
+    t_off = ev.motor_off_at if ev.motor_off_at is not None else sizes.t_end
+    pieces = [(0.0, t_on, model.input_vector(0.0)), (t_on, t_off, model.input_vector(120.0)),
+              (t_off, sizes.t_end, model.input_vector(0.0, 0.0, on=0.0))]
+    x, toes = model.rest_state(), []
+    ia, ib = model.states.index(f"A.w{model.n_elements}"), model.states.index(f"B.w{model.n_elements}")
+    nfev = 0
+    for a, b, u in pieces:
+        if b <= a:
+            continue
+        keep = (res.t > a) & (res.t <= b)
+        sol = solve_ivp(ode.rhs(u, p, a), (a, b), x, method=method, t_eval=res.t[keep],
+                        jac=ode.jacobian(u, p, a, dense=method == "LSODA"), rtol=FAST["rtol"],
+                        atol=FAST["atol"] * x_nom)
+        if sol.status != 0:
+            raise RuntimeError(f"solve_ivp {method} failed at t = {sol.t[-1] if len(sol.t) else a}: {sol.message}")
+        toes.append(sol.y[[ia, ib]])
+        x, nfev = sol.y[:, -1], nfev + sol.nfev
+    toe = np.hstack([np.zeros((2, 1)), *toes])
+    return {"toe_a": toe[0], "toe_b": toe[1], "nfev": nfev}
+
+
+def bench_scipy(model, res, sizes: Sizes) -> list[dict]:
+    ode = ScipyODE(model)
+    rows = []
+    for method in sizes.scipy_methods:
+        wall, out = median_time(lambda m=method: scipy_throw(model, ode, res, m, sizes), sizes.scipy_repeats)
+        rows.append({"method": method, "wall_s": wall, "rhs_evals": out["nfev"],
+                     "max_toe_diff_m": toe_difference(out, res)})
+    return rows
+
+
+# ---------------------------------------------------------------- mesh sweep
+def bench_mesh(sizes: Sizes, progress=None) -> tuple[list[dict], float]:
+    rows = []
+    for n in sizes.meshes:
+        model = SwitchModel(n_elements=n)
+        integ = Integrator(model, **FAST)
+        wall, res = median_time(lambda model=model, integ=integ: throw_case(model, integ, sizes), sizes.mesh_repeats)
+        steps = integ.stats["steps"] / (sizes.mesh_repeats + 1)
+        rows.append({"elements": n, "states": len(model.states) + len(model.algebraics),
+                     "wall_per_sim_s": wall / sizes.t_end, "steps": steps,
+                     "closed_at_s": res.summary()["closed_at_s"]})
+        if progress is not None:
+            progress.update()
+    return rows, fit_exponent(rows)
+
+
+def fit_exponent(rows: list[dict], smallest: int = 20) -> float:
+    """Slope of log(cost) against log(N) for N >= smallest (all rows if fewer than two qualify)."""
+    use = [r for r in rows if r["elements"] >= smallest]
+    use = use if len(use) >= 2 else rows
+    if len(use) < 2:
+        return float("nan")
+    return float(np.polyfit(np.log([r["elements"] for r in use]), np.log([r["wall_per_sim_s"] for r in use]), 1)[0])
+
+
+# ---------------------------------------------------------------- batch
+def batch_cases(n: int, seed: int = 0) -> list[tuple[float, dict]]:
+    """n throws: friction mu 0.1-0.3, voltage 100-140 V, Young's modulus E +-10 % (blade stiffness)."""
+    rng = np.random.default_rng(seed)
+    base = SwitchParameters()
+    return [(float(rng.uniform(100, 140)), {"mu": float(rng.uniform(0.1, 0.3)),
+                                            "E": float(base.E * rng.uniform(0.9, 1.1))}) for _ in range(n)]
+
+
+_WORKER: dict = {}
+
+
+def _batch_throw(case) -> float:
+    """One batch throw in this process's model and integrator (set up before forking); its closure time."""
+    voltage, changes = case
+    model, integ, sizes = _WORKER["model"], _WORKER["integ"], _WORKER["sizes"]
+    res = throw_case(model, integ, sizes, voltage=voltage, params=model.params.replace(**changes))
+    return res.summary()["closed_at_s"]
+
+
+def bench_batch(model, sizes: Sizes) -> dict:
+    cases = batch_cases(sizes.batch)
+    _WORKER.update(model=model, integ=Integrator(model, **FAST), sizes=sizes)
+    _batch_throw(cases[0])   # builds the integrators once, before timing and before forking
+    start = time.perf_counter()
+    serial = [_batch_throw(c) for c in cases]
+    t_serial = time.perf_counter() - start
+    start = time.perf_counter()
+    with ProcessPoolExecutor(2, mp_context=multiprocessing.get_context("fork")) as pool:
+        parallel = list(pool.map(_batch_throw, cases, chunksize=max(1, len(cases) // 8)))
+    t_processes = time.perf_counter() - start
+    if not np.allclose(np.array(serial, dtype=float), np.array(parallel, dtype=float), equal_nan=True):
+        raise RuntimeError("batch: the parallel throws differ from the serial ones")
+    threads = bench_thread_map(model, cases)
+    return {"throws": len(cases), "serial_s": t_serial, "processes_s": t_processes,
+            "batch_speedup": t_serial / t_processes, "throws_per_s_2_cores": len(cases) / t_processes,
+            "thread_map_speedup": threads, "faster": "processes" if t_serial / t_processes >= threads else "threads",
+            "closed_at_s_range": [float(np.nanmin(np.array(serial, dtype=float))),
+                                  float(np.nanmax(np.array(serial, dtype=float)))]}
+
+
+def bench_thread_map(model, cases) -> float:
+    """Speed-up of CasADi map with 2 threads over map in serial, on one integrator call per case.
+
+    The call is the first second of the motor-on piece (1000 output samples), the batch's parameters
+    and voltages as the map's columns: the part of a throw that needs no Python between steps.
+    """
+    F = Integrator(model, **FAST)._function(1000)
+    ps = np.column_stack([np.r_[model.parameter_vector(model.params.replace(**ch)), 1.0] for _, ch in cases])
+    us = np.column_stack([np.tile(model.input_vector(v), 1000) for v, _ in cases])
+    x0 = model.rest_state()
+    z0 = np.column_stack([model.consistent_algebraics(x0, model.input_vector(v), ps[:-1, k])
+                          for k, (v, _) in enumerate(cases)])
+    times = {}
+    for mode in ("serial", "thread"):
+        mapped = F.map(len(cases), mode, 2) if mode == "thread" else F.map(len(cases), mode)
+        args = {"x0": np.tile(x0[:, None], (1, len(cases))), "z0": z0, "p": ps, "u": us}
+        mapped(**args)
+        times[mode] = min(_timed(lambda mapped=mapped, args=args: mapped(**args)) for _ in range(3))
+    return times["serial"] / times["thread"]
+
+
+def _timed(run) -> float:
+    start = time.perf_counter()
+    run()
+    return time.perf_counter() - start
+
+
+# ---------------------------------------------------------------- build
+_COLD = """
+import json, time
+t0 = time.perf_counter()
+from switch_casadi import SwitchModel, simulate
+from switch_casadi.integrate import Integrator
+t1 = time.perf_counter()
+model = SwitchModel(n_elements={n})
+integ = Integrator(model, rtol={rtol}, atol={atol})
+t2 = time.perf_counter()
+simulate(model, integrator=integ)
+t3 = time.perf_counter()
+simulate(model, integrator=integ)
+t4 = time.perf_counter()
+print(json.dumps({{"import_s": t1 - t0, "model_s": t2 - t1, "first_s": t3 - t2, "warm_s": t4 - t3}}))
+"""
+
+
+def build_times(n_elements: int) -> dict:
+    """Model construction + integrator set-up in this process: first throw's extra over a warm one."""
+    t0 = time.perf_counter()
+    model = SwitchModel(n_elements=n_elements)
+    integ = Integrator(model, **FAST)
+    t1 = time.perf_counter()
+    simulate(model, integrator=integ)
+    t2 = time.perf_counter()
+    simulate(model, integrator=integ)
+    t3 = time.perf_counter()
+    return {"model_s": t1 - t0, "integrators_s": (t2 - t1) - (t3 - t2), "build_s": (t2 - t0) - (t3 - t2)}
+
+
+def bench_build(sizes: Sizes) -> dict:
+    warm = [build_times(sizes.elements) for _ in range(3)]
+    cold = []
+    for _ in range(sizes.cold_repeats):
+        code = _COLD.format(n=sizes.elements, **FAST)
+        out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+        c = json.loads(out.stdout.strip().splitlines()[-1])
+        cold.append({**c, "build_s": c["import_s"] + c["model_s"] + c["first_s"] - c["warm_s"]})
+    return {"build_warm_s": statistics.median(w["build_s"] for w in warm),
+            "warm_model_s": statistics.median(w["model_s"] for w in warm),
+            "warm_integrators_s": statistics.median(w["integrators_s"] for w in warm),
+            "build_cold_s": statistics.median(c["build_s"] for c in cold),
+            "cold_import_s": statistics.median(c["import_s"] for c in cold),
+            "compile_s": 0.0, "note": "no compiled code: CasADi's SX virtual machine evaluates the model"}
+
+
+# ---------------------------------------------------------------- all of it
+def run_all(sizes: Sizes = FULL, progress: bool = False) -> dict:
+    """Every measurement of the benchmark, as one JSON-ready dict."""
+    from tqdm import tqdm
+    bar = tqdm(total=6 + len(sizes.meshes), desc="bench", disable=not progress, file=sys.stderr, leave=False)
+    out = {"machine": _machine(), "sizes": sizes.__dict__, "fast_tolerances": FAST}
+    model = SwitchModel(n_elements=sizes.elements)
+    throw = bench_throw(model, sizes)
+    bar.update()
+    res = throw.pop("result")
+    out.update(throw)
+    out["summary"] = {k: res.summary()[k] for k in ("closed_at_s", "motor_off_at_s", "peak_current_A", "energy_J")}
+    out["accuracy"], reference = bench_accuracy(model, sizes)
+    out["max_toe_diff_vs_reference_m"] = toe_difference(res, reference)
+    bar.update()
+    out["scipy"] = bench_scipy(model, res, sizes)
+    best = min(out["scipy"], key=lambda r: r["wall_s"])
+    out.update(scipy_best_method=best["method"], scipy_best_wall_s=best["wall_s"],
+               speedup_vs_scipy=best["wall_s"] / out["throw_wall_s"], max_toe_diff_m=best["max_toe_diff_m"])
+    bar.update()
+    out["mesh"], out["mesh_exponent"] = bench_mesh(sizes, bar)
+    out["mesh_exponent_all"] = fit_exponent(out["mesh"], smallest=0)
+    out["batch"] = bench_batch(model, sizes)
+    out["batch_speedup"] = out["batch"]["batch_speedup"]
+    bar.update()
+    out.update(bench_build(sizes))
+    bar.update()
+    bar.close()
+    return out
+
+
+def _machine() -> dict:
+    import os
+    import platform
+    load = os.getloadavg() if hasattr(os, "getloadavg") else (float("nan"),) * 3
+    return {"cpus": os.cpu_count(), "platform": platform.platform(), "python": platform.python_version(),
+            "casadi": ca.__version__, "load_average_1_5_15": list(load)}
+
+
+def format_report(r: dict) -> str:
+    """The headline figures and the tables, as text."""
+    lines = [f"machine: {r['machine']['cpus']} CPUs, load average {r['machine']['load_average_1_5_15'][0]:.2f} "
+             f"(shared), casadi {r['machine']['casadi']}",
+             f"throw (FAST rtol={FAST['rtol']:g}, atol={FAST['atol']:g}): {r['throw_wall_s'] * 1e3:.1f} ms median, "
+             f"{r['realtime_factor']:.0f}x real time; toe within {r['max_toe_diff_vs_reference_m'] * 1e3:.4f} mm "
+             "of the tight reference",
+             f"scipy best ({r['scipy_best_method']}): {r['scipy_best_wall_s'] * 1e3:.0f} ms, speed-up "
+             f"{r['speedup_vs_scipy']:.1f}x, max toe difference {r['max_toe_diff_m'] * 1e3:.4f} mm",
+             f"mesh exponent (20..{max(r['sizes']['meshes'])}): {r['mesh_exponent']:.2f}",
+             f"batch of {r['batch']['throws']}: serial {r['batch']['serial_s']:.2f} s, 2 processes "
+             f"{r['batch']['processes_s']:.2f} s, speed-up {r['batch_speedup']:.2f} "
+             f"(CasADi thread map: {r['batch']['thread_map_speedup']:.2f})",
+             f"build: cold {r['build_cold_s']:.2f} s (imports {r['cold_import_s']:.2f} s), warm {r['build_warm_s']:.2f} s",
+             "", "profile of one throw (median):"]
+    lines += [f"  {k:32s} {v:.4g}" for k, v in r["profile"].items()]
+    lines += ["", "accuracy study:  rtol=atol   wall ms   max toe diff mm   closure diff ms"]
+    lines += [f"  {a['rtol']:>24g} {a['wall_s'] * 1e3:9.1f} {a['max_toe_diff_m'] * 1e3:17.5f} "
+              f"{(a['closure_diff_s'] or 0) * 1e3:17.4f}" for a in r["accuracy"]]
+    lines += ["", "scipy solve_ivp:  method   wall ms   rhs evals   max toe diff mm"]
+    lines += [f"  {s['method']:>15s} {s['wall_s'] * 1e3:9.0f} {s['rhs_evals']:11d} {s['max_toe_diff_m'] * 1e3:17.5f}"
+              for s in r["scipy"]]
+    lines += ["", "mesh sweep:  N   variables   wall per simulated s (ms)   steps"]
+    lines += [f"  {m['elements']:>10d} {m['states']:11d} {m['wall_per_sim_s'] * 1e3:27.2f} {m['steps']:7.0f}"
+              for m in r["mesh"]]
+    return "\n".join(lines)
+
+
+def cmd_bench(args) -> int:
+    sizes = QUICK if args.quick else FULL
+    if args.elements is not None:
+        if args.elements < 2:
+            raise ParameterError(f"--elements = {args.elements} must be >= 2")
+        sizes = Sizes(**{**sizes.__dict__, "elements": args.elements})
+    result = run_all(sizes, progress=not args.json)
+    if args.json:
+        print(json.dumps(result, indent=2, default=float))
+    else:
+        print(format_report(result))
+    return 0
+
+
+def register(subparsers) -> None:
+    b = subparsers.add_parser("bench", help="measure simulation speed against scipy, over meshes and batches",
+                              description="Benchmark the default throw (fastest configuration), scipy solve_ivp "
+                                          "on the same equations, a mesh sweep, a batch on 1 and 2 cores, and "
+                                          "model build time; medians over repeats, ratios from the same run.")
+    b.add_argument("--quick", action="store_true", help="fewer repeats and a smaller batch (under a minute)")
+    b.add_argument("--elements", type=int, default=None, help="elements per blade of the throw (default 20)")
+    b.add_argument("--json", action="store_true", help="print every figure as one JSON object")
+    b.set_defaults(func=cmd_bench)

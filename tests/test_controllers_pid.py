@@ -1,0 +1,55 @@
+import pytest
+
+from controllers.harness import run_closed_loop
+from controllers.openloop import OpenLoop
+from controllers.pid import CascadePID, envelope_loop_margins, tune_speed_loop
+from controllers.reduced import ReducedModel
+from controllers.scenarios import SCENARIOS
+from switch_casadi.errors import ParameterError
+from switch_casadi.integrate import Integrator
+from switch_casadi.model import SwitchModel
+
+
+@pytest.fixture(scope="module")
+def plant():
+    model = SwitchModel(n_elements=10)
+    return model, Integrator(model)
+
+
+def test_speed_loop_margins():
+    red = ReducedModel()
+    d = tune_speed_loop(red, 0.01, 40.0)
+    assert d.crossover_rad_s == pytest.approx(40.0, rel=0.15)
+    assert d.gain_margin_dB > 6 and d.phase_margin_deg > 45
+    outer = envelope_loop_margins(red, d, 5e-3, 0.06)
+    assert outer["gain_margin_dB"] > 6 and outer["phase_margin_deg"] > 45
+
+
+def test_soft_landing_against_open_loop(plant):
+    model, integ = plant
+    base = run_closed_loop(model, OpenLoop(), SCENARIOS["nominal"], integrator=integ).row()
+    pid = run_closed_loop(model, CascadePID(), SCENARIOS["nominal"], integrator=integ).row()
+    assert pid["success"]
+    assert pid["landing_speed_m_s"] <= 0.010
+    assert pid["peak_contact_force_N"] * 5 <= base["peak_contact_force_N"]
+    assert pid["closed_at_s"] - 1.0 <= 1.2 * (base["closed_at_s"] - 1.0)
+    assert pid["peak_current_A"] <= 21.0
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", ["friction_high", "supply_90V", "soft_blade", "obstruction"])
+def test_scenarios(plant, name):
+    model, integ = plant
+    row = run_closed_loop(model, CascadePID(), SCENARIOS[name], integrator=integ).row()
+    assert row["success"]
+    if SCENARIOS[name].expect_closure:
+        assert row["landing_speed_m_s"] <= 0.010
+    else:
+        assert row["closed_at_s"] is None and row["motor_off_at_s"] is not None
+
+
+def test_bad_input():
+    with pytest.raises(ParameterError):
+        CascadePID(v_land=0)
+    with pytest.raises(ParameterError):
+        tune_speed_loop(ReducedModel(), 0.01, 1e4)

@@ -1,0 +1,75 @@
+import pytest
+
+from switch_casadi import ParameterError
+from switch_casadi.studies.spec import THROW_KEYS, parse_spec
+
+GOOD = """
+[sweep]
+name = "t"
+method = "lhs"
+samples = 8
+seed = 3
+scenarios = ["healthy", "dry_chairs:2"]
+
+[throw]
+t_end = 2.0
+dt = 0.01
+
+[parameters.mu]
+low = 0.1
+high = 0.5
+
+[parameters.voltage]
+low = 90
+high = 130
+"""
+
+
+def test_a_good_spec_is_read_with_defaults_filled():
+    spec = parse_spec(GOOD)
+    assert spec.method == "lhs" and spec.samples == 8 and spec.seed == 3
+    assert spec.scenarios == ("healthy", "dry_chairs:2")
+    assert [r.name for r in spec.ranges] == ["mu", "voltage"]
+    throw = spec.throw_settings
+    assert throw["t_end"] == 2.0 and throw["dt"] == 0.01 and throw["t_step"] == THROW_KEYS["t_step"]
+    assert spec.digest == parse_spec(GOOD).digest != parse_spec(GOOD.replace("seed = 3", "seed = 4")).digest
+
+
+@pytest.mark.parametrize("change,key", [
+    (("method = \"lhs\"", "method = \"sobol\""), "sweep.method"),
+    (("samples = 8\n", ""), "sweep.samples"),
+    (("samples = 8", "samples = 0"), "sweep.samples"),
+    (("low = 0.1", "low = 0.9"), "parameters.mu.low"),        # mu allowed up to 0.6
+    (("high = 0.5", "high = 0.05"), "parameters.mu"),          # low >= high
+    (("[parameters.mu]", "[parameters.nu]"), "nu"),
+    (("high = 130", "high = -5"), "parameters.voltage.high"),
+    (("dry_chairs:2", "dry_chairs:7"), "dry_chairs"),
+    (("\"healthy\",", "\"flooded\","), "flooded"),
+    (("dt = 0.01", "dt = 0.01\nsolver = \"rk\""), "throw.solver"),
+    (("dt = 0.01", "dt = 0.01\nstep = 1"), "step"),
+    (("seed = 3", "seed = 3\nflush = 1"), "flush"),
+    (("low = 0.1\nhigh = 0.5", "values = [0.1, 0.2]"), "parameters.mu.values"),  # values need a grid
+    (("t_end = 2.0", "t_end = \"long\""), "throw.t_end"),
+])
+def test_bad_specs_name_the_key(change, key):
+    with pytest.raises(ParameterError, match=key.replace(".", r"\.")):
+        parse_spec(GOOD.replace(*change))
+
+
+def test_grid_needs_num_or_values_and_refuses_samples():
+    grid = GOOD.replace("method = \"lhs\"", "method = \"grid\"").replace("samples = 8\n", "")
+    with pytest.raises(ParameterError, match=r"parameters\.mu\.num"):
+        parse_spec(grid)
+    with_num = grid.replace("high = 0.5", "high = 0.5\nnum = 3").replace("high = 130", "high = 130\nnum = 2")
+    with pytest.raises(ParameterError, match=r"sweep\.samples"):
+        parse_spec(with_num.replace("seed = 3", "seed = 3\nsamples = 4"))
+    spec = parse_spec(with_num)
+    assert [r.num for r in spec.ranges] == [3, 2]
+
+
+def test_invalid_toml_and_missing_file(tmp_path):
+    from switch_casadi.studies.spec import load_spec
+    with pytest.raises(ParameterError, match="not valid TOML"):
+        parse_spec("[sweep\n")
+    with pytest.raises(ParameterError, match="does not exist"):
+        load_spec(tmp_path / "none.toml")
