@@ -1,8 +1,11 @@
 """MPC solve time per control step (median, max) on the nominal closed-loop throw at 100 Hz.
 
 Run: /work/venv/bin/python benchmarks/bench_mpc.py [--repeats 3]
-Baseline in the same run: one step of the full plant (IDAS, 165 states) over the same period, the
-work the harness does per sample; the target (issue 5) is median <= 5 ms and max <= 20 ms per step.
+Wall-clock times (what real time needs) and the solver thread's CPU time (what the solver costs when
+other processes preempt it on this shared machine) are both reported. Baseline in the same run: one
+step of the full plant (IDAS, 165 states) over the same period, the work the harness does per sample.
+The slowest steps' NLPs are re-solved to tell the algorithm's worst case from preemption spikes.
+The target (issue 5) is median <= 5 ms and max <= 20 ms per step.
 """
 
 from __future__ import annotations
@@ -18,6 +21,34 @@ from controllers.mpc import NonlinearMPC
 from controllers.scenarios import SCENARIOS
 from switch_casadi.integrate import Integrator
 from switch_casadi.model import SwitchModel
+
+
+class RecordingMPC(NonlinearMPC):
+    """The MPC, keeping each step's NLP inputs (parameters, warm start, multipliers) for re-solving."""
+
+    def reset(self, context):
+        self.saved = []
+        super().reset(context)
+
+    def _solve(self, p):
+        self.saved.append(dict(x0=self.w0.copy(), p=np.array(p), **self._bounds,
+                               **({} if self.lam_g0 is None else {"lam_g0": self.lam_g0, "lam_x0": self.lam_x0})))
+        return super()._solve(p)
+
+
+def resolve_slowest(mpc, k: int = 5, repeats: int = 20) -> float:
+    """Largest median CPU time (ms) of re-solving the k slowest steps' NLPs: the algorithm's own worst
+    case, separated from preemption by the other processes on this shared machine."""
+    worst = 0.0
+    for i in np.argsort(mpc.solve_cpu_times)[-k:]:
+        args = mpc.saved[i + 1]    # saved[0] is the warm-up solve in reset()
+        times = []
+        for _ in range(repeats):
+            c0 = time.thread_time()
+            mpc.solver(**args)
+            times.append(time.thread_time() - c0)
+        worst = max(worst, float(np.median(times)) * 1e3)
+    return worst
 
 
 def plant_step_times(model, integ, n: int = 100, dt: float = 0.01) -> np.ndarray:
@@ -39,16 +70,20 @@ def main() -> None:
     args = ap.parse_args()
     model = SwitchModel()
     integ = Integrator(model)
-    solve = []
+    solve, cpu, resolved = [], [], []
     for _ in range(args.repeats):
-        mpc = NonlinearMPC()
+        mpc = RecordingMPC()
         run_closed_loop(model, mpc, SCENARIOS["nominal"], integrator=integ)
         solve.extend(mpc.solve_times)
-    solve_ms = np.asarray(solve) * 1e3
+        cpu.extend(mpc.solve_cpu_times)
+        resolved.append(resolve_slowest(mpc))
+    solve_ms, cpu_ms = np.asarray(solve) * 1e3, np.asarray(cpu) * 1e3
     plant_ms = plant_step_times(model, integ) * 1e3
     print(json.dumps({"steps": len(solve_ms), "mpc_solve_ms_median": float(np.median(solve_ms)),
                       "mpc_solve_ms_p95": float(np.percentile(solve_ms, 95)),
                       "mpc_solve_ms_max": float(np.max(solve_ms)),
+                      "mpc_cpu_ms_median": float(np.median(cpu_ms)), "mpc_cpu_ms_max": float(np.max(cpu_ms)),
+                      "slowest_steps_resolved_ms": max(resolved),
                       "plant_step_ms_median": float(np.median(plant_ms)),
                       "ratio_mpc_to_plant_median": float(np.median(solve_ms) / np.median(plant_ms)),
                       "meets_target": bool(np.median(solve_ms) <= 5.0 and np.max(solve_ms) <= 20.0)}, indent=2))

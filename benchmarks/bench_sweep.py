@@ -7,7 +7,8 @@ Carlo of real throws: each closes, cuts off and brakes). Every figure is measure
 
 * serial: the same cases through ``run_case`` in this process (no Dask): the baseline;
 * 1 and 2 workers: the batch through ``client.map(run_case)`` on a warm LocalCluster (models
-  built, integrators cached), wall time from submission to the last result; medians of repeats;
+  built, integrators cached), wall time from submission to the last result; the two measured
+  alternately, medians of repeats;
 * overhead per case: (wall x workers / cases - time inside run_case) / time inside run_case;
 * the full engine (``run_sweep``: spec, progress, Parquet parts) on --cases cases, 2 workers,
   cluster start-up included.
@@ -86,14 +87,24 @@ def warm(client, cases, throw, workers: int) -> None:
         wait(client.submit(run_case, cases[0], throw, pure=False, workers=[address]))
 
 
-def measure(workers: int, cases, throw, repeats: int) -> dict:
-    with dask_client(workers=workers) as client:
-        warm(client, cases, throw, workers)
-        runs = [on_dask(client, cases, throw) for _ in range(repeats)]
+def measure(cases, throw, repeats: int) -> tuple[dict, dict]:
+    """1 and 2 workers, each on its own warm LocalCluster, measured alternately so that a change
+    in the machine's load (other jobs share its CPUs) affects both alike."""
+    with dask_client(workers=1) as one, dask_client(workers=2) as two:
+        warm(one, cases, throw, 1)
+        warm(two, cases, throw, 2)
+        runs: dict[int, list] = {1: [], 2: []}
+        for _ in range(repeats):
+            for n, client in ((1, one), (2, two)):
+                runs[n].append(on_dask(client, cases, throw))
+    return tuple(_figures(n, runs[n], len(cases)) for n in (1, 2))
+
+
+def _figures(workers: int, runs, n_cases: int) -> dict:
     wall = statistics.median(w for w, _ in runs)
     inside = statistics.median(statistics.mean(t) for _, t in runs)
-    per_case = wall * workers / len(cases)
-    return {"workers": workers, "wall_s": wall, "cases_per_s": len(cases) / wall, "inside_case_s": inside,
+    per_case = wall * workers / n_cases
+    return {"workers": workers, "wall_s": wall, "cases_per_s": n_cases / wall, "inside_case_s": inside,
             "overhead_frac": (per_case - inside) / inside}
 
 
@@ -118,9 +129,10 @@ def main(argv=None) -> int:
 
     spec = _spec(args.batch, args.t_end, args.dt)
     cases, throw = expand(spec), spec.throw_settings
+    load_before = os.getloadavg()
     serial_runs = [serial(cases, throw) for _ in range(args.repeats)]
     base_wall = statistics.median(w for w, _ in serial_runs)
-    one, two = (measure(n, cases, throw, args.repeats) for n in (1, 2))
+    one, two = measure(cases, throw, args.repeats)
     result = {"machine_cpus": os.cpu_count(), "t_end_s": args.t_end, "dt_s": args.dt,
               "batch": args.batch, "repeats": args.repeats,
               "serial": {"wall_s": base_wall, "per_case_s": base_wall / len(cases)},
@@ -128,10 +140,13 @@ def main(argv=None) -> int:
               "one_worker_vs_serial": base_wall / one["wall_s"]}
     if args.cases:
         result["full_sweep"] = full_sweep(args.cases, args.t_end, args.dt, 2)
+    result["load_average_1min"] = {"before": load_before[0], "after": os.getloadavg()[0]}
     if args.json:
         print(json.dumps(result, indent=2))
         return 0
-    print(f"{len(cases)} cases ({args.t_end:g} s throws, dt {args.dt:g} s), medians of {args.repeats}:")
+    print(f"{len(cases)} cases ({args.t_end:g} s throws, dt {args.dt:g} s), medians of {args.repeats}; "
+          f"{result['machine_cpus']} CPUs, load average {load_before[0]:.1f} before, "
+          f"{result['load_average_1min']['after']:.1f} after (other jobs share the CPUs):")
     print(f"  serial, in process   {base_wall:7.2f} s   {base_wall / len(cases):.3f} s/case")
     for r in (one, two):
         print(f"  dask, {r['workers']} worker(s)     {r['wall_s']:7.2f} s   {r['cases_per_s']:.2f} cases/s   "

@@ -98,7 +98,8 @@ class NonlinearMPC:
 
     def __init__(self, settings: MPCSettings | None = None):
         self.settings = settings or MPCSettings()
-        self.solve_times: list[float] = []
+        self.solve_times: list[float] = []       # wall clock per step, s
+        self.solve_cpu_times: list[float] = []   # CPU time of this thread per step, s (immune to preemption)
         self.statuses: list[str] = []
 
     # ------------------------------------------------------------------ build
@@ -113,7 +114,7 @@ class NonlinearMPC:
         self.lam_g0, self.lam_x0 = None, None
         self.v_prev = 0.0
         self._solve(np.r_[np.zeros(4), 0.0, 1.0, 0.0])   # initialise the warm start before switch-on
-        self.solve_times, self.statuses = [], []
+        self.solve_times, self.solve_cpu_times, self.statuses = [], [], []
 
     def _build(self):
         s, c, N = self.settings, self.reduced.c, self.settings.horizon
@@ -167,9 +168,10 @@ class NonlinearMPC:
         args = dict(x0=self.w0, p=p, **self._bounds)
         if self.lam_g0 is not None:
             args.update(lam_g0=self.lam_g0, lam_x0=self.lam_x0)
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.thread_time()
         sol = self.solver(**args)
         self.solve_times.append(time.perf_counter() - t0)
+        self.solve_cpu_times.append(time.thread_time() - c0)
         self.statuses.append(self.solver.stats()["return_status"])
         w = np.asarray(sol["x"]).ravel()
         volts = float(np.clip(w[0], -self.v_max, self.v_max))

@@ -13,7 +13,8 @@ a voltage window around the measured back-EMF, K_e omega +- R i_max (eq 1 in ste
 the integrator stops while the output sits on a limit (conditional integration: anti-windup).
 
 Tuning (python-control, reduced model linearised mid-throw): the PI zero cancels the mechanical
-pole, kp sets the crossover; margins are those of the sampled loop (ZOH plant at the control rate).
+pole, kp sets the crossover; margins are those of the sampled loop (ZOH plant at the control rate),
+checked again on the full model's linearisation (switch_casadi.analysis, full_model_margins).
 """
 
 from __future__ import annotations
@@ -68,10 +69,39 @@ def tune_speed_loop(reduced: ReducedModel, dt: float, crossover_rad_s: float = 4
     mech = np.min(np.abs(np.real(control.poles(plant))))   # the mechanical pole, ~8 1/s (electrical ~230)
     kp = 1.0 / abs(control.evalfr(plant * control.tf([1.0, mech], [1.0, 0.0]), 1j * crossover_rad_s))
     ki = kp * mech
-    loop = sampled_pi(kp, ki, dt) * control.sample_system(plant, dt, "zoh")
-    gm, pm, _, wc = control.margin(loop)
-    return SpeedLoopDesign(kp, ki, dt, float(20 * np.log10(gm)) if np.isfinite(gm) else float("inf"),
-                           float(pm), float(wc))
+    m = margins(sampled_pi(kp, ki, dt) * control.sample_system(plant, dt, "zoh"), dt)
+    return SpeedLoopDesign(kp, ki, dt, m["gain_margin_dB"], m["phase_margin_deg"], m["crossover_rad_s"])
+
+
+def margins(loop, dt: float, w_min: float = 1.0) -> dict:
+    """Gain margin (dB), phase margin (deg) and crossover (rad/s) of a sampled loop, from its frequency
+    response between w_min and the Nyquist frequency pi/dt.
+
+    An FRD on the band that matters: below ~0.3 rad/s the full model's slow friction and bending
+    dynamics swing the phase where the loop gain is ~100-400 (40+ dB of gain reduction margin, not a
+    crossover); polynomial or wide-band margins report those crossings instead of the one near Nyquist.
+    """
+    import control
+    omega = np.logspace(np.log10(w_min), np.log10(np.pi / dt * 0.999), 2000)
+    gm, pm, _, _, wc, _ = control.stability_margins(control.frd(loop, omega))
+    return {"gain_margin_dB": float(20 * np.log10(gm)) if np.isfinite(gm) else float("inf"),
+            "phase_margin_deg": float(pm), "crossover_rad_s": float(wc)}
+
+
+def full_model_margins(model, design: SpeedLoopDesign, toe_speed: float = 0.028, order: int = 12) -> dict:
+    """Margins of the same PI speed loop on the full model (165 states) linearised mid-throw.
+
+    switch_casadi.analysis linearises about a steady throw at ``toe_speed`` (m/s) and reduces the
+    result (balanced truncation) to ``order`` states, keeping the shaft mode near 100 Hz that the
+    reduced model leaves out: the check that the design model's simplifications do not cost margin.
+    """
+    import control
+
+    from switch_casadi.analysis import linearise, operating_point_moving, reduce_model
+    op = operating_point_moving(model, speed=toe_speed)
+    plant = reduce_model(linearise(model, op, inputs=("act0.voltage",), outputs=("motor_speed",)), order=order)
+    loop = sampled_pi(design.kp, design.ki, design.dt) * control.sample_system(plant, design.dt, "zoh")
+    return {**margins(loop, design.dt), "plant_states": plant.nstates}
 
 
 def envelope_loop_margins(reduced: ReducedModel, design: SpeedLoopDesign, v_land: float, decel: float) -> dict:
@@ -84,9 +114,7 @@ def envelope_loop_margins(reduced: ReducedModel, design: SpeedLoopDesign, v_land
     pi = sampled_pi(design.kp, design.ki, design.dt)
     speed_closed = control.feedback(pi * plant, 1)
     integrator = control.tf([reduced.c.r * design.dt, 0.0], [1.0, -1.0], design.dt)  # toe from motor speed
-    gm, pm, _, wc = control.margin(decel / v_land / reduced.c.r * speed_closed * integrator)
-    return {"gain_margin_dB": float(20 * np.log10(gm)) if np.isfinite(gm) else float("inf"),
-            "phase_margin_deg": float(pm), "crossover_rad_s": float(wc)}
+    return margins(decel / v_land / reduced.c.r * speed_closed * integrator, design.dt)
 
 
 class CascadePID:

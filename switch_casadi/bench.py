@@ -18,20 +18,24 @@ sides alike. ``switch-casadi bench [--quick] [--json]`` and ``benchmarks/bench_t
 * batch: throws with varied friction, voltage and blade stiffness, one after the other on
   one core, then on two cores by forked processes; and CasADi map with threads over one
   integrator call of the batch, to see which parallelises better.
-* build: model construction plus integrator set-up (the first throw's extra time over a
-  warm throw), in a fresh Python process (cold: imports included) and in this one (warm).
+* build: imports, model construction, integrator set-up and compilation (plus the first
+  throw's extra time over a warm throw), each in a fresh Python process: cold with an empty
+  compiled-code cache, warm with the cache the cold one left.
 """
 
 from __future__ import annotations
 
 import json
 import multiprocessing
+import os
+import platform
 import statistics
 import subprocess
 import sys
+import tempfile
 import time
 from concurrent.futures import ProcessPoolExecutor
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import casadi as ca
 import numpy as np
@@ -42,7 +46,8 @@ from .model import SwitchModel
 from .parameters import SwitchParameters
 from .simulate import simulate
 
-FAST = {"rtol": 1e-3, "atol": 1e-3}        # fastest tolerances with the toe well within 0.1 mm
+# fastest configuration: tolerances from the accuracy study (toe well within 0.1 mm), the DAE compiled
+FAST = {"rtol": 1e-3, "atol": 1e-3, "compiled": True}
 REFERENCE = {"rtol": 1e-9, "atol": 1e-9}   # the tight reference of the accuracy study
 TOE_LIMIT_M = 1e-4
 
@@ -69,9 +74,9 @@ QUICK = Sizes(repeats=5, scipy_repeats=1, mesh_repeats=2, batch=16, tolerances=(
               cold_repeats=1)
 
 
-def median_time(run, repeats: int) -> tuple[float, object]:
-    """Median wall time of run() over repeats (after one warm-up call), and the last result."""
-    out = run()
+def median_time(run, repeats: int, warm_up: bool = True) -> tuple[float, object]:
+    """Median wall time of run() over repeats (after one warm-up call that builds caches), and the last result."""
+    out = run() if warm_up else None
     times = []
     for _ in range(repeats):
         start = time.perf_counter()
@@ -118,7 +123,7 @@ def bench_accuracy(model, sizes: Sizes) -> tuple[list[dict], object]:
     reference = throw_case(model, Integrator(model, **REFERENCE), sizes)
     rows = []
     for tol in sizes.tolerances:
-        integ = Integrator(model, rtol=tol, atol=tol)
+        integ = Integrator(model, rtol=tol, atol=tol, compiled=FAST["compiled"])
         wall, res = median_time(lambda integ=integ: throw_case(model, integ, sizes), max(1, sizes.repeats // 2))
         s, s0 = res.summary(), reference.summary()
         rows.append({"rtol": tol, "atol": tol, "wall_s": wall, "max_toe_diff_m": toe_difference(res, reference),
@@ -189,7 +194,8 @@ def bench_scipy(model, res, sizes: Sizes) -> list[dict]:
     ode = ScipyODE(model)
     rows = []
     for method in sizes.scipy_methods:
-        wall, out = median_time(lambda m=method: scipy_throw(model, ode, res, m, sizes), sizes.scipy_repeats)
+        wall, out = median_time(lambda m=method: scipy_throw(model, ode, res, m, sizes), sizes.scipy_repeats,
+                                warm_up=False)   # nothing to build: ScipyODE is ready
         rows.append({"method": method, "wall_s": wall, "rhs_evals": out["nfev"],
                      "max_toe_diff_m": toe_difference(out, res)})
     return rows
@@ -200,10 +206,10 @@ def bench_mesh(sizes: Sizes, progress=None) -> tuple[list[dict], float]:
     rows = []
     for n in sizes.meshes:
         model = SwitchModel(n_elements=n)
-        integ = Integrator(model, **FAST)
+        integ = Integrator(model, **{**FAST, "compiled": False})   # compiling 160 elements takes minutes
         wall, res = median_time(lambda model=model, integ=integ: throw_case(model, integ, sizes), sizes.mesh_repeats)
         steps = integ.stats["steps"] / (sizes.mesh_repeats + 1)
-        rows.append({"elements": n, "states": len(model.states) + len(model.algebraics),
+        rows.append({"elements": n, "variables": len(model.states) + len(model.algebraics),
                      "wall_per_sim_s": wall / sizes.t_end, "steps": steps,
                      "closed_at_s": res.summary()["closed_at_s"]})
         if progress is not None:
@@ -269,7 +275,7 @@ def bench_thread_map(model, cases) -> float:
     """
     F = Integrator(model, **FAST)._function(1000)
     ps = np.column_stack([np.r_[model.parameter_vector(model.params.replace(**ch)), 1.0] for _, ch in cases])
-    us = np.column_stack([np.tile(model.input_vector(v), 1000) for v, _ in cases])
+    us = np.column_stack([np.tile(model.input_vector(v)[:, None], (1, 1000)) for v, _ in cases])
     x0 = model.rest_state()
     z0 = np.column_stack([model.consistent_algebraics(x0, model.input_vector(v), ps[:-1, k])
                           for k, (v, _) in enumerate(cases)])
@@ -289,50 +295,49 @@ def _timed(run) -> float:
 
 
 # ---------------------------------------------------------------- build
-_COLD = """
+_BUILD = """
 import json, time
 t0 = time.perf_counter()
 from switch_casadi import SwitchModel, simulate
 from switch_casadi.integrate import Integrator
 t1 = time.perf_counter()
 model = SwitchModel(n_elements={n})
-integ = Integrator(model, rtol={rtol}, atol={atol})
+integ = Integrator(model, rtol={rtol}, atol={atol}, compiled={compiled})
 t2 = time.perf_counter()
 simulate(model, integrator=integ)
 t3 = time.perf_counter()
 simulate(model, integrator=integ)
 t4 = time.perf_counter()
-print(json.dumps({{"import_s": t1 - t0, "model_s": t2 - t1, "first_s": t3 - t2, "warm_s": t4 - t3}}))
+print(json.dumps({{"import_s": t1 - t0, "setup_s": t2 - t1, "compile_s": integ.compile_s, "first_s": t3 - t2,
+                  "warm_throw_s": t4 - t3, "compiled": integ.compiled, "status": integ.compile_status}}))
 """
 
 
-def build_times(n_elements: int) -> dict:
-    """Model construction + integrator set-up in this process: first throw's extra over a warm one."""
-    t0 = time.perf_counter()
-    model = SwitchModel(n_elements=n_elements)
-    integ = Integrator(model, **FAST)
-    t1 = time.perf_counter()
-    simulate(model, integrator=integ)
-    t2 = time.perf_counter()
-    simulate(model, integrator=integ)
-    t3 = time.perf_counter()
-    return {"model_s": t1 - t0, "integrators_s": (t2 - t1) - (t3 - t2), "build_s": (t2 - t0) - (t3 - t2)}
+def build_in_fresh_process(n_elements: int, cache: str) -> dict:
+    """Build time in a new Python process with the compiled-code cache at ``cache``.
+
+    Build = imports + model + integrator set-up (compilation included) + the first throw's
+    extra time over a warm throw (the integrators CasADi builds on first use).
+    """
+    code = _BUILD.format(n=n_elements, **FAST)
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True,
+                         env={**os.environ, "SWITCH_CASADI_CACHE": cache})
+    r = json.loads(out.stdout.strip().splitlines()[-1])
+    return {**r, "build_s": r["import_s"] + r["setup_s"] + r["first_s"] - r["warm_throw_s"]}
 
 
 def bench_build(sizes: Sizes) -> dict:
-    warm = [build_times(sizes.elements) for _ in range(3)]
-    cold = []
+    """Cold: a fresh process and an empty cache (it compiles); warm: a fresh process that finds the cache."""
+    cold, warm = [], []
     for _ in range(sizes.cold_repeats):
-        code = _COLD.format(n=sizes.elements, **FAST)
-        out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
-        c = json.loads(out.stdout.strip().splitlines()[-1])
-        cold.append({**c, "build_s": c["import_s"] + c["model_s"] + c["first_s"] - c["warm_s"]})
-    return {"build_warm_s": statistics.median(w["build_s"] for w in warm),
-            "warm_model_s": statistics.median(w["model_s"] for w in warm),
-            "warm_integrators_s": statistics.median(w["integrators_s"] for w in warm),
-            "build_cold_s": statistics.median(c["build_s"] for c in cold),
-            "cold_import_s": statistics.median(c["import_s"] for c in cold),
-            "compile_s": 0.0, "note": "no compiled code: CasADi's SX virtual machine evaluates the model"}
+        with tempfile.TemporaryDirectory() as cache:
+            cold.append(build_in_fresh_process(sizes.elements, cache))
+            warm.append(build_in_fresh_process(sizes.elements, cache))
+    med = statistics.median
+    return {"build_cold_s": med(c["build_s"] for c in cold), "build_warm_s": med(w["build_s"] for w in warm),
+            "cold_compile_s": med(c["compile_s"] for c in cold), "warm_compile_s": med(w["compile_s"] for w in warm),
+            "import_s": med(c["import_s"] for c in cold + warm), "compiled": all(c["compiled"] for c in cold),
+            "compile_status": cold[-1]["status"]}
 
 
 # ---------------------------------------------------------------- all of it
@@ -367,8 +372,6 @@ def run_all(sizes: Sizes = FULL, progress: bool = False) -> dict:
 
 
 def _machine() -> dict:
-    import os
-    import platform
     load = os.getloadavg() if hasattr(os, "getloadavg") else (float("nan"),) * 3
     return {"cpus": os.cpu_count(), "platform": platform.platform(), "python": platform.python_version(),
             "casadi": ca.__version__, "load_average_1_5_15": list(load)}
@@ -387,7 +390,8 @@ def format_report(r: dict) -> str:
              f"batch of {r['batch']['throws']}: serial {r['batch']['serial_s']:.2f} s, 2 processes "
              f"{r['batch']['processes_s']:.2f} s, speed-up {r['batch_speedup']:.2f} "
              f"(CasADi thread map: {r['batch']['thread_map_speedup']:.2f})",
-             f"build: cold {r['build_cold_s']:.2f} s (imports {r['cold_import_s']:.2f} s), warm {r['build_warm_s']:.2f} s",
+             f"build: cold {r['build_cold_s']:.2f} s (compiling {r['cold_compile_s']:.2f} s), warm "
+             f"{r['build_warm_s']:.2f} s (loading {r['warm_compile_s']:.2f} s), imports {r['import_s']:.2f} s",
              "", "profile of one throw (median):"]
     lines += [f"  {k:32s} {v:.4g}" for k, v in r["profile"].items()]
     lines += ["", "accuracy study:  rtol=atol   wall ms   max toe diff mm   closure diff ms"]
@@ -397,7 +401,7 @@ def format_report(r: dict) -> str:
     lines += [f"  {s['method']:>15s} {s['wall_s'] * 1e3:9.0f} {s['rhs_evals']:11d} {s['max_toe_diff_m'] * 1e3:17.5f}"
               for s in r["scipy"]]
     lines += ["", "mesh sweep:  N   variables   wall per simulated s (ms)   steps"]
-    lines += [f"  {m['elements']:>10d} {m['states']:11d} {m['wall_per_sim_s'] * 1e3:27.2f} {m['steps']:7.0f}"
+    lines += [f"  {m['elements']:>10d} {m['variables']:11d} {m['wall_per_sim_s'] * 1e3:27.2f} {m['steps']:7.0f}"
               for m in r["mesh"]]
     return "\n".join(lines)
 
@@ -407,7 +411,7 @@ def cmd_bench(args) -> int:
     if args.elements is not None:
         if args.elements < 2:
             raise ParameterError(f"--elements = {args.elements} must be >= 2")
-        sizes = Sizes(**{**sizes.__dict__, "elements": args.elements})
+        sizes = replace(sizes, elements=args.elements)
     result = run_all(sizes, progress=not args.json)
     if args.json:
         print(json.dumps(result, indent=2, default=float))

@@ -20,9 +20,15 @@ What keeps a call cheap (benchmarks/bench_throw.py measures it):
 
 from __future__ import annotations
 
+import hashlib
+import os
 import re
+import shutil
+import subprocess
+import tempfile
 import time
 import weakref
+from pathlib import Path
 
 import casadi as ca
 import numpy as np
@@ -36,6 +42,8 @@ SAMPLE_BLOCK = 256
 _TIMERS = {"n_call_daeF": "residual_evals", "t_wall_daeF": "residual_s",
            "n_call_jacF": "jacobian_evals", "t_wall_jacF": "jacobian_s"}
 _EVALUATORS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+_COMPILE_FLAGS = ("-O1", "-fPIC", "-shared")   # -O1: most of -O2's speed for a fraction of its compile time
+_JACOBIAN_VERSION = "xz-blocks-1"               # bump when _state_jacobian changes what it generates
 
 
 class Integrator:
@@ -46,7 +54,7 @@ class Integrator:
     """
 
     def __init__(self, model, solver: str = "idas", rtol: float = 1e-6, atol: float = 1e-6,
-                 options: dict | None = None):
+                 options: dict | None = None, compiled: bool = False):
         if solver not in SOLVERS:
             raise ParameterError(f"solver = {solver!r} is not available; allowed: {', '.join(SOLVERS)}")
         for name, value in (("rtol", rtol), ("atol", atol)):
@@ -56,6 +64,15 @@ class Integrator:
         self.options = dict(options or {})
         self._cache: dict[int, _Call] = {}
         self._scaled = self._scaled_dae()
+        # compiled: the DAE as generated C (idas only), built once per model structure and cached
+        # on disk; without a C compiler it falls back to CasADi's virtual machine (compile_status says)
+        self.compiled, self.compile_status, self.compile_s = False, "not asked", 0.0
+        if compiled and solver == "idas":
+            start = time.perf_counter()
+            oracle, self.compile_status = compiled_dae(self._scaled)
+            self.compile_s = time.perf_counter() - start
+            if oracle is not None:
+                self._scaled, self.compiled = oracle, True
         self._residual = SampleEvaluator(model.dae_function, per_sample=(False,) * 5, block=1)
         self._accelerations = SampleEvaluator(model.acceleration_function, per_sample=(False,) * 4, block=1)
         # calls, steps, build_s; time inside SUNDIALS (solver_s) and in the residual and
@@ -219,14 +236,15 @@ class SampleEvaluator:
 
     per_sample[i] says whether input i has one column per sample (given as a (n, rows)
     array, time down) or is shared by all samples (a vector). Returns each output as an
-    array (rows, n). A fixed block size keeps the mapped function small; the last block
-    is padded by repeating its final sample.
+    array (rows, n). A fixed block size keeps the mapped function small; full blocks are
+    read and written in place, the last one is padded by repeating its final sample.
     """
 
     def __init__(self, f: ca.Function, per_sample: tuple[bool, ...], block: int = SAMPLE_BLOCK):
         if len(per_sample) != f.n_in():
             raise ValueError(f"per_sample needs {f.n_in()} entries for {f.name()}")
         shared = [i for i, s in enumerate(per_sample) if not s]
+        block = block if any(per_sample) else 1
         g = f.map(f"{f.name()}_block", "serial", block, shared, []) if block > 1 else f
         if block > 1 and f.is_a("SXFunction"):
             g = g.expand()   # one flat SX function: no per-sample call overhead (2.5x faster)
@@ -236,32 +254,38 @@ class SampleEvaluator:
         self.buf, self.eval = g.buffer()
         self.args = [np.zeros(r * (block if s else 1)) for r, s in zip(self.rows_in, per_sample, strict=True)]
         self.res = [np.zeros(r * block) for r in self.rows_out]
-        for i, a in enumerate(self.args):
-            if a.size:
-                self.buf.set_arg(i, memoryview(a))
-        for i, a in enumerate(self.res):
-            if a.size:
-                self.buf.set_res(i, memoryview(a))
 
     def __call__(self, *inputs) -> list[np.ndarray]:
-        cols = [np.asarray(a, dtype=float).reshape(-1, r) if s else np.asarray(a, dtype=float).ravel()
+        cols = [np.ascontiguousarray(a, dtype=float).reshape(-1, r) if s else np.asarray(a, dtype=float).ravel()
                 for a, r, s in zip(inputs, self.rows_in, self.per_sample, strict=True)]
         n = max([len(c) for c, s in zip(cols, self.per_sample, strict=True) if s], default=1)
         out = [np.empty((n, r)) for r in self.rows_out]
-        for arg, c, s in zip(self.args, cols, self.per_sample, strict=True):
-            if not s:
-                arg[:] = c
+        for i, (c, s) in enumerate(zip(cols, self.per_sample, strict=True)):
+            if not s and self.rows_in[i]:
+                self.args[i][:] = c
+                self.buf.set_arg(i, memoryview(self.args[i]))
         for k in range(0, n, self.block):
             m = min(self.block, n - k)
-            for arg, c, s in zip(self.args, cols, self.per_sample, strict=True):
-                if s and arg.size:
-                    view = arg.reshape(self.block, -1)
-                    view[:m] = c[k:k + m]
-                    view[m:] = c[k + m - 1]
+            # a full block reads and writes the caller's rows in place; a short one goes through padding
+            for i, (c, s) in enumerate(zip(cols, self.per_sample, strict=True)):
+                if s and self.rows_in[i]:
+                    rows = c[k:k + m]
+                    self.buf.set_arg(i, memoryview(rows.reshape(-1) if m == self.block else self._pad(i, rows)))
+            for j, o in enumerate(out):
+                if self.rows_out[j]:
+                    self.buf.set_res(j, memoryview(o[k:k + m].reshape(-1) if m == self.block else self.res[j]))
             self.eval()
-            for o, r in zip(out, self.res, strict=True):
-                o[k:k + m] = r.reshape(self.block, -1)[:m]
+            if m < self.block:
+                for o, r in zip(out, self.res, strict=True):
+                    o[k:k + m] = r.reshape(self.block, -1)[:m]
         return [o.T for o in out]
+
+    def _pad(self, i: int, rows: np.ndarray) -> np.ndarray:
+        """Input i's scratch block holding rows, the last one repeated to fill it."""
+        view = self.args[i].reshape(self.block, -1)
+        view[:len(rows)] = rows
+        view[len(rows):] = rows[-1]
+        return self.args[i]
 
 
 def sample_evaluator(model, function: str, per_sample: tuple[bool, ...]) -> SampleEvaluator:
@@ -271,6 +295,65 @@ def sample_evaluator(model, function: str, per_sample: tuple[bool, ...]) -> Samp
     if key not in cache:
         cache[key] = SampleEvaluator(getattr(model, function), per_sample)
     return cache[key]
+
+
+def cache_dir() -> Path:
+    """Where compiled DAEs are kept: $SWITCH_CASADI_CACHE, else ~/.cache/switch_casadi."""
+    return Path(os.environ.get("SWITCH_CASADI_CACHE") or Path.home() / ".cache" / "switch_casadi")
+
+
+def compiled_dae(dae: dict) -> tuple[ca.Function | None, str]:
+    """The DAE and its Jacobian as a compiled CasADi external, or (None, why not).
+
+    The library is named by a hash of the serialised DAE (its whole structure; parameters
+    are inputs, not constants), the CasADi version and this code's version, so a second
+    process, or another Integrator of the same model structure, loads it instead of
+    generating and compiling C again.
+    """
+    oracle = ca.Function("switch_dae", [dae[k] for k in ca.dyn_in()],
+                         [dae.get(k, ca.SX(0, 1)) for k in ca.dyn_out()], ca.dyn_in(), ca.dyn_out())
+    key = f"{ca.__version__} {_COMPILE_FLAGS} {_JACOBIAN_VERSION} ".encode() + oracle.serialize().encode()
+    library = cache_dir() / f"switch_dae_{hashlib.sha256(key).hexdigest()[:20]}.so"
+    if library.exists():
+        return ca.external("switch_dae", str(library)), f"loaded {library}"
+    compiler = os.environ.get("CC") or shutil.which("cc") or shutil.which("gcc")
+    if compiler is None:
+        return None, "no C compiler found (set CC): CasADi's virtual machine is used"
+    with tempfile.TemporaryDirectory() as tmp:
+        gen = ca.CodeGenerator("switch_dae.c")
+        gen.add(oracle)
+        gen.add(_state_jacobian(oracle))
+        gen.generate(tmp + os.sep)
+        library.parent.mkdir(parents=True, exist_ok=True)
+        partial = library.with_suffix(f".{os.getpid()}.tmp")
+        try:
+            done = subprocess.run([compiler, *_COMPILE_FLAGS, str(Path(tmp, "switch_dae.c")), "-o", str(partial)],
+                                  capture_output=True, text=True)
+        except OSError as exc:
+            return None, f"compiler {compiler!r} could not run ({exc}): CasADi's virtual machine is used"
+        if done.returncode != 0:
+            return None, (f"compilation failed ({compiler}: {done.stderr.strip()[:200]}): "
+                          "CasADi's virtual machine is used")
+        os.replace(partial, library)   # atomic: a concurrent process sees all of it or nothing
+    return ca.external("switch_dae", str(library)), f"compiled {library}"
+
+
+def _state_jacobian(f: ca.Function) -> ca.Function:
+    """f's Jacobian under CasADi's name for it (jac_<name>): exact in x and z, zero in t, p and u.
+
+    IDAS needs only the x and z blocks (its Newton matrix); leaving out the others keeps the
+    code small. A compiled integrator therefore gives no parameter sensitivities.
+    """
+    sym = {n: ca.SX.sym(n, f.sparsity_in(i)) for i, n in enumerate(f.name_in())}
+    out = f.call(sym)
+    names, blocks = [], []
+    for o in f.name_out():
+        for i in f.name_in():
+            names.append(f"jac_{o}_{i}")
+            blocks.append(ca.jacobian(out[o], sym[i]) if i in ("x", "z") else ca.SX(out[o].numel(), sym[i].numel()))
+    res = [ca.SX.sym(f"out_{o}", f.sparsity_out(k)) for k, o in enumerate(f.name_out())]
+    return ca.Function(f"jac_{f.name()}", [*sym.values(), *res], blocks,
+                       [*f.name_in(), *(f"out_{o}" for o in f.name_out())], names)
 
 
 def _row_scales(model) -> np.ndarray:

@@ -79,3 +79,13 @@ def test_viscous_friction_is_the_describing_function(model, params, held):
 def test_bad_options_raise(model, held, kwargs):
     with pytest.raises(ParameterError):
         linearise(model, held, **kwargs)
+
+
+def test_closed_dc_gain_is_the_rail_and_blades_in_parallel(model, params):
+    from switch_casadi.analysis import operating_point_closed
+    sys = linearise(model, operating_point_closed(model), outputs=("toe_a",))
+    _, K, _ = numeric_matrices(model.mesh, params)
+    toe = model.dof_index("A", model.n_elements)
+    blade_stiffness = 1 / np.linalg.solve(K, np.eye(len(K))[toe])[toe]
+    force_per_volt = params.K_t / (params.R_m * params.screw_ratio)                      # eqs 1-7 at stall
+    assert np.real(sys.dcgain()) == pytest.approx(force_per_volt / (params.K_r + blade_stiffness), rel=1e-6)

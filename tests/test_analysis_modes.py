@@ -26,6 +26,6 @@ def test_drive_poles_have_their_meaning(model, params):
     electrical = [r for r in rows if r["meaning"].startswith("electrical")]
     assert len(electrical) == 1 and electrical[0]["hz"] * 2 * np.pi == pytest.approx(params.R_m / params.L_m,
                                                                                        rel=0.1)
-    shaft = [r for r in rows if r["meaning"].startswith("shaft") and r["im"] > 0]
+    shaft = [r for r in rows if r["shares"]["shaft"] > 0.2 and r["im"] > 0]
     assert shaft and 80 < shaft[0]["hz"] < 140                                   # physics.md: near 120 Hz
     assert all(abs(sum(r["shares"].values()) - 1) < 1e-9 for r in rows)

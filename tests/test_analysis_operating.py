@@ -63,3 +63,12 @@ def test_custom_point_has_consistent_accelerations(model):
 def test_bad_operating_points_raise(model, call):
     with pytest.raises(ParameterError, match=r"allowed|must be"):
         call(model)
+
+
+def test_parameters_change_without_a_rebuild(model, params, held):
+    stronger = params.replace(K_t=2 * params.K_t)
+    op = operating_point_held(model, toe=0.05, params=stronger)
+    assert op.u[model.inputs.index("act0.voltage")] == pytest.approx(held.u[model.inputs.index("act0.voltage")] / 2,
+                                                                      rel=1e-9)
+    slow = operating_point_moving(model, speed=0.035, params=params.replace(mu=0.1))
+    assert slow.outputs(model)["actuator_force"] < operating_point_moving(model).outputs(model)["actuator_force"]

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from switch_casadi import ParameterError
-from switch_casadi.analysis import frequency_error, linearise, operating_point_moving, reduce_model
+from switch_casadi.analysis import frequency_error, linearise, operating_point_moving, reduce_model, visible_states
 
 
 @pytest.fixture(scope="module")
@@ -41,3 +41,8 @@ def test_bad_options_raise(full, kwargs):
 def test_unstable_model_is_refused():
     with pytest.raises(ParameterError, match="stable"):
         reduce_model(ct.ss(np.diag([1.0, -1.0, -2.0]), np.ones((3, 1)), np.ones((1, 3)), 0), 1)
+
+
+def test_more_sensors_never_lose_states(full):
+    both, toe, current = visible_states(full), visible_states(full[0, 0]), visible_states(full[1, 0])
+    assert both >= max(toe, current) and 3 <= both <= 20

@@ -51,3 +51,13 @@ def test_bad_settings():
         MPCSettings(horizon=1)
     with pytest.raises(ParameterError):
         MPCSettings(solver="magic")
+
+
+def test_ipopt_variant_plans_within_limits():
+    from controllers.harness import ControlContext, Measurement
+    model = SwitchModel(n_elements=4)
+    mpc = NonlinearMPC(MPCSettings(solver="ipopt", horizon=8))
+    mpc.reset(ControlContext(model, 0.01, 90.0, 45.0, 1.0))
+    volts = mpc.step(Measurement(1.0, 0.0, 0.0, 0.0))
+    assert 0 < volts <= 90.0                      # drives forward, within the scenario's supply
+    assert mpc.statuses[-1] == "Solve_Succeeded"

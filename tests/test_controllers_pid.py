@@ -1,8 +1,8 @@
 import pytest
 
-from controllers.harness import run_closed_loop
+from controllers.harness import HarnessConfig, Sensors, run_closed_loop
 from controllers.openloop import OpenLoop
-from controllers.pid import CascadePID, envelope_loop_margins, tune_speed_loop
+from controllers.pid import CascadePID, envelope_loop_margins, full_model_margins, tune_speed_loop
 from controllers.reduced import ReducedModel
 from controllers.scenarios import SCENARIOS
 from switch_casadi.errors import ParameterError
@@ -53,3 +53,22 @@ def test_bad_input():
         CascadePID(v_land=0)
     with pytest.raises(ParameterError):
         tune_speed_loop(ReducedModel(), 0.01, 1e4)
+
+
+@pytest.mark.slow
+def test_margins_hold_on_the_full_linearisation(plant):
+    model, _ = plant
+    d = tune_speed_loop(ReducedModel(model.params, model.n_elements), 0.01, 40.0)
+    full = full_model_margins(model, d)
+    assert full["phase_margin_deg"] == pytest.approx(d.phase_margin_deg, abs=3.0)
+    assert full["gain_margin_dB"] == pytest.approx(d.gain_margin_dB, abs=1.0)
+
+
+@pytest.mark.slow
+def test_noisy_quantised_sensors(plant):
+    model, integ = plant
+    cfg = HarnessConfig(sensors=Sensors(toe_noise_m=1e-4, current_noise_A=0.2, speed_noise_rad_s=2.0,
+                                        toe_step_m=1e-5))
+    row = run_closed_loop(model, CascadePID(), SCENARIOS["nominal"], cfg, integ).row()
+    assert row["success"] and row["landing_speed_m_s"] <= 0.010
+    assert row["peak_contact_force_N"] < 5752 / 5

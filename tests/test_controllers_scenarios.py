@@ -9,8 +9,9 @@ def test_scenarios_change_the_named_parameters():
     p = SwitchParameters()
     assert SCENARIOS["friction_low"].params(p).mu == pytest.approx(0.5 * p.mu)
     assert SCENARIOS["friction_high"].params(p).mu == pytest.approx(1.5 * p.mu)
-    assert SCENARIOS["stiff_blade"].params(p).E == pytest.approx(1.2 * p.E)
-    assert SCENARIOS["soft_blade"].params(p).E == pytest.approx(0.8 * p.E)
+    stiff, soft = SCENARIOS["stiff_blade"].params(p), SCENARIOS["soft_blade"].params(p)
+    ratios = (stiff.E / p.E, soft.E / p.E)
+    assert ratios == pytest.approx((1.2, 0.8))
     assert SCENARIOS["obstruction"].params(p).obstruction_gap == 0.005
     assert SCENARIOS["supply_90V"].supply_V == 90.0
     assert not SCENARIOS["obstruction"].expect_closure

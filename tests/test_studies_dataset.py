@@ -19,7 +19,7 @@ RATE, T_END = 50.0, 2.0
 @pytest.fixture(scope="module")
 def client():
     from distributed import Client, LocalCluster
-    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None,
+    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=":0",
                       silence_logs=40) as cluster, Client(cluster) as c:
         yield c
 
@@ -60,9 +60,9 @@ def test_signatures_shape_units_and_grid(dataset):
 
 
 def test_noise_is_added_to_the_current_only_with_the_given_std(dataset):
-    out, _ = dataset
+    out, report = dataset
     sig = pd.read_parquet(out / "signatures.parquet").sort_values(["sample", "t_s"], ignore_index=True)
-    clean = read_traces(out / "runs" / "faults")
+    clean = read_traces(report["runs"])
     diff = sig["current_A"].to_numpy() - clean["current"].to_numpy()
     assert np.std(diff) == pytest.approx(0.05, rel=0.05) and abs(np.mean(diff)) < 0.005
     assert np.array_equal(sig["power_W"].to_numpy(), clean["power"].to_numpy())

@@ -83,3 +83,13 @@ def test_failed_drive_slows_the_throw_and_dry_chairs_raise_the_plateau():
     # mean over a tip-loaded uniform cantilever is 3/8; +0.3 mu on 2 x 276.58 kg, through screw and gearbox, / K_t
     extra = 0.3 * 2 * 276.58 * 9.81 * 3 / 8 * 0.008 / (2 * np.pi * 15) / 0.75
     assert plateau[1] - plateau[0] == pytest.approx(extra, rel=0.15)
+
+
+def test_lost_toe_bar_leaves_blade_b_short_and_a_weak_lock_lets_the_toe_creep_back():
+    healthy = _throw(FAULTS["healthy"])
+    assert healthy.summary()["final_toe_b_m"] == pytest.approx(0.1, abs=1e-3)
+    assert _throw(FAULTS["toe_bar_lost"]).summary()["final_toe_b_m"] < 0.095
+    weak = _throw(FAULTS["weak_lock"], 3)
+    # the bending force back-drives the screw: toe A moves off its rail, the shorted armature carries current
+    assert weak.summary()["final_toe_a_m"] < healthy.summary()["final_toe_a_m"] - 1e-4
+    assert weak["current"][-1] > 0.3 > abs(healthy["current"][-1]) * 10

@@ -51,7 +51,7 @@ values = [0.0108, 2e-6]     # 2 uH: IDAS fails its error test at the voltage ste
 @pytest.fixture(scope="module")
 def cluster():
     from distributed import LocalCluster
-    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None,
+    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=":0",
                       silence_logs=40) as c:
         yield c
 
@@ -115,7 +115,7 @@ dt = 0.01
 [parameters.mu]
 low = 0.05
 high = 0.6
-num = 14
+num = 24
 """
 
 
@@ -133,11 +133,11 @@ def test_resume_after_a_killed_run_loses_nothing_and_repeats_nothing(tmp_path, c
         os.killpg(proc.pid, signal.SIGKILL)     # the CLI, its nanny and its worker: one process group
         proc.wait()
     before = read_results(out)
-    assert 3 <= len(before) < 14, "the run should be killed part-way"
+    assert 3 <= len(before) < 24, "the run should be killed part-way"
     counts = run_sweep(parse_spec(RESUME), out, client=client, progress=False)
-    assert counts["skipped"] == len(before) and counts["done"] == 14 - len(before) and counts["failed"] == 0
+    assert counts["skipped"] == len(before) and counts["done"] == 24 - len(before) and counts["failed"] == 0
     after = read_results(out)
-    assert after["case"].tolist() == list(range(14))             # nothing lost, nothing twice
+    assert after["case"].tolist() == list(range(24))             # nothing lost, nothing twice
     kept = after.set_index("case").loc[before["case"], "worker"]
     assert kept.tolist() == before["worker"].tolist()            # finished cases were not rerun
 
@@ -170,3 +170,13 @@ def test_missing_optional_packages_are_named():
 def test_bad_scheduler_address_is_one_clear_error():
     with pytest.raises(ParameterError, match="cannot connect"), dask_client("tcp://127.0.0.1:9", timeout=0.5):
         pass
+
+
+def test_commands_without_the_optional_packages_say_what_to_install(tmp_path, monkeypatch, capsys):
+    spec_file = tmp_path / "s.toml"
+    spec_file.write_text(SMALL)
+    monkeypatch.setitem(sys.modules, "distributed", None)       # import distributed now fails
+    assert main(["sweep", str(spec_file), "--out", str(tmp_path / "o")]) == 2
+    assert "dask[distributed]" in capsys.readouterr().err
+    assert main(["faults", "--out", str(tmp_path / "f")]) == 2
+    assert not (tmp_path / "o").exists() and not (tmp_path / "f").exists()

@@ -10,15 +10,15 @@ Signal names in the control.StateSpace objects are the model's with '.' as '_'.
 from .linearise import FRICTION, linearise, signal_name
 from .modes import analytic_blade_modes, blade_modes, pole_meanings
 from .operating import (
-                        OperatingPoint,
-                        operating_point,
-                        operating_point_closed,
-                        operating_point_held,
-                        operating_point_moving,
+    OperatingPoint,
+    operating_point,
+    operating_point_closed,
+    operating_point_held,
+    operating_point_moving,
 )
-from .reduce import frequency_error, minimal_order, reduce_model
+from .reduce import frequency_error, reduce_model, visible_states
 from .validate import step_validation
 
 __all__ = ["FRICTION", "OperatingPoint", "analytic_blade_modes", "blade_modes", "frequency_error", "linearise",
-           "minimal_order", "operating_point", "operating_point_closed", "operating_point_held",
-           "operating_point_moving", "pole_meanings", "reduce_model", "signal_name", "step_validation"]
+           "operating_point", "operating_point_closed", "operating_point_held", "operating_point_moving",
+           "pole_meanings", "reduce_model", "signal_name", "step_validation", "visible_states"]

@@ -55,10 +55,10 @@ def analyse(args) -> dict:
         blade_modes,
         frequency_error,
         linearise,
-        minimal_order,
         pole_meanings,
         reduce_model,
         step_validation,
+        visible_states,
     )
     params = SwitchParameters.load(args.params) if args.params else SwitchParameters()
     model = SwitchModel(params, n_elements=args.elements)
@@ -68,9 +68,9 @@ def analyse(args) -> dict:
     red = reduce_model(full, args.reduce, args.method)
     err = frequency_error(full, red)
     check = step_validation(model, op, step=args.step, friction=args.friction)
-    poles = pole_meanings(model, full, params)
-    sensors = {"toe_a+current": minimal_order(full), "current": minimal_order(full[1, 0]),
-               "toe_a": minimal_order(full[0, 0])}
+    poles = pole_meanings(model, full, params, op)
+    sensors = {"toe_a+current": visible_states(full), "current": visible_states(full[1, 0]),
+               "toe_a": visible_states(full[0, 0])}
     if args.bode:
         from .plots import bode_figure
         bode_figure(full, red, args.bode)
@@ -81,8 +81,9 @@ def analyse(args) -> dict:
         "pole_table": poles,
         "dc_gains": {"toe_a_per_V": float(np.real(full[0, 0].dcgain())),
                      "current_per_V": float(np.real(full[1, 0].dcgain()))},
-        "reduced_zeros": [[float(z.real), float(z.imag)] for z in red[0, 0].zeros()],
-        "minimal_order_by_sensors": sensors,
+        "zeros": {name: [[float(z.real), float(z.imag)] for z in sorted(full[k, 0].zeros(), key=abs) if abs(z) < FAST]
+                  for k, name in enumerate(("toe_a", "current"))},
+        "visible_states_by_sensors": sensors,
         "blade_modes_hz": blade_modes(params, 20, tapered=False, n_modes=3).tolist(),
         "tapered_blade_modes_hz": blade_modes(params, 20, tapered=True, n_modes=4).tolist(),
         "analytic_blade_modes_hz": analytic_blade_modes(params).tolist(),
@@ -138,8 +139,15 @@ def _print_report(r: dict, out) -> None:
         w(f"  {p['re']:13.6g} {p['im']:11.4g} {p['hz']:11.4g} {count:5d}  {meaning}\n")
     g = r["dc_gains"]
     w(f"DC gains: toe {g['toe_a_per_V']:.4g} m/V, current {g['current_per_V']:.4g} A/V\n")
-    w(f"Controllable and observable states (Hankel singular values > 1e-9 of the largest): "
-      f"{r['minimal_order_by_sensors']}\n")
+    for name, zeros in r["zeros"].items():
+        distinct = sorted({(float(f"{re:.4g}"), float(f"{abs(im) if abs(im) > 1e-6 * abs(re) else 0:.4g}"))
+                           for re, im in zeros}, key=lambda z: abs(complex(*z)))
+        w(f"Zeros of voltage -> {name} slower than {FAST:g} rad/s ({len(zeros)}; distinct: "
+          + ", ".join(f"{re:g}" + (f"±{im:g}j" if im else "") for re, im in distinct[:8])
+          + (", ..." if len(distinct) > 8 else "") + ")\n")
+    w(f"States controllable from the voltage and observable (modal residue > 1e-6 of |G| in 0.01-50 Hz) by "
+      "sensor set: "
+      f"{r['visible_states_by_sensors']}\n")
     w("Blade natural frequencies, Hz (20 elements): uniform "
       + ", ".join(f"{f:.4g}" for f in r["blade_modes_hz"]) + "; Euler-Bernoulli "
       + ", ".join(f"{f:.4g}" for f in r["analytic_blade_modes_hz"]) + "; tapered "

@@ -19,6 +19,12 @@ blades to their chairs; in motion it is flat. ``friction`` chooses what the line
   Smaller V_a: more damping, slower blade poles. Suits held and closed points.
 - ``"smoothed"``: the model's own slope where it stands (stick-like at rest): what the
   nonlinear model does for motions far below eps.
+What the choice does (measured, 20 elements, 1 V step over 0.5 s against IDAS): moving
+mid-stroke, "sliding" and "smoothed" agree within 1 % in |toe/V| up to 10 Hz and match the
+nonlinear step to 3e-4 and 2e-5; "viscous" about standstill is wrong there (7 %). Held at
+rest, friction sets the toe's response above ~1 Hz (|toe/V| at 10 Hz: 2.0e-9 smoothed,
+8.4e-9 viscous, 2.5e-8 m/V sliding); "smoothed" follows a 10 mV step within 0.3 %, while a
+1 V step releases the lock and leaves every linear model 9-26 % off.
 The one-way screw lock (drivetrain.py) needs no such choice: its smoothed slope at rest is
 c_lock/2, exactly the describing function of a brake acting in one direction only, and it is
 flat in forward motion.

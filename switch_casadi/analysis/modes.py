@@ -24,7 +24,7 @@ from ..static import numeric_matrices
 BETA_L = (1.8751, 4.6941, 7.8548, 10.9955)   # roots of cos(bL) cosh(bL) = -1
 STORES = {"electrical": "electrical (L/R)", "rotor": "rotor inertia (J_m, back-emf damping)",
           "shaft": "shaft torsion (K_s)", "linkage": "screw-toe linkage (K_b)",
-          "bars": "stretcher bars (k_bar, b_bar)"}
+          "bars": "stretcher bars (k_bar, b_bar)", "contact": "stock-rail contact (K_r)"}
 
 
 def blade_modes(params: SwitchParameters | None = None, n_elements: int = 20, tapered: bool = True,
@@ -43,14 +43,19 @@ def analytic_blade_modes(params: SwitchParameters | None = None, n_modes: int = 
     return np.array(BETA_L[:n_modes]) ** 2 * scale / (2 * np.pi)
 
 
-def pole_meanings(model, sys, params: SwitchParameters | None = None) -> list[dict]:
+def pole_meanings(model, sys, params: SwitchParameters | None = None, op=None) -> list[dict]:
     """One dict per pole of ``sys`` (a linearise() result of a one-drive model), slowest first.
 
     Keys: re, im, hz (|s|/2pi), meaning, shares (the mode's energy by store, summing to 1).
+    op: the operating point; if toe A presses on its stock rail there, the contact spring K_r
+    is one more store.
     """
     params = model.params if params is None else params
     lam, V = np.linalg.eig(sys.A)
     stores = _energy_stores(model, params)
+    if op is not None and op.outputs(model)["contact_force_a"] > 0:
+        toe_a = model.dof_index("A", model.n_elements)
+        stores["contact"] = lambda x: 0.5 * params.K_r * abs(x[toe_a]) ** 2
     shapes, freqs = _pair_modes(model, params)
     rows = []
     for i in np.argsort(np.abs(lam)):

@@ -1,23 +1,27 @@
 """Operating points of the switch for linear analysis: held, moving mid-throw, closed, or given.
 
-Each is found by Newton's method on the model's own equations (model.dae_function, eq 25 and
-eqs 1-8) with exact CasADi Jacobians, with a few outputs pinned (toe position, toe speed,
-contact force) and the supply voltage (and its rate) as unknowns.
-
 - **held**: the blades at rest, bent to a toe position, the motor stalled by a constant
   voltage. With the chairs' friction at rest the held point is not unique: any force within
-  +-mu*m*g per blade of the bending force holds the blades still. We take the centre of that
-  sticking band, where friction carries no force (the smoothed friction of contact.py is zero
-  at v = 0): the voltage that balances the bending force alone.
-- **moving**: a steady throw at constant toe speed. Positions grow, so this is not an
-  equilibrium; but mid-stroke the model's nonlinearities (friction, screw lock, contact) depend
-  only on velocities, which stay constant, so an exact trajectory exists that is affine in time,
-  x(t) = x0 + xdot*t, with a supply ramp V0 + V_rate*t (the bending force grows with the toe
-  position, and so must the motor torque). The linearisation about that trajectory is exactly
-  time-invariant; its toe-position output has a near-integrator (the drive is a speed source
-  with a small droop under the growing bending load).
-- **closed**: toe A against its stock rail, held by a constant voltage with a given contact
-  preload (the model's stiff contact K_r, eq 9 corrected, in full contact).
+  the sticking band (up to mu*m*g per blade on top of the bending force) holds the blades
+  still. We take the centre of that band, where friction carries no force (the smoothed
+  friction of contact.py is zero at v = 0): the voltage that balances the bending alone.
+  The one-way screw lock is at its kink there (see linearise.py).
+- **moving**: a point of a real throw. A throw at constant speed is not an equilibrium
+  (positions grow), so we linearise about the trajectory point where a throw from rest, at the
+  constant voltage that gives the requested speed there, passes the requested toe position.
+  Mid-stroke the model's nonlinearities (friction, lock, contact) depend on velocities only,
+  which change slowly (the bending load grows), so the linear model holds along the stroke;
+  its toe-position output is a near-integrator (the drive is a speed source with a small
+  droop under the bending load: a pole near -6e-4 1/s).
+  A steady ramp solution (supply V0 + V_rate*t, states affine in time) also exists, but the
+  stretcher bars' dampers (b = 1e7 N*s/m on k = 1e4 N/m: a 1000 s time constant) put its
+  blade B metres away from blade A: no throw ever reaches it.
+- **closed**: toe A against its stock rail with a chosen contact preload, held by a constant
+  voltage (the stiff contact K_r of eq 9, corrected, in full contact).
+
+Held and closed points are found by Newton's method on the model's own equations
+(model.dae_function: eq 25 and eqs 1-8, all rates zero) with exact CasADi Jacobians, one
+output pinned (toe position or contact force) and the supply voltage unknown.
 """
 
 from __future__ import annotations
@@ -108,13 +112,13 @@ def operating_point_moving(model, speed: float = 0.035, params=None, toe: float 
     integ = Integrator(model, "idas", rtol=1e-8, atol=1e-8)
     no_load = speed / prm.screw_ratio * prm.K_e            # back-emf at that speed, eq 1
     volts = [no_load, 1.05 * no_load]
-    found = [_crossing(model, integ, p, v, toe, speed) for v in volts]
+    found = [_crossing(model, integ, prm, v, toe, speed) for v in volts]
     for _ in range(MAX_ITERATIONS):
         (v0, (_, s0)), (v1, (x1, s1)) = zip(volts[-2:], found[-2:], strict=True)
         if abs(s1 - speed) < 1e-7 * speed:
             break
         volts.append(v1 + (speed - s1) * (v1 - v0) / (s1 - s0))
-        found.append(_crossing(model, integ, p, volts[-1], toe, speed))
+        found.append(_crossing(model, integ, prm, volts[-1], toe, speed))
     else:
         raise SwitchCasadiError(f"no constant voltage gives {speed} m/s at toe = {toe} m")
     u = model.input_vector(volts[-1])
@@ -124,11 +128,12 @@ def operating_point_moving(model, speed: float = 0.035, params=None, toe: float 
                           f"{speed * 1e3:.2f} mm/s", "moving", xdot, "sliding")
 
 
-def _crossing(model, integ, p, voltage, toe, speed):
+def _crossing(model, integ, params, voltage, toe, speed):
     """(state, toe speed) where a throw from rest at constant ``voltage`` first reaches ``toe``."""
     from ..simulate import simulate
     res = simulate(model, voltage=voltage, t_step=0.0, t_end=1.5 * toe / speed + 0.5, dt=2e-3,
-                   integrator=integ, supervise=False)
+                   params=params, integrator=integ, supervise=False)
+    p = model.parameter_vector(params)
     k = int(np.argmax(res["toe_a"] >= toe)) - 1
     if k < 0:
         raise SwitchCasadiError(f"the throw at {voltage:.3f} V does not reach toe = {toe} m")

@@ -57,22 +57,24 @@ def _modal(sys, order, f_max):
     Poles closer than 1e-6 (relative) form one group: the ~80 slow poles near -1/a1 of the
     stiff FE modes are one such cluster; a cluster is kept as R/(s - c) of rank(R) states.
     """
-    f = np.logspace(-2, np.log10(f_max), 100)
-    G = np.abs(frequency_response(sys, f))
-    blocks = []
-    for block in _modal_blocks(sys):
-        score = np.max(np.abs(frequency_response(block, f)) / G)
-        blocks.append((score, block, ct.dcgain(block)))
+    blocks = _scored_blocks(sys, f_max)
     kept, used = [], 0
-    for _score, block, _ in sorted(blocks, key=lambda b: -b[0]):
+    for _score, block in sorted(blocks, key=lambda b: -b[0]):
         if used + block.nstates <= order:
             kept.append(block)
             used += block.nstates
-    dc = sys.D + sum(np.atleast_2d(d) for _, _, d in blocks)
+    dc = sys.D + sum(np.atleast_2d(ct.dcgain(block)) for _, block in blocks)
     red = kept[0]
     for block in kept[1:]:
         red = _parallel(red, block)
     return ct.ss(red.A, red.B, red.C, red.D + dc - np.atleast_2d(ct.dcgain(red)))
+
+
+def _scored_blocks(sys, f_max):
+    """[(score, block)]: each modal block's largest share of |G| over 0.01..f_max Hz, any I/O pair."""
+    f = np.logspace(-2, np.log10(f_max), 100)
+    G = np.abs(frequency_response(sys, f))
+    return [(float(np.max(np.abs(frequency_response(block, f)) / G)), block) for block in _modal_blocks(sys)]
 
 
 def _modal_blocks(sys, tol: float = 1e-6):
@@ -171,12 +173,12 @@ def _output_weights(sys, f_max):
     return 1.0 / np.exp(np.mean(np.log(np.max(G, axis=1) + 1e-300), axis=1))
 
 
-def minimal_order(sys: ct.StateSpace, fast: float = 1e4, tol: float = 1e-9) -> int:
-    """How many states are both controllable and observable (Hankel singular values > tol * largest).
+def visible_states(sys: ct.StateSpace, tol: float = 1e-6, f_max: float = 50.0) -> int:
+    """States of the modes that are controllable from the inputs and observable at the outputs.
 
-    Counted on the modes slower than ``fast`` (the faster ones are static in any controller's
-    band); the Hankel singular values are unaffected by the states' units.
+    A mode counts if its modal term C v_i w_i^H B / (s - lambda_i) reaches ``tol`` of |G| at
+    some frequency of 0.01..f_max Hz for some input-output pair (a quantitative PBH test:
+    its residue vanishes exactly when the mode is uncontrollable or unobservable). Adding a
+    sensor never lowers the count.
     """
-    slow, _ = _split(sys, lambda z: abs(z) < fast)
-    hsv = ct.hsvd(slow)
-    return int(np.sum(hsv > tol * hsv[0]))
+    return sum(block.nstates for score, block in _scored_blocks(sys, f_max) if score > tol)

@@ -2,7 +2,8 @@
 
 Every severity of every fault in the library is simulated through the sweep engine (so the
 dataset is built on Dask and is resumable like any sweep), its motor current, electrical power
-and closing-toe position resampled at a chosen rate, and, optionally, Gaussian measurement
+and closing-toe position sampled at a chosen rate (point samples of the simulated signals,
+interpolated from the output grid; no anti-alias filter), and, optionally, Gaussian measurement
 noise added (seeded per sample, so the export is reproducible). Written as Parquet:
 
 * ``signatures.parquet``: one row per sample and time step: sample, fault, label, label_id,
@@ -46,7 +47,7 @@ def friction_spec(mu: tuple[float, ...], t_end: float, dt: float) -> str:
 def build_dataset(out: str | Path, sample_rate: float = 200.0, noise: dict[str, float] | None = None,
                   seed: int = 0, t_end: float = 8.0, dt: float = 2e-3, client=None, scheduler=None,
                   workers=None, progress: bool = True) -> dict:
-    """Simulate the fault library (resumably, in out/runs/faults) and write the dataset into out.
+    """Simulate the fault library (resumably, in out/runs/faults-<spec digest>) and write the dataset.
 
     noise: standard deviation per signal, {"current": A, "power": W, "toe_a": m} (default none).
     Returns the sweep counts and the dataset's shape.
@@ -55,9 +56,9 @@ def build_dataset(out: str | Path, sample_rate: float = 200.0, noise: dict[str, 
     if not 0 < sample_rate <= 1.0 / dt:
         raise ParameterError(f"sample_rate = {sample_rate!r} Hz must lie in (0, 1/dt = {1.0 / dt:g}]")
     out = Path(out)
-    runs = out / "runs" / "faults"
-    counts = run_sweep(parse_spec(fault_spec(sample_rate, t_end, dt), origin="faults"), runs,
-                       scheduler=scheduler, workers=workers, progress=progress, client=client)
+    spec = parse_spec(fault_spec(sample_rate, t_end, dt), origin="faults")
+    runs = out / "runs" / f"faults-{spec.digest}"          # one folder per rate and throw settings
+    counts = run_sweep(spec, runs, scheduler=scheduler, workers=workers, progress=progress, client=client)
     labels = _labels(read_results(runs))
     signatures = _signatures(read_traces(runs), labels, noise, seed)
     _write_table(labels, out / "labels.parquet")
@@ -67,7 +68,7 @@ def build_dataset(out: str | Path, sample_rate: float = 200.0, noise: dict[str, 
             "rows": len(signatures), "columns": list(signatures.columns),
             "units": {"t_s": "s", "current_A": "A", "power_W": "W", "toe_a_m": "m"}}
     write_text_atomic(out / "dataset.json", json.dumps(meta, indent=2))
-    return {**counts, "samples": meta["samples"], "rows": meta["rows"]}
+    return {**counts, "samples": meta["samples"], "rows": meta["rows"], "runs": str(runs)}
 
 
 def _check_noise(noise: dict) -> dict:
@@ -108,10 +109,10 @@ def _write_table(frame, path: Path) -> None:
 
 def friction_curve(out: str | Path, mu: tuple[float, ...], t_end: float = 8.0, dt: float = 2e-3, client=None,
                    scheduler=None, workers=None, progress: bool = True):
-    """Closure time against chair friction (a grid sweep in out/runs/friction): a DataFrame."""
-    runs = Path(out) / "runs" / "friction"
-    run_sweep(parse_spec(friction_spec(mu, t_end, dt), origin="friction"), runs, scheduler=scheduler,
-              workers=workers, progress=progress, client=client)
+    """Closure time against chair friction (a grid sweep in out/runs/friction-<digest>): a DataFrame."""
+    spec = parse_spec(friction_spec(mu, t_end, dt), origin="friction")
+    runs = Path(out) / "runs" / f"friction-{spec.digest}"
+    run_sweep(spec, runs, scheduler=scheduler, workers=workers, progress=progress, client=client)
     return read_results(runs)[["mu", "status", "closed_at_s", "peak_current_A", "energy_J"]]
 
 

@@ -142,9 +142,10 @@ FAULTS: dict[str, Fault] = {f.name: f for f in (
           ({"obstruction_gap": 0.002}, {"obstruction_gap": 0.005}, {"obstruction_gap": 0.01})),
     Fault("toe_bar_lost", "stretcher_bar", "the stretcher bar at the toe broken or disconnected",
           "eqs 27-28 without the toe bar: blade B is pulled only through the bar at node 15, so its toe "
-          "lags and does not reach full opening", structure=Structure(bars=(15,))),
+          "lags and does not reach full opening (88.7 mm of 100 mm, measured)", structure=Structure(bars=(15,))),
     Fault("back_bar_lost", "stretcher_bar", "the second stretcher bar (node 15) broken",
-          "eqs 27-28 with the toe bar only: blade B's middle follows blade A less closely",
+          "eqs 27-28 with the toe bar only: the toes still move together and the drive sees almost the "
+          "same load, so the current signature barely changes (a hard case for current monitoring)",
           structure=Structure(bars=(20,))),
     Fault("bar_loose", "stretcher_bar", "stretcher-bar bolts loose (worn holes, slack joint)",
           "eqs 27-28 with k_bar and b_bar reduced: the bars transmit the opening blade's load with "
@@ -156,8 +157,9 @@ FAULTS: dict[str, Fault] = {f.name: f for f in (
           structure=Structure(drives=DUAL_DRIVE.drives, failed=(1,))),
     Fault("weak_lock", "lock", "a worn lock: the screw's one-way brake holds less",
           "c_lock (the non-back-drivable screw's brake against reverse rotation) reduced: after cut-off "
-          "the blades' bending force back-drives the screw, the toe creeps off its stock rail and the "
-          "shorted motor, turned backwards, shows a small reverse current",
+          "the blades' bending force back-drives the screw against the shorted motor's braking alone: "
+          "the toe creeps off its stock rail (0.15 mm in 4 s at c_lock = 0, measured) and the armature "
+          "carries a small braking current (about 0.6 A) where a healthy lock shows none",
           ({"c_lock": 1e2}, {"c_lock": 1.0}, {"c_lock": 0.0})),
     Fault("low_voltage", "supply", "low supply voltage (long cable run, weak or overloaded supply)",
           "eq 1: the no-load speed is V/K_e, so the toe moves slower (throw time ~ 1/V) and the "

@@ -7,11 +7,12 @@ DAE follow from CasADi's directional derivatives: for a direction s of (p, h),
 
 integrated by IDAS together with the DAE itself over [t_step, t_step + h] (the Integrator's
 time-scaled form, so the end time h is one more parameter). The sensitivity-enabled integrator
-is built here rather than by differentiating a CasADi integrator, because CasADi's own
-augmented integrator gets only the first nx + nz entries of a per-variable ``abstolv`` (the
-rest zero, which IDAS rejects) and this stiff DAE does not pass IDAS's error test with a single
-abstol. Directions are relative (d/d ln p), so each sensitivity has the size of its variable
-and takes the same per-variable tolerance.
+is built here rather than by differentiating a CasADi integrator: on casadi 3.8.2, the
+derivative of an IDAS integrator built with a per-variable ``abstolv`` stops at once with
+"Some initial ewt component = 0.0 illegal" (the augmented system's tolerances), and with a
+single abstol this stiff DAE fails IDAS's error test (both tried). Directions are relative
+(d/d ln p), so each sensitivity has the size of its variable and takes the same per-variable
+tolerance.
 
 The closure time t_c is where the closing toe's gap vanishes, G(x(t_c; p), p) = 0, so by the
 implicit function theorem
@@ -92,8 +93,8 @@ class ClosureSensitivity:
         x0, u = m.rest_state(), m.input_vector(self.voltage)
         z0 = m.consistent_algebraics(x0, u, p)
         nx, nz = len(x0), len(z0)
-        X0, Z0 = np.zeros(nx * k), np.zeros(nz * k)                 # x0 = 0 for every p (see module doc)
-        Z0[:] = (np.asarray(self._da_dp(0.0, x0, u, p)) @ seeds[:-1]).ravel(order="F")
+        X0 = np.zeros(nx * k)                                         # x0 = 0 for every p (see module doc)
+        Z0 = (np.asarray(self._da_dp(0.0, x0, u, p)) @ seeds[:-1]).ravel(order="F")
         try:
             out = F(x0=np.r_[x0, X0], z0=np.r_[z0, Z0], u=u, p=np.r_[p, h, seeds.ravel(order="F")])
         except RuntimeError as exc:

@@ -1,0 +1,143 @@
+"""The integrator's internals against plain CasADi calls: same solution, fewer costs, same failures."""
+
+import casadi as ca
+import numpy as np
+import pytest
+
+from switch_casadi import Integrator, ParameterError, SimulationError, SwitchModel, simulate
+from switch_casadi.integrate import SampleEvaluator, _row_scales, sample_evaluator
+
+
+def _moving_start(model):
+    """Rest state with the motor at 120 V: a state that really moves."""
+    p, u = model.parameter_vector(), model.input_vector(120.0)
+    x0 = model.rest_state()
+    return x0, model.consistent_algebraics(x0, u, p), u, p
+
+
+def test_run_matches_a_plain_casadi_integrator(model):
+    """Buffers, normalised time and row-scaled algebraic equations leave the solution unchanged."""
+    x0, z0, u, p = _moving_start(model)
+    X, Z = Integrator(model, rtol=1e-8, atol=1e-8).run(x0, z0, u, p, 1.0, 1.5, 50)
+    x_nom, z_nom = model.nominal_magnitudes()
+    plain = ca.integrator("plain", "idas", model.dae(), 0.0, np.linspace(0.01, 0.5, 50),
+                          {"reltol": 1e-8, "abstolv": list(1e-8 * np.r_[x_nom, z_nom]), "calc_ic": False})
+    ref = plain(x0=x0, z0=z0, u=u, p=p)
+    toe = model.states.index("A.w20")
+    assert X.shape == (50, len(model.states)) and Z.shape == (50, len(model.algebraics))
+    assert X[-1, toe] > 1e-3   # it moved
+    np.testing.assert_allclose(X[:, toe], np.asarray(ref["xf"])[toe], atol=1e-8)
+    np.testing.assert_allclose(Z, np.asarray(ref["zf"]).T, rtol=1e-4, atol=1e-5)
+
+
+def test_rest_is_returned_without_sundials(model, throw):
+    integ = Integrator(model)
+    p, u = model.parameter_vector(), model.input_vector(0.0)
+    x0 = model.rest_state()
+    X, _ = integ.run(x0, np.zeros(len(model.algebraics)), u, p, 0.0, 1.0, 10)
+    assert np.array_equal(X, np.zeros((10, len(model.states)))) and integ.stats["steps"] == 0
+    x1 = throw.X[np.searchsorted(throw.t, 2.5)]      # mid-throw, supply disconnected: it brakes
+    X, _ = integ.run(x1, model.consistent_algebraics(x1, u, p), u, p, 0.0, 0.1, 10)
+    omega = model.states.index("act0.omega_m")
+    assert integ.stats["steps"] > 0 and abs(X[-1, omega]) < 0.5 * abs(x1[omega])
+
+
+def test_ramp_inputs_are_not_a_steady_state(model):
+    """With a voltage ramp the inputs change in time, so zero derivatives now are not a steady state."""
+    integ = Integrator(model)
+    p, u = model.parameter_vector(), model.input_vector(0.0, 100.0)
+    x0 = model.rest_state()
+    X, _ = integ.run(x0, model.consistent_algebraics(x0, u, p), u, p, 0.0, 0.2, 4)
+    assert integ.stats["steps"] > 0 and X[-1, model.states.index("act0.current")] > 0.1
+
+
+def test_chunks_cover_the_grid_like_one_run(model):
+    """300 samples: 256 + an overshooting call whose extra samples are dropped; same as one call."""
+    x0, z0, u, p = _moving_start(model)
+    integ = Integrator(model, rtol=1e-8, atol=1e-8)
+    parts = list(integ.chunks(x0, z0, u, p, 0.0, 0.3, 1e-3))
+    t = np.concatenate([c[0] for c in parts])
+    np.testing.assert_allclose(t, np.arange(1, 301) * 1e-3, atol=1e-12)
+    X = np.vstack([c[1] for c in parts])
+    X1, _ = integ.run(x0, z0, u, p, 0.0, 0.3, 300)
+    np.testing.assert_allclose(X, X1, atol=1e-7)
+
+
+def test_row_scales_balance_the_algebraic_rows(model):
+    s = _row_scales(model)
+    _, alg = model.dae_function(model.t, model.x, model.z, model.u, model.p)
+    J = ca.Function("j", [model.x, model.p], [ca.jacobian(alg, model.x)])(model.rest_state(), model.parameter_vector())
+    np.testing.assert_allclose(np.abs(np.array(J) * s[:, None]).max(axis=1), 1.0)
+
+
+def test_sample_evaluator_matches_direct_evaluation(model):
+    rng = np.random.default_rng(1)
+    n = 300                      # one full block of 256 and a padded one
+    t = np.linspace(0, 1, n)
+    X, Z = rng.normal(size=(n, len(model.states))) * 1e-2, rng.normal(size=(n, len(model.algebraics)))
+    u, p = model.input_vector(120.0), model.parameter_vector()
+    Y = sample_evaluator(model, "output_function", (True, True, True, False, False))(t, X, Z, u, p)[0]
+    ref = np.asarray(model.output_function(t[None, :], X.T, Z.T, u, p))
+    np.testing.assert_allclose(Y, ref, rtol=1e-12, atol=1e-9)
+    with pytest.raises(ValueError, match="per_sample needs 5"):
+        SampleEvaluator(model.output_function, (True,))
+
+
+def test_stats_split_the_solver_time(model):
+    integ = Integrator(model, rtol=1e-3, atol=1e-3)
+    simulate(model, integrator=integ)
+    st = integ.stats
+    assert st["residual_evals"] >= st["steps"] > 0 and st["jacobian_evals"] > 0
+    assert 0 < st["residual_s"] + st["jacobian_s"] < st["solver_s"]
+
+
+def test_tight_tolerance_restarts_from_exact_accelerations(model):
+    """At 1e-9 a restart from interpolated accelerations failed (IDA_CONV_FAIL at 1.512 s)."""
+    res = simulate(model, rtol=1e-9, atol=1e-9)
+    assert res.summary()["closed_at_s"] == pytest.approx(4.00925, abs=1e-4)
+
+
+def test_fine_mesh_throw_runs():
+    """80 elements per blade failed after cut-off (IDA_CONV_FAIL) before the row scaling."""
+    model = SwitchModel(n_elements=80)
+    res = simulate(model, t_end=5.0)
+    assert res.summary()["closed_at_s"] == pytest.approx(4.0093, abs=2e-3)
+
+
+def test_failure_in_a_call_names_time_and_solver(model):
+    integ = Integrator(model, options={"max_num_steps": 5})
+    x0, z0, u, p = _moving_start(model)
+    with pytest.raises(SimulationError) as err:
+        integ.run(x0, z0, u, p, 1.0, 2.0, 8)
+    assert err.value.solver == "idas" and 1.0 <= err.value.t_reached < 2.0
+
+
+def test_bad_options(model):
+    with pytest.raises(ParameterError, match="atol"):
+        Integrator(model, atol=0.0)
+
+
+@pytest.fixture()
+def small():
+    return SwitchModel(n_elements=4)
+
+
+def test_compiled_dae_gives_the_same_throw_and_is_cached(small, tmp_path, monkeypatch):
+    monkeypatch.setenv("SWITCH_CASADI_CACHE", str(tmp_path))
+    first = Integrator(small, rtol=1e-4, atol=1e-4, compiled=True)
+    assert first.compiled and first.compile_status.startswith("compiled")
+    second = Integrator(small, rtol=1e-4, atol=1e-4, compiled=True)
+    assert second.compiled and second.compile_status.startswith("loaded") and len(list(tmp_path.glob("*.so"))) == 1
+    vm = simulate(small, integrator=Integrator(small, rtol=1e-4, atol=1e-4))
+    fast = simulate(small, integrator=second)
+    assert np.max(np.abs(fast["toe_a"] - vm["toe_a"])) < 1e-9
+    assert fast.summary()["closed_at_s"] == pytest.approx(vm.summary()["closed_at_s"], abs=1e-9)
+
+
+@pytest.mark.parametrize("cc,why", [("false", "compilation failed"), ("/nonexistent/cc", "could not run")])
+def test_compiled_falls_back_without_a_working_compiler(small, tmp_path, monkeypatch, cc, why):
+    monkeypatch.setenv("SWITCH_CASADI_CACHE", str(tmp_path))
+    monkeypatch.setenv("CC", cc)
+    integ = Integrator(small, rtol=1e-4, atol=1e-4, compiled=True)
+    assert not integ.compiled and why in integ.compile_status
+    assert simulate(small, integrator=integ, t_end=1.5).t[-1] == pytest.approx(1.5)
