@@ -2,11 +2,11 @@
 
 from __future__ import annotations
 
-import json
 import sys
 
 import numpy as np
 
+from switch_casadi.cli import print_json
 from switch_casadi.errors import ParameterError
 
 CONTROLLERS = ("open-loop", "pid", "optimal", "mpc")
@@ -109,7 +109,7 @@ def cmd_control(args) -> int:
     if args.plot:
         plot(out, args.plot)
     if args.json:
-        print(json.dumps({k: v for k, v in out.items() if k != "results"}, indent=2, default=float))
+        print_json({k: v for k, v in out.items() if k != "results"})
     else:
         print(format_table(out))
     return 0 if all(r["success"] for r in out["rows"]) else 1

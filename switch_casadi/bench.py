@@ -40,6 +40,7 @@ from dataclasses import dataclass, replace
 import casadi as ca
 import numpy as np
 
+from .cli import print_json
 from .errors import ParameterError
 from .integrate import Integrator, SampleEvaluator, sample_evaluator
 from .model import SwitchModel
@@ -206,7 +207,7 @@ def bench_mesh(sizes: Sizes, progress=None) -> tuple[list[dict], float]:
     rows = []
     for n in sizes.meshes:
         model = SwitchModel(n_elements=n)
-        integ = Integrator(model, **{**FAST, "compiled": False})   # compiling 160 elements takes minutes
+        integ = Integrator(model, **{**FAST, "compiled": False})   # compiling: 17 s at 40, 50 s at 80 elements
         wall, res = median_time(lambda model=model, integ=integ: throw_case(model, integ, sizes), sizes.mesh_repeats)
         steps = integ.stats["steps"] / (sizes.mesh_repeats + 1)
         rows.append({"elements": n, "variables": len(model.states) + len(model.algebraics),
@@ -414,7 +415,7 @@ def cmd_bench(args) -> int:
         sizes = replace(sizes, elements=args.elements)
     result = run_all(sizes, progress=not args.json)
     if args.json:
-        print(json.dumps(result, indent=2, default=float))
+        print_json(result)
     else:
         print(format_report(result))
     return 0

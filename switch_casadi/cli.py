@@ -19,7 +19,8 @@ class _Parser(argparse.ArgumentParser):
         raise ParameterError(f"{self.prog}: {message} (see --help)")
 
 
-def _positive_int(text: str) -> int:
+def positive_int(text: str) -> int:
+    """argparse type: a whole number >= 1 (shared by every subcommand)."""
     try:
         value = int(text)
     except ValueError:
@@ -34,7 +35,8 @@ def _load_params(path):
     return SwitchParameters.load(path) if path else SwitchParameters()
 
 
-def _print_json(obj) -> None:
+def print_json(obj) -> None:
+    """One JSON object on stdout (numpy scalars as floats), the format of every --json."""
     print(json.dumps(obj, indent=2, default=float))
 
 
@@ -51,7 +53,7 @@ def cmd_simulate(args) -> int:
         res.plot(args.plot)
     summary = res.summary()
     if args.json:
-        _print_json(summary)
+        print_json(summary)
         return 0
     print(f"Throw: {res.metadata['voltage_profile']}, {args.elements} elements/blade, {args.solver}")
     rows = [("closed at", "closed_at_s", "s"), ("detection made at", "detected_at_s", "s"),
@@ -75,7 +77,7 @@ def cmd_validate(args) -> int:
     checks = run_validation(params, args.out_dir, args.elements, progress=lambda name: bar.update(1))
     bar.close()
     if args.json:
-        _print_json({"checks": checks_as_dicts(checks), "passed": all(c.passed for c in checks)})
+        print_json({"checks": checks_as_dicts(checks), "passed": all(c.passed for c in checks)})
     else:
         print(format_table(checks))
         if args.out_dir:
@@ -89,7 +91,7 @@ def cmd_params(args) -> int:
     if args.out:
         params.save(args.out)
     if args.json:
-        _print_json({row["name"]: {**row, "value": getattr(params, row["name"])} for row in describe()})
+        print_json({row["name"]: {**row, "value": getattr(params, row["name"])} for row in describe()})
     elif not args.out:
         for row in describe():
             print(f"{row['name']:20s} {getattr(params, row['name']):<12.6g} {row['unit']:12s} [{row['group']}] "
@@ -117,7 +119,7 @@ def build_parser() -> argparse.ArgumentParser:
     sim.add_argument("--dt", type=float, default=1e-3, help="output interval, s (default 0.001)")
     sim.add_argument("--solver", choices=("idas", "cvodes"), default="idas",
                      help="idas: sparse DAE (fast, default); cvodes: ODE with the mass matrix solved")
-    sim.add_argument("--elements", type=_positive_int, default=20, help="elements per blade (default 20)")
+    sim.add_argument("--elements", type=positive_int, default=20, help="elements per blade (default 20)")
     sim.add_argument("--rtol", type=float, default=1e-6, help="relative tolerance (default 1e-6)")
     sim.add_argument("--atol", type=float, default=1e-6,
                      help="absolute tolerance as a fraction of each variable's nominal size (default 1e-6)")
@@ -131,7 +133,7 @@ def build_parser() -> argparse.ArgumentParser:
                          description="Run every validation check and print value, reference, error, "
                                      "limit and pass; exit status 1 if any check fails.")
     val.add_argument("--out-dir", metavar="DIR", help="write fig6a.png, fig6b.png, table2.png, fig7.png here")
-    val.add_argument("--elements", type=_positive_int, default=20, help="elements per blade (default 20)")
+    val.add_argument("--elements", type=positive_int, default=20, help="elements per blade (default 20)")
     val.add_argument("--params", metavar="FILE.toml", help="parameter file (default: the built-in defaults)")
     val.add_argument("--json", action="store_true", help='print {"checks": [...]} as JSON')
     val.set_defaults(func=cmd_validate)

@@ -2,11 +2,11 @@
 
 from __future__ import annotations
 
-import json
 import sys
 
 import numpy as np
 
+from ..cli import print_json
 from ..errors import ParameterError
 
 FAST = 1e4   # rad/s: poles faster than this are listed only by count (static in any control band)
@@ -100,7 +100,7 @@ def cmd_linearise(args) -> int:
         raise ParameterError(f"--elements = {args.elements} must be >= 2")
     result = analyse(args)
     if args.json:
-        print(json.dumps(result, indent=2, default=float))
+        print_json(result)
         return 0
     _print_report(result, sys.stdout)
     return 0

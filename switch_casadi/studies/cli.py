@@ -7,26 +7,12 @@ they stop with one line naming what to install.
 from __future__ import annotations
 
 import argparse
-import json
 from pathlib import Path
 
+from ..cli import positive_int, print_json
 from . import require
 
 FRICTION_GRID = (0.05, 0.1, 0.15, 0.2, 0.25, 0.3, 0.35, 0.4, 0.45, 0.5, 0.55, 0.6)
-
-
-def _positive_int(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a whole number") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"{value} must be >= 1")
-    return value
-
-
-def _print_json(obj) -> None:
-    print(json.dumps(obj, indent=2, default=float))
 
 
 def cmd_sweep(args) -> int:
@@ -36,7 +22,7 @@ def cmd_sweep(args) -> int:
     counts = run_sweep(load_spec(args.spec), args.out, scheduler=args.scheduler, workers=args.workers,
                        progress=not args.json)
     if args.json:
-        _print_json(counts)
+        print_json(counts)
     else:
         print(f"sweep: {counts['cases']} cases: {counts['done']} done, {counts['failed']} failed, "
               f"{counts['skipped']} already recorded; results in {counts['out']}/results/")
@@ -68,7 +54,7 @@ def cmd_faults(args) -> int:
             report["d_closure_d_mu_s"] = sens["d_closed_at_s"]["mu"]
     report.update(out=str(out), figures=figures)
     if args.json:
-        _print_json(report)
+        print_json(report)
     else:
         print(f"fault dataset: {report['samples']} samples ({report['failed']} failed), {report['rows']} rows at "
               f"{args.rate:g} Hz in {out}/signatures.parquet and labels.parquet")
@@ -97,7 +83,7 @@ def register(subparsers) -> None:
     sw.add_argument("--out", metavar="DIR", required=True, help="output folder (resumable)")
     sw.add_argument("--scheduler", metavar="ADDR", help="an existing Dask scheduler, e.g. tcp://host:8786 "
                                                         "(default: an embedded LocalCluster)")
-    sw.add_argument("--workers", type=_positive_int, help="worker processes of the LocalCluster (default: CPUs)")
+    sw.add_argument("--workers", type=positive_int, help="worker processes of the LocalCluster (default: CPUs)")
     sw.add_argument("--json", action="store_true", help='print {"cases", "done", "failed", "skipped", "out"}')
     sw.set_defaults(func=cmd_sweep)
 
@@ -115,7 +101,7 @@ def register(subparsers) -> None:
     fa.add_argument("--t-end", type=float, default=8.0, help="end of each simulated throw, s (default 8)")
     fa.add_argument("--dt", type=float, default=2e-3, help="simulation output interval, s (default 0.002)")
     fa.add_argument("--scheduler", metavar="ADDR", help="an existing Dask scheduler (default: a LocalCluster)")
-    fa.add_argument("--workers", type=_positive_int, help="worker processes of the LocalCluster (default: CPUs)")
+    fa.add_argument("--workers", type=positive_int, help="worker processes of the LocalCluster (default: CPUs)")
     fa.add_argument("--no-plots", action="store_true", help="skip the friction sweep and the figures")
     fa.add_argument("--json", action="store_true", help="print the dataset report as JSON")
     fa.set_defaults(func=cmd_faults)
