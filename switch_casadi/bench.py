@@ -43,6 +43,7 @@ import numpy as np
 from .cli import print_json
 from .errors import ParameterError
 from .integrate import Integrator, SampleEvaluator, sample_evaluator
+from .io import write_text_atomic
 from .model import SwitchModel
 from .parameters import SwitchParameters
 from .simulate import simulate
@@ -97,9 +98,13 @@ def throw_case(model, integ, sizes: Sizes, **kwargs):
 
 # ---------------------------------------------------------------- throw, profile, accuracy
 def bench_throw(model, sizes: Sizes) -> dict:
+    """FAST against simulate()'s defaults (rtol = atol = 1e-6, no compiled code) in the same run."""
     integ = Integrator(model, **FAST)
     wall, res = median_time(lambda: throw_case(model, integ, sizes), sizes.repeats)
+    default = Integrator(model)
+    wall_default, _ = median_time(lambda: throw_case(model, default, sizes), sizes.repeats)
     return {"throw_wall_s": wall, "realtime_factor": sizes.t_end / wall, "result": res,
+            "default_config_wall_s": wall_default, "speedup_vs_default_config": wall_default / wall,
             "profile": profile_throw(model, integ, sizes)}
 
 
@@ -239,8 +244,15 @@ def batch_cases(n: int, seed: int = 0) -> list[tuple[float, dict]]:
 _WORKER: dict = {}
 
 
+def _init_worker(n_elements: int, sizes: Sizes) -> None:
+    """A worker's model and integrator: inherited when forked, built here when spawned."""
+    if not _WORKER:
+        model = SwitchModel(n_elements=n_elements)
+        _WORKER.update(model=model, integ=Integrator(model, **FAST), sizes=sizes)
+
+
 def _batch_throw(case) -> float:
-    """One batch throw in this process's model and integrator (set up before forking); its closure time."""
+    """One batch throw in this process's model and integrator; its closure time."""
     voltage, changes = case
     model, integ, sizes = _WORKER["model"], _WORKER["integ"], _WORKER["sizes"]
     res = throw_case(model, integ, sizes, voltage=voltage, params=model.params.replace(**changes))
@@ -250,18 +262,20 @@ def _batch_throw(case) -> float:
 def bench_batch(model, sizes: Sizes) -> dict:
     cases = batch_cases(sizes.batch)
     _WORKER.update(model=model, integ=Integrator(model, **FAST), sizes=sizes)
-    _batch_throw(cases[0])   # builds the integrators once, before timing and before forking
+    _batch_throw(cases[0])   # builds the integrators once, before timing (and before forking)
     start = time.perf_counter()
     serial = [_batch_throw(c) for c in cases]
     t_serial = time.perf_counter() - start
     start = time.perf_counter()
-    with ProcessPoolExecutor(2, mp_context=multiprocessing.get_context("fork")) as pool:
+    method = "fork" if "fork" in multiprocessing.get_all_start_methods() else "spawn"
+    with ProcessPoolExecutor(2, mp_context=multiprocessing.get_context(method), initializer=_init_worker,
+                             initargs=(model.n_elements, sizes)) as pool:
         parallel = list(pool.map(_batch_throw, cases, chunksize=max(1, len(cases) // 8)))
     t_processes = time.perf_counter() - start
     if not np.allclose(np.array(serial, dtype=float), np.array(parallel, dtype=float), equal_nan=True):
         raise RuntimeError("batch: the parallel throws differ from the serial ones")
     threads = bench_thread_map(model, cases)
-    return {"throws": len(cases), "serial_s": t_serial, "processes_s": t_processes,
+    return {"throws": len(cases), "serial_s": t_serial, "processes_s": t_processes, "start_method": method,
             "batch_speedup": t_serial / t_processes, "throws_per_s_2_cores": len(cases) / t_processes,
             "thread_map_speedup": threads, "faster": "processes" if t_serial / t_processes >= threads else "threads",
             "closed_at_s_range": [float(np.nanmin(np.array(serial, dtype=float))),
@@ -385,6 +399,7 @@ def format_report(r: dict) -> str:
              f"throw (FAST rtol={FAST['rtol']:g}, atol={FAST['atol']:g}): {r['throw_wall_s'] * 1e3:.1f} ms median, "
              f"{r['realtime_factor']:.0f}x real time; toe within {r['max_toe_diff_vs_reference_m'] * 1e3:.4f} mm "
              "of the tight reference",
+             f"simulate() defaults (1e-6, not compiled): {r['default_config_wall_s'] * 1e3:.1f} ms",
              f"scipy best ({r['scipy_best_method']}): {r['scipy_best_wall_s'] * 1e3:.0f} ms, speed-up "
              f"{r['speedup_vs_scipy']:.1f}x, max toe difference {r['max_toe_diff_m'] * 1e3:.4f} mm",
              f"mesh exponent (20..{max(r['sizes']['meshes'])}): {r['mesh_exponent']:.2f}",
@@ -414,6 +429,8 @@ def cmd_bench(args) -> int:
             raise ParameterError(f"--elements = {args.elements} must be >= 2")
         sizes = replace(sizes, elements=args.elements)
     result = run_all(sizes, progress=not args.json)
+    if args.out:
+        write_text_atomic(args.out, json.dumps(result, indent=2, default=float) + "\n")
     if args.json:
         print_json(result)
     else:
@@ -429,4 +446,5 @@ def register(subparsers) -> None:
     b.add_argument("--quick", action="store_true", help="fewer repeats and a smaller batch (under a minute)")
     b.add_argument("--elements", type=int, default=None, help="elements per blade of the throw (default 20)")
     b.add_argument("--json", action="store_true", help="print every figure as one JSON object")
+    b.add_argument("--out", metavar="FILE.json", help="also write every figure as JSON to this file")
     b.set_defaults(func=cmd_bench)

@@ -7,15 +7,22 @@ parameter: x' = h f(h tau, ...). Any stretch of a uniform grid is then covered b
 cached integrators (long stretches in chunks of MAX_CHUNK samples, the rest in powers of
 two), and inputs stay constant within each call.
 
-What keeps a call cheap (benchmarks/bench_throw.py measures it):
+What keeps a throw cheap (benchmarks/bench_throw.py measures it):
 
+* long calls: every call restarts IDAS at order 1 with a tiny step (about 20 extra steps),
+  so chunks are up to MAX_CHUNK = 4096 samples; a consumer that stops at an event (the
+  supervisor's cut-off) wastes at most the rest of one chunk, which costs less than the
+  restarts of shorter chunks (234 steps per default throw against 379 with 512 samples);
+  a stretch that runs to the end is done in one call of the next power of two;
 * arrays go in and out through CasADi function buffers, not DM conversions;
 * the algebraic equations 0 = M a + C v + K q - F are divided row by row by their largest
   coefficient, so the sparse LU's partial pivoting keeps the diagonal pivots of the banded
   iteration matrix instead of picking the stiffness entries (which grow as N^3 and filled
-  the factors in: cost grew as N^2.7 from 80 to 160 elements before this scaling);
+  the factors in: a solve cost ten times more at 160 elements than at 80 before this);
 * a steady state of time-invariant inputs (the switch at rest before the voltage step) is
-  returned as it is, without starting SUNDIALS: the exact solution is constant.
+  returned as it is, without starting SUNDIALS: the exact solution is constant;
+* optionally (compiled=True) the DAE and its Jacobian run as generated C, compiled once per
+  model structure and cached on disk (compiled_dae): the residuals cost a fifth.
 """
 
 from __future__ import annotations
@@ -36,7 +43,7 @@ import numpy as np
 from .errors import ParameterError, SimulationError
 
 SOLVERS = ("idas", "cvodes")
-MAX_CHUNK = 1024
+MAX_CHUNK = 4096
 SAMPLE_BLOCK = 256
 # CasADi's cumulative timers of an integrator -> names in Integrator.stats (per-call shares summed)
 _TIMERS = {"n_call_daeF": "residual_evals", "t_wall_daeF": "residual_s",
@@ -109,6 +116,10 @@ class Integrator:
             self.stats["build_s"] += time.perf_counter() - t0
         return self._cache[n]
 
+    def consistent_algebraics(self, x, u, p, t: float = 0.0) -> np.ndarray:
+        """model.consistent_algebraics through a buffer (a fifth of the cost of a DM call)."""
+        return self._accelerations(np.array([t]), x, u, p)[0].ravel()
+
     def _function(self, n: int) -> ca.Function:
         """The CasADi integrator for n output intervals (built on first use, then cached)."""
         return self._call(n).F
@@ -148,7 +159,8 @@ class Integrator:
         if not np.array_equal(self.model.shift_inputs(u, 1.0), u):
             return False
         ode, alg = self._residual(np.zeros(1), x0, z0, u, p)
-        return not (np.any(ode) or (self.solver == "idas" and np.any(alg)))
+        # alg too for cvodes: the zeros it is handed as accelerations are right only at rest
+        return not (np.any(ode) or np.any(alg))
 
     def chunks(self, x0, z0, u, p, t0: float, t1: float, dt: float):
         """Integrate [t0, t1] with outputs on the global grid k*dt and at t1; yields (t, X, Z) chunks.
@@ -168,7 +180,7 @@ class Integrator:
             if k and self.solver == "idas":
                 # the interpolated Z[-1] is consistent only to the tolerance, which a tight-tolerance
                 # restart (tiny first steps) cannot always repair: restart from exact accelerations
-                z = self._accelerations(np.zeros(1), x, u_k, p)[0].ravel()
+                z = self.consistent_algebraics(x, u_k, p)
             X, Z = self._stretch(x, z, u_k, p, cuts[k], spacing[0], uniform, k + uniform == len(cuts) - 1)
             n = len(X)
             yield cuts[k + 1:k + n + 1], X, Z
@@ -288,12 +300,21 @@ class SampleEvaluator:
         return self.args[i]
 
 
-def sample_evaluator(model, function: str, per_sample: tuple[bool, ...]) -> SampleEvaluator:
-    """The model's Function ``function`` (e.g. "output_function") as a SampleEvaluator, cached per model."""
+def sample_evaluator(model, function: str, per_sample: tuple[bool, ...],
+                     rows: tuple[int, ...] | None = None) -> SampleEvaluator:
+    """The model's Function ``function`` (e.g. "output_function") as a SampleEvaluator, cached per model.
+
+    rows: only these rows of its (first) output, e.g. the two signals the supervisor watches;
+    the rest of the expression graph is then not evaluated at all.
+    """
     cache = _EVALUATORS.setdefault(model, {})
-    key = (function, per_sample)
+    key = (function, per_sample, rows)
     if key not in cache:
-        cache[key] = SampleEvaluator(getattr(model, function), per_sample)
+        f = getattr(model, function)
+        if rows is not None:
+            sym = f.sx_in()
+            f = ca.Function(f"{f.name()}_rows", sym, [f(*sym)[list(rows)]])
+        cache[key] = SampleEvaluator(f, per_sample)
     return cache[key]
 
 

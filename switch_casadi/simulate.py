@@ -66,7 +66,7 @@ def simulate(model, voltage=120.0, t_step: float = 1.0, t_end: float = 6.0, dt: 
     wall = time.perf_counter()
     x0 = model.rest_state()
     u0 = model.input_vector(profile.value_right(0.0))
-    trace = _Trace(0.0, x0, model.consistent_algebraics(x0, u0, p), u0, 0.0)
+    trace = _Trace(0.0, x0, integ.consistent_algebraics(x0, u0, p), u0, 0.0)
     off = None
     for a, b, v0, slope in profile.pieces(0.0, t_end):
         u = model.input_vector(v0, slope)
@@ -77,7 +77,7 @@ def simulate(model, voltage=120.0, t_step: float = 1.0, t_end: float = 6.0, dt: 
         supervisor.events.motor_off_at, supervisor.events.off_reason = off
         u = model.input_vector(0.0, 0.0, on=0.0)
         _, x, _ = trace.last
-        z = model.consistent_algebraics(x, u, p)
+        z = integ.consistent_algebraics(x, u, p)
         if off[0] < t_end:
             for t, X, Z in integ.chunks(x, z, u, p, off[0], t_end, dt):
                 trace.add(t, X, Z, u, off[0])
@@ -88,17 +88,17 @@ def simulate(model, voltage=120.0, t_step: float = 1.0, t_end: float = 6.0, dt: 
 
 def _run_piece(model, integ, trace, supervisor, u, p, a, b, dt):
     """Integrate one linear piece of the supply; stop at a cut-off and return (time, reason)."""
-    gap, current = model.outputs.index("gap_a"), model.outputs.index("current")
+    watched = (model.outputs.index("gap_a"), model.outputs.index("current"))
     t_last, x, _ = trace.last
-    z = model.consistent_algebraics(x, u, p, t_last - a)
-    outputs = sample_evaluator(model, "output_function", (True, True, True, False, False))
+    z = integ.consistent_algebraics(x, u, p, t_last - a)
+    outputs = sample_evaluator(model, "output_function", (True, True, True, False, False), rows=watched)
     y_last = outputs([t_last - a], x, z, u, p)[0][:, 0]
     for t, X, Z in integ.chunks(x, z, u, p, a, b, dt):
         if supervisor is None:
             trace.add(t, X, Z, u, a)
             continue
-        Y = outputs(t - a, X, Z, u, p)[0]
-        off = supervisor.observe(np.r_[t_last, t], np.r_[y_last[gap], Y[gap]], np.r_[y_last[current], Y[current]])
+        Y = outputs(t - a, X, Z, u, p)[0]   # rows: gap_a, current
+        off = supervisor.observe(np.r_[t_last, t], np.r_[y_last[0], Y[0]], np.r_[y_last[1], Y[1]])
         if off is None:
             trace.add(t, X, Z, u, a)
             t_last, y_last = t[-1], Y[:, -1]

@@ -141,3 +141,23 @@ def test_compiled_falls_back_without_a_working_compiler(small, tmp_path, monkeyp
     integ = Integrator(small, rtol=1e-4, atol=1e-4, compiled=True)
     assert not integ.compiled and why in integ.compile_status
     assert simulate(small, integrator=integ, t_end=1.5).t[-1] == pytest.approx(1.5)
+
+
+def test_cvodes_does_not_mistake_a_held_deflection_for_rest(model, throw):
+    """A deflected blade at zero velocity is no steady state, whatever accelerations are passed."""
+    x = throw.X[np.searchsorted(throw.t, 2.5)].copy()
+    x[[model.states.index(f"{d}_dot") for d in model.mesh.dof_names]] = 0.0   # blades momentarily still,
+    for name in ("current", "omega_m", "omega_g", "shaft_twist"):               # the drive at rest and
+        x[model.states.index(f"act0.{name}")] = 0.0
+    x[model.states.index("act0.x_nut")] = x[model.states.index("A.w20")]       # the linkage unstrained
+    integ = Integrator(model, "cvodes")
+    u, p = model.input_vector(0.0, 0.0, on=0.0), model.parameter_vector()
+    X, _ = integ.run(x, np.zeros(len(model.algebraics)), u, p, 0.0, 0.05, 5)
+    assert integ.stats["steps"] > 0 and not np.allclose(X[-1], x)
+
+
+def test_buffered_accelerations_match_the_model(model, throw):
+    x = throw.X[np.searchsorted(throw.t, 2.5)]
+    u, p = model.input_vector(110.0, 5.0), model.parameter_vector()
+    np.testing.assert_allclose(Integrator(model).consistent_algebraics(x, u, p, 0.3),
+                               model.consistent_algebraics(x, u, p, 0.3), rtol=1e-12, atol=1e-12)
