@@ -70,35 +70,31 @@ def simulate(model, voltage=120.0, t_step: float = 1.0, t_end: float = 6.0, dt: 
     off = None
     for a, b, v0, slope in profile.pieces(0.0, t_end):
         u = model.input_vector(v0, slope)
-        off = _run_piece(model, integ, trace, supervisor if supervise else None, u, p, a, b, dt)
+        off = _run_piece(model, integ, trace, supervisor, supervise, u, p, a, b, dt)
         if off is not None:
             break
     if off is not None:
         supervisor.events.motor_off_at, supervisor.events.off_reason = off
-        u = model.input_vector(0.0, 0.0, on=0.0)
-        _, x, _ = trace.last
-        z = integ.consistent_algebraics(x, u, p)
-        if off[0] < t_end:
-            for t, X, Z in integ.chunks(x, z, u, p, off[0], t_end, dt):
-                trace.add(t, X, Z, u, off[0])
+        if off[0] < t_end:   # motor off: the toe may still coast to the rail, so closure is still watched
+            _run_piece(model, integ, trace, supervisor, False, model.input_vector(0.0, 0.0, on=0.0), p,
+                       off[0], t_end, dt)
     wall = time.perf_counter() - wall
     return SimulationResult.from_run(model, *trace.arrays(), p, params, supervisor.events, integ, wall,
                                      profile.description)
 
 
-def _run_piece(model, integ, trace, supervisor, u, p, a, b, dt):
-    """Integrate one linear piece of the supply; stop at a cut-off and return (time, reason)."""
+def _run_piece(model, integ, trace, supervisor, supervise, u, p, a, b, dt):
+    """Integrate [a, b] with inputs u (one linear piece of the supply), recording closure and
+    detection; if supervise, stop at the supervisor's cut-off and return (time, reason)."""
     watched = (model.outputs.index("gap_a"), model.outputs.index("current"))
     t_last, x, _ = trace.last
     z = integ.consistent_algebraics(x, u, p, t_last - a)
     outputs = sample_evaluator(model, "output_function", (True, True, True, False, False), rows=watched)
     y_last = outputs([t_last - a], x, z, u, p)[0][:, 0]
     for t, X, Z in integ.chunks(x, z, u, p, a, b, dt):
-        if supervisor is None:
-            trace.add(t, X, Z, u, a)
-            continue
         Y = outputs(t - a, X, Z, u, p)[0]   # rows: gap_a, current
-        off = supervisor.observe(np.r_[t_last, t], np.r_[y_last[0], Y[0]], np.r_[y_last[1], Y[1]])
+        samples = (np.r_[t_last, t], np.r_[y_last[0], Y[0]], np.r_[y_last[1], Y[1]])
+        off = supervisor.observe(*samples) if supervise else supervisor.record(*samples[:2])
         if off is None:
             trace.add(t, X, Z, u, a)
             t_last, y_last = t[-1], Y[:, -1]

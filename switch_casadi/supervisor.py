@@ -127,33 +127,35 @@ class Supervisor:
         self.events = ThrowEvents(switched_on_at=profile.switch_on_time())
         self.scheduled_off: tuple[float, str] = (self.events.switched_on_at + params.throw_timeout, "timeout")
 
-    def record(self, t: np.ndarray, gap: np.ndarray) -> None:
-        """Note detection and closure in samples t of the closing toe's gap (also after cut-off)."""
+    def record(self, t: np.ndarray, gap: np.ndarray, until: float = np.inf) -> None:
+        """Note detection and closure (up to time ``until``) in samples t of the closing toe's gap."""
         ev, p = self.events, self.p
         if ev.detected_at is None:
-            ev.detected_at = _first_crossing(t, p.detection_gap - gap)
+            ev.detected_at = _first_crossing(t, p.detection_gap - gap, until)
         if ev.closed_at is None:
-            ev.closed_at = _first_crossing(t, -gap)
+            ev.closed_at = _first_crossing(t, -gap, until)
             if ev.closed_at is not None:
                 self.scheduled_off = min(self.scheduled_off, (ev.closed_at + p.cutoff_delay, "end of stroke"))
 
     def observe(self, t: np.ndarray, gap: np.ndarray, current: np.ndarray) -> tuple[float, str] | None:
-        """Record closure/detection in samples t; return (time, reason) of a cut-off within them."""
-        ev, p = self.events, self.p
-        self.record(t, gap)
-        armed = t >= ev.switched_on_at + p.trip_blanking
-        trip = _first_crossing(t, np.where(armed, np.abs(current) - p.trip_current, -1.0))
-        candidates = [c for c in (self.scheduled_off, (trip, "overload trip") if trip is not None else None)
-                      if c is not None and c[0] <= t[-1]]
-        return min(candidates) if candidates else None
+        """Record closure/detection in samples t; return (time, reason) of a cut-off within them.
+
+        Samples past an earlier cut-off (timeout, trip) were computed with the motor still on, so
+        events found there are not recorded.
+        """
+        armed = t >= self.events.switched_on_at + self.p.trip_blanking
+        trip = _first_crossing(t, np.where(armed, np.abs(current) - self.p.trip_current, -1.0))
+        if trip is not None:
+            self.scheduled_off = min(self.scheduled_off, (trip, "overload trip"))
+        self.record(t, gap, until=self.scheduled_off[0])
+        return self.scheduled_off if self.scheduled_off[0] <= t[-1] else None
 
 
-def _first_crossing(t: np.ndarray, g: np.ndarray) -> float | None:
-    """First time g becomes >= 0, linearly interpolated between samples."""
+def _first_crossing(t: np.ndarray, g: np.ndarray, until: float = np.inf) -> float | None:
+    """First time g becomes >= 0, linearly interpolated between samples (None if after until)."""
     hits = np.flatnonzero(g >= 0)
     if len(hits) == 0:
         return None
     k = hits[0]
-    if k == 0:
-        return float(t[0])
-    return float(t[k - 1] + (t[k] - t[k - 1]) * (-g[k - 1]) / (g[k] - g[k - 1]))
+    when = float(t[0]) if k == 0 else float(t[k - 1] + (t[k] - t[k - 1]) * (-g[k - 1]) / (g[k] - g[k - 1]))
+    return when if when <= until else None

@@ -110,3 +110,15 @@ def test_idas_and_cvodes_agree(model, throw):
     cv = simulate(model, solver="cvodes")
     assert np.max(np.abs(cv["toe_a"] - np.interp(cv.t, throw.t, throw["toe_a"]))) < 1e-4
     assert cv.summary()["closed_at_s"] == pytest.approx(throw.summary()["closed_at_s"], abs=2e-3)
+
+
+def test_closure_recorded_without_supervision_and_after_an_early_cut_off(model, params):
+    free = simulate(model, t_end=4.5, supervise=False).summary()
+    assert free["closed_at_s"] == pytest.approx(4.009, abs=2e-3) and free["motor_off_at_s"] is None
+    # cut off 2 mm short of the rail by a short timeout: the braked rotor still carries the toe to the rail,
+    # later and slower than under power (samples computed past the cut-off must not count)
+    early = simulate(model, t_end=5.0, params=params.replace(throw_timeout=2.95)).summary()
+    assert early["off_reason"] == "timeout" and early["motor_off_at_s"] == pytest.approx(3.95)
+    assert 4.015 < early["closed_at_s"] < 4.1 and early["landing_speed_m_s"] < 0.03
+    short = simulate(model, t_end=5.0, params=params.replace(throw_timeout=2.8)).summary()
+    assert short["closed_at_s"] is None and short["final_toe_a_m"] < 0.099
