@@ -18,8 +18,10 @@ armature is shorted (dynamic braking) and the non-back-drivable screw holds, as 
 
 from __future__ import annotations
 
+import gc
 import time
 from collections import deque
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -202,6 +204,19 @@ class _Plant:
         return {n: float(y[i]) for n, i in self._y.items()}
 
 
+@contextmanager
+def _no_gc_pauses():
+    """Pause Python's cyclic garbage collector for the control loop, as real-time Python loops do:
+    left on, its collections add 10-20 ms to random control steps (benchmarks/bench_mpc.py)."""
+    enabled = gc.isenabled()
+    gc.disable()
+    try:
+        yield
+    finally:
+        if enabled:
+            gc.enable()
+
+
 def run_closed_loop(model, controller, scenario: Scenario, config: HarnessConfig | None = None,
                     integrator: Integrator | None = None) -> ClosedLoopResult:
     """One throw of ``controller`` on the full plant in ``scenario``.
@@ -223,18 +238,19 @@ def run_closed_loop(model, controller, scenario: Scenario, config: HarnessConfig
     _hold(plant, u_rest, config.t_start, config.dt)
     off, cmd_t, cmd_v = None, [], []
     k = 0
-    while off is None and plant.t < config.t_end - 1e-9:
-        t_next = min(config.t_start + (k + 1) * config.dt, config.t_end)
-        y = plant.now(u_rest)
-        m = Measurement(plant.t, *config.sensors.read(rng, y["toe_a"], y["current"], y["motor_speed"]))
-        if watch.check_stall(m):
-            off = (plant.t, "toe blocked")
-            break
-        volts = float(np.clip(controller.step(m), -v_max, v_max))
-        cmd_t.append(plant.t)
-        cmd_v.append(volts)
-        off = _on_period(plant, watch, model.input_vector(volts), t_next, config.substeps)
-        k += 1
+    with _no_gc_pauses():
+        while off is None and plant.t < config.t_end - 1e-9:
+            t_next = min(config.t_start + (k + 1) * config.dt, config.t_end)
+            y = plant.now(u_rest)
+            m = Measurement(plant.t, *config.sensors.read(rng, y["toe_a"], y["current"], y["motor_speed"]))
+            if watch.check_stall(m):
+                off = (plant.t, "toe blocked")
+                break
+            volts = float(np.clip(controller.step(m), -v_max, v_max))
+            cmd_t.append(plant.t)
+            cmd_v.append(volts)
+            off = _on_period(plant, watch, model.input_vector(volts), t_next, config.substeps)
+            k += 1
     if off is not None:
         watch.supervisor.events.motor_off_at, watch.supervisor.events.off_reason = off
         _hold(plant, model.input_vector(0.0, 0.0, on=0.0), min(config.t_end, off[0] + config.settle_s), config.dt)

@@ -5,15 +5,7 @@ from controllers.harness import HarnessConfig, Sensors, run_closed_loop
 from controllers.openloop import OpenLoop
 from controllers.scenarios import SCENARIOS
 from switch_casadi.errors import ParameterError
-from switch_casadi.integrate import Integrator
-from switch_casadi.model import SwitchModel
 from switch_casadi.simulate import simulate
-
-
-@pytest.fixture(scope="module")
-def plant():
-    model = SwitchModel(n_elements=10)
-    return model, Integrator(model)
 
 
 def test_open_loop_through_harness_matches_simulate(plant):

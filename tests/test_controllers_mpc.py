@@ -6,14 +6,7 @@ from controllers.mpc import ExtendedKalmanFilter, MPCSettings, NonlinearMPC
 from controllers.reduced import ReducedModel
 from controllers.scenarios import SCENARIOS
 from switch_casadi.errors import ParameterError
-from switch_casadi.integrate import Integrator
 from switch_casadi.model import SwitchModel
-
-
-@pytest.fixture(scope="module")
-def plant():
-    model = SwitchModel(n_elements=10)
-    return model, Integrator(model)
 
 
 def test_nominal_soft_landing(plant):

@@ -6,14 +6,6 @@ from controllers.pid import CascadePID, envelope_loop_margins, full_model_margin
 from controllers.reduced import ReducedModel
 from controllers.scenarios import SCENARIOS
 from switch_casadi.errors import ParameterError
-from switch_casadi.integrate import Integrator
-from switch_casadi.model import SwitchModel
-
-
-@pytest.fixture(scope="module")
-def plant():
-    model = SwitchModel(n_elements=10)
-    return model, Integrator(model)
 
 
 def test_speed_loop_margins():
