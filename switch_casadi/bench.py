@@ -288,7 +288,7 @@ def bench_thread_map(model, cases) -> float:
     The call is the first second of the motor-on piece (1000 output samples), the batch's parameters
     and voltages as the map's columns: the part of a throw that needs no Python between steps.
     """
-    F = Integrator(model, **FAST)._function(1000)
+    F = Integrator(model, **FAST).function(1000)
     ps = np.column_stack([np.r_[model.parameter_vector(model.params.replace(**ch)), 1.0] for _, ch in cases])
     us = np.column_stack([np.tile(model.input_vector(v)[:, None], (1, 1000)) for v, _ in cases])
     x0 = model.rest_state()

@@ -120,9 +120,15 @@ class Integrator:
         """model.consistent_algebraics through a buffer (a fifth of the cost of a DM call)."""
         return self._accelerations(np.array([t]), x, u, p)[0].ravel()
 
-    def _function(self, n: int) -> ca.Function:
+    def function(self, n: int) -> ca.Function:
         """The CasADi integrator for n output intervals (built on first use, then cached)."""
         return self._call(n).F
+
+    @property
+    def scaled_dae(self) -> dict:
+        """The DAE this integrator solves (normalised time, interval length as the last parameter,
+        rows scaled), for code that builds its own integrator on the same equations."""
+        return self._scaled
 
     def run(self, x0, z0, u, p, t0: float, t1: float, n: int):
         """States at the n equally spaced times in (t0, t1], inputs constant; local time starts at 0.

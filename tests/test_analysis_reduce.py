@@ -5,7 +5,14 @@ import numpy as np
 import pytest
 
 from switch_casadi import ParameterError
-from switch_casadi.analysis import frequency_error, linearise, operating_point_moving, reduce_model, visible_states
+from switch_casadi.analysis import (
+    controllability_observability,
+    frequency_error,
+    linearise,
+    operating_point_moving,
+    reduce_model,
+    visible_states,
+)
 
 
 @pytest.fixture(scope="module")
@@ -46,3 +53,17 @@ def test_unstable_model_is_refused():
 def test_more_sensors_never_lose_states(full):
     both, toe, current = visible_states(full), visible_states(full[0, 0]), visible_states(full[1, 0])
     assert both >= max(toe, current) and 3 <= both <= 20
+
+
+def test_pbh_tests_on_a_known_system():
+    """Mode 2 has no input, mode 3 no output: 2 controllable, 2 observable, 1 both."""
+    sys = ct.ss(np.diag([-1.0, -2.0, -3.0]), [[1.0], [0.0], [1.0]], [[1.0, 1.0, 0.0]], [[0.0]])
+    co = controllability_observability(sys)
+    assert (co["controllable"], co["observable"], co["controllable_and_observable"]) == (2, 2, 1)
+
+
+def test_controllability_does_not_depend_on_sensors_and_observability_grows_with_them(full):
+    both, toe, current = (controllability_observability(s) for s in (full, full[0, 0], full[1, 0]))
+    assert both["controllable"] == toe["controllable"] == current["controllable"] > 5
+    assert both["observable"] >= max(toe["observable"], current["observable"])
+    assert current["observable"] < toe["observable"]   # the current sees the drive, not the blades' shape

@@ -16,9 +16,24 @@ from .operating import (
     operating_point_held,
     operating_point_moving,
 )
-from .reduce import frequency_error, reduce_model, visible_states
+from .reduce import controllability_observability, frequency_error, reduce_model, visible_states
 from .validate import step_validation
 
-__all__ = ["FRICTION", "OperatingPoint", "analytic_blade_modes", "blade_modes", "frequency_error", "linearise",
-           "operating_point", "operating_point_closed", "operating_point_held", "operating_point_moving",
-           "pole_meanings", "reduce_model", "signal_name", "step_validation", "visible_states"]
+__all__ = [
+    "FRICTION",
+    "OperatingPoint",
+    "analytic_blade_modes",
+    "blade_modes",
+    "controllability_observability",
+    "frequency_error",
+    "linearise",
+    "operating_point",
+    "operating_point_closed",
+    "operating_point_held",
+    "operating_point_moving",
+    "pole_meanings",
+    "reduce_model",
+    "signal_name",
+    "step_validation",
+    "visible_states",
+]

@@ -60,6 +60,7 @@ def analyse(args) -> dict:
         step_validation,
         visible_states,
     )
+    from .reduce import controllability_observability
     params = SwitchParameters.load(args.params) if args.params else SwitchParameters()
     model = SwitchModel(params, n_elements=args.elements)
     op = _operating_point(model, args)
@@ -84,6 +85,9 @@ def analyse(args) -> dict:
         "zeros": {name: [[float(z.real), float(z.imag)] for z in sorted(full[k, 0].zeros(), key=abs) if abs(z) < FAST]
                   for k, name in enumerate(("toe_a", "current"))},
         "visible_states_by_sensors": sensors,
+        "controllability_observability_by_sensors": {
+            name: controllability_observability(sub)
+            for name, sub in (("toe_a+current", full), ("current", full[1, 0]), ("toe_a", full[0, 0]))},
         "blade_modes_hz": blade_modes(params, 20, tapered=False, n_modes=3).tolist(),
         "tapered_blade_modes_hz": blade_modes(params, 20, tapered=True, n_modes=4).tolist(),
         "analytic_blade_modes_hz": analytic_blade_modes(params).tolist(),

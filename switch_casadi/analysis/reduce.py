@@ -182,3 +182,21 @@ def visible_states(sys: ct.StateSpace, tol: float = 1e-6, f_max: float = 50.0) -
     sensor never lowers the count.
     """
     return sum(block.nstates for score, block in _scored_blocks(sys, f_max) if score > tol)
+
+
+def controllability_observability(sys: ct.StateSpace, tol: float = 1e-9) -> dict:
+    """PBH eigenvector tests, one mode at a time: mode i is controllable when its left eigenvector
+    w_i sees an input (|w_i^H b_j| > tol |w_i| |b_j|), observable when an output sees its right
+    eigenvector (|c_k v_i| > tol |v_i| |c_k|), after balancing A so the states' units do not decide.
+    Counts are of states (a complex pair counts twice).
+    """
+    A, T = sla.matrix_balance(sys.A, permute=False)    # a diagonal similarity: states of like size
+    B, C = sys.B / np.diag(T)[:, None], sys.C * np.diag(T)[None, :]
+    _, W, V = sla.eig(A, left=True, right=True)
+    # per input column and per output row, so that a sensor added never hides another
+    ctrb = np.max(np.abs(W.conj().T @ B) / np.linalg.norm(B, axis=0), axis=1) / np.linalg.norm(W, axis=0)
+    obsv = np.max(np.abs(C @ V) / np.linalg.norm(C, axis=1)[:, None], axis=0) / np.linalg.norm(V, axis=0)
+    controllable, observable = ctrb > tol, obsv > tol
+    return {"n_states": int(sys.nstates), "controllable": int(controllable.sum()),
+            "observable": int(observable.sum()), "controllable_and_observable": int((controllable & observable).sum()),
+            "weakest_controllable": float(ctrb.min()), "weakest_observable": float(obsv.min())}

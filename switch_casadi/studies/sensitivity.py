@@ -66,7 +66,7 @@ class ClosureSensitivity:
     # ------------------------------------------------------------------ build
     def _sensitivity_integrator(self, k: int) -> ca.Function:
         """IDAS on the DAE plus k sensitivity directions; the seeds S (np+1, k) are a parameter."""
-        dae = self.integ._scaled
+        dae = self.integ.scaled_dae
         x, z, P = dae["x"], dae["z"], dae["p"]
         nx, nz = x.numel(), z.numel()
         X, Z, S = ca.SX.sym("X", nx, k), ca.SX.sym("Z", nz, k), ca.SX.sym("S", P.numel(), k)
