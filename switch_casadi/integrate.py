@@ -74,7 +74,9 @@ class Integrator:
         # compiled: the DAE as generated C (idas only), built once per model structure and cached
         # on disk; without a C compiler it falls back to CasADi's virtual machine (compile_status says)
         self.compiled, self.compile_status, self.compile_s = False, "not asked", 0.0
-        if compiled and solver == "idas":
+        if compiled and solver != "idas":
+            self.compile_status = "not compiled: compiled code is for idas only"
+        elif compiled:
             start = time.perf_counter()
             oracle, self.compile_status = compiled_dae(self._scaled)
             self.compile_s = time.perf_counter() - start
