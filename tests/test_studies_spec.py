@@ -1,7 +1,9 @@
+from pathlib import Path
+
 import pytest
 
 from switch_casadi import ParameterError
-from switch_casadi.studies.spec import THROW_KEYS, parse_spec
+from switch_casadi.studies.spec import THROW_KEYS, load_spec, parse_spec
 
 GOOD = """
 [sweep]
@@ -73,3 +75,8 @@ def test_invalid_toml_and_missing_file(tmp_path):
         parse_spec("[sweep\n")
     with pytest.raises(ParameterError, match="does not exist"):
         load_spec(tmp_path / "none.toml")
+
+
+def test_the_shipped_example_spec_is_valid():
+    spec = load_spec(Path(__file__).parent.parent / "examples" / "friction_voltage_sweep.toml")
+    assert spec.name == "friction_voltage" and spec.samples == 64
