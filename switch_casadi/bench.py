@@ -42,7 +42,7 @@ import numpy as np
 
 from .cli import print_json
 from .errors import ParameterError
-from .integrate import Integrator, SampleEvaluator, sample_evaluator
+from .integrate import Integrator, PointEvaluator
 from .io import write_text_atomic
 from .model import SwitchModel
 from .parameters import SwitchParameters
@@ -153,16 +153,16 @@ class ScipyODE:
         jac = ca.Function("ode_jac", [t, x, u, p], [ca.jacobian(f(t, x, u, p), x)])
         self.rows, self.cols = jac.sparsity_out(0).get_triplet()
         self.shape = jac.sparsity_out(0).shape
-        self._f = sample_evaluator(model, "ode_function", (False,) * 4)
-        self._jac = SampleEvaluator(jac, (False,) * 4, block=1)
+        self._f = PointEvaluator(f)
+        self._jac = PointEvaluator(jac)
         self._csc = sp.csc_matrix
 
     def rhs(self, u, p, t_piece):
-        return lambda t, x: self._f(np.array([t - t_piece]), x, u, p)[0].ravel()
+        return lambda t, x: self._f(t - t_piece, x, u, p)[0].copy()
 
     def jacobian(self, u, p, t_piece, dense: bool):
         def jac(t, x):
-            values = self._jac(np.array([t - t_piece]), x, u, p)[0].ravel()
+            values = self._jac(t - t_piece, x, u, p)[0]
             m = self._csc((values, (self.rows, self.cols)), shape=self.shape)
             return m.toarray() if dense else m
         return jac
@@ -262,7 +262,8 @@ def _batch_throw(case) -> float:
 def bench_batch(model, sizes: Sizes) -> dict:
     cases = batch_cases(sizes.batch)
     _WORKER.update(model=model, integ=Integrator(model, **FAST), sizes=sizes)
-    _batch_throw(cases[0])   # builds the integrators once, before timing (and before forking)
+    for case in cases:   # builds every integrator size the batch uses, before timing (and before forking)
+        _batch_throw(case)
     start = time.perf_counter()
     serial = [_batch_throw(c) for c in cases]
     t_serial = time.perf_counter() - start

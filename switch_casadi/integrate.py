@@ -44,13 +44,15 @@ from .errors import ParameterError, SimulationError
 
 SOLVERS = ("idas", "cvodes")
 MAX_CHUNK = 4096
+CALL_STEP = 128
+SHORT_CALL_FIRST_STEP = 0.1   # of a one-sample call's length
 SAMPLE_BLOCK = 256
 # CasADi's cumulative timers of an integrator -> names in Integrator.stats (per-call shares summed)
 _TIMERS = {"n_call_daeF": "residual_evals", "t_wall_daeF": "residual_s",
            "n_call_jacF": "jacobian_evals", "t_wall_jacF": "jacobian_s"}
 _EVALUATORS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
 _COMPILE_FLAGS = ("-O1", "-fPIC", "-shared")   # -O1: most of -O2's speed for a fraction of its compile time
-_JACOBIAN_VERSION = "xz-blocks-1"               # bump when _state_jacobian changes what it generates
+_LIBRARY_VERSION = "daeF-jacF-1"                # bump when compiled_dae changes what it generates
 
 
 class Integrator:
@@ -82,8 +84,8 @@ class Integrator:
             self.compile_s = time.perf_counter() - start
             if oracle is not None:
                 self._scaled, self.compiled = oracle, True
-        self._residual = SampleEvaluator(model.dae_function, per_sample=(False,) * 5, block=1)
-        self._accelerations = SampleEvaluator(model.acceleration_function, per_sample=(False,) * 4, block=1)
+        self._residual = PointEvaluator(model.dae_function)
+        self._accelerations = PointEvaluator(model.acceleration_function)
         # calls, steps, build_s; time inside SUNDIALS (solver_s) and in the residual and
         # Jacobian evaluations it made (residual_s, jacobian_s, with their counts)
         self.stats = {"calls": 0, "steps": 0, "build_s": 0.0, "solver_s": 0.0}
@@ -111,6 +113,12 @@ class Integrator:
                 opts.update(calc_ic=False, suppress_algebraic=True, abstolv=list(self.atol * np.r_[x_nom, z_nom]))
             else:  # cvodes takes one absolute tolerance: that of a 0.01-sized variable
                 opts.update(abstol=self.atol * 1e-2)
+            if n == 1 and self.rtol > 1e-5:
+                # the short calls at events: IDAS's first step, 1/1000 of the call, then needs ~10
+                # doublings, each with a new Jacobian and LU. CasADi starts IDAS with x' = 0, so the
+                # first step's error estimate is about h |x'|: the step that passes scales with the
+                # tolerance, and below rtol = 1e-5 IDAS's own choice is the safer one
+                opts["step0"] = min(SHORT_CALL_FIRST_STEP, 100 * self.rtol)
             opts.update(self.options)
             grid = np.arange(1, n + 1) / n
             F = ca.integrator(f"switch_{self.solver}_{n}", self.solver, self._scaled, 0.0, grid, opts)
@@ -120,7 +128,7 @@ class Integrator:
 
     def consistent_algebraics(self, x, u, p, t: float = 0.0) -> np.ndarray:
         """model.consistent_algebraics through a buffer (a fifth of the cost of a DM call)."""
-        return self._accelerations(np.array([t]), x, u, p)[0].ravel()
+        return self._accelerations(t, x, u, p)[0].copy()
 
     def function(self, n: int) -> ca.Function:
         """The CasADi integrator for n output intervals (built on first use, then cached)."""
@@ -132,48 +140,52 @@ class Integrator:
         rows scaled), for code that builds its own integrator on the same equations."""
         return self._scaled
 
-    def run(self, x0, z0, u, p, t0: float, t1: float, n: int):
+    def run(self, x0, z0, u, p, t0: float, t1: float, n: int, out=None):
         """States at the n equally spaced times in (t0, t1], inputs constant; local time starts at 0.
 
         z0 must be consistent with x0 and u (model.consistent_algebraics); atol is relative to
-        each variable's nominal magnitude (model.nominal_magnitudes).
+        each variable's nominal magnitude (model.nominal_magnitudes). out: (X, Z) arrays of n
+        rows to write the result into (C-contiguous), e.g. views of a caller's larger buffer.
 
         Returns (X, Z): arrays of shape (n, nx) and (n, nz).
         """
-        x0, u, p = (np.asarray(a, dtype=float).ravel() for a in (x0, u, p))
-        z0 = np.asarray(z0, dtype=float).ravel()
+        X, Z = out if out is not None else (np.empty((n, len(self.model.states))),
+                                            np.empty((n, len(self.model.algebraics))))
         if self._at_steady_state(x0, z0, u, p):
             self.stats["calls"] += 1
-            return np.tile(x0, (n, 1)), np.tile(z0, (n, 1))
-        call = self._call(n)
+            X[:], Z[:] = x0, z0
+            return X, Z
         try:
-            X, Z, stats = call(x0, z0, u, np.r_[p, t1 - t0])
+            stats = self._call(n)(x0, z0, u, p, t1 - t0, X, Z)
         except RuntimeError as exc:
             raise SimulationError(_time_reached(str(exc), t0, t1 - t0), self.solver, _solver_message(str(exc))) \
                 from None
-        # cvodes has no algebraic variables: zeros stand in (no output depends on them)
-        if self.solver != "idas":
-            Z = np.zeros((n, len(self.model.algebraics)))
+        if self.solver != "idas":   # cvodes has no algebraic variables: zeros stand in (no output needs them)
+            Z[:] = 0.0
         self.stats["calls"] += 1
         for key, value in stats.items():
             self.stats[key] = self.stats.get(key, 0) + value
-        if not (np.all(np.isfinite(X)) and np.all(np.isfinite(Z))):
-            bad = np.flatnonzero(~np.all(np.isfinite(X), axis=1))[0]
+        # a NaN that IDAS accepts into its history stays in every later value, so the last row tells
+        if not (np.all(np.isfinite(X[-1])) and np.all(np.isfinite(Z[-1]))):
+            bad = np.flatnonzero(~(np.all(np.isfinite(X), axis=1) & np.all(np.isfinite(Z), axis=1)))[0]
             raise SimulationError(t0 + (t1 - t0) * bad / n, self.solver, "the solution became NaN or infinite")
         return X, Z
 
     def _at_steady_state(self, x0, z0, u, p) -> bool:
         """True if the inputs do not change with time and every DAE residual is exactly zero."""
-        if not np.array_equal(self.model.shift_inputs(u, 1.0), u):
+        if not self.model.is_time_invariant(u):
             return False
-        ode, alg = self._residual(np.zeros(1), x0, z0, u, p)
+        ode, alg = self._residual(0.0, x0, z0, u, p)
         # alg too for cvodes: the zeros it is handed as accelerations are right only at rest
         return not (np.any(ode) or np.any(alg))
 
-    def chunks(self, x0, z0, u, p, t0: float, t1: float, dt: float):
+    def chunks(self, x0, z0, u, p, t0: float, t1: float, dt: float, space=None, horizon=None):
         """Integrate [t0, t1] with outputs on the global grid k*dt and at t1; yields (t, X, Z) chunks.
 
-        u holds at t0 (a voltage ramp continues across chunks).
+        u holds at t0 (a voltage ramp continues across chunks). space(n): where the next n rows
+        of states and algebraics go, as (X, Z) arrays (default: new ones). horizon(): the time
+        up to which the consumer wants the next chunk (its next decision, e.g. a predicted
+        cut-off), or None for as far as one call goes.
 
         A consumer may stop early (an event): nothing past the chunk it has is computed.
         """
@@ -184,33 +196,54 @@ class Integrator:
         while k < len(cuts) - 1:
             spacing = np.diff(cuts[k:k + MAX_CHUNK + 1])
             uniform = int(np.argmax(np.abs(spacing - spacing[0]) > 1e-9 * dt)) or len(spacing)
+            until = horizon() if horizon is not None else None
+            wanted = uniform if until is None else int(np.clip(np.ceil((until - cuts[k]) / spacing[0] - 1e-9),
+                                                               1, uniform))
             u_k = self.model.shift_inputs(u, cuts[k] - t0)
             if k and self.solver == "idas":
                 # the interpolated Z[-1] is consistent only to the tolerance, which a tight-tolerance
                 # restart (tiny first steps) cannot always repair: restart from exact accelerations
                 z = self.consistent_algebraics(x, u_k, p)
-            X, Z = self._stretch(x, z, u_k, p, cuts[k], spacing[0], uniform, k + uniform == len(cuts) - 1)
+            X, Z = self._stretch(x, z, u_k, p, cuts[k], spacing[0], uniform, wanted,
+                                 k + uniform == len(cuts) - 1, space)
             n = len(X)
             yield cuts[k + 1:k + n + 1], X, Z
             x, z = X[-1], Z[-1]
             k += n
 
-    def _stretch(self, x, z, u, p, t0: float, h: float, uniform: int, to_end: bool):
-        """The first samples of a uniform stretch t0 + h*(1..uniform), in one call where possible.
+    def _stretch(self, x, z, u, p, t0: float, h: float, uniform: int, wanted: int, to_end: bool, space):
+        """At least ``wanted`` of the first samples of a uniform stretch t0 + h*(1..uniform), in one call.
 
-        A power of two of them is integrated exactly. If the stretch runs to the end of the
-        integration, the remainder is done in one call of the next power of two instead of up
-        to log2(MAX_CHUNK) restarts: past the end the inputs simply hold and those samples are
-        dropped (should the solver fail there, the exact split is used instead).
+        Calls come in a few sizes (call_size), each integrator built once. If the size that covers
+        ``wanted`` passes the end of the stretch, it is used only where the stretch ends the
+        integration (past the end the inputs simply hold and those samples are dropped; should
+        the solver fail there, the largest size within the stretch is used instead).
         """
-        n = 1 << int(np.log2(uniform))
-        if to_end and n < uniform:
+        space = space or (lambda rows: (np.empty((rows, len(x))), np.empty((rows, len(z)))))
+        n = call_size(wanted)
+        if n > uniform and to_end:
             try:
-                X, Z = self.run(x, z, u, p, t0, t0 + 2 * n * h, 2 * n)
+                X, Z = self.run(x, z, u, p, t0, t0 + n * h, n, out=space(n))
                 return X[:uniform], Z[:uniform]
             except SimulationError:
                 pass
-        return self.run(x, z, u, p, t0, t0 + n * h, n)
+        if n > uniform:
+            n = call_size(uniform, below=True)
+        return self.run(x, z, u, p, t0, t0 + n * h, n, out=space(n))
+
+
+def call_size(n: int, below: bool = False) -> int:
+    """The integrator size for n samples: the smallest of CALL_SIZES >= n (below: the largest <= n).
+
+    Powers of two up to CALL_STEP, then multiples of CALL_STEP up to MAX_CHUNK: a call ends at
+    most CALL_STEP - 1 samples past where it is wanted, and at most MAX_CHUNK / CALL_STEP + 7
+    integrators are ever built.
+    """
+    if n <= CALL_STEP:
+        power = int(np.log2(n)) if below else int(np.ceil(np.log2(n)))
+        return 1 << power
+    step = (n // CALL_STEP) if below else -(-n // CALL_STEP)
+    return min(step * CALL_STEP, MAX_CHUNK)
 
 
 class _Call:
@@ -223,23 +256,26 @@ class _Call:
         for name, a in self.args.items():
             if a.size:
                 self.buf.set_arg(F.index_in(name), memoryview(a))
+        # the outputs written: (index, number of values) of the states and, for idas, the algebraics
+        self.outputs = [(F.index_out(name), F.nnz_out(name)) for name in ("xf", "zf") if F.nnz_out(name)]
         self._totals = dict.fromkeys(_TIMERS, 0.0)
 
-    def __call__(self, x0, z0, u, p):
-        """(X (n, nx), Z (n, nz), stats of this call); u is held over all n intervals."""
+    def __call__(self, x0, z0, u, p, h: float, X, Z) -> dict:
+        """Integrate over an interval of length h, writing the states into X (n, nx) and the
+        algebraics into Z; the call's stats. u is held over all n intervals.
+        """
         a = self.args
         a["x0"][:] = x0
-        a["z0"][:] = z0[:a["z0"].size]
-        a["p"][:] = p
+        a["z0"][:] = np.ravel(z0)[:a["z0"].size]
+        a["p"][:-1], a["p"][-1] = p, h
         a["u"].reshape(self.n, -1)[:] = u
-        res = {name: np.empty(self.F.nnz_out(name)) for name in ("xf", "zf")}   # fresh: returned as they are
-        for name, r in res.items():
-            if r.size:
-                self.buf.set_res(self.F.index_out(name), memoryview(r))
+        for (index, size), r in zip(self.outputs, (X, Z), strict=False):
+            if r.size != size or not r.flags.c_contiguous:
+                raise ValueError(f"out: needs C-contiguous arrays of {self.n} rows")
+            self.buf.set_res(index, memoryview(r.reshape(-1)))
         wall = time.perf_counter()
         self.eval()
-        wall = time.perf_counter() - wall
-        return res["xf"].reshape(self.n, -1), res["zf"].reshape(self.n, -1), self._stats(wall)
+        return self._stats(time.perf_counter() - wall)
 
     def _stats(self, wall: float) -> dict:
         """Steps of this call, and its share of CasADi's timers (which add up over calls)."""
@@ -249,6 +285,26 @@ class _Call:
             total = raw.get(key, 0.0)
             out[name], self._totals[key] = total - self._totals[key], total
         return out
+
+
+class PointEvaluator:
+    """A CasADi Function at one point through buffers: each call copies the inputs into fixed
+    arrays and returns the fixed output arrays (overwritten by the next call; copy to keep)."""
+
+    def __init__(self, f: ca.Function):
+        self.buf, self.eval = f.buffer()
+        self.args = [np.zeros(f.nnz_in(i)) for i in range(f.n_in())]
+        self.res = [np.zeros(f.nnz_out(i)) for i in range(f.n_out())]
+        for i, a in enumerate(self.args):
+            self.buf.set_arg(i, memoryview(a))
+        for i, r in enumerate(self.res):
+            self.buf.set_res(i, memoryview(r))
+
+    def __call__(self, *inputs) -> list[np.ndarray]:
+        for a, value in zip(self.args, inputs, strict=True):
+            a[:] = value
+        self.eval()
+        return self.res
 
 
 class SampleEvaluator:
@@ -308,6 +364,48 @@ class SampleEvaluator:
         return self.args[i]
 
 
+class AffineEvaluator:
+    """Outputs that are affine in the state x alone, y = C(p) x + d(p) (a toe gap, node
+    deflections): evaluated at many samples as a gather and a small product in numpy, not a
+    CasADi call per block of samples. Called like a SampleEvaluator."""
+
+    def __init__(self, f: ca.Function, cols: np.ndarray, coefficients: ca.Function):
+        self.names = f.name_in()
+        self.nx, self.cols = f.nnz_in(self.names.index("x")), cols
+        self.rows_out = [f.nnz_out(i) for i in range(f.n_out())]
+        self._coefficients = PointEvaluator(coefficients)
+        self._p, self._C, self._d = None, None, None   # the coefficients at the last p
+
+    @classmethod
+    def of(cls, f: ca.Function) -> AffineEvaluator | None:
+        """The evaluator for f if its outputs are affine in its input "x" and depend otherwise only
+        on "p", else None."""
+        if "x" not in f.name_in() or not set(f.name_in()) <= {"t", "x", "z", "u", "p"}:
+            return None
+        sym = {name: ca.SX.sym(name, f.sparsity_in(name)) for name in f.name_in()}
+        y = ca.vertcat(*f.call(sym).values()) if f.n_out() > 1 else f.call(sym)[f.name_out(0)]
+        x, p = sym["x"], sym.get("p", ca.SX(0, 1))
+        others = [v for name, v in sym.items() if name not in ("x", "p")]
+        C = ca.jacobian(y, x)
+        if ca.depends_on(C, x) or any(ca.depends_on(y, v) for v in others if v.numel()):
+            return None
+        cols = np.unique(np.array(C.sparsity().get_triplet()[1], dtype=int))
+        d = ca.substitute(y, x, ca.SX.zeros(x.shape))
+        coefficients = ca.Function(f"{f.name()}_affine", [p], [ca.densify(C[:, list(cols)]), ca.densify(d)])
+        return cls(f, cols, coefficients)
+
+    def __call__(self, *inputs) -> list[np.ndarray]:
+        args = dict(zip(self.names, inputs, strict=True))
+        X = np.asarray(args["x"], dtype=float).reshape(-1, self.nx)
+        p = np.asarray(args.get("p", ()), dtype=float)
+        if self._p is None or not np.array_equal(p, self._p):
+            C, d = self._coefficients(p)
+            # CasADi's dense output is column-major: (rows, cols) read as its transpose
+            self._p, self._C, self._d = p.copy(), C.reshape(len(self.cols), -1).copy(), d.copy()
+        Y = (X[:, self.cols] @ self._C + self._d).T
+        return np.split(Y, np.cumsum(self.rows_out)[:-1])
+
+
 def sample_evaluator(model, function: str, per_sample: tuple[bool, ...],
                      rows: tuple[int, ...] | None = None) -> SampleEvaluator:
     """The model's Function ``function`` (e.g. "output_function") as a SampleEvaluator, cached per model.
@@ -321,8 +419,8 @@ def sample_evaluator(model, function: str, per_sample: tuple[bool, ...],
         f = getattr(model, function)
         if rows is not None:
             sym = f.sx_in()
-            f = ca.Function(f"{f.name()}_rows", sym, [f(*sym)[list(rows)]])
-        cache[key] = SampleEvaluator(f, per_sample)
+            f = ca.Function(f"{f.name()}_rows", sym, [f(*sym)[list(rows)]], f.name_in(), [f.name_out(0)])
+        cache[key] = AffineEvaluator.of(f) or SampleEvaluator(f, per_sample)
     return cache[key]
 
 
@@ -332,7 +430,14 @@ def cache_dir() -> Path:
 
 
 def compiled_dae(dae: dict) -> tuple[ca.Function | None, str]:
-    """The DAE and its Jacobian as a compiled CasADi external, or (None, why not).
+    """The DAE as a compiled CasADi external, with the two functions IDAS calls, or (None, why not).
+
+    IDAS evaluates CasADi's "daeF" (residuals) and "jacF" (the x and z blocks of the Jacobian
+    that make its Newton matrix). CasADi looks these up by name in an external's library
+    before deriving them itself, so the library holds exactly those, generated from the SX
+    functions CasADi would build: the solver then calls flat C, with no MX wrapper around it
+    (which cost 19 us per Jacobian against 3 us). A compiled integrator gives no parameter
+    sensitivities.
 
     The library is named by a hash of the serialised DAE (its whole structure; parameters
     are inputs, not constants), the CasADi version and this code's version, so a second
@@ -341,17 +446,18 @@ def compiled_dae(dae: dict) -> tuple[ca.Function | None, str]:
     """
     oracle = ca.Function("switch_dae", [dae[k] for k in ca.dyn_in()],
                          [dae.get(k, ca.SX(0, 1)) for k in ca.dyn_out()], ca.dyn_in(), ca.dyn_out())
-    key = f"{ca.__version__} {_COMPILE_FLAGS} {_JACOBIAN_VERSION} ".encode() + oracle.serialize().encode()
+    key = f"{ca.__version__} {_COMPILE_FLAGS} {_LIBRARY_VERSION} ".encode() + oracle.serialize().encode()
     library = cache_dir() / f"switch_dae_{hashlib.sha256(key).hexdigest()[:20]}.so"
     if library.exists():
         return ca.external("switch_dae", str(library)), f"loaded {library}"
     compiler = os.environ.get("CC") or shutil.which("cc") or shutil.which("gcc")
     if compiler is None:
         return None, "no C compiler found (set CC): CasADi's virtual machine is used"
+    probe = ca.integrator("switch_dae_probe", "idas", dae, 0.0, [1.0], {"calc_ic": False})
     with tempfile.TemporaryDirectory() as tmp:
         gen = ca.CodeGenerator("switch_dae.c")
-        gen.add(oracle)
-        gen.add(_state_jacobian(oracle))
+        for f in (oracle, probe.get_function("daeF"), probe.get_function("jacF")):
+            gen.add(f)
         gen.generate(tmp + os.sep)
         library.parent.mkdir(parents=True, exist_ok=True)
         partial = library.with_suffix(f".{os.getpid()}.tmp")
@@ -365,24 +471,6 @@ def compiled_dae(dae: dict) -> tuple[ca.Function | None, str]:
                           "CasADi's virtual machine is used")
         os.replace(partial, library)   # atomic: a concurrent process sees all of it or nothing
     return ca.external("switch_dae", str(library)), f"compiled {library}"
-
-
-def _state_jacobian(f: ca.Function) -> ca.Function:
-    """f's Jacobian under CasADi's name for it (jac_<name>): exact in x and z, zero in t, p and u.
-
-    IDAS needs only the x and z blocks (its Newton matrix); leaving out the others keeps the
-    code small. A compiled integrator therefore gives no parameter sensitivities.
-    """
-    sym = {n: ca.SX.sym(n, f.sparsity_in(i)) for i, n in enumerate(f.name_in())}
-    out = f.call(sym)
-    names, blocks = [], []
-    for o in f.name_out():
-        for i in f.name_in():
-            names.append(f"jac_{o}_{i}")
-            blocks.append(ca.jacobian(out[o], sym[i]) if i in ("x", "z") else ca.SX(out[o].numel(), sym[i].numel()))
-    res = [ca.SX.sym(f"out_{o}", f.sparsity_out(k)) for k, o in enumerate(f.name_out())]
-    return ca.Function(f"jac_{f.name()}", [*sym.values(), *res], blocks,
-                       [*f.name_in(), *(f"out_{o}" for o in f.name_out())], names)
 
 
 def _row_scales(model) -> np.ndarray:

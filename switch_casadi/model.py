@@ -166,6 +166,8 @@ class SwitchModel:
             [f"act{j}.{s}" for j in range(n_act) for s, _ in DRIVE_INPUTS]
             + [f"F_{b}{k}" for b, k in self.load_points],
             [unit for _ in range(n_act) for _, unit in DRIVE_INPUTS] + ["N"] * len(self.load_points))
+        self._voltages = [self.inputs.index(f"act{j}.voltage") for j in range(n_act)]
+        self._voltage_rates = [self.inputs.index(f"act{j}.voltage_rate") for j in range(n_act)]
 
         currents = [xd[len(DRIVE_STATES) * j] for j in range(n_act)]
         outputs = [
@@ -184,6 +186,10 @@ class SwitchModel:
             outputs += [(f"act{j}.force", "N", f) for j, f in enumerate(forces)]
         self.outputs = Names([o[0] for o in outputs], [o[1] for o in outputs])
         self._y = ca.vertcat(*[o[2] for o in outputs])
+        # outputs that are a state as it is (toe positions, current, ...): read, never evaluated
+        state_of = {self.x[i].element_hash(): i for i in range(self.x.numel())}
+        self.output_states = {name: state_of[expr.element_hash()] for name, _, expr in outputs
+                              if expr.is_symbolic() and expr.element_hash() in state_of}
         self._deflection = {b: ca.vertcat(0, *[q[mesh.dof(b, k)] for k in range(1, self.n_elements + 1)])
                             for b in BLADES}
         self._functions()
@@ -246,9 +252,12 @@ class SwitchModel:
     def shift_inputs(self, u, elapsed: float) -> np.ndarray:
         """Inputs for a restart ``elapsed`` seconds into a ramp: voltage += voltage_rate * elapsed."""
         u = np.array(u, dtype=float)
-        for j in range(len(self.actuators)):
-            u[self.inputs.index(f"act{j}.voltage")] += u[self.inputs.index(f"act{j}.voltage_rate")] * elapsed
+        u[self._voltages] += u[self._voltage_rates] * elapsed
         return u
+
+    def is_time_invariant(self, u) -> bool:
+        """True if inputs u hold the supply constant (no voltage ramp)."""
+        return not np.any(np.asarray(u)[self._voltage_rates])
 
     def consistent_algebraics(self, x, u, p, t: float = 0.0) -> np.ndarray:
         """Accelerations consistent with state x (the IDAS initial guess that needs no search)."""

@@ -3,12 +3,41 @@
 from __future__ import annotations
 
 import io
+from collections.abc import Mapping
 from dataclasses import asdict
 
 import numpy as np
 
 from .integrate import sample_evaluator
 from .io import write_text_atomic
+
+
+class Signals(Mapping):
+    """Signal name -> samples over the run. Outputs that are states as they are (toe positions,
+    current, ...) and the states themselves are columns of X; the other outputs are evaluated
+    together when one of them is first read, so a throw costs nothing for what is never used."""
+
+    def __init__(self, model, t, X, Z, U, T0, p):
+        self._columns = {**{name: i for i, name in enumerate(model.states)}, **model.output_states}
+        self._names = list(model.outputs) + [n for n in model.states if n not in model.outputs]
+        self._derived = [n for n in model.outputs if n not in model.output_states]
+        self._model, self._args = model, (t - T0, X, Z, U, p)
+        self._values: dict[str, np.ndarray] = {}
+
+    def __getitem__(self, name: str) -> np.ndarray:
+        if name in self._columns:
+            return self._args[1][:, self._columns[name]]
+        if name in self._derived and not self._values:
+            rows = tuple(self._model.outputs.index(n) for n in self._derived)
+            evaluate = sample_evaluator(self._model, "output_function", (True, True, True, True, False), rows)
+            self._values = dict(zip(self._derived, evaluate(*self._args)[0], strict=True))
+        return self._values[name]
+
+    def __iter__(self):
+        return iter(self._names)
+
+    def __len__(self):
+        return len(self._names)
 
 
 class SimulationResult:
@@ -31,9 +60,7 @@ class SimulationResult:
 
     @classmethod
     def from_run(cls, model, t, X, Z, U, T0, p, params, events, integ, wall, profile):
-        Y = sample_evaluator(model, "output_function", (True, True, True, True, False))(t - T0, X, Z, U, p)[0]
-        signals = {name: Y[i] for i, name in enumerate(model.outputs)}
-        signals.update({name: X[:, i] for i, name in enumerate(model.states) if name not in signals})
+        signals = Signals(model, t, X, Z, U, T0, p)
         units = {**model.outputs.units, **model.states.units}
         evaluate = sample_evaluator(model, "deflection_function", (True,))
 

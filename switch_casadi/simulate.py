@@ -13,33 +13,54 @@ import time
 import numpy as np
 
 from .errors import ParameterError
-from .integrate import Integrator, sample_evaluator
+from .integrate import CALL_STEP, Integrator, sample_evaluator
 from .parameters import SwitchParameters
 from .result import SimulationResult
 from .supervisor import Supervisor, as_profile
 
 
 class _Trace:
-    """The samples of a run so far: times, states, algebraics, inputs (inputs at piece start)."""
+    """The samples of a run: times, states, algebraics, inputs and piece start times, in arrays
+    allocated once for the whole grid and written in place by the integrator (no stacking)."""
 
-    def __init__(self, t0, x0, z0, u0, t_piece):
-        self.t, self.X, self.Z, self.U, self.T0 = [np.array([t0])], [x0[None]], [z0[None]], [u0[None]], [[t_piece]]
+    def __init__(self, model, rows: int):
+        self.t, self.T0 = np.empty(rows), np.empty(rows)
+        self.X, self.Z = np.empty((rows, len(model.states))), np.empty((rows, len(model.algebraics)))
+        self.U = np.empty((rows, len(model.inputs)))
+        self.n = 0
 
-    def add(self, t, X, Z, u, t_piece):
-        if len(t):
-            self.t.append(np.asarray(t))
-            self.X.append(X)
-            self.Z.append(Z)
-            self.U.append(np.tile(u, (len(t), 1)))
-            self.T0.append([t_piece] * len(t))
+    def space(self, rows: int):
+        """Writable (X, Z) views of the next rows (kept only once commit()ted)."""
+        if self.n + rows > len(self.t):
+            self._grow(self.n + rows)
+        return self.X[self.n:self.n + rows], self.Z[self.n:self.n + rows]
+
+    def commit(self, t, u, t_piece):
+        """Keep the first len(t) rows written since the last commit, at times t with inputs u."""
+        rows = slice(self.n, self.n + len(t))
+        self.t[rows], self.U[rows], self.T0[rows] = t, u, t_piece
+        self.n += len(t)
+
+    def add(self, t, x, z, u, t_piece):
+        X, Z = self.space(1)
+        X[0], Z[0] = x, z
+        self.commit([t], u, t_piece)
+
+    def _grow(self, rows: int):
+        rows = max(rows, len(self.t) + len(self.t) // 2)
+        for name in ("t", "T0", "X", "Z", "U"):
+            old = getattr(self, name)
+            new = np.empty((rows, *old.shape[1:]))
+            new[:self.n] = old[:self.n]
+            setattr(self, name, new)
 
     @property
     def last(self):
-        return self.t[-1][-1], self.X[-1][-1], self.Z[-1][-1]
+        return self.t[self.n - 1], self.X[self.n - 1], self.Z[self.n - 1]
 
     def arrays(self):
-        return (np.concatenate(self.t), np.vstack(self.X), np.vstack(self.Z), np.vstack(self.U),
-                np.concatenate([np.asarray(a, dtype=float) for a in self.T0]))
+        n = self.n
+        return self.t[:n], self.X[:n], self.Z[:n], self.U[:n], self.T0[:n]
 
 
 def simulate(model, voltage=120.0, t_step: float = 1.0, t_end: float = 6.0, dt: float = 1e-3,
@@ -66,7 +87,9 @@ def simulate(model, voltage=120.0, t_step: float = 1.0, t_end: float = 6.0, dt: 
     wall = time.perf_counter()
     x0 = model.rest_state()
     u0 = model.input_vector(profile.value_right(0.0))
-    trace = _Trace(0.0, x0, integ.consistent_algebraics(x0, u0, p), u0, 0.0)
+    # room for every grid sample, the events between them, and one call's samples past the end
+    trace = _Trace(model, int(np.ceil(t_end / dt)) + 8 + CALL_STEP)
+    trace.add(0.0, x0, integ.consistent_algebraics(x0, u0, p), u0, 0.0)
     off = None
     for a, b, v0, slope in profile.pieces(0.0, t_end):
         u = model.input_vector(v0, slope)
@@ -91,20 +114,21 @@ def _run_piece(model, integ, trace, supervisor, supervise, u, p, a, b, dt):
     z = integ.consistent_algebraics(x, u, p, t_last - a)
     outputs = sample_evaluator(model, "output_function", (True, True, True, False, False), rows=watched)
     y_last = outputs([t_last - a], x, z, u, p)[0][:, 0]
-    for t, X, Z in integ.chunks(x, z, u, p, a, b, dt):
+    horizon = supervisor.horizon if supervise else None
+    for t, X, Z in integ.chunks(x, z, u, p, a, b, dt, space=trace.space, horizon=horizon):
         Y = outputs(t - a, X, Z, u, p)[0]   # rows: gap_a, current
-        samples = (np.r_[t_last, t], np.r_[y_last[0], Y[0]], np.r_[y_last[1], Y[1]])
+        samples = (np.concatenate(([t_last], t)), np.concatenate(([y_last[0]], Y[0])),
+                   np.concatenate(([y_last[1]], Y[1])))
         off = supervisor.observe(*samples) if supervise else supervisor.record(*samples[:2])
         if off is None:
-            trace.add(t, X, Z, u, a)
+            trace.commit(t, u, a)
             t_last, y_last = t[-1], Y[:, -1]
             continue
-        keep = t < off[0] - 1e-12
-        trace.add(t[keep], X[keep], Z[keep], u, a)
+        trace.commit(t[t < off[0] - 1e-12], u, a)
         t_prev, x_prev, z_prev = trace.last
         if off[0] - t_prev > 1e-12:
-            Xc, Zc = integ.run(x_prev, z_prev, model.shift_inputs(u, t_prev - a), p, t_prev, off[0], 1)
-            trace.add([off[0]], Xc, Zc, u, a)
+            integ.run(x_prev, z_prev, model.shift_inputs(u, t_prev - a), p, t_prev, off[0], 1, out=trace.space(1))
+            trace.commit([off[0]], u, a)
         return off
     return None
 

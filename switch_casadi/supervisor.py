@@ -108,6 +108,11 @@ def as_profile(voltage, t_step: float, t_end: float, dt: float) -> VoltageProfil
     return VoltageProfile(times, values)
 
 
+LOOKAHEAD = 0.5            # s: how far ahead the supervisor looks while it cannot predict closure
+PREDICTION_MARGIN = 0.02   # the predicted time to closure is stretched by this fraction
+RATE_WINDOW = 0.01         # s: the toe speed for the prediction is taken over the last samples this long
+
+
 @dataclass
 class ThrowEvents:
     """What the supervisor saw during a throw (times in s, None if it did not happen)."""
@@ -126,6 +131,24 @@ class Supervisor:
         self.p = params
         self.events = ThrowEvents(switched_on_at=profile.switch_on_time())
         self.scheduled_off: tuple[float, str] = (self.events.switched_on_at + params.throw_timeout, "timeout")
+        self._motion: tuple[float, float, float] | None = None   # (time, gap, gap rate) last seen
+
+    def horizon(self) -> float:
+        """The time of the next decision as far as it can be foreseen: the scheduled cut-off once the
+        switch has closed (or tripped), else the closure predicted from the toe's latest speed plus
+        the cut-off delay and a margin, or LOOKAHEAD ahead while the toe is not closing.
+
+        It only sizes the integrator's calls (a call that ends just past the cut-off computes little
+        with the motor wrongly on); every decision is still made on the samples.
+        """
+        off, reason = self.scheduled_off
+        if reason != "timeout" or self._motion is None:
+            return off if reason != "timeout" else min(off, self.events.switched_on_at + LOOKAHEAD)
+        t, gap, rate = self._motion
+        if rate >= 0 or gap <= 0:
+            return min(off, t + LOOKAHEAD)
+        remaining = gap / -rate
+        return min(off, t + remaining * (1 + PREDICTION_MARGIN) + self.p.cutoff_delay + 5e-3)
 
     def record(self, t: np.ndarray, gap: np.ndarray, until: float = np.inf) -> None:
         """Note detection and closure (up to time ``until``) in samples t of the closing toe's gap."""
@@ -143,6 +166,10 @@ class Supervisor:
         Samples past an earlier cut-off (timeout, trip) were computed with the motor still on, so
         events found there are not recorded.
         """
+        recent = t >= t[-1] - RATE_WINDOW
+        if np.count_nonzero(recent) >= 2 and t[recent][-1] > t[recent][0]:
+            self._motion = (float(t[-1]), float(gap[-1]),
+                            float((gap[recent][-1] - gap[recent][0]) / (t[recent][-1] - t[recent][0])))
         armed = t >= self.events.switched_on_at + self.p.trip_blanking
         trip = _first_crossing(t, np.where(armed, np.abs(current) - self.p.trip_current, -1.0))
         if trip is not None:
