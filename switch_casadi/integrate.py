@@ -3,26 +3,33 @@
 CasADi integrators have their output grid fixed when they are built, and restart whenever
 a piecewise-constant input changes. So one integrator is built per number of output
 intervals n, over normalised time tau in [0, 1] with the interval length h as an extra
-parameter: x' = h f(h tau, ...). Any stretch of a uniform grid is then covered by a few
-cached integrators (long stretches in chunks of MAX_CHUNK samples, the rest in powers of
-two), and inputs stay constant within each call.
+parameter: x' = h f(h tau, ...). Any stretch of a uniform grid is then covered by calls of a
+few sizes (call_size: powers of two up to CALL_STEP, then multiples of CALL_STEP up to
+MAX_CHUNK), each integrator built once, and inputs stay constant within each call.
 
 What keeps a throw cheap (benchmarks/bench_throw.py measures it):
 
-* long calls: every call restarts IDAS at order 1 with a tiny step (about 20 extra steps),
-  so chunks are up to MAX_CHUNK = 4096 samples; a consumer that stops at an event (the
-  supervisor's cut-off) wastes at most the rest of one chunk, which costs less than the
-  restarts of shorter chunks (234 steps per default throw against 379 with 512 samples);
-  a stretch that runs to the end is done in one call of the next power of two;
-* arrays go in and out through CasADi function buffers, not DM conversions;
+* IDAS calls compiled code directly (compiled=True): the library holds the residual and the
+  Jacobian blocks under the names CasADi looks up ("daeF", "jacF"), so no MX wrapper runs
+  per Newton matrix (a Jacobian cost 19 us through the wrapper, 3 us direct);
+* calls as long as the consumer needs: every call restarts IDAS at order 1 with a tiny step
+  (about 14 steps, most with a new Jacobian and LU), so a consumer that knows when it will
+  decide next (the supervisor's predicted cut-off, ``horizon``) gets one call up to just
+  past it; a stretch that runs to the end is done in one call past the end, the samples
+  beyond it dropped; one-sample calls (to an event time) start with a tenth of their length;
+* arrays go in and out through CasADi function buffers, and the integrator writes the
+  samples straight into the caller's arrays (``out``, ``space``): no stacking, no copies;
 * the algebraic equations 0 = M a + C v + K q - F are divided row by row by their largest
   coefficient, so the sparse LU's partial pivoting keeps the diagonal pivots of the banded
   iteration matrix instead of picking the stiffness entries (which grow as N^3 and filled
   the factors in: a solve cost ten times more at 160 elements than at 80 before this);
+  in the natural order (interleaved blade DOFs keep the stretcher bars inside the band) such
+  an LU holds 1797 entries in L + U for the matrix's 1675 at 2 x 20 elements, 14425 for
+  13491 at 2 x 160 (SuperLU on the throw's Newton matrix): 7 % fill, linear in N;
 * a steady state of time-invariant inputs (the switch at rest before the voltage step) is
   returned as it is, without starting SUNDIALS: the exact solution is constant;
-* optionally (compiled=True) the DAE and its Jacobian run as generated C, compiled once per
-  model structure and cached on disk (compiled_dae): the residuals cost a fifth.
+* outputs affine in the state (a toe gap, node deflections) are evaluated in numpy
+  (AffineEvaluator), the others block by block through one mapped CasADi function.
 """
 
 from __future__ import annotations

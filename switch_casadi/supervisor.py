@@ -142,8 +142,10 @@ class Supervisor:
         with the motor wrongly on); every decision is still made on the samples.
         """
         off, reason = self.scheduled_off
-        if reason != "timeout" or self._motion is None:
-            return off if reason != "timeout" else min(off, self.events.switched_on_at + LOOKAHEAD)
+        if reason != "timeout":
+            return off
+        if self._motion is None:
+            return min(off, self.events.switched_on_at + LOOKAHEAD)
         t, gap, rate = self._motion
         if rate >= 0 or gap <= 0:
             return min(off, t + LOOKAHEAD)
@@ -166,10 +168,9 @@ class Supervisor:
         Samples past an earlier cut-off (timeout, trip) were computed with the motor still on, so
         events found there are not recorded.
         """
-        recent = t >= t[-1] - RATE_WINDOW
-        if np.count_nonzero(recent) >= 2 and t[recent][-1] > t[recent][0]:
-            self._motion = (float(t[-1]), float(gap[-1]),
-                            float((gap[recent][-1] - gap[recent][0]) / (t[recent][-1] - t[recent][0])))
+        first = min(int(np.searchsorted(t, t[-1] - RATE_WINDOW)), len(t) - 2)   # at least the last two
+        if len(t) >= 2 and t[-1] > t[first]:
+            self._motion = (float(t[-1]), float(gap[-1]), float((gap[-1] - gap[first]) / (t[-1] - t[first])))
         armed = t >= self.events.switched_on_at + self.p.trip_blanking
         trip = _first_crossing(t, np.where(armed, np.abs(current) - self.p.trip_current, -1.0))
         if trip is not None:

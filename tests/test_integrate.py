@@ -5,7 +5,14 @@ import numpy as np
 import pytest
 
 from switch_casadi import Integrator, ParameterError, SimulationError, SwitchModel, simulate
-from switch_casadi.integrate import SampleEvaluator, _row_scales, sample_evaluator
+from switch_casadi.integrate import (
+    AffineEvaluator,
+    PointEvaluator,
+    SampleEvaluator,
+    _row_scales,
+    call_size,
+    sample_evaluator,
+)
 
 
 def _moving_start(model):
@@ -52,7 +59,7 @@ def test_ramp_inputs_are_not_a_steady_state(model):
 
 
 def test_chunks_cover_the_grid_like_one_run(model):
-    """300 samples: 256 + an overshooting call whose extra samples are dropped; same as one call."""
+    """300 samples: one call of 384 whose last 84 samples (past the end) are dropped; same as one call."""
     x0, z0, u, p = _moving_start(model)
     integ = Integrator(model, rtol=1e-8, atol=1e-8)
     parts = list(integ.chunks(x0, z0, u, p, 0.0, 0.3, 1e-3))
@@ -61,6 +68,63 @@ def test_chunks_cover_the_grid_like_one_run(model):
     X = np.vstack([c[1] for c in parts])
     X1, _ = integ.run(x0, z0, u, p, 0.0, 0.3, 300)
     np.testing.assert_allclose(X, X1, atol=1e-7)
+
+
+def test_call_sizes():
+    """Powers of two up to 128, then multiples of 128 up to 4096: few integrators, little overshoot."""
+    assert [call_size(n) for n in (1, 3, 100, 128, 129, 300, 4000, 9999)] == [1, 4, 128, 128, 256, 384, 4096, 4096]
+    assert [call_size(n, below=True) for n in (1, 3, 100, 300, 9999)] == [1, 2, 64, 256, 4096]
+
+
+def test_chunks_end_where_the_horizon_asks(model):
+    """A consumer expecting a decision 50 ms ahead gets a 64-sample chunk, and the samples are unchanged."""
+    x0, z0, u, p = _moving_start(model)
+    integ = Integrator(model, rtol=1e-8, atol=1e-8)
+    parts = integ.chunks(x0, z0, u, p, 0.0, 0.3, 1e-3, horizon=lambda: 0.05)
+    t, X, _ = next(parts)
+    assert len(t) == 64 and t[-1] == pytest.approx(0.064)
+    X1, _ = integ.run(x0, z0, u, p, 0.0, 0.064, 64)
+    np.testing.assert_allclose(X, X1, atol=1e-12)
+
+
+def test_run_writes_into_a_given_buffer(model):
+    x0, z0, u, p = _moving_start(model)
+    integ = Integrator(model, rtol=1e-6, atol=1e-6)
+    X, Z = np.zeros((12, len(model.states))), np.zeros((12, len(model.algebraics)))
+    Xv, Zv = integ.run(x0, z0, u, p, 0.0, 0.01, 10, out=(X[1:11], Z[1:11]))
+    assert np.shares_memory(Xv, X) and np.shares_memory(Zv, Z)
+    ref, _ = integ.run(x0, z0, u, p, 0.0, 0.01, 10)
+    np.testing.assert_array_equal(X[1:11], ref)
+    assert not X[0].any() and not X[11].any()   # nothing written outside the rows given
+    with pytest.raises(ValueError, match="C-contiguous"):
+        integ.run(x0, z0, u, p, 0.0, 0.01, 10, out=(X[1:11, ::-1], Z[1:11]))
+
+
+def test_point_evaluator_matches_a_dm_call(model, throw):
+    x, z = throw.X[2500], throw.Z[2500]
+    u, p = model.input_vector(120.0), model.parameter_vector()
+    ode, alg = PointEvaluator(model.dae_function)(0.1, x, z, u, p)
+    ref = model.dae_function(0.1, x, z, u, p)
+    np.testing.assert_allclose(ode, np.asarray(ref[0]).ravel(), rtol=1e-14, atol=1e-12)
+    np.testing.assert_allclose(alg, np.asarray(ref[1]).ravel(), rtol=1e-14, atol=1e-9)
+
+
+def test_affine_outputs_are_evaluated_in_numpy(model, throw):
+    """The supervisor's gap and current are affine in x: numpy gives what CasADi gives, at any stroke."""
+    rows = (model.outputs.index("gap_a"), model.outputs.index("current"))
+    per_sample = (True, True, True, False, False)
+    affine = sample_evaluator(model, "output_function", per_sample, rows=rows)
+    assert isinstance(affine, AffineEvaluator)
+    sym = model.output_function.sx_in()
+    plain = SampleEvaluator(ca.Function("rows", sym, [model.output_function(*sym)[list(rows)]]), per_sample)
+    u = model.input_vector(120.0)
+    for stroke in (0.1, 0.12):
+        p = model.parameter_vector(model.params.replace(stroke=stroke))
+        np.testing.assert_allclose(affine(throw.t, throw.X, throw.Z, u, p)[0],
+                                   plain(throw.t, throw.X, throw.Z, u, p)[0], rtol=1e-15, atol=1e-15)
+    # contact forces are not affine: the full output function keeps CasADi's evaluation
+    assert AffineEvaluator.of(model.output_function) is None
+    assert isinstance(sample_evaluator(model, "deflection_function", (True,)), AffineEvaluator)
 
 
 def test_row_scales_balance_the_algebraic_rows(model):
@@ -128,6 +192,8 @@ def test_compiled_dae_gives_the_same_throw_and_is_cached(small, tmp_path, monkey
     assert first.compiled and first.compile_status.startswith("compiled")
     second = Integrator(small, rtol=1e-4, atol=1e-4, compiled=True)
     assert second.compiled and second.compile_status.startswith("loaded") and len(list(tmp_path.glob("*.so"))) == 1
+    # IDAS calls the library's own residual and Jacobian functions, not CasADi wrappers around them
+    assert {second.function(8).get_function(f).class_name() for f in ("daeF", "jacF")} == {"External"}
     vm = simulate(small, integrator=Integrator(small, rtol=1e-4, atol=1e-4))
     fast = simulate(small, integrator=second)
     assert np.max(np.abs(fast["toe_a"] - vm["toe_a"])) < 1e-9

@@ -82,3 +82,10 @@ def test_bad_structure(params, kwargs, match):
 def test_unknown_signal_name(model):
     with pytest.raises(ParameterError, match="unknown signal 'toe_c'"):
         model.outputs.index("toe_c")
+
+
+def test_outputs_that_are_states_are_named(model):
+    """Outputs equal to a state as it is are read from X, never evaluated."""
+    names = {out: model.states.names[i] for out, i in model.output_states.items()}
+    assert names == {"toe_a": "A.w20", "toe_b": "B.w20", "toe_a_velocity": "A.w20_dot",
+                     "toe_b_velocity": "B.w20_dot", "current": "act0.current", "motor_speed": "act0.omega_m"}

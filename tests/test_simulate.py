@@ -5,6 +5,7 @@ import pytest
 
 from switch_casadi import Integrator, ParameterError, SimulationError, simulate
 from switch_casadi.blade import element_sections
+from switch_casadi.simulate import _Trace
 from switch_casadi.static import blade_static, toe_stiffness
 from switch_casadi.supervisor import VoltageProfile
 
@@ -63,6 +64,29 @@ def test_result_interfaces(throw, tmp_path):
     assert throw.metadata["solver"] == "idas" and throw.metadata["parameters"]["mu"] == 0.2
     with pytest.raises(KeyError, match="no signal"):
         throw["nope"]
+
+
+def test_signals_are_read_from_states_or_evaluated_on_first_use(model, throw):
+    """State-valued outputs are views of X; the others are the output function at the samples."""
+    assert np.shares_memory(throw["toe_a"], throw.X) and np.shares_memory(throw["current"], throw.X)
+    k = 2500
+    y = np.asarray(model.output_function(throw.t[k] - 1.0, throw.X[k], throw.Z[k], throw.U[k],
+                                         model.parameter_vector())).ravel()
+    for name in ("gap_a", "power", "actuator_force", "contact_force_a"):
+        assert throw[name][k] == pytest.approx(y[model.outputs.index(name)], rel=1e-12, abs=1e-12)
+    assert list(throw.signals)[:len(model.outputs)] == model.outputs.names
+    assert len(throw.signals) == len(model.outputs) + len(model.states)   # outputs, then every state
+
+
+def test_trace_grows_past_its_first_estimate(model):
+    trace = _Trace(model, rows=2)
+    x, z, u = model.rest_state(), np.zeros(len(model.algebraics)), model.input_vector(0.0)
+    trace.add(0.0, x + 1, z, u, 0.0)
+    X, _ = trace.space(5)
+    X[:] = 2.0
+    trace.commit(np.arange(1, 6) * 0.1, u, 0.0)
+    t, Xa, *_ = trace.arrays()
+    assert np.allclose(t, np.arange(6) * 0.1) and (Xa[0] == 1).all() and (Xa[1:] == 2).all()
 
 
 def test_params_override_without_rebuild(model, params):

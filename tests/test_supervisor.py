@@ -2,7 +2,7 @@ import numpy as np
 import pytest
 
 from switch_casadi import ParameterError, SwitchParameters
-from switch_casadi.supervisor import Supervisor, VoltageProfile, _first_crossing, as_profile, step
+from switch_casadi.supervisor import LOOKAHEAD, Supervisor, VoltageProfile, _first_crossing, as_profile, step
 
 
 def test_step_profile_pieces():
@@ -50,3 +50,20 @@ def test_supervisor_rules():
     assert off == (pytest.approx(2.25), "overload trip")
     timeout = Supervisor(p, step(120.0, 1.0)).observe(np.array([10.9, 11.2]), np.array([0.1, 0.1]), np.zeros(2))
     assert timeout == (pytest.approx(1.0 + p.throw_timeout), "timeout")
+
+
+def test_horizon_predicts_the_cut_off():
+    """The supervisor sizes the integrator's calls: a look ahead at switch-on, then the closure
+    extrapolated from the toe's speed (plus the cut-off delay and a margin), then the cut-off itself."""
+    p = SwitchParameters()
+    sup = Supervisor(p, step(120.0, 1.0))
+    assert sup.horizon() == pytest.approx(1.0 + LOOKAHEAD)
+    t = np.linspace(1.5, 2.0, 501)
+    sup.observe(t, 0.1 - 0.04 * (t - 1.5), np.zeros_like(t))   # closing at 40 mm/s, 80 mm to go at 2.0 s
+    expected = 2.0 + 2.0 * 1.02 + p.cutoff_delay + 5e-3
+    assert sup.horizon() == pytest.approx(expected, rel=1e-6)
+    sup.observe(np.array([2.0, 4.0]), np.array([0.08, -0.0008]), np.zeros(2))
+    assert sup.horizon() == pytest.approx(sup.events.closed_at + p.cutoff_delay)
+    stalled = Supervisor(p, step(120.0, 1.0))
+    stalled.observe(np.array([10.0, 10.5]), np.array([0.05, 0.05]), np.zeros(2))
+    assert stalled.horizon() == pytest.approx(1.0 + p.throw_timeout)   # never past the timeout
