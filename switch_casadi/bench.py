@@ -63,6 +63,7 @@ class Sizes:
     meshes: tuple[int, ...] = (10, 20, 40, 80, 160)
     mesh_repeats: int = 5
     batch: int = 64
+    batch_repeats: int = 3
     tolerances: tuple[float, ...] = (1e-6, 1e-5, 1e-4, 1e-3, 3e-3, 1e-2)
     elements: int = 20
     t_end: float = 6.0
@@ -72,8 +73,8 @@ class Sizes:
 
 
 FULL = Sizes()
-QUICK = Sizes(repeats=5, scipy_repeats=1, mesh_repeats=2, batch=16, tolerances=(1e-6, 1e-4, 1e-3, 3e-3),
-              cold_repeats=1)
+QUICK = Sizes(repeats=5, scipy_repeats=1, mesh_repeats=2, batch=16, batch_repeats=1,
+              tolerances=(1e-6, 1e-4, 1e-3, 3e-3), cold_repeats=1)
 
 
 def median_time(run, repeats: int, warm_up: bool = True) -> tuple[float, object]:
@@ -98,14 +99,31 @@ def throw_case(model, integ, sizes: Sizes, **kwargs):
 
 # ---------------------------------------------------------------- throw, profile, accuracy
 def bench_throw(model, sizes: Sizes) -> dict:
-    """FAST against simulate()'s defaults (rtol = atol = 1e-6, no compiled code) in the same run."""
+    """FAST against simulate()'s defaults (rtol = atol = 1e-6, no compiled code) in the same run.
+
+    A throw is simulate() and the toe trajectories read from its result (the states on the
+    output grid and the events); the other outputs are evaluated when first read, timed apart.
+    """
     integ = Integrator(model, **FAST)
-    wall, res = median_time(lambda: throw_case(model, integ, sizes), sizes.repeats)
+    wall, res = median_time(lambda: toe_trajectories(throw_case(model, integ, sizes)), sizes.repeats)
     default = Integrator(model)
-    wall_default, _ = median_time(lambda: throw_case(model, default, sizes), sizes.repeats)
+    wall_default, _ = median_time(lambda: toe_trajectories(throw_case(model, default, sizes)), sizes.repeats)
+    outputs, _ = median_time(lambda: all_outputs(throw_case(model, integ, sizes)), sizes.repeats)
     return {"throw_wall_s": wall, "realtime_factor": sizes.t_end / wall, "result": res,
             "default_config_wall_s": wall_default, "speedup_vs_default_config": wall_default / wall,
-            "profile": profile_throw(model, integ, sizes)}
+            "throw_with_all_outputs_wall_s": outputs, "profile": profile_throw(model, integ, sizes)}
+
+
+def toe_trajectories(res):
+    """The result, with its toe trajectories read (what the accuracy study compares)."""
+    _ = (res["toe_a"], res["toe_b"])
+    return res
+
+
+def all_outputs(res):
+    """The result, with every output and state read."""
+    _ = [res[name] for name in res.signals]
+    return res
 
 
 def profile_throw(model, integ, sizes: Sizes) -> dict:
@@ -264,15 +282,15 @@ def bench_batch(model, sizes: Sizes) -> dict:
     _WORKER.update(model=model, integ=Integrator(model, **FAST), sizes=sizes)
     for case in cases:   # builds every integrator size the batch uses, before timing (and before forking)
         _batch_throw(case)
-    start = time.perf_counter()
-    serial = [_batch_throw(c) for c in cases]
-    t_serial = time.perf_counter() - start
-    start = time.perf_counter()
     method = "fork" if "fork" in multiprocessing.get_all_start_methods() else "spawn"
-    with ProcessPoolExecutor(2, mp_context=multiprocessing.get_context(method), initializer=_init_worker,
-                             initargs=(model.n_elements, sizes)) as pool:
-        parallel = list(pool.map(_batch_throw, cases, chunksize=max(1, len(cases) // 8)))
-    t_processes = time.perf_counter() - start
+
+    def on_two_processes():   # a fresh pool each time: its start-up is part of the batch
+        with ProcessPoolExecutor(2, mp_context=multiprocessing.get_context(method), initializer=_init_worker,
+                                 initargs=(model.n_elements, sizes)) as pool:
+            return list(pool.map(_batch_throw, cases, chunksize=max(1, len(cases) // 8)))
+    repeats = max(1, sizes.batch_repeats)
+    t_serial, serial = median_time(lambda: [_batch_throw(c) for c in cases], repeats, warm_up=False)
+    t_processes, parallel = median_time(on_two_processes, repeats, warm_up=False)
     if not np.allclose(np.array(serial, dtype=float), np.array(parallel, dtype=float), equal_nan=True):
         raise RuntimeError("batch: the parallel throws differ from the serial ones")
     threads = bench_thread_map(model, cases)
@@ -400,6 +418,7 @@ def format_report(r: dict) -> str:
              f"throw (FAST rtol={FAST['rtol']:g}, atol={FAST['atol']:g}): {r['throw_wall_s'] * 1e3:.1f} ms median, "
              f"{r['realtime_factor']:.0f}x real time; toe within {r['max_toe_diff_vs_reference_m'] * 1e3:.4f} mm "
              "of the tight reference",
+             f"the same with every output evaluated: {r['throw_with_all_outputs_wall_s'] * 1e3:.1f} ms",
              f"simulate() defaults (1e-6, not compiled): {r['default_config_wall_s'] * 1e3:.1f} ms",
              f"scipy best ({r['scipy_best_method']}): {r['scipy_best_wall_s'] * 1e3:.0f} ms, speed-up "
              f"{r['speedup_vs_scipy']:.1f}x, max toe difference {r['max_toe_diff_m'] * 1e3:.4f} mm",

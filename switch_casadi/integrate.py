@@ -59,7 +59,7 @@ _TIMERS = {"n_call_daeF": "residual_evals", "t_wall_daeF": "residual_s",
            "n_call_jacF": "jacobian_evals", "t_wall_jacF": "jacobian_s"}
 _EVALUATORS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
 _COMPILE_FLAGS = ("-O1", "-fPIC", "-shared")   # -O1: most of -O2's speed for a fraction of its compile time
-_LIBRARY_VERSION = "daeF-jacF-1"                # bump when compiled_dae changes what it generates
+_LIBRARY_VERSION = "daeF-jacF-points-1"                # bump when compiled_dae changes what it generates
 
 
 class Integrator:
@@ -83,16 +83,19 @@ class Integrator:
         # compiled: the DAE as generated C (idas only), built once per model structure and cached
         # on disk; without a C compiler it falls back to CasADi's virtual machine (compile_status says)
         self.compiled, self.compile_status, self.compile_s = False, "not asked", 0.0
+        residual, accelerations = model.dae_function, model.acceleration_function
         if compiled and solver != "idas":
             self.compile_status = "not compiled: compiled code is for idas only"
         elif compiled:
             start = time.perf_counter()
-            oracle, self.compile_status = compiled_dae(self._scaled)
+            points = (_renamed(residual, "point_residual"), _renamed(accelerations, "point_accelerations"))
+            library, self.compile_status = compiled_dae(self._scaled, points)
             self.compile_s = time.perf_counter() - start
-            if oracle is not None:
-                self._scaled, self.compiled = oracle, True
-        self._residual = PointEvaluator(model.dae_function)
-        self._accelerations = PointEvaluator(model.acceleration_function)
+            if library is not None:
+                self._scaled, self.compiled = library["switch_dae"], True
+                residual, accelerations = library["point_residual"], library["point_accelerations"]
+        self._residual = PointEvaluator(residual)
+        self._accelerations = PointEvaluator(accelerations)
         # calls, steps, build_s; time inside SUNDIALS (solver_s) and in the residual and
         # Jacobian evaluations it made (residual_s, jacobian_s, with their counts)
         self.stats = {"calls": 0, "steps": 0, "build_s": 0.0, "solver_s": 0.0}
@@ -436,34 +439,38 @@ def cache_dir() -> Path:
     return Path(os.environ.get("SWITCH_CASADI_CACHE") or Path.home() / ".cache" / "switch_casadi")
 
 
-def compiled_dae(dae: dict) -> tuple[ca.Function | None, str]:
-    """The DAE as a compiled CasADi external, with the two functions IDAS calls, or (None, why not).
+def compiled_dae(dae: dict, point_functions: tuple[ca.Function, ...] = ()) -> tuple[dict | None, str]:
+    """The DAE and the functions IDAS calls, compiled into one CasADi external library, as
+    {name: Function} ("switch_dae" and each of point_functions by name), or (None, why not).
 
     IDAS evaluates CasADi's "daeF" (residuals) and "jacF" (the x and z blocks of the Jacobian
     that make its Newton matrix). CasADi looks these up by name in an external's library
     before deriving them itself, so the library holds exactly those, generated from the SX
     functions CasADi would build: the solver then calls flat C, with no MX wrapper around it
-    (which cost 19 us per Jacobian against 3 us). A compiled integrator gives no parameter
-    sensitivities.
+    (which cost 19 us per Jacobian against 3 us). point_functions are evaluated between calls
+    (accelerations at restarts, the steady-state test): compiled, a third of their cost. A
+    compiled integrator gives no parameter sensitivities.
 
-    The library is named by a hash of the serialised DAE (its whole structure; parameters
-    are inputs, not constants), the CasADi version and this code's version, so a second
-    process, or another Integrator of the same model structure, loads it instead of
+    The library is named by a hash of the serialised functions (their whole structure;
+    parameters are inputs, not constants), the CasADi version and this code's version, so a
+    second process, or another Integrator of the same model structure, loads it instead of
     generating and compiling C again.
     """
     oracle = ca.Function("switch_dae", [dae[k] for k in ca.dyn_in()],
                          [dae.get(k, ca.SX(0, 1)) for k in ca.dyn_out()], ca.dyn_in(), ca.dyn_out())
-    key = f"{ca.__version__} {_COMPILE_FLAGS} {_LIBRARY_VERSION} ".encode() + oracle.serialize().encode()
+    key = f"{ca.__version__} {_COMPILE_FLAGS} {_LIBRARY_VERSION} ".encode()
+    key += b"".join(f.serialize().encode() for f in (oracle, *point_functions))
     library = cache_dir() / f"switch_dae_{hashlib.sha256(key).hexdigest()[:20]}.so"
+    names = [oracle.name(), *(f.name() for f in point_functions)]
     if library.exists():
-        return ca.external("switch_dae", str(library)), f"loaded {library}"
+        return {n: ca.external(n, str(library)) for n in names}, f"loaded {library}"
     compiler = os.environ.get("CC") or shutil.which("cc") or shutil.which("gcc")
     if compiler is None:
         return None, "no C compiler found (set CC): CasADi's virtual machine is used"
     probe = ca.integrator("switch_dae_probe", "idas", dae, 0.0, [1.0], {"calc_ic": False})
     with tempfile.TemporaryDirectory() as tmp:
         gen = ca.CodeGenerator("switch_dae.c")
-        for f in (oracle, probe.get_function("daeF"), probe.get_function("jacF")):
+        for f in (oracle, probe.get_function("daeF"), probe.get_function("jacF"), *point_functions):
             gen.add(f)
         gen.generate(tmp + os.sep)
         library.parent.mkdir(parents=True, exist_ok=True)
@@ -477,7 +484,13 @@ def compiled_dae(dae: dict) -> tuple[ca.Function | None, str]:
             return None, (f"compilation failed ({compiler}: {done.stderr.strip()[:200]}): "
                           "CasADi's virtual machine is used")
         os.replace(partial, library)   # atomic: a concurrent process sees all of it or nothing
-    return ca.external("switch_dae", str(library)), f"compiled {library}"
+    return {n: ca.external(n, str(library)) for n in names}, f"compiled {library}"
+
+
+def _renamed(f: ca.Function, name: str) -> ca.Function:
+    """f under another name (the model's functions share names with the DAE's)."""
+    sym = f.mx_in() if f.is_a("MXFunction") else f.sx_in()
+    return ca.Function(name, sym, f.call(sym), f.name_in(), f.name_out())
 
 
 def _row_scales(model) -> np.ndarray:

@@ -8,8 +8,8 @@ import pytest
 from switch_casadi import bench
 from switch_casadi.cli import main
 
-TINY = bench.Sizes(repeats=1, scipy_repeats=1, meshes=(4, 6), mesh_repeats=1, batch=2, tolerances=(1e-3,),
-                   elements=4, cold_repeats=1, scipy_methods=("BDF",))
+TINY = bench.Sizes(repeats=1, scipy_repeats=1, meshes=(4, 6), mesh_repeats=1, batch=2, batch_repeats=1,
+                   tolerances=(1e-3,), elements=4, cold_repeats=1, scipy_methods=("BDF",))
 
 
 @pytest.fixture(scope="module")
