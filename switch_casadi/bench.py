@@ -52,6 +52,7 @@ from .simulate import simulate
 FAST = {"rtol": 1e-3, "atol": 1e-3, "compiled": True}
 REFERENCE = {"rtol": 1e-9, "atol": 1e-9}   # the tight reference of the accuracy study
 TOE_LIMIT_M = 1e-4
+WARM_UPS = 5   # untimed calls before the timed repeats (median_time)
 
 
 @dataclass(frozen=True)
@@ -63,7 +64,7 @@ class Sizes:
     meshes: tuple[int, ...] = (10, 20, 40, 80, 160)
     mesh_repeats: int = 5
     batch: int = 64
-    batch_repeats: int = 3
+    batch_repeats: int = 5
     tolerances: tuple[float, ...] = (1e-6, 1e-5, 1e-4, 1e-3, 3e-3, 1e-2)
     elements: int = 20
     t_end: float = 6.0
@@ -77,9 +78,16 @@ QUICK = Sizes(repeats=5, scipy_repeats=1, mesh_repeats=2, batch=16, batch_repeat
               tolerances=(1e-6, 1e-4, 1e-3, 3e-3), cold_repeats=1)
 
 
-def median_time(run, repeats: int, warm_up: bool = True) -> tuple[float, object]:
-    """Median wall time of run() over repeats (after one warm-up call that builds caches), and the last result."""
-    out = run() if warm_up else None
+def median_time(run, repeats: int, warm_up: int = WARM_UPS) -> tuple[float, object]:
+    """Median wall time of run() over repeats, after warm_up untimed calls, and the last result.
+
+    The first calls build integrators and evaluators, and the first few after that still pay
+    for fresh memory (a process's first 10 MB arrays are new pages; later ones reuse freed
+    heap): 69, 20, 16, 14 ms against 11 ms for the fifth and later default throws.
+    """
+    out = None
+    for _ in range(warm_up):
+        out = run()
     times = []
     for _ in range(repeats):
         start = time.perf_counter()
@@ -219,7 +227,7 @@ def bench_scipy(model, res, sizes: Sizes) -> list[dict]:
     rows = []
     for method in sizes.scipy_methods:
         wall, out = median_time(lambda m=method: scipy_throw(model, ode, res, m, sizes), sizes.scipy_repeats,
-                                warm_up=False)   # nothing to build: ScipyODE is ready
+                                warm_up=1)   # nothing to build (ScipyODE is ready): one run warms the memory
         rows.append({"method": method, "wall_s": wall, "rhs_evals": out["nfev"],
                      "max_toe_diff_m": toe_difference(out, res)})
     return rows
@@ -232,7 +240,7 @@ def bench_mesh(sizes: Sizes, progress=None) -> tuple[list[dict], float]:
         model = SwitchModel(n_elements=n)
         integ = Integrator(model, **{**FAST, "compiled": False})   # compiling: 17 s at 40, 50 s at 80 elements
         wall, res = median_time(lambda model=model, integ=integ: throw_case(model, integ, sizes), sizes.mesh_repeats)
-        steps = integ.stats["steps"] / (sizes.mesh_repeats + 1)
+        steps = integ.stats["steps"] / (sizes.mesh_repeats + WARM_UPS)
         rows.append({"elements": n, "variables": len(model.states) + len(model.algebraics),
                      "wall_per_sim_s": wall / sizes.t_end, "steps": steps,
                      "closed_at_s": res.summary()["closed_at_s"]})
@@ -278,24 +286,39 @@ def _batch_throw(case) -> float:
 
 
 def bench_batch(model, sizes: Sizes) -> dict:
+    """The batch on one core, then on two worker processes, both warm, timed alternately.
+
+    Both sides run in processes that have thrown before (a fresh process's first throws pay
+    for new memory: 20, 16, 14 ms against 11 ms); starting the pool and warming its workers
+    is timed apart (pool_start_s), a one-off cost of a batch.
+    """
     cases = batch_cases(sizes.batch)
     _WORKER.update(model=model, integ=Integrator(model, **FAST), sizes=sizes)
     for case in cases:   # builds every integrator size the batch uses, before timing (and before forking)
         _batch_throw(case)
     method = "fork" if "fork" in multiprocessing.get_all_start_methods() else "spawn"
-
-    def on_two_processes():   # a fresh pool each time: its start-up is part of the batch
-        with ProcessPoolExecutor(2, mp_context=multiprocessing.get_context(method), initializer=_init_worker,
-                                 initargs=(model.n_elements, sizes)) as pool:
-            return list(pool.map(_batch_throw, cases, chunksize=max(1, len(cases) // 8)))
-    repeats = max(1, sizes.batch_repeats)
-    t_serial, serial = median_time(lambda: [_batch_throw(c) for c in cases], repeats, warm_up=False)
-    t_processes, parallel = median_time(on_two_processes, repeats, warm_up=False)
+    start = time.perf_counter()
+    with ProcessPoolExecutor(2, mp_context=multiprocessing.get_context(method), initializer=_init_worker,
+                             initargs=(model.n_elements, sizes)) as pool:
+        list(pool.map(_batch_throw, cases[:WARM_UPS * 2], chunksize=1))
+        pool_start = time.perf_counter() - start
+        # small tasks (2 throws): the two workers finish together (tasks of 8 left one idle ~0.1 s)
+        runs = {"serial": lambda: [_batch_throw(c) for c in cases],
+                "processes": lambda: list(pool.map(_batch_throw, cases, chunksize=max(1, len(cases) // 32)))}
+        times, results = {name: [] for name in runs}, {}
+        for _ in range(max(1, sizes.batch_repeats)):   # alternated, so a busy spell slows both alike
+            for name, run in runs.items():
+                start = time.perf_counter()
+                results[name] = run()
+                times[name].append(time.perf_counter() - start)
+    serial, parallel = results["serial"], results["processes"]
+    t_serial, t_processes = statistics.median(times["serial"]), statistics.median(times["processes"])
     if not np.allclose(np.array(serial, dtype=float), np.array(parallel, dtype=float), equal_nan=True):
         raise RuntimeError("batch: the parallel throws differ from the serial ones")
     threads = bench_thread_map(model, cases)
     return {"throws": len(cases), "serial_s": t_serial, "processes_s": t_processes, "start_method": method,
-            "batch_speedup": t_serial / t_processes, "throws_per_s_2_cores": len(cases) / t_processes,
+            "pool_start_s": pool_start, "batch_speedup": t_serial / t_processes,
+            "throws_per_s_2_cores": len(cases) / t_processes,
             "thread_map_speedup": threads, "faster": "processes" if t_serial / t_processes >= threads else "threads",
             "closed_at_s_range": [float(np.nanmin(np.array(serial, dtype=float))),
                                   float(np.nanmax(np.array(serial, dtype=float)))]}
@@ -424,7 +447,8 @@ def format_report(r: dict) -> str:
              f"{r['speedup_vs_scipy']:.1f}x, max toe difference {r['max_toe_diff_m'] * 1e3:.4f} mm",
              f"mesh exponent (20..{max(r['sizes']['meshes'])}): {r['mesh_exponent']:.2f}",
              f"batch of {r['batch']['throws']}: serial {r['batch']['serial_s']:.2f} s, 2 processes "
-             f"{r['batch']['processes_s']:.2f} s, speed-up {r['batch_speedup']:.2f} "
+             f"{r['batch']['processes_s']:.2f} s (pool start-up {r['batch']['pool_start_s']:.2f} s apart), "
+             f"speed-up {r['batch_speedup']:.2f} "
              f"(CasADi thread map: {r['batch']['thread_map_speedup']:.2f})",
              f"build: cold {r['build_cold_s']:.2f} s (compiling {r['cold_compile_s']:.2f} s), warm "
              f"{r['build_warm_s']:.2f} s (loading {r['warm_compile_s']:.2f} s), imports {r['import_s']:.2f} s",

@@ -382,7 +382,7 @@ class AffineEvaluator:
     def __init__(self, f: ca.Function, cols: np.ndarray, coefficients: ca.Function):
         self.names = f.name_in()
         self.nx, self.cols = f.nnz_in(self.names.index("x")), cols
-        self.rows_out = [f.nnz_out(i) for i in range(f.n_out())]
+        self._splits = np.cumsum([f.nnz_out(i) for i in range(f.n_out())])[:-1]
         self._coefficients = PointEvaluator(coefficients)
         self._p, self._C, self._d = None, None, None   # the coefficients at the last p
 
@@ -410,10 +410,10 @@ class AffineEvaluator:
         p = np.asarray(args.get("p", ()), dtype=float)
         if self._p is None or not np.array_equal(p, self._p):
             C, d = self._coefficients(p)
-            # CasADi's dense output is column-major: (rows, cols) read as its transpose
-            self._p, self._C, self._d = p.copy(), C.reshape(len(self.cols), -1).copy(), d.copy()
-        Y = (X[:, self.cols] @ self._C + self._d).T
-        return np.split(Y, np.cumsum(self.rows_out)[:-1])
+            # CasADi's dense output is column-major: (rows, cols) read as (cols, rows), transposed
+            self._p, self._C, self._d = p.copy(), C.reshape(len(self.cols), -1).T.copy(), d[:, None].copy()
+        Y = self._C @ X[:, self.cols].T + self._d
+        return np.split(Y, self._splits)
 
 
 def sample_evaluator(model, function: str, per_sample: tuple[bool, ...],
