@@ -71,11 +71,12 @@ class Sizes:
     dt: float = 1e-3
     cold_repeats: int = 3
     scipy_methods: tuple[str, ...] = ("BDF", "Radau", "LSODA")
+    linear_solvers: tuple[str, ...] = ("csparse", "qr", "lapacklu")
 
 
 FULL = Sizes()
 QUICK = Sizes(repeats=5, scipy_repeats=1, mesh_repeats=2, batch=16, batch_repeats=1,
-              tolerances=(1e-6, 1e-4, 1e-3, 3e-3), cold_repeats=1)
+              tolerances=(1e-6, 1e-4, 1e-3, 3e-3), cold_repeats=1, linear_solvers=("csparse", "qr"))
 
 
 def median_time(run, repeats: int, warm_up: int = WARM_UPS) -> tuple[float, object]:
@@ -162,6 +163,16 @@ def bench_accuracy(model, sizes: Sizes) -> tuple[list[dict], object]:
                      "closure_diff_s": _diff(s["closed_at_s"], s0["closed_at_s"]),
                      "peak_current_diff_A": s["peak_current_A"] - s0["peak_current_A"]})
     return rows, reference
+
+
+def bench_linear_solvers(model, sizes: Sizes) -> list[dict]:
+    """The FAST throw with each of CasADi's sparse and dense linear solvers for IDAS's Newton matrix."""
+    rows = []
+    for solver in sizes.linear_solvers:
+        integ = Integrator(model, **FAST, options={"linear_solver": solver})
+        wall, res = median_time(lambda integ=integ: throw_case(model, integ, sizes), max(1, sizes.repeats // 3), 2)
+        rows.append({"linear_solver": solver, "wall_s": wall, "closed_at_s": res.summary()["closed_at_s"]})
+    return rows
 
 
 def _diff(a, b):
@@ -411,6 +422,7 @@ def run_all(sizes: Sizes = FULL, progress: bool = False) -> dict:
     out["summary"] = {k: res.summary()[k] for k in ("closed_at_s", "motor_off_at_s", "peak_current_A", "energy_J")}
     out["accuracy"], reference = bench_accuracy(model, sizes)
     out["max_toe_diff_vs_reference_m"] = toe_difference(res, reference)
+    out["linear_solvers"] = bench_linear_solvers(model, sizes)
     bar.update()
     out["scipy"] = bench_scipy(model, res, sizes)
     best = min(out["scipy"], key=lambda r: r["wall_s"])
@@ -460,6 +472,8 @@ def format_report(r: dict) -> str:
     lines += ["", "scipy solve_ivp:  method   wall ms   rhs evals   max toe diff mm"]
     lines += [f"  {s['method']:>15s} {s['wall_s'] * 1e3:9.0f} {s['rhs_evals']:11d} {s['max_toe_diff_m'] * 1e3:17.5f}"
               for s in r["scipy"]]
+    lines += ["", "linear solver (Newton matrix):  wall ms"]
+    lines += [f"  {ls['linear_solver']:>29s} {ls['wall_s'] * 1e3:9.1f}" for ls in r["linear_solvers"]]
     lines += ["", "mesh sweep:  N   variables   wall per simulated s (ms)   steps"]
     lines += [f"  {m['elements']:>10d} {m['variables']:11d} {m['wall_per_sim_s'] * 1e3:27.2f} {m['steps']:7.0f}"
               for m in r["mesh"]]

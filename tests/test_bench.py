@@ -9,7 +9,8 @@ from switch_casadi import bench
 from switch_casadi.cli import main
 
 TINY = bench.Sizes(repeats=1, scipy_repeats=1, meshes=(4, 6), mesh_repeats=1, batch=2, batch_repeats=1,
-                   tolerances=(1e-3,), elements=4, cold_repeats=1, scipy_methods=("BDF",))
+                   tolerances=(1e-3,), elements=4, cold_repeats=1, scipy_methods=("BDF",),
+                   linear_solvers=("csparse", "qr"))
 
 
 @pytest.fixture(scope="module")
@@ -43,6 +44,12 @@ def test_batch_and_mesh_rows(report):
     assert 3.0 < lo <= hi < 5.0 and report["batch"]["faster"] in ("processes", "threads")
     assert report["profile"]["steps"] > 0 and report["profile"]["residual_evals"] > 0
     assert report["compiled"] and report["warm_compile_s"] < report["cold_compile_s"]   # the cache was found
+
+
+def test_linear_solvers_are_compared_on_the_same_throw(report):
+    rows = report["linear_solvers"]
+    assert [r["linear_solver"] for r in rows] == ["csparse", "qr"] and all(r["wall_s"] > 0 for r in rows)
+    assert rows[0]["closed_at_s"] == pytest.approx(rows[1]["closed_at_s"], abs=1e-3)
 
 
 def test_fit_exponent_recovers_a_power_law():
