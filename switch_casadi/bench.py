@@ -9,6 +9,8 @@ sides alike. ``switch-casadi bench [--quick] [--json]`` and ``benchmarks/bench_t
   real-time factor; a profile of where its time goes.
 * accuracy: the same throw at a range of tolerances against a tight reference (REFERENCE):
   wall time and the largest toe difference, the figure FAST must keep under 0.1 mm.
+* linear solvers: the FAST throw with each of CasADi's linear solvers for IDAS's Newton
+  matrix (CSparse, sparse QR, dense LAPACK LU).
 * scipy: the same equations, the model's own CasADi ODE right-hand side and its sparse
   Jacobian (model.ode_function), integrated by solve_ivp (BDF, Radau, LSODA) at FAST's
   tolerances, through the same input pieces as the CasADi run (the cut-off time is handed
@@ -16,8 +18,9 @@ sides alike. ``switch-casadi bench [--quick] [--json]`` and ``benchmarks/bench_t
 * mesh: 10 ... 160 elements per blade, wall time per simulated second and the fitted
   exponent of cost against N (from 20 elements up, as the issue asks).
 * batch: throws with varied friction, voltage and blade stiffness, one after the other on
-  one core, then on two cores by forked processes; and CasADi map with threads over one
-  integrator call of the batch, to see which parallelises better.
+  one core, then on two cores by warm forked worker processes (timed alternately; the pool's
+  start-up apart); and CasADi map with threads over one integrator call of the batch, to see
+  which parallelises better.
 * build: imports, model construction, integrator set-up and compilation (plus the first
   throw's extra time over a warm throw), each in a fresh Python process: cold with an empty
   compiled-code cache, warm with the cache the cold one left.
@@ -498,9 +501,11 @@ def cmd_bench(args) -> int:
 
 def register(subparsers) -> None:
     b = subparsers.add_parser("bench", help="measure simulation speed against scipy, over meshes and batches",
-                              description="Benchmark the default throw (fastest configuration), scipy solve_ivp "
-                                          "on the same equations, a mesh sweep, a batch on 1 and 2 cores, and "
-                                          "model build time; medians over repeats, ratios from the same run.")
+                              description="Benchmark the default throw (fastest configuration) and where its "
+                                          "time goes, an accuracy study over tolerances, the throw with each "
+                                          "linear solver, scipy solve_ivp on the same equations, a mesh sweep, "
+                                          "a batch on 1 and 2 cores, and model build time; medians over repeats "
+                                          "after warm-up runs, ratios from the same run.")
     b.add_argument("--quick", action="store_true", help="fewer repeats and a smaller batch (under a minute)")
     b.add_argument("--elements", type=int, default=None, help="elements per blade of the throw (default 20)")
     b.add_argument("--json", action="store_true", help="print every figure as one JSON object")
