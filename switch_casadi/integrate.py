@@ -53,7 +53,7 @@ SOLVERS = ("idas", "cvodes")
 MAX_CHUNK = 4096
 CALL_STEP = 128
 SHORT_CALL_FIRST_STEP = 0.1   # of a one-sample call's length
-SAMPLE_BLOCK = 256
+SAMPLE_BLOCK = 64   # samples per mapped evaluation: 6 ms to build for the outputs (256: 23 ms), 0.4 ms slower per throw
 # CasADi's cumulative timers of an integrator -> names in Integrator.stats (per-call shares summed)
 _TIMERS = {"n_call_daeF": "residual_evals", "t_wall_daeF": "residual_s",
            "n_call_jacF": "jacobian_evals", "t_wall_jacF": "jacobian_s"}

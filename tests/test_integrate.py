@@ -136,7 +136,7 @@ def test_row_scales_balance_the_algebraic_rows(model):
 
 def test_sample_evaluator_matches_direct_evaluation(model):
     rng = np.random.default_rng(1)
-    n = 300                      # one full block of 256 and a padded one
+    n = 300                      # four full blocks of 64 and a padded one
     t = np.linspace(0, 1, n)
     X, Z = rng.normal(size=(n, len(model.states))) * 1e-2, rng.normal(size=(n, len(model.algebraics)))
     u, p = model.input_vector(120.0), model.parameter_vector()
