@@ -59,7 +59,7 @@ _TIMERS = {"n_call_daeF": "residual_evals", "t_wall_daeF": "residual_s",
            "n_call_jacF": "jacobian_evals", "t_wall_jacF": "jacobian_s"}
 _EVALUATORS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
 _COMPILE_FLAGS = ("-O1", "-fPIC", "-shared")   # -O1: most of -O2's speed for a fraction of its compile time
-_LIBRARY_VERSION = "daeF-jacF-points-1"                # bump when compiled_dae changes what it generates
+_LIBRARY_VERSION = "daeF-jacF-points-1"   # bump when compiled_dae changes what it generates
 
 
 class Integrator:
@@ -137,7 +137,8 @@ class Integrator:
         return self._cache[n]
 
     def consistent_algebraics(self, x, u, p, t: float = 0.0) -> np.ndarray:
-        """model.consistent_algebraics through a buffer (a fifth of the cost of a DM call)."""
+        """model.consistent_algebraics through a buffer, compiled with the DAE where it is (10 us, against
+        30 us in CasADi's virtual machine and 77 us as a DM call)."""
         return self._accelerations(t, x, u, p)[0].copy()
 
     def function(self, n: int) -> ca.Function:
