@@ -2,8 +2,11 @@
 
 The throw is integrated piece by piece: each linear piece of the supply profile with the
 motor on, then, from the cut-off, the rest with the motor off. Within each piece inputs are
-constant, so the integrator never restarts inside it; at every discontinuity (voltage step,
-cut-off) it restarts from the exact state there.
+constant, so the integrator never restarts inside it but where a call ends; the supervisor
+sizes those calls (its horizon: a predicted cut-off) so that little is computed past the
+cut-off with the motor wrongly on. At every discontinuity (voltage step, cut-off) the
+integrator restarts from the exact state there. The samples go straight into arrays
+allocated once for the whole grid (_Trace).
 """
 
 from __future__ import annotations

@@ -110,6 +110,7 @@ def as_profile(voltage, t_step: float, t_end: float, dt: float) -> VoltageProfil
 
 LOOKAHEAD = 0.5            # s: how far ahead the supervisor looks while it cannot predict closure
 PREDICTION_MARGIN = 0.02   # the predicted time to closure is stretched by this fraction
+PREDICTION_SLACK = 5e-3   # s, and this added
 RATE_WINDOW = 0.01         # s: the toe speed for the prediction is taken over the last samples this long
 
 
@@ -150,7 +151,7 @@ class Supervisor:
         if rate >= 0 or gap <= 0:
             return min(off, t + LOOKAHEAD)
         remaining = gap / -rate
-        return min(off, t + remaining * (1 + PREDICTION_MARGIN) + self.p.cutoff_delay + 5e-3)
+        return min(off, t + remaining * (1 + PREDICTION_MARGIN) + PREDICTION_SLACK + self.p.cutoff_delay)
 
     def record(self, t: np.ndarray, gap: np.ndarray, until: float = np.inf) -> None:
         """Note detection and closure (up to time ``until``) in samples t of the closing toe's gap."""
