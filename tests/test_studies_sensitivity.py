@@ -1,6 +1,6 @@
 import pytest
 
-from switch_casadi import Integrator, ParameterError, SimulationError
+from switch_casadi import Integrator, ParameterError, SimulationError, SwitchModel
 from switch_casadi.studies.sensitivity import ClosureSensitivity, finite_difference
 
 
@@ -44,6 +44,9 @@ def test_bad_input_and_a_throw_that_never_closes(model, params):
         ClosureSensitivity(model, [])
     with pytest.raises(ParameterError, match="IDAS"):
         ClosureSensitivity(model, ["mu"], integrator=Integrator(model, "cvodes"))
+    small = SwitchModel(n_elements=4)
+    with pytest.raises(ParameterError, match="compiled=True"):
+        ClosureSensitivity(small, ["mu"], integrator=Integrator(small, rtol=1e-3, atol=1e-3, compiled=True))
     sens = ClosureSensitivity(model, ["mu"])
     with pytest.raises(SimulationError, match="does not close"):
         sens.evaluate(params.replace(obstruction_gap=0.005, throw_timeout=4.0))

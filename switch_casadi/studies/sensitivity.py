@@ -59,6 +59,9 @@ class ClosureSensitivity:
         self.integ = integrator or Integrator(model)
         if self.integ.solver != "idas":
             raise ParameterError(f"sensitivities use the IDAS integrator, not {self.integ.solver!r}")
+        if self.integ.compiled:
+            raise ParameterError("integrator: sensitivities differentiate the symbolic DAE; give an Integrator "
+                                 "built without compiled=True")
         self._sens = self._sensitivity_integrator(len(names) + 1)
         self._plain = self._sensitivity_integrator(1)           # only the h direction (Newton on t_c)
         self._derivative_functions()
