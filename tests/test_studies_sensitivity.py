@@ -37,7 +37,7 @@ def test_landing_speed_derivative_matches_finite_differences(sens, nominal, para
     assert nominal["d_toe_a_velocity"]["n_gear"] == pytest.approx((up - down) / (2 * step), rel=1e-2)
 
 
-def test_bad_input_and_a_throw_that_never_closes(model, params):
+def test_bad_input_and_a_throw_that_never_closes(model, params, tmp_path, monkeypatch):
     with pytest.raises(ParameterError, match="unknown parameter 'nu'"):
         ClosureSensitivity(model, ["nu"])
     with pytest.raises(ParameterError, match="at least one"):
@@ -45,6 +45,7 @@ def test_bad_input_and_a_throw_that_never_closes(model, params):
     with pytest.raises(ParameterError, match="IDAS"):
         ClosureSensitivity(model, ["mu"], integrator=Integrator(model, "cvodes"))
     small = SwitchModel(n_elements=4)
+    monkeypatch.setenv("SWITCH_CASADI_CACHE", str(tmp_path))   # the compiled DAE goes to a throw-away cache
     with pytest.raises(ParameterError, match="compiled=True"):
         ClosureSensitivity(small, ["mu"], integrator=Integrator(small, rtol=1e-3, atol=1e-3, compiled=True))
     sens = ClosureSensitivity(model, ["mu"])
