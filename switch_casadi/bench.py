@@ -63,7 +63,7 @@ class Sizes:
     """How much to measure: repeats, meshes, batch size, the throw itself."""
 
     repeats: int = 9
-    scipy_repeats: int = 3
+    scipy_repeats: int = 5
     meshes: tuple[int, ...] = (10, 20, 40, 80, 160)
     mesh_repeats: int = 5
     batch: int = 64
