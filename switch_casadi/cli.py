@@ -41,12 +41,13 @@ def print_json(obj) -> None:
 
 
 def cmd_simulate(args) -> int:
+    from .integrate import Integrator
     from .model import SwitchModel
     from .simulate import simulate
     params = _load_params(args.params)
     model = SwitchModel(params, n_elements=args.elements)
-    res = simulate(model, voltage=args.voltage, t_step=args.t_step, t_end=args.t_end, dt=args.dt,
-                   solver=args.solver, rtol=args.rtol, atol=args.atol)
+    integ = Integrator(model, args.solver, args.rtol, args.atol, compiled=args.compiled)
+    res = simulate(model, voltage=args.voltage, t_step=args.t_step, t_end=args.t_end, dt=args.dt, integrator=integ)
     if args.out:
         res.to_csv(args.out)
     if args.plot:
@@ -61,12 +62,14 @@ def cmd_simulate(args) -> int:
             ("peak current", "peak_current_A", "A"), ("energy supplied", "energy_J", "J"),
             ("peak contact force", "peak_contact_force_N", "N"), ("peak penetration", "peak_penetration_m", "m"),
             ("landing speed", "landing_speed_m_s", "m/s"), ("final toe A", "final_toe_a_m", "m"),
-            ("final toe B", "final_toe_b_m", "m"), ("wall time", "wall_time_s", "s"),
+            ("final toe B", "final_toe_b_m", "m"), ("wall time (first throw)", "wall_time_s", "s"),
             ("real-time factor", "realtime_factor", "x")]
     for label, key, unit in rows:
         value = summary[key]
-        print(f"  {label:20s} {'-' if value is None else f'{value:.6g}'} {unit}")
-    print(f"  {'cut-off reason':20s} {summary['off_reason'] or '-'}")
+        print(f"  {label:24s} {'-' if value is None else f'{value:.6g}'} {unit}")
+    print(f"  {'cut-off reason':24s} {summary['off_reason'] or '-'}")
+    if args.compiled:
+        print(f"  {'compiled code':24s} {integ.compile_status}")
     return 0
 
 
@@ -123,6 +126,9 @@ def build_parser() -> argparse.ArgumentParser:
     sim.add_argument("--rtol", type=float, default=1e-6, help="relative tolerance (default 1e-6)")
     sim.add_argument("--atol", type=float, default=1e-6,
                      help="absolute tolerance as a fraction of each variable's nominal size (default 1e-6)")
+    sim.add_argument("--compiled", action="store_true",
+                     help="run the DAE as generated C (idas; compiled once per model structure, cached in "
+                          "~/.cache/switch_casadi or $SWITCH_CASADI_CACHE; without a C compiler it runs as usual)")
     sim.add_argument("--params", metavar="FILE.toml", help="parameter file (default: the built-in defaults)")
     sim.add_argument("--out", metavar="FILE.csv", help="write the signals as CSV (header: name [unit])")
     sim.add_argument("--plot", metavar="FILE.png", help="write toe displacement and current vs time")

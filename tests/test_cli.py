@@ -28,6 +28,15 @@ def test_simulate_writes_csv_and_plot(capsys, tmp_path):
     assert code == 0 and "closed at" in out and (tmp_path / "a.csv").exists() and (tmp_path / "a.png").exists()
 
 
+def test_simulate_compiled_names_its_code(capsys, tmp_path, monkeypatch):
+    monkeypatch.setenv("SWITCH_CASADI_CACHE", str(tmp_path))
+    code, out, _ = run(capsys, "simulate", "--t-end", "1.5", "--elements", "4", "--compiled", "--rtol", "1e-3",
+                       "--atol", "1e-3")
+    assert code == 0 and "compiled code" in out and str(tmp_path) in out
+    code, out, _ = run(capsys, "simulate", "--t-end", "1.5", "--elements", "4", "--compiled", "--solver", "cvodes")
+    assert code == 0 and "compiled code is for idas only" in out
+
+
 @pytest.mark.parametrize("argv,match", [
     (["simulate", "--elements", "0"], "--elements"),
     (["simulate", "--solver", "rk4"], "invalid choice: 'rk4'"),
@@ -57,8 +66,8 @@ def test_params_round_trip(capsys, tmp_path):
 def test_help_documents_every_option():
     out = subprocess.run([sys.executable, "-m", "switch_casadi.cli", "simulate", "--help"], capture_output=True,
                          text=True, check=True).stdout
-    for option in ("--voltage", "--t-step", "--t-end", "--solver", "--elements", "--params", "--out", "--plot",
-                   "--json"):
+    for option in ("--voltage", "--t-step", "--t-end", "--solver", "--elements", "--compiled", "--params", "--out",
+                   "--plot", "--json"):
         assert option in out
 
 
