@@ -15,10 +15,10 @@ import json
 import time
 
 import numpy as np
+from switch_casadi_controllers.harness import run_closed_loop
+from switch_casadi_controllers.mpc import NonlinearMPC
+from switch_casadi_controllers.scenarios import SCENARIOS
 
-from controllers.harness import run_closed_loop
-from controllers.mpc import NonlinearMPC
-from controllers.scenarios import SCENARIOS
 from switch_casadi.integrate import Integrator
 from switch_casadi.model import SwitchModel
 

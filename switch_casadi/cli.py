@@ -160,7 +160,7 @@ def _extensions():
     """Commands of the other parts (analysis, control, studies, benchmarks), if present."""
     import importlib
     found = []
-    for module in ("switch_casadi.analysis.cli", "controllers.cli", "switch_casadi.studies.cli",
+    for module in ("switch_casadi.analysis.cli", "switch_casadi_controllers.cli", "switch_casadi.studies.cli",
                    "switch_casadi.bench"):
         try:
             found.append(importlib.import_module(module).register)

@@ -1,9 +1,9 @@
 import numpy as np
 import pytest
+from switch_casadi_controllers.harness import HarnessConfig, Sensors, run_closed_loop
+from switch_casadi_controllers.openloop import OpenLoop
+from switch_casadi_controllers.scenarios import SCENARIOS
 
-from controllers.harness import HarnessConfig, Sensors, run_closed_loop
-from controllers.openloop import OpenLoop
-from controllers.scenarios import SCENARIOS
 from switch_casadi.errors import ParameterError
 from switch_casadi.simulate import simulate
 

@@ -1,10 +1,10 @@
 import numpy as np
 import pytest
+from switch_casadi_controllers.harness import run_closed_loop
+from switch_casadi_controllers.mpc import ExtendedKalmanFilter, MPCSettings, NonlinearMPC
+from switch_casadi_controllers.reduced import ReducedModel
+from switch_casadi_controllers.scenarios import SCENARIOS
 
-from controllers.harness import run_closed_loop
-from controllers.mpc import ExtendedKalmanFilter, MPCSettings, NonlinearMPC
-from controllers.reduced import ReducedModel
-from controllers.scenarios import SCENARIOS
 from switch_casadi.errors import ParameterError
 from switch_casadi.model import SwitchModel
 
@@ -47,7 +47,7 @@ def test_bad_settings():
 
 
 def test_ipopt_variant_plans_within_limits():
-    from controllers.harness import ControlContext, Measurement
+    from switch_casadi_controllers.harness import ControlContext, Measurement
     model = SwitchModel(n_elements=4)
     mpc = NonlinearMPC(MPCSettings(solver="ipopt", horizon=8))
     mpc.reset(ControlContext(model, 0.01, 90.0, 45.0, 1.0))

@@ -1,8 +1,8 @@
 import numpy as np
 import pytest
+from switch_casadi_controllers.optimal import ProfileRequest, optimise, replay
+from switch_casadi_controllers.reduced import ReducedModel
 
-from controllers.optimal import ProfileRequest, optimise, replay
-from controllers.reduced import ReducedModel
 from switch_casadi.errors import ParameterError
 from switch_casadi.model import SwitchModel
 

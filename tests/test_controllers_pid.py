@@ -1,10 +1,10 @@
 import pytest
+from switch_casadi_controllers.harness import HarnessConfig, Sensors, run_closed_loop
+from switch_casadi_controllers.openloop import OpenLoop
+from switch_casadi_controllers.pid import CascadePID, envelope_loop_margins, full_model_margins, tune_speed_loop
+from switch_casadi_controllers.reduced import ReducedModel
+from switch_casadi_controllers.scenarios import SCENARIOS
 
-from controllers.harness import HarnessConfig, Sensors, run_closed_loop
-from controllers.openloop import OpenLoop
-from controllers.pid import CascadePID, envelope_loop_margins, full_model_margins, tune_speed_loop
-from controllers.reduced import ReducedModel
-from controllers.scenarios import SCENARIOS
 from switch_casadi.errors import ParameterError
 
 

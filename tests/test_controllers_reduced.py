@@ -1,6 +1,6 @@
 import pytest
+from switch_casadi_controllers.reduced import ReducedModel, effective_friction, validate
 
-from controllers.reduced import ReducedModel, effective_friction, validate
 from switch_casadi.model import SwitchModel
 from switch_casadi.parameters import SwitchParameters
 

@@ -1,6 +1,6 @@
 import pytest
+from switch_casadi_controllers.scenarios import SCENARIOS, get
 
-from controllers.scenarios import SCENARIOS, get
 from switch_casadi.errors import ParameterError
 from switch_casadi.parameters import SwitchParameters
 
