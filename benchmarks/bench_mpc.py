@@ -5,7 +5,7 @@ Wall-clock times (what real time needs) and the solver thread's CPU time (what t
 other processes preempt it on this shared machine) are both reported. Baseline in the same run: one
 step of the full plant (IDAS, 165 states) over the same period, the work the harness does per sample.
 The slowest steps' NLPs are re-solved to tell the algorithm's worst case from preemption spikes.
-The target (issue 5) is median <= 5 ms and max <= 20 ms per step.
+The target is median <= 5 ms and max <= 20 ms per step.
 """
 
 from __future__ import annotations

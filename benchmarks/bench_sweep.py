@@ -13,7 +13,7 @@ Carlo of real throws: each closes, cuts off and brakes). Every figure is measure
 * the full engine (``run_sweep``: spec, progress, Parquet parts) on --cases cases, 2 workers,
   cluster start-up included.
 
-Targets (issue 6): 2 workers >= 1.6x one worker; overhead < 10 %; 1000 cases < 2 minutes.
+Targets: 2 workers >= 1.6x one worker; overhead < 10 %; 1000 cases < 2 minutes.
 """
 
 from __future__ import annotations

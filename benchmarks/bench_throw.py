@@ -1,4 +1,4 @@
-"""Benchmark of the simulation speed (issue 3), runnable by anyone from a checkout.
+"""Benchmark of the simulation speed, runnable by anyone from a checkout.
 
     python benchmarks/bench_throw.py [--quick] [--json]
 

@@ -1,4 +1,4 @@
-"""``switch-casadi control``: open loop vs PID vs optimal profile vs MPC in every scenario (issue 5, item 6)."""
+"""``switch-casadi control``: open loop vs PID vs optimal profile vs MPC in every scenario."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""Sampled-data closed loop around the full nonlinear switch model (issue 5, item 1).
+"""Sampled-data closed loop around the full nonlinear switch model.
 
 Every controller runs through this one loop. At each sample t_k (default 100 Hz) the sensors
 read the toe position, motor current and motor speed (with optional noise and quantisation),
@@ -122,7 +122,7 @@ class ClosedLoopResult:
     wall_s: float
 
     def row(self) -> dict:
-        """The comparison row (issue 5, item 6), JSON-ready."""
+        """The comparison row, JSON-ready."""
         s = self.sim.summary()
         return {"controller": self.controller, "scenario": self.scenario.name, "success": self.success(),
                 "closed_at_s": s["closed_at_s"], "peak_current_A": s["peak_current_A"], "energy_J": s["energy_J"],

@@ -1,4 +1,4 @@
-"""Nonlinear MPC of the throw on the reduced model, with an EKF (issue 5, item 5).
+"""Nonlinear MPC of the throw on the reduced model, with an EKF.
 
 Prediction model: reduced.py (drive + quasi-static blades + contact, 3 states), discretised by
 explicit RK4 inside the NLP (SUNDIALS integrators cannot be code-generated, physics.md), with an

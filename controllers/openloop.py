@@ -1,4 +1,4 @@
-"""The paper's baseline throw through the closed-loop harness (issue 5, item 2).
+"""The paper's baseline throw through the closed-loop harness.
 
 Full supply voltage from switch-on until the supervisor cuts the motor off (0.05 s after the
 closing toe reaches its stock rail, Li et al. 2023 section "Simulation results": "once the blade

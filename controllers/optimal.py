@@ -1,4 +1,4 @@
-"""Optimal supply-voltage profiles for a throw (issue 5, item 4), replayed on the full model.
+"""Optimal supply-voltage profiles for a throw, replayed on the full model.
 
 Optimal control on the reduced model (reduced.py, validated against the full one), direct
 multiple shooting with RK4 (casadi Opti, IPOPT). The voltage is piecewise linear between N+1

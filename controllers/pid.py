@@ -1,4 +1,4 @@
-"""Cascade position / speed / current control of the throw, tuned on the reduced model (issue 5, item 3).
+"""Cascade position / speed / current control of the throw, tuned on the reduced model.
 
 The drive is a speed source (reduced.py): with its force multiplication, the blades barely load
 it, and what lands on the stock rail is the rotor's kinetic energy. So the outer loop is a

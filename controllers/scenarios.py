@@ -1,4 +1,4 @@
-"""The plant variations every controller is tested on (issue 5, item 1).
+"""The plant variations every controller is tested on.
 
 A scenario changes the plant only: the controllers are designed on the nominal parameters
 and must cope. The changes are parameter edits (no model rebuild, every parameter is a

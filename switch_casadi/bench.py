@@ -1,4 +1,4 @@
-"""Performance benchmark (issue 3): the throw, a scipy baseline, a mesh sweep, a batch, build times.
+"""Performance benchmark: the throw, a scipy baseline, a mesh sweep, a batch, build times.
 
 Everything is measured in one run on the machine at hand, as medians over repeats, and every
 ratio is between two figures of the same run, so a machine shared with other work slows both

@@ -2,7 +2,8 @@ import numpy as np
 import pytest
 
 from switch_casadi import ParameterError, SwitchParameters, simulate
-from switch_casadi.studies.faults import FAULTS, FailedDriveModel, Structure, scenario
+from switch_casadi.studies.faults import FAULTS, Structure, scenario
+from switch_casadi.variants import FailedDriveModel
 
 
 def _throw(fault, level=None, t_end=8.0):
