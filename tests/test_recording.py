@@ -1,0 +1,128 @@
+"""Reading throw recordings: CSV and Parquet, units to SI, bad files refused with the file, column and row."""
+
+import math
+
+import numpy as np
+import pytest
+
+from switch_casadi import ParameterError
+from switch_casadi.recording import metadata_line, read_recording
+
+
+def write(tmp_path, text, name="rec.csv"):
+    path = tmp_path / name
+    path.write_text(text)
+    return path
+
+
+def test_units_converted_to_si(tmp_path):
+    path = write(tmp_path, "t [ms],toe_a [mm],current [mA],actuator_force [kN],toe_a_velocity [mm/s],"
+                           "motor_speed [rpm],supply_voltage [V]\n"
+                           "0,0,0,0,0,0,0\n"
+                           "2.5,1.5,500,1.2,35,1500,120\n")
+    rec = read_recording(path)
+    np.testing.assert_array_equal(rec.t, [0.0, 2.5e-3])
+    assert rec["toe_a"][1] == pytest.approx(1.5e-3, rel=1e-15)
+    assert rec["current"][1] == pytest.approx(0.5, rel=1e-15)
+    assert rec["actuator_force"][1] == pytest.approx(1200.0, rel=1e-15)
+    assert rec["toe_a_velocity"][1] == pytest.approx(0.035, rel=1e-15)
+    assert rec["motor_speed"][1] == pytest.approx(1500 * 2 * math.pi / 60, rel=1e-15)   # 157.08 rad/s
+    assert rec["supply_voltage"][1] == 120.0
+    assert rec.units == {"toe_a": "m", "current": "A", "actuator_force": "N", "toe_a_velocity": "m/s",
+                         "motor_speed": "rad/s", "supply_voltage": "V"}
+    assert rec.metadata["converted"]["toe_a"] == "mm -> m" and "supply_voltage" not in rec.metadata["converted"]
+    assert rec.source == str(path) and rec["t"] is rec.t
+
+
+def test_round_trip_of_to_csv(tmp_path):
+    from switch_casadi import SwitchModel, simulate
+    res = simulate(SwitchModel(n_elements=4), t_end=1.3)
+    res.to_csv(tmp_path / "run.csv")
+    rec = read_recording(tmp_path / "run.csv", required=("current", "supply_voltage", "toe_a"))
+    np.testing.assert_allclose(rec.t, res.t, rtol=1e-9, atol=0)
+    for name in ("toe_a", "current", "supply_voltage", "act0.x_nut"):
+        np.testing.assert_allclose(rec[name], res[name], rtol=1e-9, atol=1e-300)
+        assert rec.units[name] == res.units[name]
+
+
+def test_irregular_sampling_gaps_and_missing_samples(tmp_path):
+    path = write(tmp_path, "t [s],current [A],toe_a [mm]\n0,0,0\n0.001,1,\n0.0015,2,nan\n0.5,3,4\n\n0.7,,5\n")
+    rec = read_recording(path, required=("current",))
+    np.testing.assert_array_equal(rec.t, [0, 0.001, 0.0015, 0.5, 0.7])
+    assert np.isnan(rec["toe_a"][[1, 2]]).all() and rec["toe_a"][4] == pytest.approx(5e-3)
+    assert np.isnan(rec["current"][4])
+    assert rec.metadata["nan_counts"] == {"toe_a": 2, "current": 1}
+    assert rec.metadata["dt_max_s"] == pytest.approx(0.4985) and rec.metadata["rows"] == 5
+    np.testing.assert_array_equal(rec.valid("current"), [True, True, True, True, False])
+
+
+def test_metadata_line_and_comments(tmp_path):
+    meta = {"voltage_profile": "120 V step at 1 s", "n_elements": np.int64(20), "rtol": 1e-6}
+    path = write(tmp_path, metadata_line(meta) + "\n# logged on machine 7\nt [s],current [A]\n0,1\n1,2\n")
+    rec = read_recording(path)
+    assert rec.metadata["voltage_profile"] == "120 V step at 1 s" and rec.metadata["n_elements"] == 20
+    assert rec.metadata["comments"] == ["logged on machine 7"]
+    plain = read_recording(write(tmp_path, "time [s];current [A]\n0;1\n1;2\n", "plain.csv"))
+    np.testing.assert_array_equal(plain["current"], [1, 2])
+    assert "comments" not in plain.metadata and "voltage_profile" not in plain.metadata
+
+
+@pytest.mark.parametrize("text,match", [
+    ("t [s],current [A]\n0,1\n0.1,2\n0.1,3\n", r"column 't \[s\]', row 3 \(line 4\): time 0.1 s does not increase"),
+    ("t [s],current [A]\n0,1\n0.2,2\n0.1,3\n", r"row 3 \(line 4\): time 0.1 s does not increase"),
+    ("t [s],current [A]\n0,1\n,2\n", r"column 't \[s\]', row 2 \(line 3\): value nan is missing or not finite"),
+    ("t [s],current [A]\n0,1\ninf,2\n", r"row 2 \(line 3\): value inf is missing or not finite"),
+    ("t [s],current [A]\n0,1\n1,inf\n", r"column 'current \[A\]', row 2 \(line 3\): value inf is infinite"),
+    ("t [s],current [furlong]\n0,1\n", r"column 'current \[furlong\]': unknown unit 'furlong'"),
+    ("t [s],current\n0,1\n", r"column 'current' has no unit"),
+    ("t [m],current [A]\n0,1\n", r"time must be in a unit of time"),
+    ("current [A],toe_a [m]\n0,1\n", r"no time column"),
+    ("t [s],current [A],current [mA]\n0,1,2\n", r"column 'current' appears twice"),
+    ("t [s],current [A]\n0,1\n1,abc\n", r"column 'current \[A\]', row 2 \(line 3\): 'abc' is not a number"),
+    ("t [s],current [A]\n0,1\n1\n", r"row 2 \(line 3\): 1 values for 2 columns"),
+    ("t [s],current [A]\n", r"no data rows"),
+    ("# only a comment\n", r"is empty \(no header line\)"),
+    ("t [s],toe_a [m]\n0,1\n", r"required column 'current' is missing"),
+    ("# switch-casadi: {oops\nt [s],current [A]\n0,1\n", r"line 1: metadata line is not valid JSON"),
+])
+def test_bad_csv_refused_naming_file_column_row(tmp_path, text, match):
+    path = write(tmp_path, text)
+    with pytest.raises(ParameterError, match=match) as info:
+        read_recording(path, required=("current",))
+    assert str(path) in str(info.value) and "\n" not in str(info.value)
+
+
+def test_bad_paths(tmp_path):
+    with pytest.raises(ParameterError, match="does not exist"):
+        read_recording(tmp_path / "missing.csv")
+    with pytest.raises(ParameterError, match="is not a regular file"):
+        read_recording(tmp_path)
+    with pytest.raises(ParameterError, match=r"unknown file type '\.xlsx'"):
+        read_recording(write(tmp_path, "x", "rec.xlsx"))
+    (tmp_path / "bin.csv").write_bytes(b"t [s]\n\xff\xfe\x00")
+    with pytest.raises(ParameterError, match="is not a text"):
+        read_recording(tmp_path / "bin.csv")
+
+
+def test_parquet(tmp_path):
+    pa = pytest.importorskip("pyarrow")
+    pq = pytest.importorskip("pyarrow.parquet")
+    table = pa.table({"t [ms]": [0.0, 1.0, 3.0], "current [A]": [0.5, None, 1.5], "toe_a [mm]": [0, 10, 20]})
+    table = table.replace_schema_metadata({b"switch_casadi": b'{"machine": "HW2000"}'})
+    pq.write_table(table, tmp_path / "rec.parquet")
+    rec = read_recording(tmp_path / "rec.parquet", required=("current",))
+    np.testing.assert_array_equal(rec.t, [0, 1e-3, 3e-3])
+    np.testing.assert_allclose(rec["toe_a"], [0, 0.01, 0.02], rtol=1e-15)
+    assert np.isnan(rec["current"][1]) and rec.metadata["nan_counts"] == {"current": 1}
+    assert rec.metadata["machine"] == "HW2000"
+    bad = pa.table({"t [s]": [0.0, 2.0, 1.0], "current [A]": [1.0, 2.0, 3.0]})
+    pq.write_table(bad, tmp_path / "bad.parquet")
+    with pytest.raises(ParameterError, match=r"bad.parquet: column 't \[s\]', row 3: time 1 s does not increase"):
+        read_recording(tmp_path / "bad.parquet")
+    pq.write_table(pa.table({"t [s]": [0.0], "current [A]": ["a"]}), tmp_path / "text.parquet")
+    with pytest.raises(ParameterError, match="column 'current \\[A\\]' has type string"):
+        read_recording(tmp_path / "text.parquet")
+    data = (tmp_path / "rec.parquet").read_bytes()
+    (tmp_path / "cut.parquet").write_bytes(data[: len(data) // 2])
+    with pytest.raises(ParameterError, match=r"cut\.parquet is not a readable Parquet file"):
+        read_recording(tmp_path / "cut.parquet")
