@@ -1,0 +1,50 @@
+"""``switch-casadi export-fmu``: the plant as an FMI 2.0 model-exchange FMU."""
+
+from __future__ import annotations
+
+import sys
+
+from ..cli import _load_params, positive_int, print_json
+
+
+def cmd_export_fmu(args) -> int:
+    from ..model import SwitchModel
+    from .build import export_fmu
+    params = _load_params(args.params)
+    quiet = args.json
+    def status(message):
+        if not quiet:
+            print(f"export-fmu: {message} ...", file=sys.stderr, flush=True)
+    status(f"building the model ({args.elements} elements per blade)")
+    model = SwitchModel(params, n_elements=args.elements)
+    done = export_fmu(model, args.out, params, binary=not args.sources_only, progress=status)
+    if args.json:
+        print_json(done.as_dict())
+        return 0
+    binary = f"binary for {done.platform}" if done.platform else "sources only (no binary)"
+    print(f"FMU written to {done.path} ({done.size_bytes / 1024:.0f} KiB, {binary}, {done.build_s:.1f} s)")
+    print(f"  FMI 2.0 model exchange, GUID {done.guid}")
+    print(f"  {done.states} states, {done.event_indicators} event indicators, {done.parameters} model parameters "
+          f"(+ supervise, switch_on_voltage)")
+    print(f"  inputs:  {', '.join(done.inputs)}")
+    print(f"  outputs: {', '.join(done.outputs)}, switched_on, detected, closed, motor_on, off_reason, "
+          f"switched_on_at, detected_at, closed_at, motor_off_at")
+    return 0
+
+
+def register(subparsers) -> None:
+    e = subparsers.add_parser(
+        "export-fmu", help="write the plant as an FMI 2.0 model-exchange FMU (Simulink, OpenModelica, FMPy)",
+        description="Write the switch (drive, blades, contact, friction, lock and the supervisor's cut-off) as an "
+                    "FMI 2.0 model-exchange FMU: the model's CasADi-generated C, the supply voltage in, toe "
+                    "positions, current, contact forces and the supervisor's events out, every parameter tunable "
+                    "with its unit. Needs FMPy for the FMI headers (pip install 'switch-casadi[fmu]') and a C "
+                    "compiler ($CC, cc or gcc) for the binary.")
+    e.add_argument("--out", metavar="FILE.fmu", required=True, help="the FMU to write")
+    e.add_argument("--elements", type=positive_int, default=20, help="elements per blade (default 20)")
+    e.add_argument("--params", metavar="FILE.toml", help="parameter file: the FMU parameters' start values "
+                                                         "(default: the built-in defaults)")
+    e.add_argument("--sources-only", action="store_true",
+                   help="write the C sources without compiling a binary (for an importer that compiles them)")
+    e.add_argument("--json", action="store_true", help="print what was written as one JSON object")
+    e.set_defaults(func=cmd_export_fmu)
