@@ -1,0 +1,154 @@
+"""The plant's FMU in FMPy: export time, the Fig 7 throw's simulation time and accuracy, where the time goes.
+
+Run: .venv/bin/python benchmarks/bench_fmu.py [--repeats 5] [--elements 10 20 40] [--out FILE.json]
+For each mesh: the FMU is exported (code generation, then compilation), one untimed FMPy run
+warms up, then the Fig 7 throw (120 V at 1 s, 6 s, 1 ms output) is simulated by FMPy's CVode
+(BDF, dense difference-quotient Jacobian; FMPy does not call fmi2GetDirectionalDerivative) at the
+FMU's default tolerance (1e-6) and at 1e-4; medians over the repeats. Baselines in the same run:
+simulate() with its defaults (IDAS, rtol 1e-6) and in its fastest configuration (compiled, 1e-3),
+each with its integrator built once and reused.
+Accuracy is against simulate()'s defaults: toe over the throw, current before the cut-off. The
+cost breakdown counts FMPy's calls into the FMU and times fmi2GetDerivatives alone.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import tempfile
+import time
+from ctypes import POINTER, c_double
+from pathlib import Path
+
+import numpy as np
+from fmpy import extract, read_model_description, simulate_fmu
+from fmpy.fmi2 import FMU2Model
+
+from switch_casadi import Integrator, SwitchModel, simulate
+from switch_casadi.fmu import export_fmu
+
+FIG7 = np.array([(0.0, 0.0, True), (1.0, 0.0, True), (1.0, 120.0, True), (6.0, 120.0, True)],
+                dtype=[("time", float), ("act0.voltage", float), ("act0.on", bool)])
+
+
+def median_time(run, repeats: int) -> tuple[float, object]:
+    times, out = [], None
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        out = run()
+        times.append(time.perf_counter() - t0)
+    return float(np.median(times)), out
+
+
+def errors(result, native) -> dict:
+    t = result["time"]
+    off = native.summary()["motor_off_at_s"]
+    toe = max(np.max(np.abs(result[k] - np.interp(t, native.t, native[k]))) for k in ("toe_a", "toe_b"))
+    before = t < off - 1e-4
+    current = np.max(np.abs(result["current"] - np.interp(t, native.t, native["current"]))[before])
+    return {"toe_mm": float(toe * 1e3), "current_A": float(current),
+            "closure_s": float(abs(result["closed_at"][-1] - native.summary()["closed_at_s"]))}
+
+
+def call_counts(path: Path) -> dict:
+    """How often FMPy calls the FMU during one throw (an untimed, counting run)."""
+    counts = dict.fromkeys(("getDerivatives", "getEventIndicators", "setContinuousStates", "newDiscreteStates"), 0)
+    originals = {name: getattr(FMU2Model, name) for name in counts}
+
+    def counting(name):
+        def wrapper(self, *args, **kwargs):
+            counts[name] += 1
+            return originals[name](self, *args, **kwargs)
+        return wrapper
+    for name in counts:
+        setattr(FMU2Model, name, counting(name))
+    try:
+        simulate_fmu(str(path), stop_time=6.0, input=FIG7, output=["toe_a"], output_interval=1e-3)
+    finally:
+        for name, f in originals.items():
+            setattr(FMU2Model, name, f)
+    return counts
+
+
+def derivative_call_us(path: Path, state: np.ndarray, n: int = 20000) -> float:
+    """Microseconds per fmi2GetDerivatives (after fmi2SetContinuousStates), called from Python through ctypes."""
+    md = read_model_description(str(path))
+    folder = extract(str(path))
+    fmu = FMU2Model(guid=md.guid, unzipDirectory=folder, modelIdentifier=md.modelExchange.modelIdentifier,
+                    instanceName="bench")
+    fmu.instantiate()
+    fmu.setupExperiment(startTime=0.0)
+    fmu.enterInitializationMode()
+    fmu.exitInitializationMode()
+    fmu.newDiscreteStates()
+    fmu.enterContinuousTimeMode()
+    vr = {v.name: v.valueReference for v in md.modelVariables}
+    fmu.setReal([vr["act0.voltage"]], [120.0])
+    x = np.ascontiguousarray(state, dtype=float)
+    dx = np.zeros_like(x)
+    px, pdx = x.ctypes.data_as(POINTER(c_double)), dx.ctypes.data_as(POINTER(c_double))
+    t0 = time.perf_counter()
+    for k in range(n):
+        x[0] = state[0] * (1 + 1e-12 * (k % 2))   # a new state each call: nothing cached
+        fmu.setContinuousStates(px, len(x))
+        fmu.getDerivatives(pdx, len(x))
+    per_call = (time.perf_counter() - t0) / n * 1e6
+    fmu.terminate()
+    fmu.freeInstance()
+    return per_call
+
+
+def bench_mesh(n_elements: int, repeats: int, folder: Path) -> dict:
+    model = SwitchModel(n_elements=n_elements)
+    path = folder / f"switch_{n_elements}.fmu"
+    stages = []
+    export = export_fmu(model, path, progress=lambda message: stages.append((time.perf_counter(), message)))
+    compile_s = export.build_s - (stages[1][0] - stages[0][0]) if len(stages) > 1 else float("nan")
+    default, fast = Integrator(model), Integrator(model, rtol=1e-3, atol=1e-3, compiled=True)
+    native_default = simulate(model, integrator=default)   # also the warm-up of both integrators
+    simulate(model, integrator=fast)
+    row = {"elements": n_elements, "states": len(model.states), "export_s": export.build_s,
+           "compile_s": compile_s, "fmu_kib": export.size_bytes / 1024}
+    for tol in (1e-6, 1e-4):
+        def fmpy_run(tol=tol):
+            return simulate_fmu(str(path), stop_time=6.0, input=FIG7, relative_tolerance=tol, output_interval=1e-3,
+                                output=["toe_a", "toe_b", "current", "closed_at"])
+        fmpy_run()   # warm-up: loading the library, first-touch memory
+        seconds, result = median_time(fmpy_run, repeats)
+        row[f"fmpy_rtol_{tol:g}"] = {"s": seconds, **errors(result, native_default)}
+    row["simulate_default_s"], _ = median_time(lambda: simulate(model, integrator=default), repeats)
+    row["simulate_fastest_s"], _ = median_time(lambda: simulate(model, integrator=fast), repeats)
+    row["ratio_fmpy_to_simulate_default"] = row["fmpy_rtol_1e-06"]["s"] / row["simulate_default_s"]
+    row["calls"] = call_counts(path)
+    row["get_derivatives_us"] = derivative_call_us(path, native_default.X[np.searchsorted(native_default.t, 2.5)])
+    return row
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--repeats", type=int, default=5, help="timed runs per configuration (default 5)")
+    ap.add_argument("--elements", type=int, nargs="+", default=[10, 20], help="meshes (default 10 20)")
+    ap.add_argument("--out", metavar="FILE.json", help="also write the figures as JSON")
+    args = ap.parse_args()
+    with tempfile.TemporaryDirectory() as tmp:
+        rows = [bench_mesh(n, args.repeats, Path(tmp)) for n in args.elements]
+    for r in rows:
+        f6, f4 = r["fmpy_rtol_1e-06"], r["fmpy_rtol_0.0001"]
+        print(f"{r['elements']} elements/blade, {r['states']} states: export {r['export_s']:.1f} s "
+              f"(compile {r['compile_s']:.1f} s), {r['fmu_kib']:.0f} KiB")
+        print(f"  FMPy CVode rtol 1e-6: {f6['s'] * 1e3:.0f} ms  (toe {f6['toe_mm']:.1e} mm, current "
+              f"{f6['current_A']:.1e} A, closure {f6['closure_s']:.1e} s)")
+        print(f"  FMPy CVode rtol 1e-4: {f4['s'] * 1e3:.0f} ms  (toe {f4['toe_mm']:.1e} mm, current "
+              f"{f4['current_A']:.1e} A, closure {f4['closure_s']:.1e} s)")
+        print(f"  simulate() defaults {r['simulate_default_s'] * 1e3:.1f} ms, fastest "
+              f"{r['simulate_fastest_s'] * 1e3:.1f} ms; FMPy / simulate() defaults = "
+              f"{r['ratio_fmpy_to_simulate_default']:.0f}x")
+        inside = r["calls"]["getDerivatives"] * r["get_derivatives_us"] * 1e-3
+        print(f"  FMPy calls per throw: {r['calls']}; fmi2GetDerivatives {r['get_derivatives_us']:.1f} us per call "
+              f"({inside:.0f} ms of the throw)")
+    if args.out:
+        Path(args.out).write_text(json.dumps({"rows": rows}, indent=2) + "\n")
+
+
+if __name__ == "__main__":
+    main()
