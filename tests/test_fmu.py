@@ -236,6 +236,50 @@ def test_model_description_from_the_model_names(tmp_path):
     assert deps["current"] == ["act0.current", "act1.current"] and deps["closed"] == []
 
 
+@needs_cc
+def test_two_drives_and_a_load_through_the_c_wrapper(tmp_path):
+    """Inputs reach the model by name: each drive's voltage and circuit, a point load; derivatives and
+    outputs equal the model's own at a random state (drive 1's circuit open: on = 0, as at a cut-off)."""
+    model = SwitchModel(n_elements=4, actuators=(Actuator("A"), Actuator("A", 2)), load_points=(("B", 2),))
+    export_fmu(model, tmp_path / "two.fmu")
+    fmu = Opened(tmp_path / "two.fmu")
+    try:
+        rng = np.random.default_rng(2)
+        nominal, _ = model.nominal_magnitudes()
+        x = rng.normal(size=len(model.states)) * nominal
+        fmu.fmu.setTime(0.7)
+        fmu.fmu.setReal(fmu.vrs(["act0.voltage", "act1.voltage", "F_B2"]), [100.0, -30.0, 250.0])
+        fmu.fmu.setBoolean(fmu.vrs(["act1.on"]), [False])
+        fmu.set_state(x)
+        u = model.inputs.vector({"act0.voltage": 100.0, "act1.voltage": -30.0, "F_B2": 250.0, "act0.on": 1.0,
+                                 "act1.on": 0.0})
+        p = model.parameter_vector()
+        ref = np.asarray(model.ode_function(0.7, x, u, p)).ravel()
+        np.testing.assert_allclose(fmu.derivatives(), ref, rtol=1e-9, atol=1e-9 * np.max(np.abs(ref)))
+        z = model.consistent_algebraics(x, u, p, 0.7)
+        y_ref = np.asarray(model.output_function(0.7, x, z, u, p)).ravel()
+        np.testing.assert_allclose(fmu.fmu.getReal(fmu.vrs(model.outputs)), y_ref, rtol=1e-8, atol=1e-9)
+        assert fmu.fmu.getBoolean(fmu.vrs(["motor_on"])) == [True]   # drive 0's circuit is still closed
+    finally:
+        fmu.close()
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(not (HAS_CC and shutil.which("cmake")), reason="no C compiler or no cmake for FMPy's build")
+def test_sources_alone_build_with_fmpys_cmake(tmp_path, plant):
+    """An FMU written without a binary builds with FMPy's own CMake project (as an importer on another
+    platform would build it) and then throws like simulate() (10 elements per blade)."""
+    from fmpy.build import build_platform_binary
+    model, integrator = plant
+    export_fmu(model, tmp_path / "src.fmu", binary=False)
+    folder = extract(str(tmp_path / "src.fmu"), unzipdir=str(tmp_path / "src"))
+    (tmp_path / "build").mkdir()
+    build_platform_binary(folder, build_dir=tmp_path / "build")
+    result = simulate_fmu(folder, stop_time=6.0, input=FIG7, output=SIGNALS, output_interval=1e-3)
+    toe, current, _ = _compare(result, simulate(model, integrator=integrator))
+    assert toe < 1e-4 and current < 0.1
+
+
 def test_export_is_reproducible(tmp_path):
     model = SwitchModel(n_elements=4)
     export_fmu(model, tmp_path / "a.fmu", binary=False)

@@ -2,8 +2,8 @@
 
 ``export_fmu(model, "switch.fmu")`` writes an FMU whose derivatives, outputs and Jacobian-vector
 products are CasADi's C of the model (functions.py), with the supervisor's cut-off logic as
-event indicators and time events (templates/switch_plant_fmu.c) and every scalar parameter as
-a tunable FMU parameter with its unit, range and source (description.py).
+event indicators and time events (switch_plant_fmu.c, a C template shipped as package data) and
+every scalar parameter as a tunable FMU parameter with its unit, range and source (description.py).
 """
 
 from .build import FmuBuildError, FmuExport, export_fmu

@@ -95,7 +95,7 @@ def export_fmu(model, path, params=None, *, binary: bool = True, progress=None) 
         for f in functions.all():
             generator.add(f)
         generator.generate(str(src) + os.sep)
-        shutil.copy(resources.files(__package__) / "templates" / WRAPPER, src / WRAPPER)
+        shutil.copy(resources.files(__package__) / WRAPPER, src / WRAPPER)
         for name in FMI_HEADERS:
             shutil.copy(headers / name, src / name)
         files = {name: (src / name).read_bytes() for name in sorted(os.listdir(src))}
