@@ -13,7 +13,7 @@ import shutil
 import numpy as np
 import pytest
 
-from switch_casadi import Actuator, SwitchModel, SwitchParameters, simulate
+from switch_casadi import Actuator, ParameterError, SwitchModel, SwitchParameters, simulate
 from switch_casadi import parameters as params_mod
 from switch_casadi.cli import main
 from switch_casadi.fmu import FmuBuildError, export_fmu
@@ -325,8 +325,10 @@ def _no_fmpy(package):
     raise ModuleNotFoundError(f"No module named {package!r}")
 
 
-def test_missing_compiler_is_a_clear_error(tmp_path, monkeypatch):
+def test_missing_compiler_and_bad_parameters_are_clear_errors(tmp_path, monkeypatch):
     monkeypatch.setenv("CC", str(tmp_path / "no-such-cc"))
     with pytest.raises(FmuBuildError, match="could not run"):
         export_fmu(SwitchModel(n_elements=4), tmp_path / "x.fmu")
     assert not (tmp_path / "x.fmu").exists()
+    with pytest.raises(ParameterError, match="params must be a SwitchParameters, got dict"):
+        export_fmu(SwitchModel(n_elements=4), tmp_path / "x.fmu", {"mu": 0.3}, binary=False)

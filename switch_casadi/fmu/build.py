@@ -32,8 +32,9 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
-from ..errors import SwitchCasadiError
+from ..errors import ParameterError, SwitchCasadiError
 from ..io import write_bytes_atomic
+from ..parameters import SwitchParameters
 from .description import N_EVENT_INDICATORS, SWITCH_ON_VOLTAGE, layout, model_description_xml
 from .functions import PREFIX, plant_functions
 
@@ -85,6 +86,8 @@ def export_fmu(model, path, params=None, *, binary: bool = True, progress=None) 
     start = time.perf_counter()
     say = progress or (lambda message: None)
     params = model.params if params is None else params
+    if not isinstance(params, SwitchParameters):
+        raise ParameterError(f"params must be a SwitchParameters, got {type(params).__name__}")
     headers = fmi_headers()
     say("generating C from the model")
     functions = plant_functions(model)

@@ -184,7 +184,8 @@ def model_description_xml(lay: Layout, functions, guid: str, sources: list[str],
     n_states = lay.groups["states"][1]
     root = ET.Element("fmiModelDescription", {
         "fmiVersion": "2.0", "modelName": f"{PREFIX} (switch-casadi)", "guid": guid, "description": description,
-        "generationTool": f"switch-casadi {__version__}", "variableNamingConvention": "structured",
+        "version": __version__, "generationTool": f"switch-casadi {__version__}",
+        "variableNamingConvention": "structured",
         "numberOfEventIndicators": str(N_EVENT_INDICATORS), "license": "MIT"})
     me = ET.SubElement(root, "ModelExchange", {
         "modelIdentifier": PREFIX, "completedIntegratorStepNotNeeded": "true",
