@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import tempfile
 import time
 from ctypes import POINTER, c_double
@@ -130,8 +131,12 @@ def main() -> None:
     ap.add_argument("--elements", type=int, nargs="+", default=[10, 20], help="meshes (default 10 20)")
     ap.add_argument("--out", metavar="FILE.json", help="also write the figures as JSON")
     args = ap.parse_args()
+    load_before = os.getloadavg()[0]
     with tempfile.TemporaryDirectory() as tmp:
         rows = [bench_mesh(n, args.repeats, Path(tmp)) for n in args.elements]
+    load = {"load_average_before": load_before, "load_average_after": os.getloadavg()[0]}
+    print(f"load average (1 min) {load_before:.1f} before, {load['load_average_after']:.1f} after, on "
+          f"{os.cpu_count()} cores")
     for r in rows:
         f6, f4 = r["fmpy_rtol_1e-06"], r["fmpy_rtol_0.0001"]
         print(f"{r['elements']} elements/blade, {r['states']} states: export {r['export_s']:.1f} s "
@@ -147,7 +152,7 @@ def main() -> None:
         print(f"  FMPy calls per throw: {r['calls']}; fmi2GetDerivatives {r['get_derivatives_us']:.1f} us per call "
               f"({inside:.0f} ms of the throw)")
     if args.out:
-        Path(args.out).write_text(json.dumps({"rows": rows}, indent=2) + "\n")
+        Path(args.out).write_text(json.dumps({**load, "rows": rows}, indent=2) + "\n")
 
 
 if __name__ == "__main__":
