@@ -8,7 +8,8 @@ FMU's default tolerance (1e-6) and at 1e-4; medians over the repeats. Baselines 
 simulate() with its defaults (IDAS, rtol 1e-6) and in its fastest configuration (compiled, 1e-3),
 each with its integrator built once and reused.
 Accuracy is against simulate()'s defaults: toe over the throw, current before the cut-off. The
-cost breakdown counts FMPy's calls into the FMU and times fmi2GetDerivatives alone.
+cost breakdown counts FMPy's calls into the FMU and times fmi2GetDerivatives alone, and the design
+choice: derivatives with the mass matrix factored in every call against factored once.
 """
 
 from __future__ import annotations
@@ -16,17 +17,20 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import subprocess
 import tempfile
 import time
 from ctypes import POINTER, c_double
 from pathlib import Path
 
+import casadi as ca
 import numpy as np
 from fmpy import extract, read_model_description, simulate_fmu
 from fmpy.fmi2 import FMU2Model
 
 from switch_casadi import Integrator, SwitchModel, simulate
-from switch_casadi.fmu import export_fmu
+from switch_casadi.fmu import export_fmu, plant_functions
+from switch_casadi.integrate import PointEvaluator
 
 FIG7 = np.array([(0.0, 0.0, True), (1.0, 0.0, True), (1.0, 120.0, True), (6.0, 120.0, True)],
                 dtype=[("time", float), ("act0.voltage", float), ("act0.on", bool)])
@@ -99,6 +103,32 @@ def derivative_call_us(path: Path, state: np.ndarray, n: int = 20000) -> float:
     return per_call
 
 
+def factoring_cost_us(model, state: np.ndarray, folder: Path, n: int = 20000) -> dict:
+    """Microseconds per derivative evaluation, compiled alike and called alike (CasADi buffers): the mass
+    matrix factored inside every call (the model's ODE form, CasADi's MX "ldl" solve) against factored
+    once per parameter set (the FMU's: the factors are an input)."""
+    fns = plant_functions(model)
+    per_call = ca.Function("per_call", model.ode_function.mx_in(), model.ode_function.call(model.ode_function.mx_in()))
+    generator = ca.CodeGenerator("factoring.c")
+    generator.add(per_call)
+    generator.add(fns.derivatives)
+    generator.generate(str(folder) + os.sep)
+    library = folder / "factoring.so"
+    compiler = os.environ.get("CC", "cc")
+    subprocess.run([compiler, "-O2", "-fPIC", "-shared", str(folder / "factoring.c"), "-o", str(library), "-lm"],
+                   check=True)
+    p, u = model.parameter_vector(), model.input_vector(120.0)
+    D, LT = (np.array(v.nonzeros()) for v in fns.mass(p))   # the factors' nonzeros, as the FMU holds them
+    out = {}
+    for name, args in (("per_call", (0.0, state, u, p)), (fns.derivatives.name(), (0.0, state, u, p, D, LT))):
+        f = PointEvaluator(ca.external(name, str(library)))
+        t0 = time.perf_counter()
+        for _ in range(n):
+            f(*args)
+        out[name] = (time.perf_counter() - t0) / n * 1e6
+    return {"factored_per_call_us": out["per_call"], "factored_once_us": out[fns.derivatives.name()]}
+
+
 def bench_mesh(n_elements: int, repeats: int, folder: Path) -> dict:
     model = SwitchModel(n_elements=n_elements)
     path = folder / f"switch_{n_elements}.fmu"
@@ -121,7 +151,9 @@ def bench_mesh(n_elements: int, repeats: int, folder: Path) -> dict:
     row["simulate_fastest_s"], _ = median_time(lambda: simulate(model, integrator=fast), repeats)
     row["ratio_fmpy_to_simulate_default"] = row["fmpy_rtol_1e-06"]["s"] / row["simulate_default_s"]
     row["calls"] = call_counts(path)
-    row["get_derivatives_us"] = derivative_call_us(path, native_default.X[np.searchsorted(native_default.t, 2.5)])
+    moving = native_default.X[np.searchsorted(native_default.t, 2.5)]
+    row["get_derivatives_us"] = derivative_call_us(path, moving)
+    row.update(factoring_cost_us(model, moving, folder))
     return row
 
 
@@ -151,6 +183,8 @@ def main() -> None:
         inside = r["calls"]["getDerivatives"] * r["get_derivatives_us"] * 1e-3
         print(f"  FMPy calls per throw: {r['calls']}; fmi2GetDerivatives {r['get_derivatives_us']:.1f} us per call "
               f"({inside:.0f} ms of the throw)")
+        print(f"  derivatives with M factored in every call {r['factored_per_call_us']:.1f} us, factored once "
+              f"{r['factored_once_us']:.1f} us")
     if args.out:
         Path(args.out).write_text(json.dumps({**load, "rows": rows}, indent=2) + "\n")
 
