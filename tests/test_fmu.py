@@ -124,6 +124,18 @@ def test_supervisor_cut_offs_match_simulate(fmu_path, model, changes, reason, co
 
 @pytest.mark.slow
 @needs_cc
+def test_without_the_supervisor_the_motor_stays_on(fmu_path, model):
+    """supervise = false: the FMU's cut-off logic is off, as simulate(supervise=False) has it."""
+    native = simulate(model, supervise=False)
+    result = simulate_fmu(str(fmu_path), stop_time=6.0, input=FIG7, output=SIGNALS, output_interval=1e-3,
+                          start_values={"supervise": False})
+    toe, current, _ = _compare(result, native)
+    assert toe < 1e-4 and current < 0.1 and result["motor_on"][-1] and result["motor_off_at"][-1] == -1
+    assert result["closed_at"][-1] == pytest.approx(native.summary()["closed_at_s"], abs=1e-4)
+
+
+@pytest.mark.slow
+@needs_cc
 def test_supervisor_rearms_when_the_supply_goes(fmu_path):
     """Supply off after the throw and on again: a second throw starts, finds the toe closed, cuts off."""
     signal = np.array([(0.0, 0.0), (1.0, 0.0), (1.0, 120.0), (5.0, 120.0), (5.0, 0.0), (5.5, 0.0), (5.5, 120.0),
@@ -312,6 +324,11 @@ def test_cli_export_and_its_errors(tmp_path, capsys, monkeypatch):
     assert main(["export-fmu", "--out", str(out), "--elements", "4", "--sources-only", "--json"]) == 0
     report = json.loads(capsys.readouterr().out)
     assert report["platform"] is None and report["states"] == len(SwitchModel(n_elements=4).states) and out.exists()
+    SwitchParameters().replace(mu=0.31).save(tmp_path / "p.toml")
+    assert main(["export-fmu", "--out", str(out), "--elements", "4", "--sources-only", "--params",
+                 str(tmp_path / "p.toml")]) == 0
+    assert "FMU written to" in capsys.readouterr().out
+    assert next(float(v.start) for v in read_model_description(str(out)).modelVariables if v.name == "mu") == 0.31
     assert main(["export-fmu", "--out", str(out), "--params", str(tmp_path / "missing.toml")]) == 2
     assert "missing.toml" in capsys.readouterr().err
     monkeypatch.setattr("switch_casadi.fmu.build.resources.files", _no_fmpy)
