@@ -58,7 +58,7 @@ class FmuBuildError(SwitchCasadiError):
 
 @dataclass(frozen=True)
 class FmuExport:
-    """What was written: the file, its GUID, the platform of its binary (None: sources only), counts."""
+    """What was written: the file, its GUID, the platform of its binary (None: sources only), its variables."""
 
     path: Path
     guid: str
@@ -66,7 +66,7 @@ class FmuExport:
     states: int
     inputs: list[str]
     outputs: list[str]
-    parameters: int
+    parameters: list[str]
     event_indicators: int
     size_bytes: int
     build_s: float
@@ -92,18 +92,11 @@ def export_fmu(model, path, params=None, *, binary: bool = True, progress=None) 
     say("generating C from the model")
     functions = plant_functions(model)
     lay = layout(model, params)
+    description = (f"Railway track switch (Li et al. 2023, corrected), {model.n_elements} elements per blade, "
+                   f"{len(model.actuators)} drive(s): {len(model.states)} states")
     with tempfile.TemporaryDirectory() as tmp:
         src = Path(tmp)
-        generator = ca.CodeGenerator(f"{PREFIX}_model.c", {"with_header": True})
-        for f in functions.all():
-            generator.add(f)
-        generator.generate(str(src) + os.sep)
-        shutil.copy(resources.files(__package__) / WRAPPER, src / WRAPPER)
-        for name in FMI_HEADERS:
-            shutil.copy(headers / name, src / name)
-        files = {name: (src / name).read_bytes() for name in sorted(os.listdir(src))}
-        description = (f"Railway track switch (Li et al. 2023, corrected), {model.n_elements} elements per blade, "
-                       f"{len(model.actuators)} drive(s): {len(model.states)} states")
+        files = _write_sources(src, functions, headers)
         draft = model_description_xml(lay, functions, "{guid}", list(SOURCES), description)
         guid = _guid(draft, files, _config_header(lay, "", functions))
         files[f"{PREFIX}_config.h"] = _config_header(lay, guid, functions).encode()
@@ -112,12 +105,24 @@ def export_fmu(model, path, params=None, *, binary: bool = True, progress=None) 
         if binary:
             say("compiling the FMU's shared library")
             platform, library = _compile(src)
-        xml = model_description_xml(lay, functions, guid, list(SOURCES), description)
+    xml = model_description_xml(lay, functions, guid, list(SOURCES), description)
     data = _zip(xml, files, platform, library)
     write_bytes_atomic(Path(path), data)
-    return FmuExport(Path(path), guid, platform, len(model.states), [v.name for v in lay.group("inputs")]
-                     + [v.name for v in lay.group("on_inputs")], list(model.outputs), len(model.parameters),
+    by = {kind: [v.name for v in lay.variables if v.causality == kind] for kind in ("input", "output", "parameter")}
+    return FmuExport(Path(path), guid, platform, len(model.states), by["input"], by["output"], by["parameter"],
                      N_EVENT_INDICATORS, len(data), time.perf_counter() - start)
+
+
+def _write_sources(folder: Path, functions, headers: Path) -> dict[str, bytes]:
+    """CasADi's C of the plant's functions, the wrapper template and the FMI headers, written into folder."""
+    generator = ca.CodeGenerator(f"{PREFIX}_model.c", {"with_header": True})
+    for f in functions.all():
+        generator.add(f)
+    generator.generate(str(folder) + os.sep)
+    (folder / WRAPPER).write_bytes((resources.files(__package__) / WRAPPER).read_bytes())
+    for name in FMI_HEADERS:
+        shutil.copy(headers / name, folder / name)
+    return {name: (folder / name).read_bytes() for name in sorted(os.listdir(folder))}
 
 
 def fmi_headers() -> Path:

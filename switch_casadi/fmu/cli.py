@@ -24,11 +24,10 @@ def cmd_export_fmu(args) -> int:
     binary = f"binary for {done.platform}" if done.platform else "sources only (no binary)"
     print(f"FMU written to {done.path} ({done.size_bytes / 1024:.0f} KiB, {binary}, {done.build_s:.1f} s)")
     print(f"  FMI 2.0 model exchange, GUID {done.guid}")
-    print(f"  {done.states} states, {done.event_indicators} event indicators, {done.parameters} model parameters "
-          f"(+ supervise, switch_on_voltage)")
+    print(f"  {done.states} states, {done.event_indicators} event indicators, {len(done.parameters)} parameters "
+          f"(tunable, with units and ranges)")
     print(f"  inputs:  {', '.join(done.inputs)}")
-    print(f"  outputs: {', '.join(done.outputs)}, switched_on, detected, closed, motor_on, off_reason, "
-          f"switched_on_at, detected_at, closed_at, motor_off_at")
+    print(f"  outputs: {', '.join(done.outputs)}")
     return 0
 
 
