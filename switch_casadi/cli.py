@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import logging
 import sys
 
 from .errors import ParameterError, SimulationError, SwitchCasadiError
@@ -128,7 +129,8 @@ def build_parser() -> argparse.ArgumentParser:
                      help="absolute tolerance as a fraction of each variable's nominal size (default 1e-6)")
     sim.add_argument("--compiled", action="store_true",
                      help="run the DAE as generated C (idas; compiled once per model structure, cached in "
-                          "~/.cache/switch_casadi or $SWITCH_CASADI_CACHE; without a C compiler it runs as usual)")
+                          "~/.cache/switch_casadi or $SWITCH_CASADI_CACHE, a damaged library rebuilt; an unusable "
+                          "cache compiles into a temporary folder; without a C compiler it runs as usual)")
     sim.add_argument("--params", metavar="FILE.toml", help="parameter file (default: the built-in defaults)")
     sim.add_argument("--out", metavar="FILE.csv", help="write the signals as CSV (header: name [unit])")
     sim.add_argument("--plot", metavar="FILE.png", help="write toe displacement and current vs time")
@@ -170,7 +172,18 @@ def _extensions():
     return found
 
 
+def _status_lines() -> logging.Handler:
+    """The library's status lines (a first --compiled build, a damaged cache, ...) on stderr."""
+    handler = logging.StreamHandler(sys.stderr)
+    handler.setFormatter(logging.Formatter("switch-casadi: %(message)s"))
+    logger = logging.getLogger("switch_casadi")
+    logger.addHandler(handler)
+    logger.setLevel(logging.INFO)
+    return handler
+
+
 def main(argv=None) -> int:
+    status = _status_lines()
     try:
         parser = build_parser()
         args = parser.parse_args(argv)
@@ -187,6 +200,10 @@ def main(argv=None) -> int:
     except KeyboardInterrupt:
         print("switch-casadi: interrupted", file=sys.stderr)
         return 130
+    finally:
+        logger = logging.getLogger("switch_casadi")
+        logger.removeHandler(status)
+        logger.setLevel(logging.NOTSET)
 
 
 if __name__ == "__main__":

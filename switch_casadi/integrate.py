@@ -7,13 +7,14 @@ parameter: x' = h f(h tau, ...). Any stretch of a uniform grid is then covered b
 few sizes (call_size: powers of two up to CALL_STEP, then multiples of CALL_STEP up to
 MAX_CHUNK), each integrator built once, and inputs stay constant within each call.
 
-What keeps a throw cheap (benchmarks/bench_throw.py measures it):
+What keeps a throw cheap (benchmarks/bench_throw.py measures each of these; the README's
+performance section has the numbers):
 
-* IDAS calls compiled code directly (compiled=True): the library holds the residual and the
-  Jacobian blocks under the names CasADi looks up ("daeF", "jacF"), so no MX wrapper runs
-  per Newton matrix (a Jacobian cost 19 us through the wrapper, 3 us direct);
+* IDAS calls compiled code directly (compiled=True, compiled.py): the library holds the
+  residual and the Jacobian blocks under the names CasADi looks up ("daeF", "jacF"), so no
+  MX wrapper runs per Newton matrix;
 * calls as long as the consumer needs: every call restarts IDAS at order 1 with a tiny step
-  (about 14 steps, most with a new Jacobian and LU), so a consumer that knows when it will
+  (many early steps with a new Jacobian and LU), so a consumer that knows when it will
   decide next (the supervisor's predicted cut-off, ``horizon``) gets one call up to just
   past it; a stretch that runs to the end is done in one call past the end, the samples
   beyond it dropped; one-sample calls (to an event time) start with a tenth of their length;
@@ -21,45 +22,47 @@ What keeps a throw cheap (benchmarks/bench_throw.py measures it):
   samples straight into the caller's arrays (``out``, ``space``): no stacking, no copies;
 * the algebraic equations 0 = M a + C v + K q - F are divided row by row by their largest
   coefficient, so the sparse LU's partial pivoting keeps the diagonal pivots of the banded
-  iteration matrix instead of picking the stiffness entries (which grow as N^3 and filled
-  the factors in: a solve cost ten times more at 160 elements than at 80 before this);
-  in the natural order (interleaved blade DOFs keep the stretcher bars inside the band) such
-  an LU holds 1797 entries in L + U for the matrix's 1675 at 2 x 20 elements, 14425 for
-  13491 at 2 x 160 (SuperLU on the throw's Newton matrix): 7 % fill, linear in N;
+  iteration matrix instead of picking the stiffness entries (which grow as N^3 and fill the
+  factors in); in the natural order (interleaved blade DOFs keep the stretcher bars inside
+  the band) the factors then stay close to the matrix's own size, linear in N;
 * a steady state of time-invariant inputs (the switch at rest before the voltage step) is
   returned as it is, without starting SUNDIALS: the exact solution is constant;
 * outputs affine in the state (a toe gap, node deflections) are evaluated in numpy
   (AffineEvaluator), the others block by block through one mapped CasADi function.
+
+What SUNDIALS prints during a call (in normalised time) is collected and turned into real
+time: into the SimulationError of a failed call, or a warning of the ``switch_casadi.integrate``
+logger otherwise.
 """
 
 from __future__ import annotations
 
-import hashlib
-import os
+import logging
 import re
-import shutil
-import subprocess
-import tempfile
+import sys
+import threading
 import time
 import weakref
-from pathlib import Path
+from contextlib import contextmanager
 
 import casadi as ca
 import numpy as np
 
+from . import compiled as compiled_code
 from .errors import ParameterError, SimulationError
+
+log = logging.getLogger(__name__)
 
 SOLVERS = ("idas", "cvodes")
 MAX_CHUNK = 4096
 CALL_STEP = 128
 SHORT_CALL_FIRST_STEP = 0.1   # of a one-sample call's length
-SAMPLE_BLOCK = 64   # samples per mapped evaluation: 6 ms to build for the outputs (256: 23 ms), 0.4 ms slower per throw
+SAMPLE_BLOCK = 64   # samples per mapped evaluation: larger blocks take longer to build and gain little
 # CasADi's cumulative timers of an integrator -> names in Integrator.stats (per-call shares summed)
 _TIMERS = {"n_call_daeF": "residual_evals", "t_wall_daeF": "residual_s",
            "n_call_jacF": "jacobian_evals", "t_wall_jacF": "jacobian_s"}
 _EVALUATORS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
-_COMPILE_FLAGS = ("-O1", "-fPIC", "-shared")   # -O1: most of -O2's speed for a fraction of its compile time
-_LIBRARY_VERSION = "daeF-jacF-points-1"   # bump when compiled_dae changes what it generates
+_LIBRARY_VERSION = "daeF-jacF-points-2"   # bump when compiled_dae changes what it generates
 
 
 class Integrator:
@@ -76,10 +79,17 @@ class Integrator:
         for name, value in (("rtol", rtol), ("atol", atol)):
             if not (isinstance(value, int | float) and 0 < value < 1):
                 raise ParameterError(f"{name} = {value!r} must be a number in (0, 1)")
+        if options is not None and not (isinstance(options, dict) and all(isinstance(k, str) for k in options)):
+            raise ParameterError(f"options = {options!r} must be a dict of CasADi {solver} options by name")
         self.model, self.solver, self.rtol, self.atol = model, solver, rtol, atol
         self.options = dict(options or {})
         self._cache: dict[int, _Call] = {}
         self._scaled = self._scaled_dae()
+        # calls, steps, build_s; time inside SUNDIALS (solver_s) and in the residual and
+        # Jacobian evaluations it made (residual_s, jacobian_s, with their counts)
+        self.stats = {"calls": 0, "steps": 0, "build_s": 0.0, "solver_s": 0.0}
+        if self.options:
+            self._check_options()
         # compiled: the DAE as generated C (idas only), built once per model structure and cached
         # on disk; without a C compiler it falls back to CasADi's virtual machine (compile_status says)
         self.compiled, self.compile_status, self.compile_s = False, "not asked", 0.0
@@ -92,13 +102,20 @@ class Integrator:
             library, self.compile_status = compiled_dae(self._scaled, points)
             self.compile_s = time.perf_counter() - start
             if library is not None:
+                self._cache.clear()   # integrators built on the virtual machine's DAE
                 self._scaled, self.compiled = library["switch_dae"], True
                 residual, accelerations = library["point_residual"], library["point_accelerations"]
         self._residual = PointEvaluator(residual)
         self._accelerations = PointEvaluator(accelerations)
-        # calls, steps, build_s; time inside SUNDIALS (solver_s) and in the residual and
-        # Jacobian evaluations it made (residual_s, jacobian_s, with their counts)
-        self.stats = {"calls": 0, "steps": 0, "build_s": 0.0, "solver_s": 0.0}
+
+    def _check_options(self) -> None:
+        """Options CasADi does not know, or of the wrong type, are bad input now rather than a
+        solver failure at the first throw: building the one-sample integrator (which events
+        need anyway) makes CasADi check them."""
+        try:
+            self._call(1)
+        except RuntimeError as exc:
+            raise ParameterError(_option_error(str(exc), self.solver, self.options)) from None
 
     def _scaled_dae(self) -> dict:
         m = self.model
@@ -137,8 +154,8 @@ class Integrator:
         return self._cache[n]
 
     def consistent_algebraics(self, x, u, p, t: float = 0.0) -> np.ndarray:
-        """model.consistent_algebraics through a buffer, compiled with the DAE where it is (10 us, against
-        30 us in CasADi's virtual machine and 77 us as a DM call)."""
+        """model.consistent_algebraics through a buffer, compiled with the DAE where it is (restarts
+        call it, so it avoids a DM call's conversions)."""
         return self._accelerations(t, x, u, p)[0].copy()
 
     def function(self, n: int) -> ca.Function:
@@ -167,10 +184,11 @@ class Integrator:
             X[:], Z[:] = x0, z0
             return X, Z
         try:
-            stats = self._call(n)(x0, z0, u, p, t1 - t0, X, Z)
+            with solver_output(self.solver, t0, t1 - t0) as printed:
+                stats = self._call(n)(x0, z0, u, p, t1 - t0, X, Z)
         except RuntimeError as exc:
-            raise SimulationError(_time_reached(str(exc), t0, t1 - t0), self.solver, _solver_message(str(exc))) \
-                from None
+            raise SimulationError(_time_reached(printed.text, t0, t1 - t0), self.solver,
+                                  _solver_message(str(exc), printed.text, t0, t1 - t0)) from None
         if self.solver != "idas":   # cvodes has no algebraic variables: zeros stand in (no output needs them)
             Z[:] = 0.0
         self.stats["calls"] += 1
@@ -334,7 +352,7 @@ class SampleEvaluator:
         block = block if any(per_sample) else 1
         g = f.map(f"{f.name()}_block", "serial", block, shared, []) if block > 1 else f
         if block > 1 and f.is_a("SXFunction"):
-            g = g.expand()   # one flat SX function: no per-sample call overhead (2.5x faster)
+            g = g.expand()   # one flat SX function: no per-sample call overhead
         self.block, self.per_sample = block, per_sample
         self.rows_in = [f.nnz_in(i) for i in range(f.n_in())]
         self.rows_out = [f.nnz_out(i) for i in range(f.n_out())]
@@ -435,11 +453,6 @@ def sample_evaluator(model, function: str, per_sample: tuple[bool, ...],
     return cache[key]
 
 
-def cache_dir() -> Path:
-    """Where compiled DAEs are kept: $SWITCH_CASADI_CACHE, else ~/.cache/switch_casadi."""
-    return Path(os.environ.get("SWITCH_CASADI_CACHE") or Path.home() / ".cache" / "switch_casadi")
-
-
 def compiled_dae(dae: dict, point_functions: tuple[ca.Function, ...] = ()) -> tuple[dict | None, str]:
     """The DAE and the functions IDAS calls, compiled into one CasADi external library, as
     {name: Function} ("switch_dae" and each of point_functions by name), or (None, why not).
@@ -447,45 +460,24 @@ def compiled_dae(dae: dict, point_functions: tuple[ca.Function, ...] = ()) -> tu
     IDAS evaluates CasADi's "daeF" (residuals) and "jacF" (the x and z blocks of the Jacobian
     that make its Newton matrix). CasADi looks these up by name in an external's library
     before deriving them itself, so the library holds exactly those, generated from the SX
-    functions CasADi would build: the solver then calls flat C, with no MX wrapper around it
-    (which cost 19 us per Jacobian against 3 us). point_functions are evaluated between calls
-    (accelerations at restarts, the steady-state test): compiled, a third of their cost. A
-    compiled integrator gives no parameter sensitivities.
+    functions CasADi would build: the solver then calls flat C, with no MX wrapper around it.
+    point_functions are evaluated between calls (accelerations at restarts, the steady-state
+    test), compiled too. A compiled integrator gives no parameter sensitivities.
 
-    The library is named by a hash of the serialised functions (their whole structure;
-    parameters are inputs, not constants), the CasADi version and this code's version, so a
-    second process, or another Integrator of the same model structure, loads it instead of
+    The library is keyed by the serialised functions (their whole structure; parameters are
+    inputs, not constants) and this code's version, so a second process, or another
+    Integrator of the same model structure, loads it from the cache (compiled.py) instead of
     generating and compiling C again.
     """
     oracle = ca.Function("switch_dae", [dae[k] for k in ca.dyn_in()],
                          [dae.get(k, ca.SX(0, 1)) for k in ca.dyn_out()], ca.dyn_in(), ca.dyn_out())
-    key = f"{ca.__version__} {_COMPILE_FLAGS} {_LIBRARY_VERSION} ".encode()
-    key += b"".join(f.serialize().encode() for f in (oracle, *point_functions))
-    library = cache_dir() / f"switch_dae_{hashlib.sha256(key).hexdigest()[:20]}.so"
-    names = [oracle.name(), *(f.name() for f in point_functions)]
-    if library.exists():
-        return {n: ca.external(n, str(library)) for n in names}, f"loaded {library}"
-    compiler = os.environ.get("CC") or shutil.which("cc") or shutil.which("gcc")
-    if compiler is None:
-        return None, "no C compiler found (set CC): CasADi's virtual machine is used"
-    probe = ca.integrator("switch_dae_probe", "idas", dae, 0.0, [1.0], {"calc_ic": False})
-    with tempfile.TemporaryDirectory() as tmp:
-        gen = ca.CodeGenerator("switch_dae.c")
-        for f in (oracle, probe.get_function("daeF"), probe.get_function("jacF"), *point_functions):
-            gen.add(f)
-        gen.generate(tmp + os.sep)
-        library.parent.mkdir(parents=True, exist_ok=True)
-        partial = library.with_suffix(f".{os.getpid()}.tmp")
-        try:
-            done = subprocess.run([compiler, *_COMPILE_FLAGS, str(Path(tmp, "switch_dae.c")), "-o", str(partial)],
-                                  capture_output=True, text=True)
-        except OSError as exc:
-            return None, f"compiler {compiler!r} could not run ({exc}): CasADi's virtual machine is used"
-        if done.returncode != 0:
-            return None, (f"compilation failed ({compiler}: {done.stderr.strip()[:200]}): "
-                          "CasADi's virtual machine is used")
-        os.replace(partial, library)   # atomic: a concurrent process sees all of it or nothing
-    return {n: ca.external(n, str(library)) for n in names}, f"compiled {library}"
+    key = f"{_LIBRARY_VERSION} ".encode() + b"".join(f.serialize().encode() for f in (oracle, *point_functions))
+
+    def functions():
+        probe = ca.integrator("switch_dae_probe", "idas", dae, 0.0, [1.0], {"calc_ic": False})
+        return (oracle, probe.get_function("daeF"), probe.get_function("jacF"), *point_functions)
+
+    return compiled_code.library("switch_dae", key, functions, [oracle.name(), *(f.name() for f in point_functions)])
 
 
 def _renamed(f: ca.Function, name: str) -> ca.Function:
@@ -507,22 +499,107 @@ def _row_scales(model) -> np.ndarray:
     return np.where(biggest > 0, 1.0 / np.where(biggest > 0, biggest, 1.0), 1.0)
 
 
-def _solver_message(text: str) -> str:
-    """The SUNDIALS line of a CasADi error (e.g. 'IDASolve returned "IDA_ERR_FAIL"')."""
-    lines = [ln.strip() for ln in text.splitlines() if ln.strip()]
-    for ln in lines:
-        match = re.search(r"(\w+ returned .*?)(\. Consult.*)?$", ln)
-        if match:
-            return match.group(1)
-    return lines[-1] if lines else text
+_OPTION_TYPES = {"OT_INT": "a whole number", "OT_DOUBLE": "a number", "OT_BOOL": "true or false",
+                 "OT_STRING": "a string", "OT_DOUBLEVECTOR": "a list of numbers", "OT_INTVECTOR": "a list of whole "
+                 "numbers", "OT_DICT": "a dict", "OT_STRINGVECTOR": "a list of strings"}
 
 
-def _time_reached(text: str, t0: float, h: float) -> float:
-    """The absolute time the solver reached: its normalised time tau maps to t0 + h*tau."""
-    match = re.search(r"t\s*=\s*([0-9.eE+-]+)", text)
-    if match:
-        try:
-            return t0 + h * float(match.group(1))
-        except ValueError:
-            pass
-    return t0
+def _option_error(error: str, solver: str, options: dict) -> str:
+    """CasADi's complaint about an integrator option, as one line naming the option and what is allowed."""
+    where = f"see casadi.doc_integrator({solver!r}) for the allowed options"
+    unknown = re.search(r"Unknown option: (\S+)", error)
+    if unknown:
+        close = re.findall(r'^> "(\w+)"', error, re.M)
+        hint = f" (close: {', '.join(close)})" if close else ""
+        return f"options: {unknown.group(1)!r} is not an option of {solver}{hint}; {where}"
+    illegal = re.search(r"Illegal type for (\w+): (\w+) cannot be cast to (\w+)", error)
+    if illegal:
+        name, _, wanted = illegal.groups()
+        return (f"options[{name!r}] = {options.get(name)!r}: {solver} needs "
+                f"{_OPTION_TYPES.get(wanted, wanted)} there; {where}")
+    lines = [ln.strip() for ln in error.splitlines() if ln.strip()]
+    return f"options {options!r} are not accepted by {solver}: {lines[-1] if lines else error}"
+
+
+class _SolverOutput:
+    """What SUNDIALS prints during the calls of one thread: CasADi writes it to Python's
+    sys.stderr, which a router stands in for while any thread is inside a call."""
+
+    lock = threading.Lock()
+    router = None
+
+    def __init__(self):
+        self.parts: list[str] = []
+
+    @property
+    def text(self) -> str:
+        return "".join(self.parts)
+
+
+class _StderrRouter:
+    """sys.stderr while solver calls run: a thread's writes go to its _SolverOutput if it has one."""
+
+    def __init__(self, target):
+        self.target, self.outputs = target, {}
+
+    def write(self, text: str) -> int:
+        output = self.outputs.get(threading.get_ident())
+        if output is None:
+            return self.target.write(text)
+        output.parts.append(text)
+        return len(text)
+
+    def __getattr__(self, name):
+        return getattr(self.target, name)
+
+
+@contextmanager
+def solver_output(solver: str, t0: float, h: float):
+    """Collect what the solver prints in this thread during the block; a message printed by
+    a call that then succeeded is logged as a warning, in real time (t0 + h tau)."""
+    output, me = _SolverOutput(), threading.get_ident()
+    with _SolverOutput.lock:
+        if _SolverOutput.router is None:
+            _SolverOutput.router = sys.stderr = _StderrRouter(sys.stderr)
+        _SolverOutput.router.outputs[me] = output
+    failed = True
+    try:
+        yield output
+        failed = False
+    finally:
+        with _SolverOutput.lock:
+            router = _SolverOutput.router
+            del router.outputs[me]
+            if not router.outputs:
+                if sys.stderr is router:
+                    sys.stderr = router.target
+                _SolverOutput.router = None
+        if output.parts and not failed:
+            log.warning("%s: %s", solver, _in_real_time(output.text, t0, h))
+
+
+def _solver_message(error: str, printed: str, t0: float, h: float) -> str:
+    """One message: the SUNDIALS return flag of a CasADi error (e.g. 'IDASolve returned
+    "IDA_ERR_FAIL"') and what SUNDIALS printed about it, its times in seconds."""
+    lines = [ln.strip() for ln in error.splitlines() if ln.strip()]
+    flag = next((m.group(1) for ln in lines if (m := re.search(r"(\w+ returned .*?)(\. Consult.*)?$", ln))),
+                lines[-1] if lines else error)
+    said = [ln.strip() for ln in printed.splitlines() if ln.strip()]
+    return f"{flag}: {_in_real_time(said[-1], t0, h)}" if said else flag
+
+
+def _in_real_time(text: str, t0: float, h: float) -> str:
+    """SUNDIALS' message with its normalised time tau and step read as seconds (t0 + h tau, h dtau)."""
+    text = re.sub(r"\bt\s*=\s*([-+0-9.eE]+)", lambda m: f"t = {t0 + h * float(m.group(1)):.6g} s", text.strip())
+    text = re.sub(r"\bh\s*=\s*([-+0-9.eE]+)", lambda m: f"h = {h * float(m.group(1)):.3g} s", text)
+    text = re.sub(r",(\s*,)+", ",", text).rstrip(".").replace("mxstep", "max_num_steps")
+    return text[:1].lower() + text[1:]
+
+
+def _time_reached(printed: str, t0: float, h: float) -> float:
+    """The absolute time the solver reached, from its last 'At t = tau' (t0 + h tau), else t0."""
+    found = re.findall(r"\bt\s*=\s*([-+0-9.eE]+)", printed)
+    try:
+        return t0 + h * float(found[-1]) if found else t0
+    except ValueError:
+        return t0

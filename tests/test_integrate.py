@@ -10,6 +10,8 @@ from switch_casadi.integrate import (
     PointEvaluator,
     SampleEvaluator,
     _row_scales,
+    _solver_message,
+    _time_reached,
     call_size,
     sample_evaluator,
 )
@@ -179,6 +181,41 @@ def test_failure_in_a_call_names_time_and_solver(model):
 def test_bad_options(model):
     with pytest.raises(ParameterError, match="atol"):
         Integrator(model, atol=0.0)
+
+
+@pytest.mark.parametrize("options,match", [
+    ({"bogus": 1}, r"'bogus' is not an option of idas.*casadi\.doc_integrator\('idas'\)"),
+    ({"max_num_step": 10}, r"'max_num_step' is not an option of idas \(close: max_num_steps"),
+    ({"max_num_steps": "many"}, r"options\['max_num_steps'\] = 'many': idas needs a whole number"),
+    (["max_num_steps", 5], r"must be a dict of CasADi idas options"),
+])
+def test_bad_integrator_options_are_bad_input_when_the_integrator_is_made(small, options, match):
+    """They surfaced at the first throw, as a solver failure."""
+    with pytest.raises(ParameterError, match=match):
+        Integrator(small, options=options)
+
+
+def test_a_solver_failure_is_one_message_in_real_time(small, capfd):
+    """SUNDIALS printed 'At t = 2.97e-06' (normalised time) beside 'failed after t = 1.512 s'."""
+    integ = Integrator(small, options={"max_num_steps": 50})
+    x0, z0, u, p = _moving_start(small)
+    with pytest.raises(SimulationError) as err:
+        integ.run(x0, z0, u, p, 1.0, 3.0, 1)
+    t = err.value.t_reached
+    assert 1.0 < t < 3.0                                          # where the solver got to, not the call's start
+    assert str(err.value) == (f"idas failed after t = {t:.6g} s: IDASolve returned \"IDA_TOO_MUCH_WORK\": "
+                              f"at t = {t:.6g} s, max_num_steps steps taken before reaching tout")
+    assert capfd.readouterr().err == ""                          # and nothing else on the terminal
+
+
+def test_sundials_times_are_read_in_seconds():
+    """tau in [0, 1] over a call from t0 = 1.5 s of h = 4 s: t = 1.5 + 4 tau, steps times 4 (by hand)."""
+    said = "At t = 2.97e-06 and h = 1.2e-12, the corrector convergence failed repeatedly or with |h| = hmin.\n"
+    assert _time_reached(said, 1.5, 4.0) == pytest.approx(1.50001188, abs=1e-12)
+    assert _solver_message('IDASolve returned "IDA_CONV_FAIL". Consult IDAS documentation.', said, 1.5, 4.0) == (
+        'IDASolve returned "IDA_CONV_FAIL": at t = 1.50001 s and h = 4.8e-12 s, the corrector convergence '
+        "failed repeatedly or with |h| = hmin")
+    assert _time_reached("", 1.5, 4.0) == 1.5                     # nothing said: the call's start
 
 
 @pytest.fixture()
