@@ -52,6 +52,8 @@ def test_a_good_spec_is_read_with_defaults_filled():
     (("seed = 3", "seed = 3\nflush = 1"), "flush"),
     (("low = 0.1\nhigh = 0.5", "values = [0.1, 0.2]"), "parameters.mu.values"),  # values need a grid
     (("t_end = 2.0", "t_end = \"long\""), "throw.t_end"),
+    (("seed = 3", "seed = 3\ncase_timeout = 0"), "sweep.case_timeout"),
+    (("seed = 3", "seed = 3\ncase_timeout = \"1 min\""), "sweep.case_timeout"),
 ])
 def test_bad_specs_name_the_key(change, key):
     with pytest.raises(ParameterError, match=key.replace(".", r"\.")):
@@ -80,3 +82,20 @@ def test_invalid_toml_and_missing_file(tmp_path):
 def test_the_shipped_example_spec_is_valid():
     spec = load_spec(Path(__file__).parent.parent / "examples" / "friction_voltage_sweep.toml")
     assert spec.name == "friction_voltage" and spec.samples == 64
+
+
+def test_case_timeout_is_generous_by_default_and_set_per_spec():
+    assert parse_spec(GOOD).case_timeout == 600.0
+    assert parse_spec(GOOD.replace("seed = 3", "seed = 3\ncase_timeout = 2.5")).case_timeout == 2.5
+
+
+def test_the_digest_covers_what_defines_the_cases_not_how_they_are_run():
+    """A run may be resumed with another name, part size or time limit, or a reformatted file;
+    not with other cases or other throw settings."""
+    digest = parse_spec(GOOD).digest
+    same = [GOOD.replace('name = "t"', 'name = "renamed"'), GOOD.replace("seed = 3", "seed = 3\nflush_every = 2"),
+            GOOD.replace("seed = 3", "seed = 3\ncase_timeout = 5"), "# a comment\n" + GOOD.replace(" = ", "=")]
+    other = [GOOD.replace("high = 0.5", "high = 0.4"), GOOD.replace("dt = 0.01", "dt = 0.02"),
+             GOOD.replace('"healthy", ', ""), GOOD.replace("samples = 8", "samples = 9")]
+    assert {parse_spec(text).digest for text in same} == {digest}
+    assert digest not in {parse_spec(text).digest for text in other} and len({parse_spec(t).digest for t in other}) == 4

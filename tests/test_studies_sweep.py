@@ -1,6 +1,9 @@
 import json
+import logging
 import os
+import re
 import signal
+import socket
 import subprocess
 import sys
 import time
@@ -11,18 +14,24 @@ import pytest
 pytest.importorskip("distributed")
 pytest.importorskip("pyarrow")
 
+import pyarrow as pa
+import pyarrow.parquet as pq
+
 from switch_casadi import ParameterError, SwitchParameters, simulate
 from switch_casadi.cli import main
 from switch_casadi.studies import require
 from switch_casadi.studies.faults import FAULTS
 from switch_casadi.studies.spec import parse_spec
 from switch_casadi.studies.sweep import (
+    FLOAT_METRICS,
     PartWriter,
+    _base_row,
     dask_client,
     expand,
-    finished_cases,
     read_results,
     read_traces,
+    recorded_cases,
+    run_case,
     run_sweep,
 )
 
@@ -79,7 +88,7 @@ def test_small_sweep_records_results_traces_and_failures(tmp_path, cluster, caps
     assert main(["sweep", str(spec_file), "--out", str(out), "--scheduler", cluster.scheduler_address,
                  "--json"]) == 0
     counts = json.loads(capsys.readouterr().out)
-    assert counts == {"cases": 8, "done": 4, "failed": 4, "skipped": 0, "out": str(out)}
+    assert counts == {"cases": 8, "done": 4, "failed": 4, "skipped": 0, "set_aside": 0, "out": str(out)}
     df = read_results(out)
     assert df["case"].tolist() == list(range(8))
     failed = df[df["status"] == "failed"]
@@ -140,18 +149,33 @@ def test_resume_after_a_killed_run_loses_nothing_and_repeats_nothing(tmp_path, c
     assert after["case"].tolist() == list(range(24))             # nothing lost, nothing twice
     kept = after.set_index("case").loc[before["case"], "worker"]
     assert kept.tolist() == before["worker"].tolist()            # finished cases were not rerun
+    # bit-identical to the same cases run here, one recorded before the kill and one after it
+    spec, metrics = parse_spec(RESUME), [m for m in FLOAT_METRICS if m != "wall_time_s"]
+    for case in (int(before["case"].iloc[0]), int(after["case"][~after["case"].isin(before["case"])].iloc[-1])):
+        here, _ = run_case(expand(spec)[case], spec.throw_settings)
+        np.testing.assert_array_equal(after.loc[case, metrics].to_numpy(float),
+                                      np.array([here[m] for m in metrics], dtype=float))   # exact; NaN: not closed
+
+
+def _row(case: dict, status: str = "done") -> dict:
+    """A result row of a case as a worker writes it (no metrics: enough for the bookkeeping)."""
+    return {**_base_row(case), "status": status}
+
+
+def _trace(case_id: int) -> dict:
+    return {"case": np.array([case_id]), "t_s": np.array([0.0]), "current": [0.0], "power": [0.0], "toe_a": [0.0]}
 
 
 def test_orphan_traces_are_dropped_and_temporary_files_ignored(tmp_path):
     spec = parse_spec(SMALL)
+    cases = expand(spec)
     writer = PartWriter(tmp_path, spec)
-    writer.add({"case": 5, "scenario": "healthy", "status": "done"}, {"case": np.array([5]), "t_s": np.array([0.0]),
-                                                                      "current": [0.0], "power": [0.0], "toe_a": [0.0]})
+    writer.add(_row(cases[5]), _trace(5))
     writer.flush()
     (tmp_path / "results" / ".part-0000009-aaaa.parquet.tmp").write_bytes(b"half a file")
     orphan = tmp_path / "traces" / "part-0000007-deadbeef.parquet"
     orphan.write_bytes((next((tmp_path / "traces").glob("part-*.parquet"))).read_bytes())
-    assert finished_cases(tmp_path) == {5}
+    assert recorded_cases(tmp_path, spec, cases) == ({5}, [])
     assert not orphan.exists() and len(list((tmp_path / "traces").glob("part-*"))) == 1
 
 
@@ -180,3 +204,135 @@ def test_commands_without_the_optional_packages_say_what_to_install(tmp_path, mo
     assert "dask[distributed]" in capsys.readouterr().err
     assert main(["faults", "--out", str(tmp_path / "f")]) == 2
     assert not (tmp_path / "o").exists() and not (tmp_path / "f").exists()
+
+
+FOUR = """
+[sweep]
+name = "four"
+method = "grid"
+flush_every = 1
+traces = true
+trace_rate = 20.0
+
+[throw]
+t_step = 0.2
+t_end = 1.0
+dt = 0.01
+n_elements = 4
+
+[parameters.mu]
+values = [0.1, 0.2, 0.3, 0.4]
+"""
+
+HOLD = """
+import sys, time
+from switch_casadi.locks import held
+with held(sys.argv[1]):
+    print("held", flush=True)
+    time.sleep(120)
+"""
+
+
+def test_a_second_run_into_the_same_folder_is_refused_naming_the_holder(tmp_path, client):
+    """Two sweeps into one --out recorded every case twice."""
+    out = tmp_path / "out"
+    out.mkdir()
+    holder = subprocess.Popen([sys.executable, "-c", HOLD, str(out / "sweep.lock")], stdout=subprocess.PIPE, text=True)
+    try:
+        assert holder.stdout.readline().strip() == "held"
+        who = rf"pid {holder.pid} on host {re.escape(socket.gethostname())} since \d{{4}}-\d\d-\d\dT"
+        with pytest.raises(ParameterError, match=rf"is in use by another sweep run \({who}"):
+            run_sweep(parse_spec(FOUR), out, client=client, progress=False)
+        assert not (out / "results").exists()
+    finally:
+        holder.kill()                       # a holder that dies leaves its lock file behind: it is free
+        holder.wait()
+    assert json.loads((out / "sweep.lock").read_text())["pid"] == holder.pid
+    assert run_sweep(parse_spec(FOUR), out, client=client, progress=False)["done"] == 4
+    assert (out / "sweep.lock").read_text() == ""                 # released, the record cleared
+
+
+def test_a_case_recorded_twice_is_read_once(tmp_path):
+    """Results are keyed by case: whatever raced into the folder, a case is read back once."""
+    spec = parse_spec(FOUR)
+    cases = expand(spec)
+    for run in (1.0, 2.0):
+        writer = PartWriter(tmp_path, spec)
+        for k in (1, 2):
+            writer.add({**_row(cases[k]), "energy_J": run}, {**_trace(k), "current": [run]})
+        writer.flush()
+    first = pq.read_table(sorted((tmp_path / "results").glob("part-*.parquet"))[0]).column("energy_J")[0].as_py()
+    results, traces = read_results(tmp_path), read_traces(tmp_path)
+    assert results["case"].tolist() == [1, 2] and results["energy_J"].tolist() == [first, first]
+    assert traces["case"].tolist() == [1, 2] and traces["current"].tolist() == [first, first]
+
+
+def test_damaged_parts_are_set_aside_and_their_cases_run_again(tmp_path, client, caplog):
+    """A truncated or empty part stopped every resume with an ArrowInvalid traceback."""
+    spec, out = parse_spec(FOUR), tmp_path / "out"
+    run_sweep(spec, out, client=client, progress=False)
+    before = read_results(out)
+    parts = sorted((out / "results").glob("part-*.parquet"))
+    assert len(parts) == 4
+    damaged = {parts[0]: parts[0].read_bytes()[:300], parts[1]: b"", out / "traces" / parts[2].name: b"PAR1"}
+    for path, data in damaged.items():
+        path.write_bytes(data)
+    with caplog.at_level(logging.WARNING, logger="switch_casadi.studies.sweep"):
+        counts = run_sweep(spec, out, client=client, progress=False)
+    assert (counts["set_aside"], counts["done"], counts["skipped"]) == (3, 3, 1)
+    for path, data in damaged.items():                            # kept as they were, under another name
+        assert path.with_name(path.name + ".damaged").read_bytes() == data and not path.exists()
+    assert len([r for r in caplog.records if "set aside" in r.getMessage()]) == 3
+    after = read_results(out)
+    assert after["case"].tolist() == [0, 1, 2, 3] and (after["status"] == "done").all()
+    metrics = [m for m in FLOAT_METRICS if m != "wall_time_s"]
+    assert after[metrics].equals(before[metrics])                 # the rerun cases came out bit for bit the same
+    assert sorted(read_traces(out)["case"].unique()) == [0, 1, 2, 3]
+
+
+def test_parts_of_another_sweep_are_never_adopted(tmp_path, client):
+    """With sweep.json removed, the parts of another sweep were adopted and their cases kept wrong settings."""
+    spec, other = parse_spec(FOUR), parse_spec(FOUR.replace("0.1, 0.2, 0.3, 0.4", "0.5, 0.45, 0.35, 0.25"))
+    out = tmp_path / "out"
+    run_sweep(spec, out, client=client, progress=False)
+    (out / "sweep.json").unlink()
+    with pytest.raises(ParameterError, match=rf"holds 4 result part\(s\) of another sweep .*{spec.digest}"):
+        run_sweep(other, out, client=client, progress=False)
+    assert len(list((out / "results").glob("part-*.parquet"))) == 4 and not (out / "sweep.json").exists()
+    # a part of this spec whose row records other settings for its case is set aside, the case rerun
+    part = sorted((out / "results").glob("part-*.parquet"))[1]
+    table = pq.read_table(part)
+    pq.write_table(table.set_column(table.schema.get_field_index("settings"), "settings",
+                                    pa.array(['{"mu": 0.6}'])), part)
+    counts = run_sweep(spec, out, client=client, progress=False)
+    assert (counts["set_aside"], counts["done"], counts["skipped"]) == (1, 1, 3)
+    assert read_results(out)["mu"].tolist() == [0.1, 0.2, 0.3, 0.4]
+
+
+CRAWL = """
+[sweep]
+name = "crawl"
+method = "grid"
+case_timeout = 3.0
+
+[throw]
+rtol = 1e-10
+atol = 1e-10
+dt = 0.001
+
+[parameters.voltage]
+values = [0.0, 120.0, 0.0]      # at rest (no solver steps), a throw at rtol 1e-10 (minutes), at rest
+"""
+
+
+def test_a_case_over_its_time_limit_is_stopped_and_recorded(tmp_path, client):
+    """A crawling case tied up its worker with no limit."""
+    counts = run_sweep(parse_spec(CRAWL), tmp_path, client=client, progress=False)
+    assert (counts["done"], counts["failed"]) == (2, 1)
+    df = read_results(tmp_path)
+    slow = df[df["voltage"] == 120.0].iloc[0]
+    assert slow["status"] == "failed" and slow["error"].startswith("CaseTimeout: stopped after case_timeout = 3 s")
+    assert slow["case_wall_s"] >= 3.0
+    with pytest.raises(ProcessLookupError):                       # its process was stopped, not left crawling
+        os.kill(int(slow["worker"].split(":")[1]), 0)
+    assert (df[df["voltage"] == 0.0]["status"] == "done").all()

@@ -24,8 +24,9 @@ def cmd_sweep(args) -> int:
     if args.json:
         print_json(counts)
     else:
+        aside = f"; {counts['set_aside']} damaged part(s) set aside, their cases rerun" if counts["set_aside"] else ""
         print(f"sweep: {counts['cases']} cases: {counts['done']} done, {counts['failed']} failed, "
-              f"{counts['skipped']} already recorded; results in {counts['out']}/results/")
+              f"{counts['skipped']} already recorded{aside}; results in {counts['out']}/results/")
     return 0
 
 
@@ -78,13 +79,17 @@ def register(subparsers) -> None:
                                description="Run every case of SPEC.toml (grid, random or Latin hypercube over "
                                            "parameters and fault scenarios) on Dask; results are written "
                                            "incrementally as Parquet parts in DIR/results/. Rerunning into the "
-                                           "same DIR skips the cases already recorded.")
+                                           "same DIR skips the cases already recorded; a damaged part is set aside "
+                                           "(*.damaged) and its cases run again. One run at a time per DIR "
+                                           "(DIR/sweep.lock). A case still running after sweep.case_timeout "
+                                           "seconds (default 600) is stopped and recorded as failed.")
     sw.add_argument("spec", metavar="SPEC.toml", help="sweep specification (see switch_casadi/studies/spec.py)")
     sw.add_argument("--out", metavar="DIR", required=True, help="output folder (resumable)")
     sw.add_argument("--scheduler", metavar="ADDR", help="an existing Dask scheduler, e.g. tcp://host:8786 "
                                                         "(default: an embedded LocalCluster)")
     sw.add_argument("--workers", type=positive_int, help="worker processes of the LocalCluster (default: CPUs)")
-    sw.add_argument("--json", action="store_true", help='print {"cases", "done", "failed", "skipped", "out"}')
+    sw.add_argument("--json", action="store_true",
+                    help='print {"cases", "done", "failed", "skipped", "set_aside", "out"}')
     sw.set_defaults(func=cmd_sweep)
 
     fa = subparsers.add_parser("faults", help="the labelled fault-signature dataset (Parquet) and its plots",

@@ -9,6 +9,8 @@
     traces = false               # also store current, power, toe position per case
     trace_rate = 100.0           # Hz
     flush_every = 16             # cases per Parquet part (a killed run loses at most these)
+    case_timeout = 600.0         # s of simulation per case; a case still running then is stopped
+                                 # and recorded as failed ("CaseTimeout")
 
     [throw]                      # simulate() settings shared by every case
     t_end = 8.0
@@ -18,15 +20,18 @@
     low = 0.1
     high = 0.5                   # grid also takes num = 5, or values = [...]; log = true for log spacing
 
-Every error is a ParameterError naming the key (e.g. ``parameters.mu.low``).
+Every error is a ParameterError naming the key (e.g. ``parameters.mu.low``). The spec's digest
+covers what defines the cases and their results; the name, flush_every and case_timeout may
+change between a run and its resumption.
 """
 
 from __future__ import annotations
 
 import hashlib
+import json
 import math
 import tomllib
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 from pathlib import Path
 
 from ..errors import ParameterError
@@ -37,7 +42,9 @@ METHODS = ("grid", "random", "lhs")
 THROW_KEYS = {"voltage": 120.0, "t_step": 1.0, "t_end": 8.0, "dt": 2e-3, "solver": "idas", "rtol": 1e-6,
               "atol": 1e-6, "n_elements": 20}
 SWEEP_KEYS = ("name", "method", "samples", "seed", "scenarios", "traces", "trace_rate", "trace_signals",
-              "flush_every")
+              "flush_every", "case_timeout")
+CASE_TIMEOUT_S = 600.0   # default: generous (a healthy 20-element throw takes about a second)
+CASE_TIMEOUT_RANGE = (1e-3, 7 * 86400.0)
 TRACE_SIGNALS = ("current", "power", "toe_a")
 TRACEABLE = ("current", "power", "toe_a", "toe_b", "toe_a_velocity", "toe_b_velocity", "gap_a", "supply_voltage",
              "motor_speed", "actuator_force", "contact_force_a", "contact_force_b", "obstruction_force")
@@ -69,6 +76,7 @@ class SweepSpec:
     trace_rate: float = 100.0
     trace_signals: tuple[str, ...] = TRACE_SIGNALS
     flush_every: int = 16
+    case_timeout: float = CASE_TIMEOUT_S
     text: str = ""
 
     @property
@@ -77,8 +85,12 @@ class SweepSpec:
 
     @property
     def digest(self) -> str:
-        """Identity of the sweep (its TOML text): an output folder belongs to one sweep."""
-        return hashlib.sha256(self.text.encode()).hexdigest()[:16]
+        """Identity of the sweep: what defines its cases and their results (not its name, part size
+        or time limit, nor the TOML's layout). An output folder belongs to one sweep."""
+        content = {"method": self.method, "ranges": [asdict(r) for r in self.ranges], "scenarios": self.scenarios,
+                   "samples": self.samples, "seed": self.seed, "throw": self.throw_settings, "traces": self.traces,
+                   "trace_rate": self.trace_rate, "trace_signals": self.trace_signals}
+        return hashlib.sha256(json.dumps(content, sort_keys=True).encode()).hexdigest()[:16]
 
 
 def load_spec(path: str | Path) -> SweepSpec:
@@ -119,6 +131,8 @@ def parse_spec(text: str, origin: str = "<spec>") -> SweepSpec:
         trace_rate=_number(sweep.get("trace_rate", 100.0), f"{origin}: sweep.trace_rate", 1e-3, 1e6),
         trace_signals=_trace_signals(sweep.get("trace_signals", list(TRACE_SIGNALS)), origin),
         flush_every=_integer(sweep.get("flush_every", 16), f"{origin}: sweep.flush_every", 1),
+        case_timeout=_number(sweep.get("case_timeout", CASE_TIMEOUT_S), f"{origin}: sweep.case_timeout",
+                             *CASE_TIMEOUT_RANGE),
         text=text)
 
 
