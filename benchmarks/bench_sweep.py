@@ -6,10 +6,12 @@ Cases are a Latin hypercube over chair friction, supply voltage and Young's modu
 Carlo of real throws: each closes, cuts off and brakes). Every figure is measured in this run:
 
 * serial: the same cases through ``run_case`` in this process (no Dask): the baseline;
-* 1 and 2 workers: the batch through ``client.map(run_case)`` on a warm LocalCluster (models
+* 1 and 2 workers: the batch through the sweep's own task (``run_case_limited``: each case in
+  its worker's child process, under the default case_timeout) on a warm LocalCluster (models
   built, integrators cached), wall time from submission to the last result; the two measured
   alternately, medians of repeats;
 * overhead per case: (wall x workers / cases - time inside run_case) / time inside run_case;
+  of it, the round trip to the worker's child process (a trivial call through runner.Runner);
 * the full engine (``run_sweep``: spec, progress, Parquet parts) on --cases cases, 2 workers,
   cluster start-up included.
 
@@ -27,8 +29,9 @@ import tempfile
 import time
 from pathlib import Path
 
-from switch_casadi.studies.spec import parse_spec
-from switch_casadi.studies.sweep import dask_client, expand, run_case, run_sweep
+from switch_casadi.studies.runner import Runner
+from switch_casadi.studies.spec import CASE_TIMEOUT_S, parse_spec
+from switch_casadi.studies.sweep import dask_client, expand, run_case, run_case_limited, run_sweep
 
 SPEC = """
 [sweep]
@@ -71,7 +74,7 @@ def serial(cases, throw) -> tuple[float, list[float]]:
 def on_dask(client, cases, throw) -> tuple[float, list[float]]:
     """Wall time of the batch on the client's workers, and each case's time inside its worker."""
     from distributed import wait
-    futures = client.map(run_case, cases, throw=throw, pure=False)
+    futures = client.map(run_case_limited, cases, throw=throw, timeout=CASE_TIMEOUT_S, pure=False)
     start = time.perf_counter()
     wait(futures)
     wall = time.perf_counter() - start
@@ -80,11 +83,26 @@ def on_dask(client, cases, throw) -> tuple[float, list[float]]:
     return wall, [r["case_wall_s"] for r in rows]
 
 
+def runner_round_trip(calls: int = 500) -> float:
+    """Median seconds of one call through a case runner's child process, for a trivial function."""
+    child = Runner()
+    try:
+        child.call(json.dumps, json.dumps, ({"mu": 0.1},), CASE_TIMEOUT_S)   # start the child
+        times = []
+        for _ in range(calls):
+            start = time.perf_counter()
+            child.call(json.dumps, json.dumps, ({"mu": 0.1},), CASE_TIMEOUT_S)
+            times.append(time.perf_counter() - start)
+    finally:
+        child.close()
+    return statistics.median(times)
+
+
 def warm(client, cases, throw, workers: int) -> None:
     """One case per worker first, so every worker has built its model and integrators."""
     from distributed import wait
     for address in list(client.scheduler_info()["workers"])[:workers]:
-        wait(client.submit(run_case, cases[0], throw, pure=False, workers=[address]))
+        wait(client.submit(run_case_limited, cases[0], throw, timeout=CASE_TIMEOUT_S, pure=False, workers=[address]))
 
 
 def measure(cases, throw, repeats: int) -> tuple[dict, dict]:
@@ -137,7 +155,7 @@ def main(argv=None) -> int:
               "batch": args.batch, "repeats": args.repeats,
               "serial": {"wall_s": base_wall, "per_case_s": base_wall / len(cases)},
               "one_worker": one, "two_workers": two, "speedup_2_vs_1": one["wall_s"] / two["wall_s"],
-              "one_worker_vs_serial": base_wall / one["wall_s"]}
+              "one_worker_vs_serial": base_wall / one["wall_s"], "runner_round_trip_s": runner_round_trip()}
     if args.cases:
         result["full_sweep"] = full_sweep(args.cases, args.t_end, args.dt, 2)
     result["load_average_1min"] = {"before": load_before[0], "after": os.getloadavg()[0]}
@@ -152,6 +170,7 @@ def main(argv=None) -> int:
         print(f"  dask, {r['workers']} worker(s)     {r['wall_s']:7.2f} s   {r['cases_per_s']:.2f} cases/s   "
               f"inside case {r['inside_case_s']:.3f} s   overhead {100 * r['overhead_frac']:.1f} %")
     print(f"  speed-up 2 vs 1 worker: {result['speedup_2_vs_1']:.2f}x (target >= 1.6x)")
+    print(f"  round trip to a worker's case process: {result['runner_round_trip_s'] * 1e3:.3f} ms")
     if args.cases:
         fs = result["full_sweep"]
         print(f"  run_sweep {fs['cases']} cases, 2 workers (start-up, Parquet): {fs['wall_s']:.1f} s "

@@ -126,7 +126,7 @@ def _build_privately(name: str, functions, names, why: str) -> tuple[dict | None
     try:
         _build(folder, name, functions, compiler)
         loaded = _load(folder / f"{name}.so", names)
-    except _BuildError as exc:
+    except (_BuildError, OSError) as exc:
         return None, f"{exc} ({why}): CasADi's virtual machine is used"
     finally:
         shutil.rmtree(folder, ignore_errors=True)
@@ -229,6 +229,8 @@ def _compile(compiler: str, source: Path, target: Path) -> None:
 
 def _probe(library: Path) -> None:
     """Load the library in a child process: a library that crashes its loader crashes only the child."""
+    if not sys.executable:   # an embedded interpreter: no Python to start
+        return
     done = subprocess.run([sys.executable, "-I", "-S", "-c", _PROBE, str(library)], capture_output=True,
                           text=True)
     if done.returncode != 0:

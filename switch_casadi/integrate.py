@@ -545,7 +545,7 @@ class _StderrRouter:
     def write(self, text: str) -> int:
         output = self.outputs.get(threading.get_ident())
         if output is None:
-            return self.target.write(text)
+            return self.target.write(text) if self.target is not None else len(text)
         output.parts.append(text)
         return len(text)
 
@@ -590,16 +590,17 @@ def _solver_message(error: str, printed: str, t0: float, h: float) -> str:
 
 def _in_real_time(text: str, t0: float, h: float) -> str:
     """SUNDIALS' message with its normalised time tau and step read as seconds (t0 + h tau, h dtau)."""
-    text = re.sub(r"\bt\s*=\s*([-+0-9.eE]+)", lambda m: f"t = {t0 + h * float(m.group(1)):.6g} s", text.strip())
-    text = re.sub(r"\bh\s*=\s*([-+0-9.eE]+)", lambda m: f"h = {h * float(m.group(1)):.3g} s", text)
+    text = _NUMBER_AFTER["t"].sub(lambda m: f"t = {t0 + h * float(m.group(1)):.6g} s", text.strip())
+    text = _NUMBER_AFTER["h"].sub(lambda m: f"h = {h * float(m.group(1)):.3g} s", text)
     text = re.sub(r",(\s*,)+", ",", text).rstrip(".").replace("mxstep", "max_num_steps")
     return text[:1].lower() + text[1:]
 
 
 def _time_reached(printed: str, t0: float, h: float) -> float:
     """The absolute time the solver reached, from its last 'At t = tau' (t0 + h tau), else t0."""
-    found = re.findall(r"\bt\s*=\s*([-+0-9.eE]+)", printed)
-    try:
-        return t0 + h * float(found[-1]) if found else t0
-    except ValueError:
-        return t0
+    found = list(_NUMBER_AFTER["t"].finditer(printed))
+    return t0 + h * float(found[-1].group(1)) if found else t0
+
+
+# "t = 2.97e-06", "h = 1.2e-12" in SUNDIALS' messages (a float literal after the name)
+_NUMBER_AFTER = {name: re.compile(rf"\b{name}\s*=\s*([-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?)") for name in "th"}

@@ -8,7 +8,6 @@ time) into the file, which lets a refused caller name it; the record is cleared 
 
 from __future__ import annotations
 
-import fcntl
 import json
 import logging
 import os
@@ -17,6 +16,11 @@ from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from datetime import datetime
 from pathlib import Path
+
+try:
+    import fcntl
+except ImportError:   # not POSIX: no locks (held() says so)
+    fcntl = None
 
 log = logging.getLogger(__name__)
 
@@ -60,7 +64,10 @@ def held(path: Path, wait: bool = True, on_wait: Callable[[dict], None] | None =
 
 
 def _acquire(fd: int, path: Path, wait: bool, on_wait) -> bool:
-    """Take the lock (True), or find that the file system has none (False, with a warning)."""
+    """Take the lock (True), or find that the system has none (False, with a warning)."""
+    if fcntl is None:
+        log.warning("cannot lock %s (no file locks on this system): concurrent use is not detected", path)
+        return False
     try:
         fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
         return True

@@ -68,7 +68,7 @@ def expand(spec: SweepSpec) -> list[dict]:
 
 
 # ----------------------------------------------------------------------------- worker side
-_SIMULATORS: dict = {}   # per worker process: (structure, solver, rtol, atol) -> (model, Integrator)
+_SIMULATORS: dict = {}   # per process running cases: (structure, solver, rtol, atol) -> (model, Integrator)
 
 
 def _simulator(structure, throw: dict):
