@@ -85,7 +85,7 @@ def test_a_damaged_library_is_rebuilt_not_loaded(built, tmp_path, damage):
     else:
         lib.write_bytes(np.random.default_rng(0).bytes(len(good)))
         if damage == "garbage, no digest":
-            lib.with_name(lib.name + ".sha256").unlink()
+            lib.with_name(lib.name + ".sha256").unlink(missing_ok=True)
     done = _cli(cache, *SIMULATE)
     assert done.returncode == 0, done.stderr
     assert "rebuilt" in _compiled_row(done.stdout) and "Traceback" not in done.stderr
