@@ -2,7 +2,7 @@
 
 from .blade import StretcherBar
 from .drivetrain import Actuator
-from .errors import ParameterError, SimulationError, SwitchCasadiError
+from .errors import OutputError, ParameterError, SimulationError, SwitchCasadiError
 from .integrate import Integrator
 from .model import SwitchModel
 from .parameters import SwitchParameters
@@ -11,6 +11,7 @@ from .simulate import simulate
 __all__ = [
            "Actuator",
            "Integrator",
+           "OutputError",
            "ParameterError",
            "SimulationError",
            "StretcherBar",

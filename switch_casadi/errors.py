@@ -17,3 +17,7 @@ class SimulationError(SwitchCasadiError, RuntimeError):
         self.solver = solver
         self.solver_message = message
         super().__init__(f"{solver} failed after t = {t_reached:.6g} s: {message}")
+
+
+class OutputError(SwitchCasadiError, OSError):
+    """An output path cannot be written (a folder, a FIFO, a missing folder, a full disk, ...)."""
