@@ -13,6 +13,7 @@ symbolic model, its Jacobians and the numeric static solves.
 
 from __future__ import annotations
 
+import numbers
 from dataclasses import dataclass
 
 import casadi as ca
@@ -78,13 +79,24 @@ class StretcherBar:
     rigid: bool = False
 
 
+MAX_ELEMENTS = 2000   # per blade, for the static and linear analyses (the dynamic range: model.py)
+
+
+def check_elements(n_elements) -> int:
+    """Elements per blade as an int (numpy integers too), refused outside 2..MAX_ELEMENTS."""
+    if isinstance(n_elements, bool) or not isinstance(n_elements, numbers.Integral) \
+            or not 2 <= n_elements <= MAX_ELEMENTS:
+        raise ParameterError(f"n_elements = {n_elements!r} is not allowed; use a whole number from 2 to "
+                             f"{MAX_ELEMENTS}")
+    return int(n_elements)
+
+
 class BladeMesh:
     """DOF numbering and assembly for one blade ("A") or the pair ("A", "B")."""
 
     def __init__(self, n_elements: int = 20, blades: tuple[str, ...] = BLADES,
                  bars: tuple[StretcherBar, ...] = (), tapered: bool = True):
-        if not isinstance(n_elements, int) or isinstance(n_elements, bool) or not 2 <= n_elements <= 2000:
-            raise ParameterError(f"n_elements = {n_elements!r} is not allowed; use a whole number from 2 to 2000")
+        n_elements = check_elements(n_elements)
         if len(blades) == 1 and bars:
             raise ParameterError("stretcher bars need both blades (A and B)")
         for bar in bars:

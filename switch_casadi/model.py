@@ -19,7 +19,7 @@ import casadi as ca
 import numpy as np
 
 from . import parameters as params_mod
-from .blade import BLADES, BladeMesh, StretcherBar
+from .blade import BLADES, BladeMesh, StretcherBar, check_elements
 from .contact import contact_force, friction_loads
 from .drivetrain import INPUTS as DRIVE_INPUTS
 from .drivetrain import STATES as DRIVE_STATES
@@ -62,13 +62,39 @@ class Names:
         return out
 
 
+# The finest mesh (elements per blade) whose throw IDAS integrates, by the tighter of rtol and atol:
+# (tolerance at least, elements at most), measured on the paper's Fig 7 throw with
+# benchmarks/bench_elements.py. Finer meshes end in IDA_CONV_FAIL soon after the integrator restarts
+# mid-throw. The static and modal analyses take up to MAX_ELEMENTS (blade.py).
+MESH_LIMITS = ((1e-3, 1000), (1e-4, 600), (1e-5, 280), (0.0, 280))
+
+
+def max_elements(rtol: float, atol: float) -> int:
+    """The finest mesh a throw integrates at these tolerances (MESH_LIMITS)."""
+    tol = min(rtol, atol)
+    return next((limit for bound, limit in MESH_LIMITS if tol >= bound), MESH_LIMITS[-1][1])
+
+
+def check_mesh_for_tolerances(n_elements: int, rtol: float, atol: float) -> None:
+    """Refuse, before any work, a simulation on a mesh finer than its tolerances integrate."""
+    limit = max_elements(rtol, atol)
+    if n_elements > limit:
+        looser = [f"{limit_} at tolerances >= {bound:g}" for bound, limit_ in MESH_LIMITS if limit_ >= n_elements]
+        hint = f"; up to {looser[-1]}" if looser else ""
+        raise ParameterError(f"n_elements = {n_elements} is finer than a throw integrates at rtol = {rtol:g}, "
+                             f"atol = {atol:g}: at most {limit} elements per blade there{hint}. 20-40 elements "
+                             "converge the throw (README: mesh range)")
+
+
 def default_bars(n_elements: int) -> tuple[StretcherBar, ...]:
     """Stretcher bars at the toe and at 3/4 of the length from the heel (node 15 of 20).
 
     The paper does not say where its bars sit; the toe and the P1 position (2.3 m from the
-    toe, 0.75 of 9.21 m) are where the actuator and the back drive of a real switch act.
+    toe, 0.75 of 9.21 m) are where the actuator and the back drive of a real switch act. On a mesh
+    too coarse to have a node there apart from the toe (2 elements), the second bar takes the node
+    next to the toe.
     """
-    return (StretcherBar(n_elements), StretcherBar(round(0.75 * n_elements)))
+    return (StretcherBar(n_elements), StretcherBar(max(1, min(n_elements - 1, round(0.75 * n_elements)))))
 
 
 class SwitchModel:
@@ -87,6 +113,7 @@ class SwitchModel:
         self.params = params if params is not None else SwitchParameters()
         if not isinstance(self.params, SwitchParameters):
             raise ParameterError(f"params must be a SwitchParameters, got {type(self.params).__name__}")
+        n_elements = check_elements(n_elements)
         self.mesh = BladeMesh(n_elements, BLADES, default_bars(n_elements) if bars is None else tuple(bars),
                               tapered)
         self.n_elements = n_elements

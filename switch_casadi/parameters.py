@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import numbers
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -109,7 +110,7 @@ class SwitchParameters:
 
     def __post_init__(self):
         for f in dataclasses.fields(self):
-            _check_value(f, getattr(self, f.name))
+            object.__setattr__(self, f.name, _check_value(f, getattr(self, f.name)))   # numpy scalars -> float
         if self.planed_length > self.length:
             raise ParameterError(
                 f"planed_length = {self.planed_length} m is longer than the blade (length = {self.length} m); "
@@ -154,7 +155,7 @@ class SwitchParameters:
         return "\n".join(lines) + "\n"
 
     def save(self, path: str | Path) -> None:
-        write_text_atomic(Path(path), self.to_toml())
+        write_text_atomic(Path(path), self.to_toml(), make_parents=False)
 
     @classmethod
     def from_toml(cls, text: str, *, origin: str = "<string>") -> SwitchParameters:
@@ -162,6 +163,9 @@ class SwitchParameters:
             data = tomllib.loads(text)
         except tomllib.TOMLDecodeError as exc:
             raise ParameterError(f"{origin} is not valid TOML: {exc}") from None
+        if not data:
+            raise ParameterError(f"{origin} holds no parameters (empty, or comments only); write a complete file "
+                                 "with 'switch-casadi params --out FILE.toml'")
         values = {}
         for group, table in data.items():
             if group not in GROUPS or not isinstance(table, dict):
@@ -171,7 +175,7 @@ class SwitchParameters:
                 if key not in allowed:
                     raise ParameterError(f"{origin}: unknown key {key!r} in [{group}]; "
                                          f"allowed: {', '.join(sorted(allowed))}")
-                if isinstance(value, bool) or not isinstance(value, int | float):
+                if real_scalar(value) is None:
                     raise ParameterError(f"{origin}: {key} = {value!r} is not a number")
                 values[key] = float(value)
         return cls(**values)
@@ -179,21 +183,45 @@ class SwitchParameters:
     @classmethod
     def load(cls, path: str | Path) -> SwitchParameters:
         path = Path(path)
-        if not path.is_file():
+        if not path.exists():
             raise ParameterError(f"parameter file {str(path)!r} does not exist")
-        return cls.from_toml(path.read_text(encoding="utf-8"), origin=str(path))
+        if not path.is_file():
+            raise ParameterError(f"parameter file {str(path)!r} is not a file (a folder?); give a .toml file")
+        try:
+            text = path.read_text(encoding="utf-8")
+        except (OSError, UnicodeDecodeError) as exc:
+            raise ParameterError(f"cannot read parameter file {str(path)!r}: {getattr(exc, 'strerror', None) or exc}"
+                                 ) from None
+        return cls.from_toml(text, origin=str(path))
 
 
-def _check_value(f: dataclasses.Field, value) -> None:
+def real_scalar(value) -> float | None:
+    """``value`` as a float if it is one real number (int, float, numpy scalar, 0-d array), else None.
+
+    Booleans are not numbers here (True is not 1 ohm)."""
+    kind = getattr(getattr(value, "dtype", None), "kind", "f")
+    if isinstance(value, bool | complex) or kind in "bcOUSV":
+        return None
+    if getattr(value, "shape", None) == ():
+        value = value[()]
+    if isinstance(value, numbers.Real) and not isinstance(value, bool):
+        return float(value)
+    return None
+
+
+def _check_value(f: dataclasses.Field, value) -> float:
     meta = f.metadata
-    if isinstance(value, bool) or not isinstance(value, int | float):
-        raise ParameterError(f"{f.name} = {value!r} is not a number [{meta['unit']}]")
+    unit = "" if meta["unit"] == "-" else f" {meta['unit']}"
+    number = real_scalar(value)
+    if number is None:
+        raise ParameterError(f"{f.name} = {value!r} is not a number" + (f" (unit{unit})" if unit else ""))
     lo, hi = meta["lo"], meta["hi"]
-    below = value <= lo if meta["lo_open"] else value < lo
-    if not math.isfinite(value) or below or value > hi:
+    below = number <= lo if meta["lo_open"] else number < lo
+    if not math.isfinite(number) or below or number > hi:
         bracket = "(" if meta["lo_open"] else "["
-        raise ParameterError(f"{f.name} = {value!r} {meta['unit']} is outside the allowed range "
-                             f"{bracket}{lo:g}, {hi:g}]")
+        raise ParameterError(f"{f.name} = {number!r}{unit} is outside the allowed range "
+                             f"{bracket}{lo:g}, {hi:g}]{unit}")
+    return number
 
 
 def _fields_of(group: str) -> list[dataclasses.Field]:

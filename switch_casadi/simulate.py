@@ -11,13 +11,15 @@ allocated once for the whole grid (_Trace).
 
 from __future__ import annotations
 
+import os
 import time
 
 import numpy as np
 
 from .errors import ParameterError
 from .integrate import CALL_STEP, Integrator, sample_evaluator
-from .parameters import SwitchParameters
+from .model import check_mesh_for_tolerances
+from .parameters import SwitchParameters, real_scalar
 from .result import SimulationResult
 from .supervisor import Supervisor, as_profile
 
@@ -76,7 +78,8 @@ def simulate(model, voltage=120.0, t_step: float = 1.0, t_end: float = 6.0, dt: 
     no rebuild. integrator: reuse one across runs (its integrators are cached). supervise: apply
     the cut-off logic (False keeps the motor on whatever happens).
     """
-    _check_times(t_step, t_end, dt)
+    t_step, t_end, dt = _check_times(t_step, t_end, dt)
+    _check_memory(model, t_end, dt)
     params = model.params if params is None else params
     if not isinstance(params, SwitchParameters):
         raise ParameterError(f"params must be a SwitchParameters, got {type(params).__name__}")
@@ -84,6 +87,7 @@ def simulate(model, voltage=120.0, t_step: float = 1.0, t_end: float = 6.0, dt: 
     integ = integrator or Integrator(model, solver, rtol, atol)
     if integ.model is not model:
         raise ParameterError("integrator was built for another model")
+    check_mesh_for_tolerances(model.n_elements, integ.rtol, integ.atol)
     p = model.parameter_vector(params)
     supervisor = Supervisor(params, profile)
 
@@ -137,12 +141,49 @@ def _run_piece(model, integ, trace, supervisor, supervise, u, p, a, b, dt):
 
 
 def _check_times(t_step, t_end, dt):
+    """(t_step, t_end, dt) as floats; any real scalar (numpy too) is accepted."""
+    checked = []
     for name, value in (("t_step", t_step), ("t_end", t_end), ("dt", dt)):
-        if isinstance(value, bool) or not isinstance(value, int | float) or not np.isfinite(value):
+        number = real_scalar(value)
+        if number is None or not np.isfinite(number):
             raise ParameterError(f"{name} = {value!r} must be a finite number of seconds")
+        checked.append(number)
+    t_step, t_end, dt = checked
     if t_end <= 0:
         raise ParameterError(f"t_end = {t_end!r} s must be > 0")
     if t_step < 0:
         raise ParameterError(f"t_step = {t_step!r} s must be >= 0")
     if not 1e-6 <= dt <= t_end:
         raise ParameterError(f"dt = {dt!r} s must lie in [1e-6, t_end = {t_end}]")
+    return t_step, t_end, dt
+
+
+MEMORY_BUDGET_GB = 2.0   # largest result simulate() allocates; $SWITCH_CASADI_MAX_RESULT_GB overrides it
+
+
+def _check_memory(model, t_end: float, dt: float) -> None:
+    """Refuse a run whose result (states, accelerations, inputs and outputs at every sample) would
+    exceed the memory budget, before anything is allocated."""
+    budget = _memory_budget()
+    rows = int(np.ceil(t_end / dt)) + 8 + CALL_STEP
+    columns = len(model.states) + len(model.algebraics) + len(model.inputs) + len(model.outputs) + 2
+    need = 8 * rows * columns
+    if need > budget * 1e9:
+        dt_min = 1.01 * 8 * columns * t_end / (budget * 1e9)
+        raise ParameterError(
+            f"dt = {dt:g} s over t_end = {t_end:g} s is {rows:,} samples of {columns} values: {need / 1e9:.3g} GB, "
+            f"above the {budget:g} GB budget per result; use dt >= {dt_min:.2g} s, a shorter t_end, or raise "
+            "the budget with SWITCH_CASADI_MAX_RESULT_GB")
+
+
+def _memory_budget() -> float:
+    text = os.environ.get("SWITCH_CASADI_MAX_RESULT_GB")
+    if text is None:
+        return MEMORY_BUDGET_GB
+    try:
+        value = float(text)
+    except ValueError:
+        value = float("nan")
+    if not value > 0 or not np.isfinite(value):
+        raise ParameterError(f"SWITCH_CASADI_MAX_RESULT_GB = {text!r} must be a positive number of gigabytes")
+    return value

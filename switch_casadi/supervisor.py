@@ -23,6 +23,22 @@ from dataclasses import dataclass
 import numpy as np
 
 from .errors import ParameterError
+from .parameters import real_scalar
+
+SUPPLY_LIMIT_V = 1000.0                 # |supply| allowed anywhere, V (no point machine's is near it)
+SUPPLY_RANGE_V = (-SUPPLY_LIMIT_V, SUPPLY_LIMIT_V)   # a profile (controllers brake with negative volts)
+STEP_RANGE_V = (0.0, SUPPLY_LIMIT_V)                 # a throw's step voltage: CLI --voltage, simulate(), sweeps
+
+
+def check_supply(value, where: str = "voltage", allowed: tuple[float, float] = SUPPLY_RANGE_V) -> float:
+    """A supply voltage as a float, refused outside ``allowed``."""
+    v = real_scalar(value)
+    if v is None or not np.isfinite(v):
+        raise ParameterError(f"{where} = {value!r} must be a finite number of volts")
+    lo, hi = allowed
+    if not lo <= v <= hi:
+        raise ParameterError(f"{where} = {v:g} V is outside the allowed range [{lo:g}, {hi:g}] V")
+    return v
 
 
 class VoltageProfile:
@@ -36,6 +52,10 @@ class VoltageProfile:
             raise ParameterError("voltage profile: times and values must be finite")
         if np.any(np.diff(times) < 0):
             raise ParameterError("voltage profile: times must not decrease")
+        outside = np.flatnonzero((values < SUPPLY_RANGE_V[0]) | (values > SUPPLY_RANGE_V[1]))
+        if outside.size:
+            k = outside[0]
+            check_supply(values[k], f"voltage profile at t = {times[k]:g} s")
         self.times, self.values, self.description = times, values, description
 
     def pieces(self, t_start: float, t_end: float) -> list[tuple[float, float, float, float]]:
@@ -86,18 +106,36 @@ def step(voltage: float, t_step: float) -> VoltageProfile:
 def sampled(function: Callable[[float], float], t_end: float, dt: float) -> VoltageProfile:
     """Any function of time, sampled every dt and joined linearly between samples."""
     times = np.linspace(0.0, t_end, round(t_end / dt) + 1)
-    values = np.array([float(function(t)) for t in times])
+    values = np.array([_sample(function, t) for t in times])
     return VoltageProfile(times, values, f"sampled {getattr(function, '__name__', 'function')}")
 
 
+def _sample(function, t: float) -> float:
+    """One value of a voltage function of time: a real number (a 1-element array is taken as one)."""
+    value = function(t)
+    array = np.asarray(value)
+    if array.size != 1 or real_scalar(array.reshape(())[()]) is None:
+        what = f"an array of shape {array.shape}" if array.size != 1 else f"{value!r}"
+        raise ParameterError(f"voltage function {getattr(function, '__name__', function)!r} returned {what} at "
+                             f"t = {t:g} s; it must return one number (V) for one time (s)")
+    return float(array.reshape(())[()])
+
+
 def as_profile(voltage, t_step: float, t_end: float, dt: float) -> VoltageProfile:
-    """Turn the simulate() voltage argument (number, profile, knots or callable) into a profile."""
+    """Turn the simulate() voltage argument (number, profile, knots or callable) into a profile.
+
+    A number is a step at t_step (constant from 0 if t_step = 0), within STEP_RANGE_V (0-1000 V); a
+    profile may be negative (braking) down to -1000 V. A step at or after t_end would
+    simulate a throw that never starts, and is refused (pass a VoltageProfile to simulate one).
+    """
     if isinstance(voltage, VoltageProfile):
         return voltage
-    if isinstance(voltage, int | float) and not isinstance(voltage, bool):
-        if not np.isfinite(voltage):
-            raise ParameterError(f"voltage = {voltage!r} must be finite")
-        return step(float(voltage), t_step) if t_step > 0 else constant(float(voltage))
+    if real_scalar(voltage) is not None:
+        v = check_supply(voltage, "voltage", STEP_RANGE_V)
+        if v != 0 and t_step >= t_end:
+            raise ParameterError(f"t_step = {t_step:g} s is not before t_end = {t_end:g} s: the {v:g} V step "
+                                 "never happens and no throw is simulated (to simulate rest only, use voltage = 0)")
+        return step(v, t_step) if t_step > 0 else constant(v)
     if callable(voltage):
         return sampled(voltage, t_end, dt)
     try:

@@ -31,6 +31,7 @@ from pathlib import Path
 
 from ..errors import ParameterError
 from ..parameters import SwitchParameters, describe
+from ..supervisor import STEP_RANGE_V
 from .faults import THROW_SETTINGS, scenario
 
 METHODS = ("grid", "random", "lhs")
@@ -41,7 +42,7 @@ SWEEP_KEYS = ("name", "method", "samples", "seed", "scenarios", "traces", "trace
 TRACE_SIGNALS = ("current", "power", "toe_a")
 TRACEABLE = ("current", "power", "toe_a", "toe_b", "toe_a_velocity", "toe_b_velocity", "gap_a", "supply_voltage",
              "motor_speed", "actuator_force", "contact_force_a", "contact_force_b", "obstruction_force")
-VOLTAGE_RANGE = (0.0, 1000.0)
+VOLTAGE_RANGE = STEP_RANGE_V   # the step voltage's range of the CLI, the API and sweeps
 
 
 @dataclass(frozen=True)
