@@ -55,6 +55,9 @@ UNITS: dict[str, tuple[str, float, float]] = {
     unit: (si, factor, 0.0) for si, table in _PREFIXED.items() for unit, factor in table.items()}
 UNITS.update({"K": ("K", 1.0, 0.0), "degC": ("K", 1.0, 273.15)})
 
+# SI unit -> (unit shown to people, factor from SI): lengths in mm, speeds in mm/s, the rest as they are
+DISPLAY = {"m": ("mm", 1e3), "m/s": ("mm/s", 1e3)}
+
 _HEADER = re.compile(r"^\s*(?P<name>[^\[\]]*?)\s*(?:\[(?P<unit>[^\[\]]*)\])?\s*$")
 
 
@@ -98,6 +101,11 @@ def convert_unit(values: np.ndarray, unit: str, where: str) -> tuple[np.ndarray,
     if factor == 1.0 and offset == 0.0:
         return values, si
     return values * factor + offset, si
+
+
+def display_unit(unit: str) -> tuple[str, float]:
+    """The unit a quantity in SI ``unit`` is shown in (tables, summaries, plots) and the factor to it."""
+    return DISPLAY.get(unit, (unit, 1.0))
 
 
 def metadata_line(metadata: dict) -> str:

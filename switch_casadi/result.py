@@ -8,8 +8,11 @@ from dataclasses import asdict
 
 import numpy as np
 
+from .errors import ParameterError
 from .integrate import sample_evaluator
-from .io import write_text_atomic
+from .io import output_file, write_text_atomic
+from .recording import metadata_line
+from .supervisor import ThrowEvents
 
 
 class Signals(Mapping):
@@ -107,19 +110,72 @@ class SimulationResult:
     def events_dict(self) -> dict:
         return asdict(self.events)
 
-    def to_csv(self, path, signals: list[str] | None = None) -> None:
-        """CSV with a header naming each signal with its unit, e.g. ``toe_a [m]``; written atomically."""
+    def to_csv(self, path, signals: list[str] | None = None, *, metadata: bool = False) -> None:
+        """CSV with a header naming each signal with its unit, e.g. ``toe_a [m]``; written atomically.
+
+        metadata: start the file with a ``# switch-casadi: {...}`` line holding the events and the run's
+        settings, so that ``from_csv`` gives back the events exactly (readers must then skip '#' lines,
+        e.g. pandas' ``comment="#"``); without it the first line is the header, as any tool expects.
+        """
+        target = output_file(path, what="CSV file")
         names = signals or [n for n in self.signals if "." not in n or n.startswith("act")]
         data = np.column_stack([self.t] + [self[n] for n in names])
         header = ",".join(["t [s]"] + [f"{n} [{self.units.get(n, '-')}]" for n in names])
         buf = io.StringIO()
+        if metadata:
+            meta = {k: v for k, v in self.metadata.items() if k not in ("columns", "rows", "nan_counts", "converted")}
+            buf.write(metadata_line({"events": asdict(self.events), **meta}) + "\n")
         np.savetxt(buf, data, delimiter=",", header=header, comments="", fmt="%.10g")
-        write_text_atomic(path, buf.getvalue())
+        write_text_atomic(target, buf.getvalue(), make_parents=False)
+
+    @classmethod
+    def from_csv(cls, path) -> SimulationResult:
+        """A result read back from a CSV that ``to_csv`` wrote (or any recording with ``name [unit]`` columns).
+
+        Events come from the metadata line (``to_csv(..., metadata=True)``); without it, switch-on and
+        the cut-off are read from ``supply_voltage`` (its first and last non-zero sample) and closure and
+        detection from ``gap_a`` as the supervisor finds them; the cut-off's reason is then unknown (None).
+        The states and node deflections are not in a CSV: ``X``, ``Z``, ``U`` are None.
+        """
+        from .recording import read_recording
+        rec = read_recording(path)
+        meta = dict(rec.metadata)
+        events = meta.pop("events", None)
+        events = ThrowEvents(**events) if isinstance(events, dict) else _events_from_signals(rec, meta)
+        meta.setdefault("wall_time_s", float("nan"))
+        meta.setdefault("solver", "recording")
+        meta["source"] = rec.source
+
+        def no_deflection(_):
+            raise ParameterError(f"{rec.source} holds no node deflections (a CSV has the signals only)")
+        return cls(rec.t, dict(rec.signals), dict(rec.units), None, None, None, events, meta, no_deflection)
 
     def plot(self, path=None):
-        """Toe displacement and motor current against time (the paper's Fig 7); saved if path given."""
+        """Toe displacement, supply voltage and motor current against time (the paper's Fig 7); saved
+        if path given (the format follows the extension)."""
         from .plotting import save_figure, throw_figure
         fig = throw_figure(self)
         if path is not None:
             save_figure(fig, path)
         return fig
+
+
+def _events_from_signals(rec, meta) -> ThrowEvents:
+    """Switch-on, detection and closure from the signals of a recording without an events line."""
+    from .parameters import SwitchParameters
+    from .supervisor import _first_crossing as first_crossing
+    p = meta.get("parameters") or {}
+    detection_gap = p.get("detection_gap", SwitchParameters.detection_gap)
+    events = ThrowEvents(switched_on_at=float("nan"))
+    if "supply_voltage" in rec:
+        supplied = np.flatnonzero(np.nan_to_num(rec["supply_voltage"]) != 0)
+        if len(supplied):
+            # the step's first sample is at the switch-on instant; the last supplied one at the cut-off
+            events.switched_on_at = float(rec.t[max(supplied[0] - 1, 0)])
+            if supplied[-1] < len(rec.t) - 1:
+                events.motor_off_at = float(rec.t[supplied[-1]])
+    if "gap_a" in rec:
+        gap = np.nan_to_num(rec["gap_a"], nan=np.inf)
+        events.closed_at = first_crossing(rec.t, -gap)
+        events.detected_at = first_crossing(rec.t, detection_gap - gap)
+    return events

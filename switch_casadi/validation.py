@@ -125,7 +125,14 @@ def fig7(params: SwitchParameters, n_elements: int = 20):
 def run_validation(params: SwitchParameters | None = None, out_dir: str | Path | None = None,
                    n_elements: int = 20, progress=None) -> list[Check]:
     """All checks; with out_dir, the figures fig6a.png, fig6b.png, table2.png, fig7.png."""
-    from . import plotting
+    checks, figures = validation_checks(params, n_elements, progress)
+    if out_dir is not None:
+        save_figures(figures, out_dir)
+    return checks
+
+
+def validation_checks(params: SwitchParameters | None = None, n_elements: int = 20, progress=None):
+    """(checks, figures): every check, and the data of each figure by name (for save_figures)."""
     params = params or SwitchParameters()
     steps = [("fig6a", fig6a), ("fig6b", fig6b), ("table2", table2), ("fig7", fig7)]
     checks, figures = [], {}
@@ -135,14 +142,23 @@ def run_validation(params: SwitchParameters | None = None, out_dir: str | Path |
         figures[name] = data
         if progress:
             progress(name)
-    if out_dir is not None:
-        out = Path(out_dir)
-        plotting.save_figure(plotting.deflection_figure(figures["fig6a"], "Fig 6(a): load at P3"), out / "fig6a.png")
-        plotting.save_figure(plotting.deflection_figure(figures["fig6b"], "Fig 6(b): 500 N at P1/P2/P3"),
-                             out / "fig6b.png")
-        plotting.save_figure(plotting.table2_figure(figures["table2"]), out / "table2.png")
-        figures["fig7"].plot(out / "fig7.png")
-    return checks
+    return checks, figures
+
+
+def save_figures(figures: dict, out_dir) -> None:
+    """fig6a.png, fig6b.png, table2.png and fig7.png in out_dir (created with its parents)."""
+    import matplotlib.pyplot as plt
+
+    from . import plotting
+    from .io import output_dir
+    out = output_dir(out_dir, what="figure folder")
+    made = {"fig6a": plotting.deflection_figure(figures["fig6a"], "Fig 6(a): 0-1000 N at P3 (the toe)"),
+            "fig6b": plotting.deflection_figure(figures["fig6b"], "Fig 6(b): 500 N at P1, P2, P3 and their sums"),
+            "table2": plotting.table2_figure(figures["table2"]),
+            "fig7": figures["fig7"].plot()}
+    for name, fig in made.items():
+        plotting.save_figure(fig, out / f"{name}.png")
+        plt.close(fig)
 
 
 def checks_as_dicts(checks: list[Check]) -> list[dict]:
@@ -150,11 +166,23 @@ def checks_as_dicts(checks: list[Check]) -> list[dict]:
 
 
 def format_table(checks: list[Check]) -> str:
-    lines = [f"{'check':44s} {'value':>12s} {'reference':>12s} {'error':>10s}  {'limit':18s} pass"]
+    """The checks as a table; lengths in mm (the JSON keeps SI), errors in % where the limit is."""
+    from .recording import display_unit
+    head = f"{'check':44s} {'value':>11s} {'reference':>11s} {'error':>11s}  {'unit':9s} {'limit':18s} pass"
+    lines = [head]
     for c in checks:
-        ref = "" if c.reference is None else f"{c.reference:12.5g}"
-        err = "" if c.error is None else f"{c.error:10.3g}"
-        lines.append(f"{c.name:44s} {c.value:12.5g} {ref:>12s} {err:>10s}  {c.limit:18s} {'yes' if c.passed else 'NO'}")
+        base, _, note = c.unit.partition(" ")
+        unit, factor = display_unit(base)
+        ref = "" if c.reference is None else f"{c.reference * factor:11.5g}"
+        if c.error is None:
+            err = ""
+        elif "%" in c.limit:
+            err = f"{c.error:9.3g} %"
+        else:
+            err = f"{c.error * factor:11.5g}"
+        shown = f"{unit} {note}".strip()
+        lines.append(f"{c.name:44s} {c.value * factor:11.5g} {ref:>11s} {err:>11s}  {shown:9s} {c.limit:18s} "
+                     f"{'yes' if c.passed else 'NO'}")
     n_pass = sum(c.passed for c in checks)
     lines.append(f"{n_pass} of {len(checks)} checks passed")
     return "\n".join(lines)

@@ -1,0 +1,78 @@
+"""Figures: no backend chosen at import, what each figure must show, saving refused for unknown formats."""
+
+import subprocess
+import sys
+
+import matplotlib.pyplot as plt
+import numpy as np
+import pytest
+from matplotlib.colors import to_hex
+
+from switch_casadi.plotting import deflection_figure, recordings_figure, save_figure, throw_figure
+
+
+def test_importing_the_figures_keeps_the_users_backend():
+    code = ("import matplotlib; matplotlib.use('svg'); import switch_casadi.plotting, switch_casadi.analysis.plots, "
+            "switch_casadi.validation, switch_casadi_controllers.cli, switch_casadi.studies.dataset; "
+            "print(matplotlib.get_backend())")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    assert out.strip() == "svg"
+
+
+def test_throw_figure_shows_voltage_and_running_current(throw):
+    fig = throw_figure(throw)
+    toe, volts, _, zoom = fig.axes
+    assert [ax.get_ylabel() for ax in fig.axes] == ["toe displacement [mm]", "supply [V]", "motor current [A]",
+                                                     "current, zoom [A]"]
+    assert np.max(volts.lines[0].get_ydata()) == 120.0
+    peak = np.max(np.abs(throw["current"]))
+    travel = (throw.t > 2.0) & (throw.t < 3.5)                      # the blades sliding at speed
+    running = np.median(throw["current"][travel])
+    lo, hi = zoom.get_ylim()
+    assert 0.3 < running < 1.0 and lo < running < hi and hi - lo < 0.05 * peak   # legible beside the 42 A peak
+    assert any(abs(line.get_ydata()[0] - 100.0) < 1e-9 for line in toe.lines[2:3])   # the stock rail at 100 mm
+    plt.close(fig)
+
+
+def test_deflection_figure_eleven_colours_and_visible_markers():
+    z = np.linspace(0, 9.21, 21)
+    curves = [(f"{P}N", kind, z, P * z**2, P * z**2) for P in range(0, 1001, 100) for kind in ("uniform", "tapered")]
+    fig = deflection_figure(curves, "test")
+    ax = fig.axes[0]
+    case_lines = [line for line in ax.lines if line.get_linestyle() == "-"]
+    colours = {to_hex(line.get_color()) for line in case_lines}
+    assert len(case_lines) == 11 and len(colours) == 11
+    style_legend = ax.get_legend()
+    markers = {h.get_marker(): h.get_markersize() for h in style_legend.legend_handles}
+    assert markers["."] >= 6 and markers["x"] >= 6
+    plt.close(fig)
+
+
+def test_bode_titles_in_words_and_magnitude_units():
+    import control as ct
+
+    from switch_casadi.analysis.plots import bode_figure
+    sys_ = ct.ss([[-1.0]], [[1.0]], [[1.0], [2.0]], [[0.0], [0.0]], inputs=["act0_voltage"],
+                 outputs=["toe_a", "current"])
+    fig = bode_figure(sys_)
+    titles = [ax.get_title() for ax in fig.axes[:2]]
+    assert titles == ["motor voltage \u2192 toe A position", "motor voltage \u2192 motor current"]
+    assert fig.axes[0].get_ylabel() == "magnitude [dB re 1 m/V]" and "A/V" in fig.axes[1].get_ylabel()
+    plt.close(fig)
+
+
+def test_recordings_overlaid(tmp_path):
+    from switch_casadi.errors import OutputError
+    from switch_casadi.recording import read_recording
+    (tmp_path / "a.csv").write_text("t [s],toe_a [m],current [A]\n0,0,0\n1,0.01,1\n")
+    (tmp_path / "b.csv").write_text("t [ms],toe_a [mm]\n0,0\n500,4\n1000,9\n")
+    runs = [(p.name, read_recording(p)) for p in (tmp_path / "a.csv", tmp_path / "b.csv")]
+    fig = recordings_figure(runs, ["toe_a", "current"])
+    toe, current = fig.axes
+    assert len(toe.lines) == 2 and len(current.lines) == 1 and toe.get_ylabel() == "toe A position [mm]"
+    np.testing.assert_allclose(toe.lines[1].get_ydata(), [0, 4, 9])    # mm read, m kept, mm shown
+    with pytest.raises(OutputError, match=r"extension '\.xyz'"):
+        save_figure(fig, tmp_path / "f.xyz")
+    save_figure(fig, tmp_path / "f.svg")
+    assert (tmp_path / "f.svg").read_text().lstrip().startswith("<?xml")
+    plt.close(fig)
