@@ -2,6 +2,7 @@
 
 import json
 
+import numpy as np
 import pytest
 
 from switch_casadi.cli import build_parser, main
@@ -34,3 +35,27 @@ def test_help_documents_every_option(capsys):
 def test_bad_input_exits_2(capsys, argv):
     assert main(["linearise", *argv]) == 2
     assert "error" in capsys.readouterr().err
+
+
+def test_save_full_and_reduced_models(capsys, tmp_path):
+    pytest.importorskip("scipy")
+    from switch_casadi import SwitchModel
+    from switch_casadi.analysis import linearise, load_linear_model, operating_point_moving
+    argv = ["linearise", "--elements", "6", "--reduce", "6", "--save", str(tmp_path / "full.npz"),
+            "--save-reduced", str(tmp_path / "red.mat")]
+    assert main(argv) == 0
+    out = capsys.readouterr().out
+    assert f"linear model written to {tmp_path / 'full.npz'}" in out and "reduced model written to" in out
+    model = SwitchModel(n_elements=6)
+    op = operating_point_moving(model, speed=0.035, toe=0.05)
+    expected = linearise(model, op, ("act0.voltage",), ("toe_a", "current"), form="dae")
+    full = load_linear_model(tmp_path / "full.npz")
+    assert np.array_equal(full.system.A, expected.A) and full.system.output_labels == ["toe_a", "current"]
+    assert full.operating_point.description == op.description
+    assert load_linear_model(tmp_path / "red.mat").system.nstates <= 6
+
+
+def test_bad_save_path_refused_before_the_work(capsys, tmp_path):
+    assert main(["linearise", "--save", str(tmp_path / "model.json")]) == 2
+    out, err = capsys.readouterr()
+    assert out == "" and "use one of: .npz, .mat" in err and err.count("\n") == 1

@@ -3,10 +3,12 @@
     op = operating_point_moving(model, speed=0.035)
     sys = linearise(model, op, inputs=("act0.voltage",), outputs=("toe_a", "current"))
     red = reduce_model(sys, order=12, method="balanced")
+    save_linear_model("moving.npz", sys, model=model, op=op)   # load_linear_model(...).system
 
 Signal names in the control.StateSpace objects are the model's with '.' as '_'.
 """
 
+from .export import LinearModelFile, load_linear_model, save_linear_model
 from .linearise import FRICTION, linearise, signal_name
 from .modes import analytic_blade_modes, blade_modes, pole_meanings
 from .operating import (
@@ -21,18 +23,21 @@ from .validate import step_validation
 
 __all__ = [
     "FRICTION",
+    "LinearModelFile",
     "OperatingPoint",
     "analytic_blade_modes",
     "blade_modes",
     "controllability_observability",
     "frequency_error",
     "linearise",
+    "load_linear_model",
     "operating_point",
     "operating_point_closed",
     "operating_point_held",
     "operating_point_moving",
     "pole_meanings",
     "reduce_model",
+    "save_linear_model",
     "signal_name",
     "step_validation",
     "visible_states",

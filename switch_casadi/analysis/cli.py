@@ -6,8 +6,7 @@ import sys
 
 import numpy as np
 
-from ..cli import print_json
-from ..errors import ParameterError
+from ..cli import output_file_arg, plot_file_arg, positive_int, print_json, progress_bar, write_outputs
 
 FAST = 1e4   # rad/s: poles faster than this are listed only by count (static in any control band)
 
@@ -34,20 +33,37 @@ def register(subparsers) -> None:
     p.add_argument("--form", choices=("ode", "dae"), default="dae",
                    help="linearise the ODE form or the DAE form with the accelerations eliminated (default dae; "
                         "both give the same model)")
-    p.add_argument("--reduce", type=int, default=12, metavar="N", help="order of the reduced model (default 12)")
+    p.add_argument("--reduce", type=positive_int, default=12, metavar="N",
+                   help="order of the reduced model (default 12)")
     p.add_argument("--method", choices=("balanced", "modal"), default="balanced",
                    help="reduction: balanced truncation (slycot) or modal truncation (default balanced)")
     p.add_argument("--step", type=float, default=1.0,
                    help="voltage step of the linear vs nonlinear check, V (default 1)")
-    p.add_argument("--elements", type=int, default=20, help="elements per blade (default 20)")
+    p.add_argument("--elements", type=positive_int, default=20, help="elements per blade, 2 to 2000 (default 20)")
     p.add_argument("--params", metavar="FILE.toml", help="parameter file (default: the built-in defaults)")
-    p.add_argument("--bode", metavar="FILE.png", help="write the Bode plot of the full and reduced models")
+    p.add_argument("--bode", metavar="FILE.png", type=plot_file_arg,
+                   help="write the Bode plot of the full and reduced models (png, pdf, svg, ...)")
+    p.add_argument("--save", metavar="FILE.npz", type=output_file_arg(("npz", "mat")),
+                   help="write the full linear model: A, B, C, D, the names and units of its states, inputs and "
+                        "outputs, and the operating point (.npz, or .mat for MATLAB; read back with "
+                        "switch_casadi.analysis.load_linear_model)")
+    p.add_argument("--save-reduced", metavar="FILE.npz", type=output_file_arg(("npz", "mat")),
+                   help="write the reduced model the same way")
     p.add_argument("--json", action="store_true", help="print the results as one JSON object")
     p.set_defaults(func=cmd_linearise)
 
 
-def analyse(args) -> dict:
-    """Everything the command reports, as a JSON-ready dict (the notebook and tests call this too)."""
+def analyse(args, progress=None) -> dict:
+    """Everything the command reports, as a JSON-ready dict (the tests call this too)."""
+    return _analyse(args, progress)[0]
+
+
+STEPS = ("building the model", "finding the operating point", "linearising", "reducing",
+         "checking against the nonlinear model", "naming the poles")
+
+
+def _analyse(args, progress=None):
+    """(report, model, operating point, full linear model, reduced model); progress(step) before each step."""
     from ..model import SwitchModel
     from ..parameters import SwitchParameters
     from . import (
@@ -61,21 +77,29 @@ def analyse(args) -> dict:
         visible_states,
     )
     from .reduce import controllability_observability
+    steps = iter(STEPS)
+
+    def step():
+        if progress:
+            progress(next(steps))
+    step()
     params = SwitchParameters.load(args.params) if args.params else SwitchParameters()
     model = SwitchModel(params, n_elements=args.elements)
+    step()
     op = _operating_point(model, args)
+    step()
     full = linearise(model, op, ("act0.voltage",), ("toe_a", "current"), form=args.form, friction=args.friction,
                      friction_amplitude=args.friction_amplitude)
+    step()
     red = reduce_model(full, args.reduce, args.method)
     err = frequency_error(full, red)
+    step()
     check = step_validation(model, op, step=args.step, friction=args.friction)
+    step()
     poles = pole_meanings(model, full, params, op)
     sensors = {"toe_a+current": visible_states(full), "current": visible_states(full[1, 0]),
                "toe_a": visible_states(full[0, 0])}
-    if args.bode:
-        from .plots import bode_figure
-        bode_figure(full, red, args.bode)
-    return {
+    report = {
         "operating_point": op.description, "friction": args.friction or op.friction, "form": args.form,
         "n_states": full.nstates,
         "poles": [[r["re"], r["im"]] for r in poles],
@@ -97,17 +121,43 @@ def analyse(args) -> dict:
         "linear_vs_nonlinear_error": check["max_error"], "linear_vs_nonlinear_errors": check["errors"],
         "step_V": args.step,
     }
+    return report, model, op, full, red
 
 
 def cmd_linearise(args) -> int:
-    if args.elements < 2:
-        raise ParameterError(f"--elements = {args.elements} must be >= 2")
-    result = analyse(args)
+    bar = progress_bar(len(STEPS), "linearise", disable=args.json)
+    started = []
+
+    def progress(step):
+        if started:
+            bar.update(1)   # the step before is done
+        started.append(step)
+        bar.set_description(step)
+    report, model, op, full, red = _analyse(args, progress)
+    bar.update(1)
+    bar.close()
     if args.json:
-        print_json(result)
-        return 0
-    _print_report(result, sys.stdout)
-    return 0
+        print_json(report)
+    else:
+        _print_report(report, sys.stdout)
+    from .export import save_linear_model
+    writers = [(_save_bode, full, red, args.bode)] if args.bode else []
+    for path, system in ((args.save, full), (args.save_reduced, red)):
+        if path:
+            writers.append((lambda path, system: save_linear_model(path, system, model=model, op=op), path, system))
+    code = write_outputs(*writers)
+    if not args.json and not code:
+        for path, what in ((args.bode, "Bode plot"), (args.save, "linear model"), (args.save_reduced, "reduced model")):
+            if path:
+                print(f"{what} written to {path}")
+    return code
+
+
+def _save_bode(full, red, path) -> None:
+    import matplotlib.pyplot as plt
+
+    from .plots import bode_figure
+    plt.close(bode_figure(full, red, path))
 
 
 def _operating_point(model, args):
