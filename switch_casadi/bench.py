@@ -43,7 +43,7 @@ from dataclasses import dataclass, replace
 import casadi as ca
 import numpy as np
 
-from .cli import print_json
+from .cli import output_file_arg, print_json, write_outputs
 from .errors import ParameterError
 from .integrate import Integrator, PointEvaluator
 from .io import write_text_atomic
@@ -490,13 +490,12 @@ def cmd_bench(args) -> int:
             raise ParameterError(f"--elements = {args.elements} must be >= 2")
         sizes = replace(sizes, elements=args.elements)
     result = run_all(sizes, progress=not args.json)
-    if args.out:
-        write_text_atomic(args.out, json.dumps(result, indent=2, default=float) + "\n")
     if args.json:
         print_json(result)
     else:
         print(format_report(result))
-    return 0
+    return write_outputs((write_text_atomic, args.out, json.dumps(result, indent=2, default=float) + "\n")
+                         ) if args.out else 0
 
 
 def register(subparsers) -> None:
@@ -509,5 +508,6 @@ def register(subparsers) -> None:
     b.add_argument("--quick", action="store_true", help="fewer repeats and a smaller batch (under a minute)")
     b.add_argument("--elements", type=int, default=None, help="elements per blade of the throw (default 20)")
     b.add_argument("--json", action="store_true", help="print every figure as one JSON object")
-    b.add_argument("--out", metavar="FILE.json", help="also write every figure as JSON to this file")
+    b.add_argument("--out", metavar="FILE.json", type=output_file_arg(),
+                   help="also write every figure as JSON to this file")
     b.set_defaults(func=cmd_bench)

@@ -9,14 +9,65 @@ import argparse
 import json
 import sys
 
-from .errors import ParameterError, SimulationError, SwitchCasadiError
+from .errors import OutputError, ParameterError, SimulationError, SwitchCasadiError
+
+PROG = "switch-casadi"
+
+
+class UsageError(ParameterError):
+    """A command line argparse refused; ``prog`` is the (sub)command it belongs to."""
+
+    def __init__(self, prog: str, message: str):
+        self.prog = prog
+        super().__init__(message)
 
 
 class _Parser(argparse.ArgumentParser):
     """argparse that reports bad options in one line (no usage dump)."""
 
     def error(self, message):
-        raise ParameterError(f"{self.prog}: {message} (see --help)")
+        raise UsageError(self.prog, f"{message} (see --help)")
+
+
+def output_file_arg(formats: tuple[str, ...] | None = None):
+    """argparse type: a file the command will write, checked when the command line is read (before any work)."""
+    def check(text: str) -> str:
+        from .io import output_file
+        output_file(text, what="output file", formats=formats)
+        return text
+    return check
+
+
+def plot_file_arg(text: str) -> str:
+    """argparse type: a figure file (png, pdf, svg, ...), checked when the command line is read."""
+    from .io import plot_formats
+    return output_file_arg(plot_formats())(text)
+
+
+def output_dir_arg(text: str) -> str:
+    """argparse type: an output folder, created later with its parents; checked to be creatable now."""
+    from .io import output_dir
+    output_dir(text, create=False)
+    return text
+
+
+def write_outputs(*writers) -> int:
+    """Run each (write, arguments...) after the results were printed; a failed write is one line on
+    stderr (the printed results stay valid). 0 if all were written, else 2."""
+    code = 0
+    for write, *arguments in writers:
+        try:
+            write(*arguments)
+        except OutputError as exc:
+            print(f"{PROG}: error: {exc}", file=sys.stderr)
+            code = 2
+    return code
+
+
+def status(message: str, enabled: bool = True) -> None:
+    """A status line on stderr for work that takes a while (only on a terminal: logs and pipes stay clean)."""
+    if enabled and sys.stderr.isatty():
+        print(f"{PROG}: {message}", file=sys.stderr, flush=True)
 
 
 def positive_int(text: str) -> int:
@@ -42,50 +93,90 @@ def print_json(obj) -> None:
 
 def cmd_simulate(args) -> int:
     from .integrate import Integrator
-    from .model import SwitchModel
-    from .simulate import simulate
+    from .model import SwitchModel, check_mesh_for_tolerances
+    from .simulate import _check_times, simulate
+    from .supervisor import STEP_RANGE_V, check_supply, step
     params = _load_params(args.params)
+    check_supply(args.voltage, "--voltage", STEP_RANGE_V)
+    _check_times(args.t_step, args.t_end, args.dt)
+    voltage = args.voltage
+    if args.t_step >= args.t_end and args.voltage != 0:
+        if not args.allow_no_step:
+            raise ParameterError(f"--t-step {args.t_step:g} is not before --t-end {args.t_end:g}: the voltage step "
+                                 "never happens and no throw would be simulated (--allow-no-step to simulate rest)")
+        voltage = step(args.voltage, args.t_step)
+    check_mesh_for_tolerances(args.elements, args.rtol, args.atol)
+    status(f"building the model ({args.elements} elements per blade)")
     model = SwitchModel(params, n_elements=args.elements)
     integ = Integrator(model, args.solver, args.rtol, args.atol, compiled=args.compiled)
-    res = simulate(model, voltage=args.voltage, t_step=args.t_step, t_end=args.t_end, dt=args.dt, integrator=integ)
-    if args.out:
-        res.to_csv(args.out)
-    if args.plot:
-        res.plot(args.plot)
+    status(f"simulating {args.t_end:g} s")
+    res = simulate(model, voltage=voltage, t_step=args.t_step, t_end=args.t_end, dt=args.dt, integrator=integ)
     summary = res.summary()
     if args.json:
         print_json(summary)
-        return 0
-    print(f"Throw: {res.metadata['voltage_profile']}, {args.elements} elements/blade, {args.solver}")
-    rows = [("closed at", "closed_at_s", "s"), ("detection made at", "detected_at_s", "s"),
-            ("motor off at", "motor_off_at_s", "s"), ("throw time", "throw_time_s", "s"),
-            ("peak current", "peak_current_A", "A"), ("energy supplied", "energy_J", "J"),
-            ("peak contact force", "peak_contact_force_N", "N"), ("peak penetration", "peak_penetration_m", "m"),
-            ("landing speed", "landing_speed_m_s", "m/s"), ("final toe A", "final_toe_a_m", "m"),
-            ("final toe B", "final_toe_b_m", "m"), ("wall time (first throw)", "wall_time_s", "s"),
-            ("real-time factor", "realtime_factor", "x")]
-    for label, key, unit in rows:
-        value = summary[key]
-        print(f"  {label:24s} {'-' if value is None else f'{value:.6g}'} {unit}")
-    print(f"  {'cut-off reason':24s} {summary['off_reason'] or '-'}")
-    if args.compiled:
-        print(f"  {'compiled code':24s} {integ.compile_status}")
-    return 0
+    else:
+        print(f"Throw: {res.metadata['voltage_profile']}, {args.elements} elements/blade, {args.solver}")
+        print(format_summary(summary))
+        if args.compiled:
+            print(f"  {'compiled code':24s} {integ.compile_status}")
+    return write_outputs(*([(res.to_csv, args.out)] if args.out else []),
+                         *([(_save_plot, res, args.plot)] if args.plot else []))
+
+
+def _save_plot(res, path) -> None:
+    import matplotlib.pyplot as plt
+    fig = res.plot(path)
+    plt.close(fig)
+
+
+# summary key suffix -> SI unit (the summary's keys end in their unit)
+_SUFFIX_UNITS = (("_m_s", "m/s"), ("_rad_s", "rad/s"), ("_m", "m"), ("_s", "s"), ("_A", "A"), ("_V", "V"),
+                 ("_J", "J"), ("_N", "N"), ("_W", "W"))
+_UNITLESS = {"realtime_factor": "x"}
+_LABELS = {"detected_at": "detection made at", "energy": "energy supplied", "wall_time": "wall time",
+           "realtime_factor": "real-time factor", "off_reason": "cut-off reason"}
+
+
+def format_summary(summary: dict) -> str:
+    """A throw's summary as aligned lines, in the units an engineer reads: lengths in mm, speeds in mm/s."""
+    from .recording import display_unit
+    lines = []
+    for key, value in summary.items():
+        base, unit = key, ""
+        for suffix, si in _SUFFIX_UNITS:
+            if key.endswith(suffix):
+                base, unit = key[: -len(suffix)], si
+                break
+        unit = _UNITLESS.get(key, unit)
+        label = _LABELS.get(base, " ".join(w.upper() if len(w) == 1 else w for w in base.split("_")))
+        shown, factor = display_unit(unit)
+        if isinstance(value, bool):
+            text = "yes" if value else "no"
+        elif isinstance(value, int | float):
+            text = f"{value * factor:.6g} {shown}".rstrip()
+        elif value is None:
+            text = "-"
+        else:
+            text = str(value) if not isinstance(value, dict | list) else json.dumps(value, default=float)
+        lines.append(f"  {label:24s} {text}")
+    return "\n".join(lines)
 
 
 def cmd_validate(args) -> int:
-    from .validation import checks_as_dicts, format_table, run_validation
+    from .validation import checks_as_dicts, format_table, save_figures, validation_checks
     params = _load_params(args.params)
-    bar = _progress(4, "validating", disable=args.json)
-    checks = run_validation(params, args.out_dir, args.elements, progress=lambda name: bar.update(1))
+    bar = progress_bar(4, "validating", disable=args.json)
+    checks, figures = validation_checks(params, args.elements, progress=lambda name: bar.update(1))
     bar.close()
+    passed = all(c.passed for c in checks)
     if args.json:
-        print_json({"checks": checks_as_dicts(checks), "passed": all(c.passed for c in checks)})
+        print_json({"checks": checks_as_dicts(checks), "passed": passed})
     else:
         print(format_table(checks))
-        if args.out_dir:
-            print(f"figures written to {args.out_dir}/ (fig6a.png, fig6b.png, table2.png, fig7.png)")
-    return 0 if all(c.passed for c in checks) else 1
+    written = write_outputs((save_figures, figures, args.out_dir)) if args.out_dir else 0
+    if args.out_dir and not written and not args.json:
+        print(f"figures written to {args.out_dir}/ (fig6a.png, fig6b.png, table2.png, fig7.png)")
+    return written or (0 if passed else 1)
 
 
 def cmd_params(args) -> int:
@@ -104,25 +195,67 @@ def cmd_params(args) -> int:
     return 0
 
 
-def _progress(total: int, desc: str, disable: bool = False):
+def cmd_plot(args) -> int:
+    import matplotlib.pyplot as plt
+
+    from .plotting import recordings_figure, save_figure
+    from .recording import read_recording
+    signals = [name.strip() for name in args.signals.split(",") if name.strip()]
+    if not signals:
+        raise ParameterError("--signals is empty; give signal names separated by commas, e.g. toe_a,current")
+    runs = [(_run_label(path, args.runs), read_recording(path)) for path in args.runs]
+    for name in signals:
+        if not any(name in run for _, run in runs):
+            have = sorted({n for _, run in runs for n in run.names})
+            raise ParameterError(f"no run has a signal {name!r}; they have: {', '.join(have)}")
+    missing = [(label, name) for label, run in runs for name in signals if name not in run]
+    fig = recordings_figure(runs, signals)
+    code = write_outputs((save_figure, fig, args.out))
+    plt.close(fig)
+    report = {"out": args.out, "signals": signals, "runs": [run.source for _, run in runs],
+              "missing": [{"run": label, "signal": name} for label, name in missing]}
+    if args.json:
+        print_json(report)
+    elif not code:
+        print(f"{len(runs)} run(s), {', '.join(signals)}: {args.out}")
+        for label, name in missing:
+            print(f"  {label} has no {name}")
+    return code
+
+
+def _run_label(path, paths) -> str:
+    """A short legend label: the file name, or the path where two runs share a name."""
+    from pathlib import Path
+    names = [Path(p).name for p in paths]
+    return Path(path).name if names.count(Path(path).name) == 1 else str(path)
+
+
+def progress_bar(total: int, desc: str, disable: bool = False):
+    """The progress bar of every command (tqdm on stderr; gone when done)."""
     from tqdm import tqdm
     return tqdm(total=total, desc=desc, disable=disable, file=sys.stderr, leave=False)
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = _Parser(prog="switch-casadi", description="Railway track switch dynamics, control and "
+    parser = _Parser(prog=PROG, description="Railway track switch dynamics, control and "
                      "optimisation on one symbolic CasADi model (Li et al. 2023, corrected).")
+    parser.add_argument("--version", action="version", version=_version())
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
 
     sim = sub.add_parser("simulate", help="simulate a throw (default: the paper's Fig 7, 120 V at 1 s)",
                          description="Simulate a throw from rest and print its summary.")
-    sim.add_argument("--voltage", type=float, default=120.0, help="supply voltage step, V (default 120)")
+    sim.add_argument("--voltage", type=float, default=120.0,
+                     help="supply voltage step, V, from 0 to 1000 (default 120)")
     sim.add_argument("--t-step", type=float, default=1.0, help="time of the voltage step, s (default 1)")
     sim.add_argument("--t-end", type=float, default=6.0, help="end of the simulation, s (default 6)")
+    sim.add_argument("--allow-no-step", action="store_true",
+                     help="accept --t-step at or after --t-end (the switch rests; no throw happens)")
     sim.add_argument("--dt", type=float, default=1e-3, help="output interval, s (default 0.001)")
     sim.add_argument("--solver", choices=("idas", "cvodes"), default="idas",
                      help="idas: sparse DAE (fast, default); cvodes: ODE with the mass matrix solved")
-    sim.add_argument("--elements", type=positive_int, default=20, help="elements per blade (default 20)")
+    sim.add_argument("--elements", type=positive_int, default=20,
+                     help="elements per blade (default 20): 2 to 280 at the default tolerances, to 600 at 1e-4, "
+                          "to 1000 at 1e-3 (the README's mesh range)")
     sim.add_argument("--rtol", type=float, default=1e-6, help="relative tolerance (default 1e-6)")
     sim.add_argument("--atol", type=float, default=1e-6,
                      help="absolute tolerance as a fraction of each variable's nominal size (default 1e-6)")
@@ -130,15 +263,19 @@ def build_parser() -> argparse.ArgumentParser:
                      help="run the DAE as generated C (idas; compiled once per model structure, cached in "
                           "~/.cache/switch_casadi or $SWITCH_CASADI_CACHE; without a C compiler it runs as usual)")
     sim.add_argument("--params", metavar="FILE.toml", help="parameter file (default: the built-in defaults)")
-    sim.add_argument("--out", metavar="FILE.csv", help="write the signals as CSV (header: name [unit])")
-    sim.add_argument("--plot", metavar="FILE.png", help="write toe displacement and current vs time")
+    sim.add_argument("--out", metavar="FILE.csv", type=output_file_arg(),
+                     help="write the signals as CSV (header: name [unit]; first line: the run's metadata as JSON); "
+                          "the folder must exist")
+    sim.add_argument("--plot", metavar="FILE.png", type=plot_file_arg,
+                     help="write toe displacement, supply voltage and current vs time (png, pdf, svg, ...)")
     sim.add_argument("--json", action="store_true", help="print the summary as one JSON object")
     sim.set_defaults(func=cmd_simulate)
 
     val = sub.add_parser("validate", help="reproduce Fig 6(a), Fig 6(b), Table 2 and Fig 7 of the paper",
                          description="Run every validation check and print value, reference, error, "
                                      "limit and pass; exit status 1 if any check fails.")
-    val.add_argument("--out-dir", metavar="DIR", help="write fig6a.png, fig6b.png, table2.png, fig7.png here")
+    val.add_argument("--out-dir", metavar="DIR", type=output_dir_arg,
+                     help="write fig6a.png, fig6b.png, table2.png, fig7.png here (created with its parents)")
     val.add_argument("--elements", type=positive_int, default=20, help="elements per blade (default 20)")
     val.add_argument("--params", metavar="FILE.toml", help="parameter file (default: the built-in defaults)")
     val.add_argument("--json", action="store_true", help='print {"checks": [...]} as JSON')
@@ -146,10 +283,23 @@ def build_parser() -> argparse.ArgumentParser:
 
     par = sub.add_parser("params", help="list the parameters, or write them as TOML",
                          description="List every parameter with value, unit, group and source.")
-    par.add_argument("--out", metavar="FILE.toml", help="write the parameters (defaults or --params) as TOML")
+    par.add_argument("--out", metavar="FILE.toml", type=output_file_arg(),
+                     help="write the parameters (defaults or --params) as TOML (the folder must exist)")
     par.add_argument("--params", metavar="FILE.toml", help="read and check this file instead of the defaults")
     par.add_argument("--json", action="store_true", help="print the parameters as JSON")
     par.set_defaults(func=cmd_params)
+
+    plo = sub.add_parser("plot", help="overlay recorded or simulated runs (CSV or Parquet) in one figure",
+                         description="Overlay runs, e.g. a measurement and a simulation: one panel per signal, "
+                                     "lengths in mm. Runs are CSV files as 'simulate --out' writes them (columns "
+                                     "'name [unit]'; mm, ms, mA, ... are converted) or Parquet files.")
+    plo.add_argument("runs", nargs="+", metavar="RUN.csv", help="recordings or simulation results")
+    plo.add_argument("--signals", default="toe_a,current",
+                     help="signals to plot, separated by commas (default toe_a,current)")
+    plo.add_argument("--out", metavar="FILE.png", type=plot_file_arg, required=True,
+                     help="the figure to write (png, pdf, svg, ...; the folder must exist)")
+    plo.add_argument("--json", action="store_true", help='print {"out", "signals", "runs", "missing"} as JSON')
+    plo.set_defaults(func=cmd_plot)
 
     for register in _extensions():
         register(sub)
@@ -170,6 +320,24 @@ def _extensions():
     return found
 
 
+def _version() -> str:
+    from importlib.metadata import PackageNotFoundError, version
+
+    import casadi
+    try:
+        control = version("control")
+    except PackageNotFoundError:
+        control = "?"
+    from . import __version__
+    return f"{PROG} {__version__} (casadi {casadi.__version__}, python-control {control})"
+
+
+def _use_file_backend() -> None:
+    """The command line only writes figures to files: a backend that needs no display."""
+    import matplotlib
+    matplotlib.use("Agg")
+
+
 def main(argv=None) -> int:
     try:
         parser = build_parser()
@@ -177,12 +345,16 @@ def main(argv=None) -> int:
         if not getattr(args, "func", None):
             parser.print_help()
             return 2
+        _use_file_backend()
         return args.func(args)
     except SimulationError as exc:
-        print(f"switch-casadi: solver failure: {exc}", file=sys.stderr)
+        print(f"{PROG}: solver failure: {exc}", file=sys.stderr)
         return 3
+    except UsageError as exc:
+        print(f"{exc.prog}: error: {exc}", file=sys.stderr)
+        return 2
     except SwitchCasadiError as exc:
-        print(f"switch-casadi: error: {exc}", file=sys.stderr)
+        print(f"{PROG}: error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("switch-casadi: interrupted", file=sys.stderr)

@@ -1,6 +1,11 @@
+import errno
 import json
+import os
+import re
+import stat
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 
@@ -82,3 +87,135 @@ def test_validate_json(capsys, tmp_path):
     assert {"name", "value", "reference", "limit", "passed"} <= set(data["checks"][0])
     for fig in ("fig6a.png", "fig6b.png", "table2.png", "fig7.png"):
         assert (tmp_path / fig).stat().st_size > 10_000
+
+
+# --- outputs: refused before the simulation, or after it with the summary kept -------------------------
+def fast_throw(*extra):
+    return ["simulate", "--t-end", "1.3", "--elements", "4", *extra]
+
+
+@pytest.mark.parametrize("make,option,match", [
+    (lambda d: d, "--out", "is a folder"),
+    (lambda d: d / "missing" / "run.csv", "--out", "does not exist"),
+    (lambda d: d / "run.xyz", "--plot", r"extension '\.xyz'"),
+    (lambda d: d / "run", "--plot", "has no extension"),
+    (lambda d: d, "--plot", "is a folder"),
+])
+def test_bad_output_refused_before_simulating(capsys, tmp_path, make, option, match):
+    path = make(tmp_path)
+    code, out, err = run(capsys, *fast_throw(option, str(path)))
+    assert code == 2 and out == "" and err.count("\n") == 1 and "Traceback" not in err
+    assert re.search(match, err) and str(path) in err
+    assert not (tmp_path / "missing").exists()
+
+
+def test_no_folder_created_at_the_root(capsys):
+    code, _, err = run(capsys, *fast_throw("--out", "/nonexistent_dir_switch_casadi/run.csv"))
+    assert code == 2 and "does not exist" in err and not Path("/nonexistent_dir_switch_casadi").exists()
+
+
+def test_fifo_refused_and_left_alone(capsys, tmp_path):
+    fifo = tmp_path / "run.csv"
+    os.mkfifo(fifo)
+    code, _, err = run(capsys, *fast_throw("--out", str(fifo)))
+    assert code == 2 and "not a regular file" in err and stat.S_ISFIFO(fifo.stat().st_mode)
+
+
+def test_symlink_written_through(capsys, tmp_path):
+    target = tmp_path / "defaults.toml"
+    target.write_text("# old\n")
+    link = tmp_path / "link.toml"
+    link.symlink_to(target)
+    assert run(capsys, "params", "--out", str(link))[0] == 0
+    assert link.is_symlink() and "[motor]" in target.read_text()
+
+
+def test_full_disk_after_the_run_prints_the_summary_then_the_error(capsys, tmp_path, monkeypatch):
+    def full(fd):
+        raise OSError(errno.ENOSPC, "No space left on device")
+    monkeypatch.setattr(os, "fsync", full)
+    code, out, err = run(capsys, *fast_throw("--out", str(tmp_path / "run.csv"), "--json"))
+    assert code == 2 and json.loads(out)["closed"] is False          # the result is printed, not lost
+    assert err.count("\n") == 1 and "No space left on device" in err and "run.csv" in err
+    assert list(tmp_path.iterdir()) == []                             # no half-written file, no temp file
+
+
+def test_other_commands_check_their_outputs_first(capsys, tmp_path):
+    (tmp_path / "file").write_text("")
+    for argv in (["validate", "--out-dir", str(tmp_path / "file")],
+                 ["control", "--plot", str(tmp_path / "file" / "sub")],
+                 ["linearise", "--bode", str(tmp_path / "bode.gif2")],
+                 ["linearise", "--save", str(tmp_path / "model.json")],
+                 ["sweep", "spec.toml", "--out", str(tmp_path / "file")],
+                 ["faults", "--out", str(tmp_path / "file")],
+                 ["bench", "--out", str(tmp_path)],
+                 ["plot", "run.csv", "--out", str(tmp_path / "f.png" / "x.png")]):
+        code, out, err = run(capsys, *argv)
+        assert code == 2 and out == "" and err.count("\n") == 1 and "Traceback" not in err, argv
+
+
+# --- inputs -------------------------------------------------------------------------------------------
+def test_step_after_the_end_is_refused(capsys):
+    code, out, err = run(capsys, "simulate", "--t-step", "5", "--t-end", "3", "--elements", "4")
+    assert code == 2 and out == "" and "never happens" in err and "--allow-no-step" in err
+    code, out, _ = run(capsys, "simulate", "--t-step", "5", "--t-end", "3", "--elements", "4", "--allow-no-step",
+                       "--json")
+    summary = json.loads(out)
+    assert code == 0 and not summary["closed"] and summary["peak_current_A"] == 0
+
+
+@pytest.mark.parametrize("voltage", ["1e6", "-5", "nan"])
+def test_voltage_outside_the_supply_range(capsys, voltage):
+    code, out, err = run(capsys, "simulate", "--voltage", voltage)
+    assert code == 2 and out == "" and err.count("\n") == 1 and "--voltage" in err
+    assert ("[0, 1000] V" in err) != (voltage == "nan") and ("finite" in err) == (voltage == "nan")
+
+
+def test_elements_two_works(capsys):
+    code, out, _ = run(capsys, "simulate", "--elements", "2", "--json")
+    assert code == 0 and 3.4 <= json.loads(out)["closed_at_s"] <= 4.1
+
+
+def test_params_pointing_at_a_folder_or_an_empty_file(capsys, tmp_path):
+    code, _, err = run(capsys, "simulate", "--params", str(tmp_path))
+    assert code == 2 and "is not a file" in err and "does not exist" not in err
+    (tmp_path / "empty.toml").write_text("# nothing here\n")
+    code, _, err = run(capsys, "simulate", "--params", str(tmp_path / "empty.toml"))
+    assert code == 2 and "holds no parameters" in err
+
+
+def test_usage_errors_name_the_program_once(capsys):
+    code, _, err = run(capsys, "simulate", "--bogus")
+    assert code == 2 and err.count("switch-casadi") == 1 and err.startswith("switch-casadi: error: unrecognized")
+    code, _, err = run(capsys, "simulate", "--solver", "rk4")
+    assert code == 2 and err.count("switch-casadi") == 1 and err.startswith("switch-casadi simulate: error:")
+
+
+def test_version(capsys):
+    import casadi
+
+    from switch_casadi import __version__
+    with pytest.raises(SystemExit) as info:
+        main(["--version"])
+    out = capsys.readouterr().out
+    assert info.value.code == 0 and out.startswith(f"switch-casadi {__version__}") and casadi.__version__ in out
+
+
+def test_summary_in_millimetres(capsys):
+    code, out, _ = run(capsys, *fast_throw())
+    assert code == 0
+    assert re.search(r"final toe A\s+[-0-9.e]+ mm", out) and re.search(r"peak penetration\s+[-0-9.e]+ mm", out)
+    assert " m\n" not in out and " m/s\n" not in out
+
+
+def test_plot_overlays_runs(capsys, tmp_path):
+    run(capsys, *fast_throw("--out", str(tmp_path / "sim.csv")))
+    (tmp_path / "meas.csv").write_text("t [ms],current [mA],toe_a [mm]\n0,0,0\n500,300,0\n1200,500,5\n")
+    code, out, _ = run(capsys, "plot", str(tmp_path / "sim.csv"), str(tmp_path / "meas.csv"), "--signals",
+                       "toe_a,current,supply_voltage", "--out", str(tmp_path / "f.png"), "--json")
+    report = json.loads(out)
+    assert code == 0 and (tmp_path / "f.png").stat().st_size > 10_000
+    assert report["missing"] == [{"run": "meas.csv", "signal": "supply_voltage"}]
+    code, _, err = run(capsys, "plot", str(tmp_path / "meas.csv"), "--signals", "torque", "--out",
+                       str(tmp_path / "g.png"))
+    assert code == 2 and "no run has a signal 'torque'" in err and not (tmp_path / "g.png").exists()

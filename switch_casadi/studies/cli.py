@@ -9,7 +9,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from ..cli import positive_int, print_json
+from ..cli import output_dir_arg, positive_int, print_json
 from . import require
 
 FRICTION_GRID = (0.05, 0.1, 0.15, 0.2, 0.25, 0.3, 0.35, 0.4, 0.45, 0.5, 0.55, 0.6)
@@ -80,7 +80,8 @@ def register(subparsers) -> None:
                                            "incrementally as Parquet parts in DIR/results/. Rerunning into the "
                                            "same DIR skips the cases already recorded.")
     sw.add_argument("spec", metavar="SPEC.toml", help="sweep specification (see switch_casadi/studies/spec.py)")
-    sw.add_argument("--out", metavar="DIR", required=True, help="output folder (resumable)")
+    sw.add_argument("--out", metavar="DIR", required=True, type=output_dir_arg,
+                    help="output folder (resumable; created with its parents)")
     sw.add_argument("--scheduler", metavar="ADDR", help="an existing Dask scheduler, e.g. tcp://host:8786 "
                                                         "(default: an embedded LocalCluster)")
     sw.add_argument("--workers", type=positive_int, help="worker processes of the LocalCluster (default: CPUs)")
@@ -92,7 +93,8 @@ def register(subparsers) -> None:
                                            "write current, power and toe-position signatures with labels as "
                                            "Parquet, plus closure time against friction and the current "
                                            "signature per fault class.")
-    fa.add_argument("--out", metavar="DIR", default="fault_dataset", help="output folder (default fault_dataset)")
+    fa.add_argument("--out", metavar="DIR", default="fault_dataset", type=output_dir_arg,
+                    help="output folder (default fault_dataset; created with its parents)")
     fa.add_argument("--rate", type=float, default=200.0, help="sampling rate of the signatures, Hz (default 200)")
     fa.add_argument("--current-noise", type=_noise, default=0.0, help="measurement noise std of the current, A")
     fa.add_argument("--power-noise", type=_noise, default=0.0, help="measurement noise std of the power, W")
