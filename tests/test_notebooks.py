@@ -1,15 +1,40 @@
-"""Every notebook in notebooks/ executes top to bottom (outputs are not kept in git)."""
+"""Every notebook in notebooks/ executes top to bottom, and every cell that plots shows its figure.
 
+A cell plots when it calls a figure function of the package (``*_figure(``, ``.plot(`` of a result) or
+matplotlib (``plt.``, ``ax.plot``, ...); it must then produce an image output, which fails when a
+module picks a non-interactive backend at import. The notebooks are committed with their outputs so
+they read on a repository page; the test executes a fresh copy.
+"""
+
+import re
 from pathlib import Path
 
 import pytest
 
 NOTEBOOKS = sorted((Path(__file__).parent.parent / "notebooks").glob("*.ipynb"))
+PLOTS = re.compile(r"\w_figure\(|\bplt\.|\.plot\(|\.semilogx\(|\.semilogy\(|\.loglog\(|\.bar\(|\.hist\(|"
+                   r"\.scatter\(|\.step\(|subplots\(|bode_plot\(|nyquist_plot\(")
+
+
+def plotting_cells(nb):
+    return [c for c in nb.cells if c.cell_type == "code" and PLOTS.search(c.source)]
+
+
+def images(cell) -> int:
+    return sum("image/png" in out.get("data", {}) or "image/svg+xml" in out.get("data", {})
+               for out in cell.get("outputs", []))
+
+
+def test_the_plotting_cell_pattern():
+    nbformat = pytest.importorskip("nbformat")
+    cells = [nbformat.v4.new_code_cell(s) for s in ('bode_figure(sys, red);', 'fig, ax = plt.subplots()',
+                                                     'res.plot("x.png")', 'print(sys.nstates)', 'x = np.ones(3)')]
+    assert [bool(PLOTS.search(c.source)) for c in cells] == [True, True, True, False, False]
 
 
 @pytest.mark.slow
 @pytest.mark.parametrize("path", NOTEBOOKS, ids=[p.name for p in NOTEBOOKS])
-def test_notebook_executes(path, tmp_path):
+def test_notebook_executes_and_shows_its_figures(path, tmp_path):
     nbformat = pytest.importorskip("nbformat")
     nbclient = pytest.importorskip("nbclient")
     nb = nbformat.read(path, as_version=4)
@@ -17,3 +42,5 @@ def test_notebook_executes(path, tmp_path):
                                      resources={"metadata": {"path": str(tmp_path)}})
     client.execute()
     assert any(cell.get("outputs") for cell in nb.cells if cell.cell_type == "code")
+    blank = [c.source.splitlines()[0] for c in plotting_cells(nb) if images(c) == 0]
+    assert not blank, f"{path.name}: plotting cells without a figure: {blank}"
