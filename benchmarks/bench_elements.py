@@ -19,10 +19,10 @@ import sys
 import time
 
 CHILD = """
-import json, resource, sys, time
-import switch_casadi.simulate
+import importlib, json, resource, sys, time
 from switch_casadi import SwitchModel, SimulationError, simulate
-switch_casadi.simulate.check_mesh_for_tolerances = lambda *limits: None   # measure past the documented limits
+# measure past the documented limits: turn off simulate()'s up-front mesh check
+importlib.import_module("switch_casadi.simulate").check_mesh_for_tolerances = lambda *limits: None
 n, tol, solver = int(sys.argv[1]), float(sys.argv[2]), sys.argv[3]
 t0 = time.perf_counter()
 model = SwitchModel(n_elements=n)

@@ -126,3 +126,27 @@ def test_parquet(tmp_path):
     (tmp_path / "cut.parquet").write_bytes(data[: len(data) // 2])
     with pytest.raises(ParameterError, match=r"cut\.parquet is not a readable Parquet file"):
         read_recording(tmp_path / "cut.parquet")
+
+
+def test_simulation_result_from_csv(tmp_path):
+    from switch_casadi import SwitchModel, simulate
+    from switch_casadi.result import SimulationResult
+    res = simulate(SwitchModel(n_elements=4))
+    res.to_csv(tmp_path / "plain.csv")
+    res.to_csv(tmp_path / "meta.csv", metadata=True)
+    assert (tmp_path / "plain.csv").read_text().startswith("t [s],toe_a [m]")    # any CSV reader takes it
+    exact, plain = SimulationResult.from_csv(tmp_path / "meta.csv"), SimulationResult.from_csv(tmp_path / "plain.csv")
+    assert exact.events == res.events and exact.metadata["rtol"] == res.metadata["rtol"]
+    for name in ("switched_on_at", "closed_at", "detected_at", "motor_off_at"):   # found again from the signals
+        assert getattr(plain.events, name) == pytest.approx(getattr(res.events, name), abs=1e-9)
+    assert plain.events.off_reason is None and plain.X is None
+    expected = res.summary()
+    for back in (exact, plain):
+        got = back.summary()
+        for key in ("closed_at_s", "throw_time_s", "peak_current_A", "energy_J", "landing_speed_m_s", "final_toe_a_m"):
+            assert got[key] == pytest.approx(expected[key], rel=1e-8), key
+    with pytest.raises(ParameterError, match="holds no node deflections"):
+        plain.deflection   # noqa: B018
+    measured = write(tmp_path, "t [ms],current [mA],gap_a [mm]\n0,0,100\n1000,500,5\n2000,400,-1\n", "m.csv")
+    back = SimulationResult.from_csv(measured)
+    assert back.events.closed_at == pytest.approx(2.0 - 1 / 6) and back["current"][1] == 0.5

@@ -39,7 +39,9 @@ def register(subparsers) -> None:
                    help="reduction: balanced truncation (slycot) or modal truncation (default balanced)")
     p.add_argument("--step", type=float, default=1.0,
                    help="voltage step of the linear vs nonlinear check, V (default 1)")
-    p.add_argument("--elements", type=positive_int, default=20, help="elements per blade, 2 to 2000 (default 20)")
+    p.add_argument("--elements", type=positive_int, default=20,
+                   help="elements per blade (default 20; the moving point is found by a throw at rtol 1e-8: at most "
+                        "60 elements there, see the README's mesh range)")
     p.add_argument("--params", metavar="FILE.toml", help="parameter file (default: the built-in defaults)")
     p.add_argument("--bode", metavar="FILE.png", type=plot_file_arg,
                    help="write the Bode plot of the full and reduced models (png, pdf, svg, ...)")
