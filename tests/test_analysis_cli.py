@@ -59,3 +59,9 @@ def test_bad_save_path_refused_before_the_work(capsys, tmp_path):
     assert main(["linearise", "--save", str(tmp_path / "model.json")]) == 2
     out, err = capsys.readouterr()
     assert out == "" and "use one of: .npz, .mat" in err and err.count("\n") == 1
+
+
+def test_mesh_beyond_the_step_check_refused_up_front(capsys):
+    assert main(["linearise", "--elements", "60"]) == 2
+    out, err = capsys.readouterr()
+    assert out == "" and "at most 30 elements per blade" in err

@@ -5,6 +5,7 @@ import re
 import stat
 import subprocess
 import sys
+import uuid
 from pathlib import Path
 
 import pytest
@@ -110,8 +111,9 @@ def test_bad_output_refused_before_simulating(capsys, tmp_path, make, option, ma
 
 
 def test_no_folder_created_at_the_root(capsys):
-    code, _, err = run(capsys, *fast_throw("--out", "/nonexistent_dir_switch_casadi/run.csv"))
-    assert code == 2 and "does not exist" in err and not Path("/nonexistent_dir_switch_casadi").exists()
+    folder = Path(f"/nonexistent_switch_casadi_{uuid.uuid4().hex}")
+    code, _, err = run(capsys, *fast_throw("--out", str(folder / "run.csv")))
+    assert code == 2 and "does not exist" in err and not folder.exists()
 
 
 def test_fifo_refused_and_left_alone(capsys, tmp_path):

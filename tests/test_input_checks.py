@@ -100,7 +100,7 @@ def test_mesh_finer_than_its_tolerances_is_refused_up_front(capsys):
     from switch_casadi.cli import main
     from switch_casadi.model import check_mesh_for_tolerances, max_elements
     assert (max_elements(1e-6, 1e-6), max_elements(1e-4, 1e-3), max_elements(1e-3, 1e-3)) == (280, 800, 1500)
-    assert (max_elements(1e-8, 1e-6), max_elements(1e-9, 1e-9), max_elements(1e-12, 1e-3)) == (60, 20, 20)
+    assert (max_elements(1e-8, 1e-6), max_elements(1e-9, 1e-9), max_elements(1e-12, 1e-3)) == (60, 30, 20)
     check_mesh_for_tolerances(280, 1e-6, 1e-6)
     with pytest.raises(ParameterError, match=r"n_elements = 300 .* at most 280 .*; up to 400 at tolerances >= 1e-05"):
         check_mesh_for_tolerances(300, 1e-6, 1e-6)

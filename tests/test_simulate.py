@@ -59,7 +59,7 @@ def test_result_interfaces(throw, tmp_path):
     data = np.loadtxt(path, delimiter=",", skiprows=1)
     assert data.shape[0] == len(throw.t) and data[-1, 0] == pytest.approx(6.0)
     fig = throw.plot(tmp_path / "throw.png")
-    assert (tmp_path / "throw.png").stat().st_size > 10_000 and len(fig.axes) == 2
+    assert (tmp_path / "throw.png").stat().st_size > 10_000 and len(fig.axes) == 4
     assert throw.deflection["A"].shape == (len(throw.t), 21)
     assert throw.metadata["solver"] == "idas" and throw.metadata["parameters"]["mu"] == 0.2
     with pytest.raises(KeyError, match="no signal"):

@@ -9,6 +9,7 @@ import numpy as np
 from ..cli import output_file_arg, plot_file_arg, positive_int, print_json, progress_bar, write_outputs
 
 FAST = 1e4   # rad/s: poles faster than this are listed only by count (static in any control band)
+CHECK_TOL = 1e-9   # the tolerance of the linear-vs-nonlinear step check (validate.py) sets the finest mesh
 
 
 def register(subparsers) -> None:
@@ -40,8 +41,8 @@ def register(subparsers) -> None:
     p.add_argument("--step", type=float, default=1.0,
                    help="voltage step of the linear vs nonlinear check, V (default 1)")
     p.add_argument("--elements", type=positive_int, default=20,
-                   help="elements per blade (default 20; the moving point is found by a throw at rtol 1e-8: at most "
-                        "60 elements there, see the README's mesh range)")
+                   help="elements per blade, 2 to 30 (default 20): the step check integrates at rtol 1e-9 "
+                        "(the README's mesh range)")
     p.add_argument("--params", metavar="FILE.toml", help="parameter file (default: the built-in defaults)")
     p.add_argument("--bode", metavar="FILE.png", type=plot_file_arg,
                    help="write the Bode plot of the full and reduced models (png, pdf, svg, ...)")
@@ -127,6 +128,8 @@ def _analyse(args, progress=None):
 
 
 def cmd_linearise(args) -> int:
+    from ..model import check_mesh_for_tolerances
+    check_mesh_for_tolerances(args.elements, CHECK_TOL, CHECK_TOL)
     bar = progress_bar(len(STEPS), "linearise", disable=args.json)
     started = []
 
