@@ -161,7 +161,7 @@ def register(subparsers) -> None:
     par.add_argument("--strict", action="store_true", help="exit status 1 if any throw did not succeed")
     par.add_argument("--json", action="store_true",
                      help='print {"rows": [...], "mpc_solve_ms_median", "mpc_solve_ms_max", "all_succeeded"} as JSON')
-    par.add_argument("--plot", metavar="DIR", type=output_dir_arg,
+    par.add_argument("--plot", metavar="DIR", type=output_dir_arg("--plot"),
                      help="write control_<scenario>.png (toe A with the rail, controller voltage, current) in DIR "
                           "(created with its parents)")
     par.set_defaults(func=cmd_control)

@@ -508,6 +508,6 @@ def register(subparsers) -> None:
     b.add_argument("--quick", action="store_true", help="fewer repeats and a smaller batch (under a minute)")
     b.add_argument("--elements", type=int, default=None, help="elements per blade of the throw (default 20)")
     b.add_argument("--json", action="store_true", help="print every figure as one JSON object")
-    b.add_argument("--out", metavar="FILE.json", type=output_file_arg(),
+    b.add_argument("--out", metavar="FILE.json", type=output_file_arg("--out"),
                    help="also write every figure as JSON to this file")
     b.set_defaults(func=cmd_bench)

@@ -29,26 +29,31 @@ class _Parser(argparse.ArgumentParser):
         raise UsageError(self.prog, f"{message} (see --help)")
 
 
-def output_file_arg(formats: tuple[str, ...] | None = None):
-    """argparse type: a file the command will write, checked when the command line is read (before any work)."""
+def output_file_arg(option: str, formats: tuple[str, ...] | None = None):
+    """argparse type of ``option``: a file the command will write, checked when the command line is read
+    (before any work); errors name the option."""
     def check(text: str) -> str:
         from .io import output_file
-        output_file(text, what="output file", formats=formats)
+        output_file(text, what=option, formats=formats)
         return text
     return check
 
 
-def plot_file_arg(text: str) -> str:
-    """argparse type: a figure file (png, pdf, svg, ...), checked when the command line is read."""
-    from .io import plot_formats
-    return output_file_arg(plot_formats())(text)
+def plot_file_arg(option: str):
+    """argparse type of ``option``: a figure file (png, pdf, svg, ...), checked when the command line is read."""
+    def check(text: str) -> str:
+        from .io import plot_formats
+        return output_file_arg(option, plot_formats())(text)
+    return check
 
 
-def output_dir_arg(text: str) -> str:
-    """argparse type: an output folder, created later with its parents; checked to be creatable now."""
-    from .io import output_dir
-    output_dir(text, create=False)
-    return text
+def output_dir_arg(option: str):
+    """argparse type of ``option``: an output folder, created later with its parents; checked to be creatable."""
+    def check(text: str) -> str:
+        from .io import output_dir
+        output_dir(text, what=option, create=False)
+        return text
+    return check
 
 
 def write_outputs(*writers) -> int:
@@ -263,10 +268,10 @@ def build_parser() -> argparse.ArgumentParser:
                      help="run the DAE as generated C (idas; compiled once per model structure, cached in "
                           "~/.cache/switch_casadi or $SWITCH_CASADI_CACHE; without a C compiler it runs as usual)")
     sim.add_argument("--params", metavar="FILE.toml", help="parameter file (default: the built-in defaults)")
-    sim.add_argument("--out", metavar="FILE.csv", type=output_file_arg(),
+    sim.add_argument("--out", metavar="FILE.csv", type=output_file_arg("--out"),
                      help="write the signals as CSV (header: name [unit]; first line: the run's metadata as JSON); "
                           "the folder must exist")
-    sim.add_argument("--plot", metavar="FILE.png", type=plot_file_arg,
+    sim.add_argument("--plot", metavar="FILE.png", type=plot_file_arg("--plot"),
                      help="write toe displacement, supply voltage and current vs time (png, pdf, svg, ...)")
     sim.add_argument("--json", action="store_true", help="print the summary as one JSON object")
     sim.set_defaults(func=cmd_simulate)
@@ -274,7 +279,7 @@ def build_parser() -> argparse.ArgumentParser:
     val = sub.add_parser("validate", help="reproduce Fig 6(a), Fig 6(b), Table 2 and Fig 7 of the paper",
                          description="Run every validation check and print value, reference, error, "
                                      "limit and pass; exit status 1 if any check fails.")
-    val.add_argument("--out-dir", metavar="DIR", type=output_dir_arg,
+    val.add_argument("--out-dir", metavar="DIR", type=output_dir_arg("--out-dir"),
                      help="write fig6a.png, fig6b.png, table2.png, fig7.png here (created with its parents)")
     val.add_argument("--elements", type=positive_int, default=20, help="elements per blade (default 20)")
     val.add_argument("--params", metavar="FILE.toml", help="parameter file (default: the built-in defaults)")
@@ -283,7 +288,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     par = sub.add_parser("params", help="list the parameters, or write them as TOML",
                          description="List every parameter with value, unit, group and source.")
-    par.add_argument("--out", metavar="FILE.toml", type=output_file_arg(),
+    par.add_argument("--out", metavar="FILE.toml", type=output_file_arg("--out"),
                      help="write the parameters (defaults or --params) as TOML (the folder must exist)")
     par.add_argument("--params", metavar="FILE.toml", help="read and check this file instead of the defaults")
     par.add_argument("--json", action="store_true", help="print the parameters as JSON")
@@ -296,7 +301,7 @@ def build_parser() -> argparse.ArgumentParser:
     plo.add_argument("runs", nargs="+", metavar="RUN.csv", help="recordings or simulation results")
     plo.add_argument("--signals", default="toe_a,current",
                      help="signals to plot, separated by commas (default toe_a,current)")
-    plo.add_argument("--out", metavar="FILE.png", type=plot_file_arg, required=True,
+    plo.add_argument("--out", metavar="FILE.png", type=plot_file_arg("--out"), required=True,
                      help="the figure to write (png, pdf, svg, ...; the folder must exist)")
     plo.add_argument("--json", action="store_true", help='print {"out", "signals", "runs", "missing"} as JSON')
     plo.set_defaults(func=cmd_plot)

@@ -44,13 +44,13 @@ def register(subparsers) -> None:
                    help="elements per blade, 2 to 30 (default 20): the step check integrates at rtol 1e-9 "
                         "(the README's mesh range)")
     p.add_argument("--params", metavar="FILE.toml", help="parameter file (default: the built-in defaults)")
-    p.add_argument("--bode", metavar="FILE.png", type=plot_file_arg,
+    p.add_argument("--bode", metavar="FILE.png", type=plot_file_arg("--bode"),
                    help="write the Bode plot of the full and reduced models (png, pdf, svg, ...)")
-    p.add_argument("--save", metavar="FILE.npz", type=output_file_arg(("npz", "mat")),
+    p.add_argument("--save", metavar="FILE.npz", type=output_file_arg("--save", ("npz", "mat")),
                    help="write the full linear model: A, B, C, D, the names and units of its states, inputs and "
                         "outputs, and the operating point (.npz, or .mat for MATLAB; read back with "
                         "switch_casadi.analysis.load_linear_model)")
-    p.add_argument("--save-reduced", metavar="FILE.npz", type=output_file_arg(("npz", "mat")),
+    p.add_argument("--save-reduced", metavar="FILE.npz", type=output_file_arg("--save-reduced", ("npz", "mat")),
                    help="write the reduced model the same way")
     p.add_argument("--json", action="store_true", help="print the results as one JSON object")
     p.set_defaults(func=cmd_linearise)

@@ -80,7 +80,7 @@ def register(subparsers) -> None:
                                            "incrementally as Parquet parts in DIR/results/. Rerunning into the "
                                            "same DIR skips the cases already recorded.")
     sw.add_argument("spec", metavar="SPEC.toml", help="sweep specification (see switch_casadi/studies/spec.py)")
-    sw.add_argument("--out", metavar="DIR", required=True, type=output_dir_arg,
+    sw.add_argument("--out", metavar="DIR", required=True, type=output_dir_arg("--out"),
                     help="output folder (resumable; created with its parents)")
     sw.add_argument("--scheduler", metavar="ADDR", help="an existing Dask scheduler, e.g. tcp://host:8786 "
                                                         "(default: an embedded LocalCluster)")
@@ -93,7 +93,7 @@ def register(subparsers) -> None:
                                            "write current, power and toe-position signatures with labels as "
                                            "Parquet, plus closure time against friction and the current "
                                            "signature per fault class.")
-    fa.add_argument("--out", metavar="DIR", default="fault_dataset", type=output_dir_arg,
+    fa.add_argument("--out", metavar="DIR", default="fault_dataset", type=output_dir_arg("--out"),
                     help="output folder (default fault_dataset; created with its parents)")
     fa.add_argument("--rate", type=float, default=200.0, help="sampling rate of the signatures, Hz (default 200)")
     fa.add_argument("--current-noise", type=_noise, default=0.0, help="measurement noise std of the current, A")
