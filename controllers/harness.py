@@ -170,29 +170,39 @@ class _Watch:
 
 
 class _Plant:
-    """The full model stepped with piecewise-constant inputs, recording every sample."""
+    """The full model stepped with piecewise-constant inputs, recording every sample and the energy terms.
 
-    def __init__(self, model, integ: Integrator, p):
+    x0: the state it starts from (default rest, the reverse end: model.end_state("normal") is the other).
+    """
+
+    def __init__(self, model, integ: Integrator, p, x0=None):
         self.model, self.integ, self.p = model, integ, p
-        self.x = model.rest_state()
+        self.x = model.rest_state() if x0 is None else np.asarray(x0, dtype=float)
         u = model.input_vector(0.0)
         self.t = 0.0
         self.ts, self.X, self.Z, self.U = [0.0], [self.x], [model.consistent_algebraics(self.x, u, p)], [u]
+        self.Q = [np.zeros(len(model.powers))]   # the energy terms (J) since the start, per sample
+        self._advanced = self.Q[0][None]
         self._y = {n: model.outputs.index(n) for n in ("toe_a", "current", "motor_speed", "gap_a")}
 
     def advance(self, u, t1: float, n: int):
         """Integrate to t1 with inputs u over n samples; return (times, outputs (ny, n))."""
         z = self.model.consistent_algebraics(self.x, u, self.p)
-        X, Z = self.integ.run(self.x, z, u, self.p, self.t, t1, n)
+        m = self.model
+        X, Z, Q = np.empty((n, len(m.states))), np.empty((n, len(m.algebraics))), np.empty((n, len(m.powers)))
+        self.integ.run(self.x, z, u, self.p, self.t, t1, n, out=(X, Z, Q), q0=self.Q[-1])
+        self._advanced = Q
         times = self.t + (t1 - self.t) * np.arange(1, n + 1) / n
         Y = np.asarray(self.model.output_function(0.0, X.T, Z.T, u, self.p))
         return times, X, Z, Y
 
     def commit(self, u, times, X, Z):
+        """Keep the first len(times) samples of the last advance()."""
         self.ts.extend(times)
         self.X.extend(X)
         self.Z.extend(Z)
         self.U.extend([u] * len(times))
+        self.Q.extend(self._advanced[:len(times)])
         self.t, self.x = float(times[-1]), X[-1]
 
     def output(self, name: str, Y) -> np.ndarray:
@@ -259,7 +269,7 @@ def run_closed_loop(model, controller, scenario: Scenario, config: HarnessConfig
     t = np.asarray(plant.ts)
     sim = SimulationResult.from_run(model, t, np.vstack(plant.X), np.vstack(plant.Z), np.vstack(plant.U), t,
                                     plant.p, params, watch.supervisor.events, integ, wall,
-                                    f"closed loop: {controller.name}")
+                                    f"closed loop: {controller.name}", quadratures=np.vstack(plant.Q))
     return ClosedLoopResult(controller.name, scenario, sim, np.asarray(cmd_t), np.asarray(cmd_v),
                             np.asarray(getattr(controller, "solve_times", [])), config.current_limit_A, wall)
 

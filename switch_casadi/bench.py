@@ -51,8 +51,9 @@ from .model import SwitchModel
 from .parameters import SwitchParameters
 from .simulate import simulate
 
-# fastest configuration: tolerances from the accuracy study (toe well within 0.1 mm), the DAE compiled
-FAST = {"rtol": 1e-3, "atol": 1e-3, "compiled": True}
+# fastest configuration: tolerances from the accuracy study (toe well within 0.1 mm), the DAE compiled,
+# the energy terms integrated but outside the error test (their balance then shows the tolerance's error)
+FAST = {"rtol": 1e-3, "atol": 1e-3, "compiled": True, "energy": "uncontrolled"}
 REFERENCE = {"rtol": 1e-9, "atol": 1e-9}   # the tight reference of the accuracy study
 TOE_LIMIT_M = 1e-4
 WARM_UPS = 5   # untimed calls before the timed repeats (median_time)
@@ -159,12 +160,13 @@ def bench_accuracy(model, sizes: Sizes) -> tuple[list[dict], object]:
     reference = throw_case(model, Integrator(model, **REFERENCE), sizes)
     rows = []
     for tol in sizes.tolerances:
-        integ = Integrator(model, rtol=tol, atol=tol, compiled=FAST["compiled"])
+        integ = Integrator(model, rtol=tol, atol=tol, compiled=FAST["compiled"], energy=FAST["energy"])
         wall, res = median_time(lambda integ=integ: throw_case(model, integ, sizes), max(1, sizes.repeats // 2))
         s, s0 = res.summary(), reference.summary()
         rows.append({"rtol": tol, "atol": tol, "wall_s": wall, "max_toe_diff_m": toe_difference(res, reference),
                      "closure_diff_s": _diff(s["closed_at_s"], s0["closed_at_s"]),
-                     "peak_current_diff_A": s["peak_current_A"] - s0["peak_current_A"]})
+                     "peak_current_diff_A": s["peak_current_A"] - s0["peak_current_A"],
+                     "energy_residual": s["energy_balance"]["relative_residual"]})
     return rows, reference
 
 
@@ -373,7 +375,7 @@ from switch_casadi import SwitchModel, simulate
 from switch_casadi.integrate import Integrator
 t1 = time.perf_counter()
 model = SwitchModel(n_elements={n})
-integ = Integrator(model, rtol={rtol}, atol={atol}, compiled={compiled})
+integ = Integrator(model, rtol={rtol}, atol={atol}, compiled={compiled}, energy="{energy}")
 t2 = time.perf_counter()
 simulate(model, integrator=integ)
 t3 = time.perf_counter()
@@ -469,9 +471,9 @@ def format_report(r: dict) -> str:
              f"{r['build_warm_s']:.2f} s (loading {r['warm_compile_s']:.2f} s), imports {r['import_s']:.2f} s",
              "", "profile of one throw (median):"]
     lines += [f"  {k:32s} {v:.4g}" for k, v in r["profile"].items()]
-    lines += ["", "accuracy study:  rtol=atol   wall ms   max toe diff mm   closure diff ms"]
+    lines += ["", "accuracy study:  rtol=atol   wall ms   max toe diff mm   closure diff ms   energy residual"]
     lines += [f"  {a['rtol']:>24g} {a['wall_s'] * 1e3:9.1f} {a['max_toe_diff_m'] * 1e3:17.5f} "
-              f"{(a['closure_diff_s'] or 0) * 1e3:17.4f}" for a in r["accuracy"]]
+              f"{(a['closure_diff_s'] or 0) * 1e3:17.4f} {a['energy_residual']:17.2e}" for a in r["accuracy"]]
     lines += ["", "scipy solve_ivp:  method   wall ms   rhs evals   max toe diff mm"]
     lines += [f"  {s['method']:>15s} {s['wall_s'] * 1e3:9.0f} {s['rhs_evals']:11d} {s['max_toe_diff_m'] * 1e3:17.5f}"
               for s in r["scipy"]]

@@ -46,8 +46,9 @@ def cmd_simulate(args) -> int:
     from .simulate import simulate
     params = _load_params(args.params)
     model = SwitchModel(params, n_elements=args.elements)
-    integ = Integrator(model, args.solver, args.rtol, args.atol, compiled=args.compiled)
-    res = simulate(model, voltage=args.voltage, t_step=args.t_step, t_end=args.t_end, dt=args.dt, integrator=integ)
+    integ = Integrator(model, args.solver, args.rtol, args.atol, compiled=args.compiled, energy=args.energy)
+    res = simulate(model, voltage=args.voltage, t_step=args.t_step, t_end=args.t_end, dt=args.dt, integrator=integ,
+                   direction=args.direction)
     if args.out:
         res.to_csv(args.out)
     if args.plot:
@@ -60,29 +61,37 @@ def cmd_simulate(args) -> int:
     rows = [("closed at", "closed_at_s", "s"), ("detection made at", "detected_at_s", "s"),
             ("motor off at", "motor_off_at_s", "s"), ("throw time", "throw_time_s", "s"),
             ("peak current", "peak_current_A", "A"), ("energy supplied", "energy_J", "J"),
-            ("peak contact force", "peak_contact_force_N", "N"), ("peak penetration", "peak_penetration_m", "m"),
-            ("landing speed", "landing_speed_m_s", "m/s"), ("final toe A", "final_toe_a_m", "m"),
-            ("final toe B", "final_toe_b_m", "m"), ("wall time (first throw)", "wall_time_s", "s"),
+            ("peak contact force", "peak_contact_force_N", "N"), ("peak penetration", "peak_penetration_mm", "mm"),
+            ("landing speed", "landing_speed_m_s", "m/s"), ("final toe A", "final_toe_a_mm", "mm"),
+            ("final toe B", "final_toe_b_mm", "mm"), ("wall time (first throw)", "wall_time_s", "s"),
             ("real-time factor", "realtime_factor", "x")]
     for label, key, unit in rows:
         value = summary[key]
         print(f"  {label:24s} {'-' if value is None else f'{value:.6g}'} {unit}")
     print(f"  {'cut-off reason':24s} {summary['off_reason'] or '-'}")
+    balance = summary["energy_balance"]
+    if balance is not None:
+        print(f"  {'conversion mismatch':24s} {balance['conversion_mismatch_J']:.6g} J "
+              f"((K_t - K_e) i omega: K_t = {params.K_t:g} N*m/A, K_e = {params.K_e:g} V*s/rad)")
+        print(f"  {'energy balance residual':24s} {balance['residual_J']:.3g} J "
+              f"({balance['relative_residual']:.2g} of the supply; --json for every term)")
     if args.compiled:
         print(f"  {'compiled code':24s} {integ.compile_status}")
     return 0
 
 
 def cmd_validate(args) -> int:
-    from .validation import checks_as_dicts, format_table, run_validation
+    from .validation import checks_as_dicts, format_table, motor_statement, run_validation
     params = _load_params(args.params)
     bar = _progress(4, "validating", disable=args.json)
     checks = run_validation(params, args.out_dir, args.elements, progress=lambda name: bar.update(1))
     bar.close()
     if args.json:
-        print_json({"checks": checks_as_dicts(checks), "passed": all(c.passed for c in checks)})
+        print_json({"checks": checks_as_dicts(checks), "passed": all(c.passed for c in checks),
+                    "motor": motor_statement(params)})
     else:
         print(format_table(checks))
+        print(motor_statement(params))
         if args.out_dir:
             print(f"figures written to {args.out_dir}/ (fig6a.png, fig6b.png, table2.png, fig7.png)")
     return 0 if all(c.passed for c in checks) else 1
@@ -116,7 +125,11 @@ def build_parser() -> argparse.ArgumentParser:
 
     sim = sub.add_parser("simulate", help="simulate a throw (default: the paper's Fig 7, 120 V at 1 s)",
                          description="Simulate a throw from rest and print its summary.")
-    sim.add_argument("--voltage", type=float, default=120.0, help="supply voltage step, V (default 120)")
+    sim.add_argument("--voltage", type=float, default=120.0,
+                     help="supply voltage step, V, in the throw direction (default 120)")
+    sim.add_argument("--direction", choices=("normal", "reverse"), default="normal",
+                     help="normal: blade A closes on its rail, from rest (default); reverse: blade B closes on "
+                          "its rail, from the normal end (the relay reverses the motor)")
     sim.add_argument("--t-step", type=float, default=1.0, help="time of the voltage step, s (default 1)")
     sim.add_argument("--t-end", type=float, default=6.0, help="end of the simulation, s (default 6)")
     sim.add_argument("--dt", type=float, default=1e-3, help="output interval, s (default 0.001)")
@@ -129,10 +142,16 @@ def build_parser() -> argparse.ArgumentParser:
     sim.add_argument("--compiled", action="store_true",
                      help="run the DAE as generated C (idas; compiled once per model structure, cached in "
                           "~/.cache/switch_casadi or $SWITCH_CASADI_CACHE; without a C compiler it runs as usual)")
-    sim.add_argument("--params", metavar="FILE.toml", help="parameter file (default: the built-in defaults)")
+    sim.add_argument("--energy", choices=("controlled", "uncontrolled", "off"), default="controlled",
+                     help="the energy terms of the balance: integrated within the error test (default), "
+                          "outside it (no extra steps, as the benchmark's fast configuration), or not at all")
+    sim.add_argument("--params", metavar="FILE.toml",
+                     help="parameter file (default: the built-in defaults; examples/power_consistent_motor.toml: "
+                          "a motor with K_t = K_e)")
     sim.add_argument("--out", metavar="FILE.csv", help="write the signals as CSV (header: name [unit])")
     sim.add_argument("--plot", metavar="FILE.png", help="write toe displacement and current vs time")
-    sim.add_argument("--json", action="store_true", help="print the summary as one JSON object")
+    sim.add_argument("--json", action="store_true",
+                     help="print the summary as one JSON object (with the energy balance, every term)")
     sim.set_defaults(func=cmd_simulate)
 
     val = sub.add_parser("validate", help="reproduce Fig 6(a), Fig 6(b), Table 2 and Fig 7 of the paper",

@@ -30,11 +30,31 @@ What keeps a throw cheap (benchmarks/bench_throw.py measures it):
   returned as it is, without starting SUNDIALS: the exact solution is constant;
 * outputs affine in the state (a toe gap, node deflections) are evaluated in numpy
   (AffineEvaluator), the others block by block through one mapped CasADi function.
+
+The energy terms of the balance (model.powers) ride along as SUNDIALS quadratures: integrated
+with the states on the solver's own steps (not a trapezoid over the output grid), written on the
+output grid like the states. By default (energy="controlled") they are in IDAS's error test,
+with rtol and an absolute tolerance of atol * ENERGY_NOMINAL: the BDF formulas do not conserve
+quadratic energies, so without that test the terms carry errors several times the states' own
+(over 1e-4 of the supply at rtol = 1e-6 in some throws); energy="uncontrolled" integrates them
+without the test (no extra steps; at rtol = 1e-3 the balance is then about 2 % out) and
+energy="off" not at all.
+
+Absolute tolerances are per variable: ``atol`` times each state's nominal size. The
+accelerations are excluded from IDAS's error test (suppress_algebraic), but their weights still
+decide when a Newton iteration has converged; each of them is computed from its equation of
+motion, whose terms (K q, up to K_ij q_j ~ 1e8 N at 160 elements) cancel to a net force, so it
+carries a rounding error of about eps * sum_j |K_ij| q_j / M_ii. Below that no Newton iteration
+can converge (IDA_CONV_FAIL at the voltage step, or a step size that collapses until
+IDA_TOO_MUCH_WORK), so an acceleration's absolute tolerance is never below ten times the
+rounding error of its own equation (``absolute_tolerances``). This loosens nothing the
+solution's accuracy depends on: the differential states keep atol times their nominal sizes.
 """
 
 from __future__ import annotations
 
 import hashlib
+import math
 import os
 import re
 import shutil
@@ -52,25 +72,34 @@ from .errors import ParameterError, SimulationError
 SOLVERS = ("idas", "cvodes")
 MAX_CHUNK = 4096
 CALL_STEP = 128
-SHORT_CALL_FIRST_STEP = 0.1   # of a one-sample call's length
+SHORT_CALL_FIRST_STEP = 0.1   # of a one-sample call's length at rtol = 1e-3 (a restart: often in stiff contact)
+EVENT_FIRST_STEP = 1.0   # the same for a step to an event (from a sample on a smooth stretch: one step)
 SAMPLE_BLOCK = 64   # samples per mapped evaluation: 6 ms to build for the outputs (256: 23 ms), 0.4 ms slower per throw
+ROUNDING_MARGIN = 10.0   # an acceleration's absolute tolerance is at least this many times its rounding error
+EVENT_ITERATIONS = 8     # steps to an event time (locate) before giving up
+ENERGY_NOMINAL = 10.0    # J: the energy terms' absolute tolerance is atol times this
+ENERGY_MODES = ("controlled", "uncontrolled", "off")
+EVENT_ACCEPT = 2e-5      # s: a correction this small from the step's own state is final (see locate)
 # CasADi's cumulative timers of an integrator -> names in Integrator.stats (per-call shares summed)
 _TIMERS = {"n_call_daeF": "residual_evals", "t_wall_daeF": "residual_s",
            "n_call_jacF": "jacobian_evals", "t_wall_jacF": "jacobian_s"}
 _EVALUATORS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
 _COMPILE_FLAGS = ("-O1", "-fPIC", "-shared")   # -O1: most of -O2's speed for a fraction of its compile time
-_LIBRARY_VERSION = "daeF-jacF-points-1"   # bump when compiled_dae changes what it generates
+_LIBRARY_VERSION = "daeF-jacF-quadF-points-2"   # bump when compiled_dae changes what it generates
 
 
 class Integrator:
     """Integrates a model over stretches of time with constant inputs (idas or cvodes).
 
+    rtol, atol: relative and absolute tolerances (atol relative to each variable's nominal
+    size); options: CasADi integrator options on top; compiled: the DAE as generated C (idas);
+    energy: how the energy terms are integrated ("controlled", "uncontrolled", "off": module doc).
     Not thread-safe: each call reuses the same input and output buffers (use one Integrator
     per thread or process).
     """
 
     def __init__(self, model, solver: str = "idas", rtol: float = 1e-6, atol: float = 1e-6,
-                 options: dict | None = None, compiled: bool = False):
+                 options: dict | None = None, compiled: bool = False, energy: str = "controlled"):
         if solver not in SOLVERS:
             raise ParameterError(f"solver = {solver!r} is not available; allowed: {', '.join(SOLVERS)}")
         for name, value in (("rtol", rtol), ("atol", atol)):
@@ -78,8 +107,13 @@ class Integrator:
                 raise ParameterError(f"{name} = {value!r} must be a number in (0, 1)")
         self.model, self.solver, self.rtol, self.atol = model, solver, rtol, atol
         self.options = dict(options or {})
+        if energy not in ENERGY_MODES:
+            raise ParameterError(f"energy = {energy!r} is not allowed; use one of: {', '.join(ENERGY_MODES)}")
+        self.energy_mode = energy
+        self.energy = energy != "off"   # the energy terms (model.powers) are integrated as quadratures
         self._cache: dict[int, _Call] = {}
         self._scaled = self._scaled_dae()
+        self._scratch = np.zeros((0, len(model.powers)))
         # compiled: the DAE as generated C (idas only), built once per model structure and cached
         # on disk; without a C compiler it falls back to CasADi's virtual machine (compile_status says)
         self.compiled, self.compile_status, self.compile_s = False, "not asked", 0.0
@@ -96,6 +130,7 @@ class Integrator:
                 residual, accelerations = library["point_residual"], library["point_accelerations"]
         self._residual = PointEvaluator(residual)
         self._accelerations = PointEvaluator(accelerations)
+        self._events = PointEvaluator(model.event_function)
         # calls, steps, build_s; time inside SUNDIALS (solver_s) and in the residual and
         # Jacobian evaluations it made (residual_s, jacobian_s, with their counts)
         self.stats = {"calls": 0, "steps": 0, "build_s": 0.0, "solver_s": 0.0}
@@ -105,36 +140,52 @@ class Integrator:
         tau, h = ca.SX.sym("tau"), ca.SX.sym("h")
         if self.solver == "idas":
             ode, alg = m.dae_function(h * tau, m.x, m.z, m.u, m.p)
-            return {"t": tau, "x": m.x, "z": m.z, "u": m.u, "p": ca.vertcat(m.p, h), "ode": h * ode,
-                    "alg": alg * ca.DM(_row_scales(m))}
-        d = m.ode()
+            out = {"t": tau, "x": m.x, "z": m.z, "u": m.u, "p": ca.vertcat(m.p, h), "ode": h * ode,
+                   "alg": alg * ca.DM(_row_scales(m))}
+            if self.energy:
+                out["quad"] = h * m.power_function(h * tau, m.x, m.z, m.u, m.p)
+            return out
+        d = m.ode(quadratures=self.energy)
         hm, taum = ca.MX.sym("h"), ca.MX.sym("tau")
-        ode = ca.substitute(d["ode"], d["t"], hm * taum)
-        return {"t": taum, "x": d["x"], "u": d["u"], "p": ca.vertcat(d["p"], hm), "ode": hm * ode}
+        out = {"t": taum, "x": d["x"], "u": d["u"], "p": ca.vertcat(d["p"], hm)}
+        for key in ("ode", "quad"):
+            if key in d:
+                out[key] = hm * ca.substitute(d[key], d["t"], hm * taum)
+        return out
 
-    def _call(self, n: int) -> _Call:
-        if n not in self._cache:
+    def absolute_tolerances(self) -> np.ndarray:
+        """Per-variable absolute tolerances of (x, z): atol times each nominal size, and for each
+        acceleration at least ROUNDING_MARGIN times the rounding error of its equation (module doc)."""
+        x_nom, z_nom = self.model.nominal_magnitudes()
+        return np.r_[self.atol * x_nom, np.maximum(self.atol * z_nom, ROUNDING_MARGIN * _rounding_errors(self.model))]
+
+    def _call(self, n: int, first_step: float = SHORT_CALL_FIRST_STEP) -> _Call:
+        """The integrator for n output intervals (built on first use, then cached); first_step: a
+        one-sample call's first step as a fraction of its length at rtol = 1e-3 (rule below)."""
+        key = n if first_step == SHORT_CALL_FIRST_STEP else (n, first_step)
+        if key not in self._cache:
             t0 = time.perf_counter()
-            x_nom, z_nom = self.model.nominal_magnitudes()
             opts = {"reltol": self.rtol, "max_num_steps": 200000, "linear_solver": "csparse"}
             if self.solver == "idas":
                 # z0 is always consistent (inputs enter only the differential equations), and
                 # IDACalcIC is what fails first at fine meshes, so it is not called
-                opts.update(calc_ic=False, suppress_algebraic=True, abstolv=list(self.atol * np.r_[x_nom, z_nom]))
+                opts.update(calc_ic=False, suppress_algebraic=True, abstolv=list(self.absolute_tolerances()))
+                if self.energy_mode == "controlled":
+                    opts.update(quad_err_con=True, abstol=self.atol * ENERGY_NOMINAL)   # abstol: the quadratures'
             else:  # cvodes takes one absolute tolerance: that of a 0.01-sized variable
-                opts.update(abstol=self.atol * 1e-2)
+                opts.update(abstol=self.atol * 1e-2, quad_err_con=self.energy_mode == "controlled")
             if n == 1 and self.rtol > 1e-5:
                 # the short calls at events: IDAS's first step, 1/1000 of the call, then needs ~10
                 # doublings, each with a new Jacobian and LU. CasADi starts IDAS with x' = 0, so the
                 # first step's error estimate is about h |x'|: the step that passes scales with the
                 # tolerance, and below rtol = 1e-5 IDAS's own choice is the safer one
-                opts["step0"] = min(SHORT_CALL_FIRST_STEP, 100 * self.rtol)
+                opts["step0"] = first_step * min(1.0, self.rtol / 1e-3)
             opts.update(self.options)
             grid = np.arange(1, n + 1) / n
             F = ca.integrator(f"switch_{self.solver}_{n}", self.solver, self._scaled, 0.0, grid, opts)
-            self._cache[n] = _Call(F, n)
+            self._cache[key] = _Call(F, n)
             self.stats["build_s"] += time.perf_counter() - t0
-        return self._cache[n]
+        return self._cache[key]
 
     def consistent_algebraics(self, x, u, p, t: float = 0.0) -> np.ndarray:
         """model.consistent_algebraics through a buffer, compiled with the DAE where it is (10 us, against
@@ -151,28 +202,38 @@ class Integrator:
         rows scaled), for code that builds its own integrator on the same equations."""
         return self._scaled
 
-    def run(self, x0, z0, u, p, t0: float, t1: float, n: int, out=None):
+    def run(self, x0, z0, u, p, t0: float, t1: float, n: int, out=None, q0=None):
         """States at the n equally spaced times in (t0, t1], inputs constant; local time starts at 0.
 
         z0 must be consistent with x0 and u (model.consistent_algebraics); atol is relative to
-        each variable's nominal magnitude (model.nominal_magnitudes). out: (X, Z) arrays of n
-        rows to write the result into (C-contiguous), e.g. views of a caller's larger buffer.
+        each variable's nominal magnitude (model.nominal_magnitudes). out: (X, Z) or (X, Z, Q)
+        arrays of n rows to write the result into (C-contiguous), e.g. views of a caller's larger
+        buffer; Q receives the energy terms (model.powers, J) integrated from t0, plus q0.
 
         Returns (X, Z): arrays of shape (n, nx) and (n, nz).
         """
-        X, Z = out if out is not None else (np.empty((n, len(self.model.states))),
-                                            np.empty((n, len(self.model.algebraics))))
-        if self._at_steady_state(x0, z0, u, p):
+        return self._integrate(self._call(n), x0, z0, u, p, t0, t1, out, q0)
+
+    def _integrate(self, call: _Call, x0, z0, u, p, t0: float, t1: float, out=None, q0=None,
+                   steady_check: bool = True):
+        """run() with the given integrator (steady_check: first test for a state at rest)."""
+        n = call.n
+        X, Z, Q = self._out(n, out)
+        if steady_check and self._at_steady_state(x0, z0, u, p):   # every power is zero too (at rest)
             self.stats["calls"] += 1
-            X[:], Z[:] = x0, z0
+            X[:], Z[:], Q[:] = x0, z0, 0.0 if q0 is None else q0
             return X, Z
         try:
-            stats = self._call(n)(x0, z0, u, p, t1 - t0, X, Z)
+            stats = call(x0, z0, u, p, t1 - t0, X, Z, Q)
         except RuntimeError as exc:
             raise SimulationError(_time_reached(str(exc), t0, t1 - t0), self.solver, _solver_message(str(exc))) \
                 from None
         if self.solver != "idas":   # cvodes has no algebraic variables: zeros stand in (no output needs them)
             Z[:] = 0.0
+        if not self.energy:
+            Q[:] = np.nan
+        elif q0 is not None:
+            Q += q0
         self.stats["calls"] += 1
         for key, value in stats.items():
             self.stats[key] = self.stats.get(key, 0) + value
@@ -182,6 +243,50 @@ class Integrator:
             raise SimulationError(t0 + (t1 - t0) * bad / n, self.solver, "the solution became NaN or infinite")
         return X, Z
 
+    def _out(self, n: int, out):
+        """(X, Z, Q) to write a call of n samples into: the caller's, or new arrays (Q: scratch if not asked)."""
+        m = self.model
+        if out is None:
+            out = (np.empty((n, len(m.states))), np.empty((n, len(m.algebraics))))
+        if len(out) == 3:
+            return out
+        if len(self._scratch) < n:
+            self._scratch = np.empty((max(n, 2 * len(self._scratch)), len(m.powers)))
+        return (*out, self._scratch[:n])
+
+    def locate(self, x0, z0, u, p, t0: float, t1: float, signal: str, level: float,
+               estimate: float | None = None) -> tuple[float, float]:
+        """When event signal ``signal`` (model.event_signals) crosses ``level`` in (t0, t1], and its
+        rate there: from the integrator's solution at the event, not from interpolation.
+
+        Starts from the state (x0, z0) at t0 (inputs u hold from t0, local time 0 there) and steps
+        to an estimate of the time (default: halfway); from the state there, the signal's value,
+        rate and curvature (exact: position, velocity and acceleration are states and algebraic
+        variables, see model.event_function) give the correction delta to the crossing by a
+        second-order Taylor step. A correction below EVENT_ACCEPT is final (the Taylor error is
+        then far below a microsecond, and below 1e-4 of the rate); a larger one moves the estimate
+        and the step is repeated from (x0, z0), bisecting the bracket where a Taylor step would
+        leave it.
+        """
+        row = self.model.event_signals.index(signal)
+        call = self._call(1, EVENT_FIRST_STEP)
+        lo, hi, side, rate = t0, t1, 0.0, 0.0
+        t_est = 0.5 * (t0 + t1) if estimate is None else min(max(float(estimate), t0), t1)
+        for _ in range(EVENT_ITERATIONS):
+            if t_est > t0:
+                X, Z = self._integrate(call, x0, z0, u, p, t0, t_est, steady_check=False)
+                x, z = X[0], Z[0]
+            else:
+                x, z = x0, z0
+            y, rate, curvature = (float(v[row]) for v in self._events(t_est - t0, x, z, u, p))
+            delta = _taylor_root(y - level, rate, curvature)
+            if abs(delta) <= EVENT_ACCEPT:
+                return t_est + delta, rate + curvature * delta
+            side = side or math.copysign(1.0, float(self._events(0.0, x0, z0, u, p)[0][row]) - level)
+            lo, hi = (t_est, hi) if (y - level) * side > 0 else (lo, t_est)   # the side before the crossing
+            t_est = t_est + delta if lo < t_est + delta < hi else 0.5 * (lo + hi)
+        return t_est, rate
+
     def _at_steady_state(self, x0, z0, u, p) -> bool:
         """True if the inputs do not change with time and every DAE residual is exactly zero."""
         if not self.model.is_time_invariant(u):
@@ -190,20 +295,21 @@ class Integrator:
         # alg too for cvodes: the zeros it is handed as accelerations are right only at rest
         return not (np.any(ode) or np.any(alg))
 
-    def chunks(self, x0, z0, u, p, t0: float, t1: float, dt: float, space=None, horizon=None):
-        """Integrate [t0, t1] with outputs on the global grid k*dt and at t1; yields (t, X, Z) chunks.
+    def chunks(self, x0, z0, u, p, t0: float, t1: float, dt: float, space=None, horizon=None, q0=None):
+        """Integrate [t0, t1] with outputs on the global grid k*dt and at t1; yields (t, X, Z, Q) chunks.
 
         u holds at t0 (a voltage ramp continues across chunks). space(n): where the next n rows
-        of states and algebraics go, as (X, Z) arrays (default: new ones). horizon(): the time
-        up to which the consumer wants the next chunk (its next decision, e.g. a predicted
-        cut-off), or None for as far as one call goes.
+        of states, algebraics and energy terms go, as (X, Z, Q) arrays (default: new ones); the
+        energy terms run on from q0 (J at t0, default 0). horizon(): the time up to which the
+        consumer wants the next chunk (its next decision, e.g. a predicted cut-off), or None for
+        as far as one call goes.
 
         A consumer may stop early (an event): nothing past the chunk it has is computed.
         """
         first = np.floor(t0 / dt + 1e-9) + 1
         grid = np.arange(first, np.ceil(t1 / dt - 1e-9)) * dt
         cuts = np.concatenate([[t0], grid, [t1]])
-        k, x, z = 0, x0, z0
+        k, x, z, q = 0, x0, z0, q0
         while k < len(cuts) - 1:
             spacing = np.diff(cuts[k:k + MAX_CHUNK + 1])
             uniform = int(np.argmax(np.abs(spacing - spacing[0]) > 1e-9 * dt)) or len(spacing)
@@ -215,14 +321,14 @@ class Integrator:
                 # the interpolated Z[-1] is consistent only to the tolerance, which a tight-tolerance
                 # restart (tiny first steps) cannot always repair: restart from exact accelerations
                 z = self.consistent_algebraics(x, u_k, p)
-            X, Z = self._stretch(x, z, u_k, p, cuts[k], spacing[0], uniform, wanted,
-                                 k + uniform == len(cuts) - 1, space)
+            X, Z, Q = self._stretch(x, z, u_k, p, cuts[k], spacing[0], uniform, wanted,
+                                    k + uniform == len(cuts) - 1, space, q)
             n = len(X)
-            yield cuts[k + 1:k + n + 1], X, Z
-            x, z = X[-1], Z[-1]
+            yield cuts[k + 1:k + n + 1], X, Z, Q
+            x, z, q = X[-1], Z[-1], Q[-1]
             k += n
 
-    def _stretch(self, x, z, u, p, t0: float, h: float, uniform: int, wanted: int, to_end: bool, space):
+    def _stretch(self, x, z, u, p, t0: float, h: float, uniform: int, wanted: int, to_end: bool, space, q0):
         """At least ``wanted`` of the first samples of a uniform stretch t0 + h*(1..uniform), in one call.
 
         Calls come in a few sizes (call_size), each integrator built once. If the size that covers
@@ -230,17 +336,21 @@ class Integrator:
         integration (past the end the inputs simply hold and those samples are dropped; should
         the solver fail there, the largest size within the stretch is used instead).
         """
-        space = space or (lambda rows: (np.empty((rows, len(x))), np.empty((rows, len(z)))))
+        nq = len(self.model.powers)
+        space = space or (lambda rows: (np.empty((rows, len(x))), np.empty((rows, len(z))), np.empty((rows, nq))))
         n = call_size(wanted)
         if n > uniform and to_end:
             try:
-                X, Z = self.run(x, z, u, p, t0, t0 + n * h, n, out=space(n))
-                return X[:uniform], Z[:uniform]
+                X, Z, Q = out = space(n)
+                self.run(x, z, u, p, t0, t0 + n * h, n, out=out, q0=q0)
+                return X[:uniform], Z[:uniform], Q[:uniform]
             except SimulationError:
                 pass
         if n > uniform:
             n = call_size(uniform, below=True)
-        return self.run(x, z, u, p, t0, t0 + n * h, n, out=space(n))
+        out = space(n)
+        self.run(x, z, u, p, t0, t0 + n * h, n, out=out, q0=q0)
+        return out
 
 
 def call_size(n: int, below: bool = False) -> int:
@@ -267,20 +377,23 @@ class _Call:
         for name, a in self.args.items():
             if a.size:
                 self.buf.set_arg(F.index_in(name), memoryview(a))
-        # the outputs written: (index, number of values) of the states and, for idas, the algebraics
-        self.outputs = [(F.index_out(name), F.nnz_out(name)) for name in ("xf", "zf") if F.nnz_out(name)]
+        # the outputs written: (index, number of values, which of X, Z, Q) of the states and, where
+        # the integrator has them, the algebraics (idas) and the quadratures (energy terms)
+        self.outputs = [(F.index_out(name), F.nnz_out(name), k) for k, name in enumerate(("xf", "zf", "qf"))
+                        if F.nnz_out(name)]
         self._totals = dict.fromkeys(_TIMERS, 0.0)
 
-    def __call__(self, x0, z0, u, p, h: float, X, Z) -> dict:
-        """Integrate over an interval of length h, writing the states into X (n, nx) and the
-        algebraics into Z; the call's stats. u is held over all n intervals.
+    def __call__(self, x0, z0, u, p, h: float, X, Z, Q) -> dict:
+        """Integrate over an interval of length h, writing the states into X (n, nx), the
+        algebraics into Z and the quadratures into Q; the call's stats. u is held over all n intervals.
         """
         a = self.args
         a["x0"][:] = x0
         a["z0"][:] = np.ravel(z0)[:a["z0"].size]
         a["p"][:-1], a["p"][-1] = p, h
         a["u"].reshape(self.n, -1)[:] = u
-        for (index, size), r in zip(self.outputs, (X, Z), strict=False):
+        for index, size, k in self.outputs:
+            r = (X, Z, Q)[k]
             if r.size != size or not r.flags.c_contiguous:
                 raise ValueError(f"out: needs C-contiguous arrays of {self.n} rows")
             self.buf.set_res(index, memoryview(r.reshape(-1)))
@@ -444,9 +557,10 @@ def compiled_dae(dae: dict, point_functions: tuple[ca.Function, ...] = ()) -> tu
     """The DAE and the functions IDAS calls, compiled into one CasADi external library, as
     {name: Function} ("switch_dae" and each of point_functions by name), or (None, why not).
 
-    IDAS evaluates CasADi's "daeF" (residuals) and "jacF" (the x and z blocks of the Jacobian
-    that make its Newton matrix). CasADi looks these up by name in an external's library
-    before deriving them itself, so the library holds exactly those, generated from the SX
+    IDAS evaluates CasADi's "daeF" (residuals), "jacF" (the x and z blocks of the Jacobian
+    that make its Newton matrix) and, where the DAE has quadratures, "quadF" (the energy
+    terms). CasADi looks these up by name in an external's library before deriving them
+    itself, so the library holds exactly those, generated from the SX
     functions CasADi would build: the solver then calls flat C, with no MX wrapper around it
     (which cost 19 us per Jacobian against 3 us). point_functions are evaluated between calls
     (accelerations at restarts, the steady-state test): compiled, a third of their cost. A
@@ -471,7 +585,8 @@ def compiled_dae(dae: dict, point_functions: tuple[ca.Function, ...] = ()) -> tu
     probe = ca.integrator("switch_dae_probe", "idas", dae, 0.0, [1.0], {"calc_ic": False})
     with tempfile.TemporaryDirectory() as tmp:
         gen = ca.CodeGenerator("switch_dae.c")
-        for f in (oracle, probe.get_function("daeF"), probe.get_function("jacF"), *point_functions):
+        quad = (probe.get_function("quadF"),) if dae.get("quad") is not None else ()   # the energy terms
+        for f in (oracle, probe.get_function("daeF"), probe.get_function("jacF"), *quad, *point_functions):
             gen.add(f)
         gen.generate(tmp + os.sep)
         library.parent.mkdir(parents=True, exist_ok=True)
@@ -492,6 +607,27 @@ def _renamed(f: ca.Function, name: str) -> ca.Function:
     """f under another name (the model's functions share names with the DAE's)."""
     sym = f.mx_in() if f.is_a("MXFunction") else f.sx_in()
     return ca.Function(name, sym, f.call(sym), f.name_in(), f.name_out())
+
+
+def _taylor_root(g: float, rate: float, curvature: float) -> float:
+    """The root nearest 0 of g + rate d + curvature d^2 / 2 (the linear one if the quadratic has none)."""
+    if rate == 0:
+        return math.inf
+    disc = rate**2 - 2 * g * curvature
+    if disc < 0:
+        return -g / rate
+    return -2 * g / (rate + math.copysign(math.sqrt(disc), rate))
+
+
+def _rounding_errors(model) -> np.ndarray:
+    """The rounding error of each acceleration computed from its equation of motion at the nominal
+    state sizes: eps * sum_j |g_x|_ij x_nom_j / |g_z|_ii (default parameters, at rest)."""
+    _, alg = model.dae_function(model.t, model.x, model.z, model.u, model.p)
+    jac = ca.Function("alg_jac", [model.x, model.z, model.p], [ca.jacobian(alg, model.x), ca.jacobian(alg, model.z)])
+    Jx, Jz = (np.abs(np.array(J)) for J in jac(model.rest_state(), np.zeros(len(model.algebraics)),
+                                              model.parameter_vector()))
+    x_nom, _ = model.nominal_magnitudes()
+    return np.finfo(float).eps * (Jx @ x_nom) / np.diag(Jz)
 
 
 def _row_scales(model) -> np.ndarray:

@@ -9,23 +9,71 @@ semi-explicit DAE form, accelerations ``a`` algebraic and the mass matrix in the
 which keeps every Jacobian sparse and banded (IDAS); the ODE form solves M a = ... inside
 the right-hand side (CVODES). Every other module reaches states, inputs, parameters and
 outputs by name; only this module knows their offsets.
+
+Geometry of a throw: both toes sit at 0 at rest (blades unbent, B against its stock rail);
+blade A's stock rail is at +stroke. A normal throw moves both toes to +stroke (A closes on
+its rail, both blades bent), a reverse throw back to 0 (B closes on its rail).
 """
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from types import SimpleNamespace
 
 import casadi as ca
 import numpy as np
 
 from . import parameters as params_mod
-from .blade import BLADES, BladeMesh, StretcherBar
-from .contact import contact_force, friction_loads
+from .blade import BLADES, BladeMesh, StretcherBar, element_sections
+from .contact import contact_damping_power, contact_force, contact_potential, friction_loads, friction_power
 from .drivetrain import INPUTS as DRIVE_INPUTS
+from .drivetrain import POWERS as DRIVE_POWERS
 from .drivetrain import STATES as DRIVE_STATES
+from .drivetrain import STORED as DRIVE_STORED
 from .drivetrain import Actuator, drive_equations
 from .errors import ParameterError
 from .parameters import SwitchParameters
+
+# power terms of the whole switch (W, integrated as quadratures) and its stored energies (J)
+POWERS = (*DRIVE_POWERS, "friction", "rayleigh_damping", "bar_dampers", "contact_damping", "obstruction_damping",
+          "external_work")
+STORED = (*DRIVE_STORED, "kinetic_blades", "elastic_blades", "elastic_bars", "contact_springs")
+# signals whose level crossings are events, with their first and second time derivatives (event_function)
+EVENT_SIGNALS = ("gap_a", "gap_b", "current")
+
+
+@dataclass(frozen=True)
+class Direction:
+    """A throw direction: the blade that closes on its stock rail and what the supervisor watches.
+
+    sign: the drives' ``direction`` input (the relay: +1 normal, -1 reverse); gap: the output
+    that is the closing blade's clearance to its rail; obstruction: the parameter that puts an
+    obstacle in that gap.
+    """
+
+    name: str
+    sign: float
+    closing: str
+    gap: str
+    obstruction: str
+
+    @property
+    def opposite(self) -> Direction:
+        return REVERSE if self is NORMAL else NORMAL
+
+
+NORMAL = Direction("normal", 1.0, "A", "gap_a", "obstruction_gap")
+REVERSE = Direction("reverse", -1.0, "B", "gap_b", "obstruction_gap_b")
+DIRECTIONS = {d.name: d for d in (NORMAL, REVERSE)}
+
+
+def as_direction(spec) -> Direction:
+    """A Direction from its name ("normal", "reverse") or itself."""
+    if isinstance(spec, Direction):
+        return spec
+    if spec not in DIRECTIONS:
+        raise ParameterError(f"direction = {spec!r} is not allowed; use one of: {', '.join(DIRECTIONS)}")
+    return DIRECTIONS[spec]
 
 
 class Names:
@@ -60,8 +108,6 @@ class Names:
         for name, value in values.items():
             out[self.index(name)] = value
         return out
-
-
 def default_bars(n_elements: int) -> tuple[StretcherBar, ...]:
     """Stretcher bars at the toe and at 3/4 of the length from the heel (node 15 of 20).
 
@@ -121,38 +167,47 @@ class SwitchModel:
         C = pv.a0 * M + pv.a1 * K_blades + C_bars                      # eq 26 (+ bar dampers)
 
         loads = [0] * n
-        drive_rates, forces, supplies = [], [], []
+        drives = []
         for j, act in enumerate(self.actuators):
             i_dof = mesh.dof(act.blade, act.node)
             xs = xd[len(DRIVE_STATES) * j: len(DRIVE_STATES) * (j + 1)]
             us = u[len(DRIVE_INPUTS) * j: len(DRIVE_INPUTS) * (j + 1)]
-            rate, force, supply = drive_equations(pv, xs, us, t, q[i_dof], v[i_dof])
-            loads[i_dof] += force
-            drive_rates.append(rate)
-            forces.append(force)
-            supplies.append(supply)
+            drives.append(drive_equations(pv, xs, us, t, q[i_dof], v[i_dof]))
+            loads[i_dof] += drives[-1].force
+        external = 0
         for k, (blade, node) in enumerate(self.load_points):
-            loads[mesh.dof(blade, node)] += u[len(DRIVE_INPUTS) * n_act + k]
+            i_dof = mesh.dof(blade, node)
+            loads[i_dof] += u[len(DRIVE_INPUTS) * n_act + k]
+            external += u[len(DRIVE_INPUTS) * n_act + k] * v[i_dof]
 
         toe = {b: mesh.dof(b, self.n_elements) for b in BLADES}
-        pen_a, pen_a_rate = q[toe["A"]] - pv.stroke, v[toe["A"]]          # A closes at +stroke
-        pen_b, pen_b_rate = -q[toe["B"]], -v[toe["B"]]                   # B rests on its rail at 0
-        fc_a = contact_force(pen_a, pen_a_rate, pv.K_r, pv.C_r, pv.contact_smoothing)
-        fc_b = contact_force(pen_b, pen_b_rate, pv.K_r, pv.C_r, pv.contact_smoothing)
-        pen_obs = q[toe["A"]] - (pv.stroke - pv.obstruction_gap)          # an obstacle before rail A
-        fc_obs = ca.if_else(pv.obstruction_gap > 0, contact_force(pen_obs, v[toe["A"]], pv.K_obstruction, pv.C_r,
-                                                                  pv.contact_smoothing), 0)
-        loads[toe["A"]] -= fc_a + fc_obs
-        loads[toe["B"]] += fc_b
+        rails = _rail_contacts(pv, q[toe["A"]], v[toe["A"]], q[toe["B"]], v[toe["B"]])
+        loads[toe["A"]] -= rails.force_a + rails.obstruction_a
+        loads[toe["B"]] += rails.force_b + rails.obstruction_b
         for blade in BLADES:
             for i, f in friction_loads(pv, mesh, blade, v).items():
                 loads[i] += f
         F = ca.vertcat(*loads)
 
         residual = ca.mtimes(M, a) + ca.mtimes(C, v) + ca.mtimes(K, q) - F  # eq 25
-        self._ode = ca.vertcat(v, a, *drive_rates)
+        self._ode = ca.vertcat(v, a, *[d.derivatives for d in drives])
         self._alg = residual
         self._M, self._rhs = M, F - ca.mtimes(C, v) - ca.mtimes(K, q)
+        self._K = K
+
+        # energy balance of the blades, eq 25 multiplied by v: d/dt(v'Mv/2 + q'Kq/2) + v'Cv = v'F
+        powers = {name: sum(d.powers[name] for d in drives) for name in DRIVE_POWERS}
+        powers.update(friction=sum(friction_power(pv, mesh, blade, v) for blade in BLADES),
+                      rayleigh_damping=_rayleigh_power(pv, mesh, v),
+                      bar_dampers=ca.bilin(C_bars, v, v), contact_damping=rails.damping,
+                      obstruction_damping=rails.obstruction_damping, external_work=external)
+        stored = {name: sum(d.stored[name] for d in drives) for name in DRIVE_STORED}
+        stored.update(kinetic_blades=ca.bilin(M, v, v) / 2, elastic_blades=ca.bilin(K_blades, q, q) / 2,
+                      elastic_bars=ca.bilin(K_bars, q, q) / 2, contact_springs=rails.potential)
+        self.powers = Names(POWERS, ["W"] * len(POWERS))
+        self.stored = Names(STORED, ["J"] * len(STORED))
+        self._powers = ca.vertcat(*[powers[name] for name in POWERS])
+        self._stored = ca.vertcat(*[stored[name] for name in STORED])
 
         self.states = Names(
             mesh.dof_names + [f"{d}_dot" for d in mesh.dof_names]
@@ -170,17 +225,19 @@ class SwitchModel:
         self._voltage_rates = [self.inputs.index(f"act{j}.voltage_rate") for j in range(n_act)]
 
         currents = [xd[len(DRIVE_STATES) * j] for j in range(n_act)]
+        forces = [d.force for d in drives]
         outputs = [
             ("toe_a", "m", q[toe["A"]]), ("toe_b", "m", q[toe["B"]]),
             ("toe_a_velocity", "m/s", v[toe["A"]]), ("toe_b_velocity", "m/s", v[toe["B"]]),
-            ("gap_a", "m", pv.stroke - q[toe["A"]]),
+            ("gap_a", "m", pv.stroke - q[toe["A"]]), ("gap_b", "m", q[toe["B"]]),
             ("current", "A", sum(currents)),
-            ("supply_voltage", "V", supplies[0]),
+            ("supply_voltage", "V", drives[0].supply),
             ("motor_speed", "rad/s", xd[1]),
             ("actuator_force", "N", sum(forces)),
-            ("power", "W", sum(s * i for s, i in zip(supplies, currents, strict=True))),
-            ("contact_force_a", "N", fc_a), ("contact_force_b", "N", fc_b), ("obstruction_force", "N", fc_obs),
-            ("penetration_a", "m", pen_a), ("penetration_b", "m", pen_b),
+            ("power", "W", powers["supply"]),
+            ("contact_force_a", "N", rails.force_a), ("contact_force_b", "N", rails.force_b),
+            ("obstruction_force", "N", rails.obstruction_a + rails.obstruction_b),
+            ("penetration_a", "m", rails.penetration_a), ("penetration_b", "m", rails.penetration_b),
         ]
         if n_act > 1:
             outputs += [(f"act{j}.force", "N", f) for j, f in enumerate(forces)]
@@ -190,6 +247,9 @@ class SwitchModel:
         state_of = {self.x[i].element_hash(): i for i in range(self.x.numel())}
         self.output_states = {name: state_of[expr.element_hash()] for name, _, expr in outputs
                               if expr.is_symbolic() and expr.element_hash() in state_of}
+        by_name = {name: expr for name, _, expr in outputs}
+        self.event_signals = Names(EVENT_SIGNALS, [self.outputs.units[name] for name in EVENT_SIGNALS])
+        self._events = ca.vertcat(*[by_name[name] for name in EVENT_SIGNALS])
         self._deflection = {b: ca.vertcat(0, *[q[mesh.dof(b, k)] for k in range(1, self.n_elements + 1)])
                             for b in BLADES}
         self._functions()
@@ -200,6 +260,10 @@ class SwitchModel:
                                         ["t", "x", "z", "u", "p"], ["ode", "alg"])
         self.output_function = ca.Function("switch_outputs", [t, x, z, u, p], [self._y],
                                            ["t", "x", "z", "u", "p"], ["y"])
+        self.power_function = ca.Function("switch_powers", [t, x, z, u, p], [self._powers],
+                                          ["t", "x", "z", "u", "p"], ["powers"])
+        self.stored_energy_function = ca.Function("switch_stored", [x, p], [self._stored], ["x", "p"], ["stored"])
+        self.event_function = self._event_function()
         self.deflection_function = ca.Function("deflection", [x], [self._deflection["A"], self._deflection["B"]],
                                                 ["x"], ["A", "B"])
         mass = ca.Function("mass", [p], [self._M])
@@ -210,17 +274,39 @@ class SwitchModel:
                                                  ["t", "x", "u", "p"], ["a"])
         self.ode_function = ca.Function("switch_ode", [tm, xm, um, pm], [self.dae_function(tm, xm, acc, um, pm)[0]],
                                         ["t", "x", "u", "p"], ["ode"])
+        self._stiffness = ca.Function("stiffness", [p], [self._K])
+
+    def _event_function(self) -> ca.Function:
+        """(y, y', y'') of the EVENT_SIGNALS along the solution: y' = y_x x' + y_t exactly (x' is the
+        DAE's right-hand side, its accelerations the algebraic variables), and y'' the same way
+        from y', which depends on no acceleration (a gap's rate is a velocity, a current's rate
+        eq 1)."""
+        t, x, z, u, p = self.t, self.x, self.z, self.u, self.p
+        y = self._events
+        rate = ca.mtimes(ca.jacobian(y, x), self._ode) + ca.jacobian(y, t)
+        if ca.depends_on(rate, z):
+            raise ValueError("an event signal's rate depends on the accelerations")
+        curvature = ca.mtimes(ca.jacobian(rate, x), self._ode) + ca.jacobian(rate, t)
+        return ca.Function("switch_events", [t, x, z, u, p], [y, rate, curvature], ["t", "x", "z", "u", "p"],
+                           ["y", "rate", "curvature"])
 
     # ------------------------------------------------------------------ use
-    def dae(self) -> dict:
-        """Semi-explicit DAE for ``casadi.integrator(..., 'idas', dae, ...)`` (SX, sparse)."""
-        return {"t": self.t, "x": self.x, "z": self.z, "u": self.u, "p": self.p,
-                "ode": self._ode, "alg": self._alg}
+    def dae(self, quadratures: bool = False) -> dict:
+        """Semi-explicit DAE for ``casadi.integrator(..., 'idas', dae, ...)`` (SX, sparse); with
+        quadratures, the power terms (``powers``) as ``quad``: qf is then each energy term in J."""
+        out = {"t": self.t, "x": self.x, "z": self.z, "u": self.u, "p": self.p,
+               "ode": self._ode, "alg": self._alg}
+        if quadratures:
+            out["quad"] = self._powers
+        return out
 
-    def ode(self) -> dict:
-        """ODE form (M solved inside the right-hand side) for CVODES (MX)."""
+    def ode(self, quadratures: bool = False) -> dict:
+        """ODE form (M solved inside the right-hand side) for CVODES (MX); quadratures as in dae()."""
         t, x, u, p = _mx_like(self.t, self.x, self.u, self.p)
-        return {"t": t, "x": x, "u": u, "p": p, "ode": self.ode_function(t, x, u, p)}
+        out = {"t": t, "x": x, "u": u, "p": p, "ode": self.ode_function(t, x, u, p)}
+        if quadratures:   # the powers depend on no acceleration
+            out["quad"] = self.power_function(t, x, ca.MX.zeros(self.z.sparsity()), u, p)
+        return out
 
     def parameter_vector(self, params: SwitchParameters | None = None) -> np.ndarray:
         params = self.params if params is None else params
@@ -236,16 +322,70 @@ class SwitchModel:
         return np.array(x), np.array(z)
 
     def rest_state(self) -> np.ndarray:
-        """The unstressed blades at x = 0, blade B touching its stock rail: an exact equilibrium."""
+        """The unstressed blades at x = 0, blade B touching its stock rail: an exact equilibrium (the
+        reverse end position with no preload)."""
         return np.zeros(len(self.states))
 
+    def end_state(self, direction="normal", params: SwitchParameters | None = None,
+                  preload: float = 0.0) -> np.ndarray:
+        """The switch held at the end of a throw in ``direction``: a state a throw can start from.
+
+        The closing blade rests on its stock rail with contact force ``preload`` (N; 0: just
+        touching), the drive at rest with every nut at the same travel (identical drives on one
+        supply turn alike), and the blades bent as the static equilibrium K q = K_b (x_nut - q) +
+        contact gives with the spring-damper stretcher bars at no extension: their dampers (b_bar)
+        relax an extension only over b_bar/k_bar (1000 s with the defaults), so over a throw they
+        carry the bars' force like rigid links and the opening blade follows the closing one. The
+        screw lock holds the state (it creeps back at the lock's rate: quasi-static).
+        end_state("reverse") with no preload is rest_state(); a throw's own end is
+        ``SimulationResult.final_state``.
+        """
+        d = as_direction(direction)
+        params = self.params if params is None else params
+        if not (isinstance(preload, int | float) and np.isfinite(preload) and preload >= 0):
+            raise ParameterError(f"preload = {preload!r} N must be a number >= 0")
+        if getattr(params, d.obstruction) > 0:
+            raise ParameterError(f"{d.obstruction} = {getattr(params, d.obstruction)} m puts an obstacle where "
+                                 f"blade {d.closing} is held at the {d.name} end; an obstruction sits in the open "
+                                 "blade's gap")
+        n, mesh = self.mesh.n_dofs, self.mesh
+        bars = [bar.node for bar in mesh.bars if not bar.rigid]
+        kkt = np.zeros((n + len(bars), n + len(bars)))
+        kkt[:n, :n] = np.array(self._stiffness(self.parameter_vector(params)))
+        for k, node in enumerate(bars):   # the bars as links: q_A - q_B = 0 at their nodes
+            for blade, sign in (("A", 1.0), ("B", -1.0)):
+                kkt[n + k, mesh.dof(blade, node)] = kkt[mesh.dof(blade, node), n + k] = sign
+        pull, push = np.zeros(n + len(bars)), np.zeros(n + len(bars))
+        for act in self.actuators:
+            i = mesh.dof(act.blade, act.node)
+            kkt[i, i] += params.K_b
+            pull[i] += params.K_b
+        toe = mesh.dof(d.closing, self.n_elements)
+        push[toe] = -d.sign * preload                # the rail pushes the closing toe back
+        per_travel, fixed = (np.linalg.solve(kkt, f)[:n] for f in (pull, push))
+        penetration = _penetration(preload, params.K_r, params.contact_smoothing)
+        target = params.stroke + penetration if d is NORMAL else -penetration
+        travel = (target - fixed[toe]) / per_travel[toe]
+        x = self.rest_state()
+        x[:n] = travel * per_travel + fixed
+        for j in range(len(self.actuators)):
+            x[self.states.index(f"act{j}.x_nut")] = travel
+        return x
+
     def input_vector(self, voltage: float = 0.0, voltage_rate: float = 0.0, on: float = 1.0,
-                     loads: dict[str, float] | None = None) -> np.ndarray:
-        """Inputs with every drive given the same supply; loads: {"F_A20": 100.0, ...}."""
+                     loads: dict[str, float] | None = None, direction=1.0) -> np.ndarray:
+        """Inputs with every drive given the same supply; loads: {"F_A20": 100.0, ...}.
+
+        direction: the relay of every drive, +1 (or "normal") or -1 ("reverse"): the armature sees
+        direction * voltage, and the screw lock holds against rotation opposite to it.
+        """
+        sign = as_direction(direction).sign if isinstance(direction, str | Direction) else float(direction)
+        if sign not in (1.0, -1.0):
+            raise ParameterError(f"direction = {direction!r}: use +1, -1, 'normal' or 'reverse'")
         values = {}
         for j in range(len(self.actuators)):
             values.update({f"act{j}.voltage": voltage, f"act{j}.voltage_rate": voltage_rate,
-                           f"act{j}.on": on})
+                           f"act{j}.on": on, f"act{j}.direction": sign})
         values.update(loads or {})
         return self.inputs.vector(values)
 
@@ -270,6 +410,72 @@ class SwitchModel:
     def __repr__(self):
         return (f"SwitchModel(n_elements={self.n_elements}, states={len(self.states)}, "
                 f"algebraics={len(self.algebraics)}, inputs={len(self.inputs)}, actuators={len(self.actuators)})")
+
+
+
+def _rail_contacts(p, q_a, v_a, q_b, v_b) -> SimpleNamespace:
+    """The toes on their stock rails and on obstacles in their gaps (eq 9 corrected): the forces
+    (>= 0, pushing the toe away), penetrations, the dampers' power and the springs' energy.
+
+    Blade A's rail is at +stroke, B's at 0; an obstacle obstruction_gap before A's rail, or
+    obstruction_gap_b before B's (0: none), is a stiff contact K_obstruction with the rail's damping.
+    """
+    pen_a, pen_b = q_a - p.stroke, -q_b
+    force_a = contact_force(pen_a, v_a, p.K_r, p.C_r, p.contact_smoothing)
+    force_b = contact_force(pen_b, -v_b, p.K_r, p.C_r, p.contact_smoothing)
+    obs_a, obs_b = q_a - (p.stroke - p.obstruction_gap), p.obstruction_gap_b - q_b
+    on_a, on_b = p.obstruction_gap > 0, p.obstruction_gap_b > 0
+    w = p.contact_smoothing
+    return SimpleNamespace(
+        penetration_a=pen_a, penetration_b=pen_b, force_a=force_a, force_b=force_b,
+        obstruction_a=ca.if_else(on_a, contact_force(obs_a, v_a, p.K_obstruction, p.C_r, w), 0),
+        obstruction_b=ca.if_else(on_b, contact_force(obs_b, -v_b, p.K_obstruction, p.C_r, w), 0),
+        damping=contact_damping_power(pen_a, v_a, p.C_r, w) + contact_damping_power(pen_b, v_b, p.C_r, w),
+        obstruction_damping=(ca.if_else(on_a, contact_damping_power(obs_a, v_a, p.C_r, w), 0)
+                             + ca.if_else(on_b, contact_damping_power(obs_b, v_b, p.C_r, w), 0)),
+        potential=(contact_potential(pen_a, p.K_r, w) + contact_potential(pen_b, p.K_r, w)
+                   + ca.if_else(on_a, contact_potential(obs_a, p.K_obstruction, w), 0)
+                   + ca.if_else(on_b, contact_potential(obs_b, p.K_obstruction, w), 0)))
+
+
+def _rayleigh_power(p, mesh, v):
+    """Power of the blades' Rayleigh damping (eq 26), v'(a0 M + a1 K_blades) v, summed element by element.
+
+    In the coordinates (w1, t1, w2, t2) = (w1, le phi1, w2, le phi2) an element's consistent mass
+    and stiffness (eqs 18-19) are rhoA le/420 and EI/le^3 times constant matrices, whose quadratic
+    forms (_mass_form, _stiffness_form) take a few products each: cheaper than the assembled
+    forms' product per matrix entry (this power is integrated at every solver step).
+    """
+    le = p.length / mesh.n_elements
+    mass_factor, stiffness_factor = p.a0 * le / 420, p.a1 / le**3   # common to every element
+    total = 0
+    for blade in mesh.blades:
+        for e, (EI, rhoA, _) in enumerate(element_sections(p, mesh.n_elements, mesh.tapered)):
+            w1, phi1, w2, phi2 = (0 if i is None else v[i] for i in mesh.element_dofs(blade, e))
+            w = (w1, le * phi1, w2, le * phi2)
+            total += mass_factor * rhoA * _mass_form(*w) + stiffness_factor * EI * _stiffness_form(*w)
+    return total
+
+
+def _mass_form(w1, t1, w2, t2):
+    """w' M w of eq 19's matrix (156, 22, 54, -13; 4, 13, -3; 156, -22; 4) in (w1, t1, w2, t2): with
+    s = w1 + w2, d = w1 - w2, g = t1 + t2, r = t1 - t2 it splits into the symmetric and the
+    antisymmetric motion, 105 s^2 + 35 s r + 3.5 r^2 + 51 d^2 + 9 d g + 0.5 g^2."""
+    s, d, g, r = w1 + w2, w1 - w2, t1 + t2, t1 - t2
+    return 105 * s * s + 35 * s * r + 3.5 * r * r + 51 * d * d + 9 * d * g + 0.5 * g * g
+
+
+def _stiffness_form(w1, t1, w2, t2):
+    """w' K w of eq 18's matrix (12, 6, -12, 6; 4, -6, 2; 12, -6; 4) in (w1, t1, w2, t2): the bending
+    energy of the element's two strain modes, 3 (2 (w1 - w2) + t1 + t2)^2 + (t1 - t2)^2."""
+    a = 2 * (w1 - w2) + t1 + t2
+    return 3 * a * a + (t1 - t2) ** 2
+
+
+def _penetration(force: float, stiffness: float, width: float) -> float:
+    """The penetration at which the contact spring carries ``force`` (the inverse of contact_spring)."""
+    d_full = force / stiffness + width / 2        # K (d - w/2) = force, valid for d >= w
+    return d_full if d_full >= width else float(np.sqrt(2 * width * force / stiffness))
 
 
 def _mx_like(*symbols: ca.SX) -> tuple[ca.MX, ...]:

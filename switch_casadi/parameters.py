@@ -18,6 +18,15 @@ from .io import write_text_atomic
 
 GROUPS = ("motor", "drive", "blade", "friction", "stretcher", "contact", "supervisor")
 
+# Named parameter sets: changes to the defaults (Table 1, corrected), each with why it exists.
+PRESETS = {
+    "paper": ({}, "Table 1 as printed (with the errata of physics.md): K_t = 0.75 N*m/A and K_e = 0.2865 V*s/rad, "
+                  "so the motor delivers (K_t - K_e) i omega of mechanical power its back EMF does not draw"),
+    "power_consistent": ({"K_t": 0.2865}, "a physical DC motor: K_t = K_e = 0.2865 (SI units), the back EMF "
+                                          "constant kept, so the no-load speed V/K_e, the throw speed the paper "
+                                          "reports, stays"),
+}
+
 
 def _p(default, unit, lo, hi, group, source, *, lo_open=True):
     """A parameter field: default, unit, allowed range [lo, hi] (lo excluded if lo_open)."""
@@ -33,7 +42,8 @@ class SwitchParameters:
     R_m: float = _p(2.6, "ohm", 1e-3, 1e3, "motor", "Table 1")
     L_m: float = _p(0.0108, "H", 1e-6, 10.0, "motor", "Table 1 (printed as 'area moment of inertia'; unit H)")
     K_e: float = _p(0.2865, "V*s/rad", 1e-3, 100.0, "motor", "Table 1 (K_t != K_e kept as printed)")
-    K_t: float = _p(0.75, "N*m/A", 1e-3, 100.0, "motor", "Table 1")
+    K_t: float = _p(0.75, "N*m/A", 1e-3, 100.0, "motor",
+                    "Table 1; not power-consistent with K_e (preset 'power_consistent': K_t = K_e)")
     J_m: float = _p(7.5e-3, "kg*m^2", 1e-7, 10.0, "motor", "Table 1")
     D_m: float = _p(4.01e-4, "N*m*s/rad", 0.0, 100.0, "motor", "Table 1 (unit corrected)", lo_open=False)
     R_brake: float = _p(0.0, "ohm", 0.0, 1e6, "motor",
@@ -86,6 +96,9 @@ class SwitchParameters:
     obstruction_gap: float = _p(0.0, "m", 0.0, 0.5, "contact",
                                 "fault scenarios: a stiff obstacle (ballast stone) this far before blade A's "
                                 "stock rail; 0 = no obstruction", lo_open=False)
+    obstruction_gap_b: float = _p(0.0, "m", 0.0, 0.5, "contact",
+                                  "fault scenarios: an obstacle this far before blade B's stock rail (in the gap "
+                                  "a reverse throw closes); 0 = no obstruction", lo_open=False)
     K_obstruction: float = _p(1e9, "N/m", 1e3, 1e12, "contact",
                               "assumed: a ballast stone jammed between blade and rail is far stiffer than the "
                               "rail's lateral support; the drive stalls on it rather than crushing it")
@@ -114,9 +127,10 @@ class SwitchParameters:
             raise ParameterError(
                 f"planed_length = {self.planed_length} m is longer than the blade (length = {self.length} m); "
                 f"allowed: 0 <= planed_length <= length")
-        if self.obstruction_gap >= self.stroke:
-            raise ParameterError(f"obstruction_gap = {self.obstruction_gap} m must be smaller than the stroke "
-                                 f"({self.stroke} m); 0 means no obstruction")
+        for name in ("obstruction_gap", "obstruction_gap_b"):
+            if getattr(self, name) >= self.stroke:
+                raise ParameterError(f"{name} = {getattr(self, name)} m must be smaller than the stroke "
+                                     f"({self.stroke} m); 0 means no obstruction")
         for name in ("z_p1", "z_p2", "z_p3"):
             if getattr(self, name) > self.length:
                 raise ParameterError(f"{name} = {getattr(self, name)} m lies beyond the blade "
@@ -132,6 +146,18 @@ class SwitchParameters:
     def screw_ratio(self) -> float:
         """Nut travel per radian of the gearbox input shaft: lead / (2 pi n), m/rad."""
         return self.lead / (2.0 * math.pi * self.n_gear)
+
+    @classmethod
+    def preset(cls, name: str, **changes) -> SwitchParameters:
+        """A named parameter set (PRESETS: "paper", "power_consistent"), with further changes."""
+        if name not in PRESETS:
+            raise ParameterError(f"preset = {name!r} is unknown; known: {', '.join(PRESETS)}")
+        return cls().replace(**{**PRESETS[name][0], **changes})
+
+    @property
+    def motor_is_power_consistent(self) -> bool:
+        """True if K_t = K_e (SI): the motor converts exactly the power its back EMF draws."""
+        return math.isclose(self.K_t, self.K_e, rel_tol=1e-12)
 
     def replace(self, **changes) -> SwitchParameters:
         """A copy with some values changed (validated like any other)."""

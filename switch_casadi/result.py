@@ -11,6 +11,8 @@ import numpy as np
 from .integrate import sample_evaluator
 from .io import write_text_atomic
 
+ENERGY_IN = ("supply", "conversion_mismatch", "external_work")   # energy put in (J); every other term is lost
+
 
 class Signals(Mapping):
     """Signal name -> samples over the run. Outputs that are states as they are (toe positions,
@@ -41,15 +43,24 @@ class Signals(Mapping):
 
 
 class SimulationResult:
-    """Signals on the output grid: ``res.t``, ``res["toe_a"]``, ``res.summary()``, ``res.to_csv()``."""
+    """Signals on the output grid: ``res.t``, ``res["toe_a"]``, ``res.summary()``, ``res.to_csv()``.
 
-    def __init__(self, t, signals, units, X, Z, U, events, metadata, deflection):
+    events: the throw's ThrowEvents (the last throw's, for a sequence); throws: every throw's.
+    quadratures: (n_t, n_terms) energy terms integrated from the start (J, by model.powers), or
+    None where the run did not integrate them.
+    """
+
+    def __init__(self, t, signals, units, X, Z, U, events, metadata, deflection, quadratures=None,
+                 energy_terms=None):
         self.t = t
         self.signals, self.units = signals, units
         self.X, self.Z, self.U = X, Z, U
-        self.events = events
+        self.throws = list(events) if isinstance(events, list | tuple) else [events]
+        self.events = self.throws[-1]
         self.metadata = metadata
+        self.quadratures = quadratures
         self._deflection = deflection   # a dict, or a function of X that makes it on first use
+        self._energy_terms = energy_terms   # (power names, stored names, stored energy of a state x)
 
     @property
     def deflection(self) -> dict:
@@ -59,18 +70,25 @@ class SimulationResult:
         return self._deflection
 
     @classmethod
-    def from_run(cls, model, t, X, Z, U, T0, p, params, events, integ, wall, profile):
+    def from_run(cls, model, t, X, Z, U, T0, p, params, events, integ, wall, profile, quadratures=None):
+        """A result from a run's arrays; events: a ThrowEvents, or a list of them (one per throw);
+        quadratures: the energy terms on the grid (Integrator.run's Q), if the run has them."""
         signals = Signals(model, t, X, Z, U, T0, p)
         units = {**model.outputs.units, **model.states.units}
         evaluate = sample_evaluator(model, "deflection_function", (True,))
 
         def deflection(X):
             return {b: d.T for b, d in zip(("A", "B"), evaluate(X), strict=True)}
+
+        def stored(x):
+            return np.asarray(model.stored_energy_function(x, p)).ravel()
         metadata = {"solver": integ.solver, "rtol": integ.rtol, "atol": integ.atol,
                     "solver_stats": dict(integ.stats), "wall_time_s": wall, "n_elements": model.n_elements,
                     "voltage_profile": profile, "parameters": params.as_dict(),
                     "states": len(model.states), "algebraics": len(model.algebraics)}
-        return cls(t, signals, units, X, Z, U, events, metadata, deflection)
+        usable = quadratures is not None and np.all(np.isfinite(quadratures[-1]))
+        return cls(t, signals, units, X, Z, U, events, metadata, deflection, quadratures if usable else None,
+                   (model.powers.names, model.stored.names, stored))
 
     def __getitem__(self, name: str) -> np.ndarray:
         try:
@@ -81,28 +99,88 @@ class SimulationResult:
     def signal_at(self, name: str, time: float) -> float:
         return float(np.interp(time, self.t, self[name]))
 
+    def final_state(self) -> np.ndarray:
+        """The state at the last sample (a copy): where a next throw starts (simulate(start=...))."""
+        return self.X[-1].copy()
+
+    def _window(self, events=None) -> slice:
+        """The samples of one throw (its window [started_at, ended_at]), or of the whole run."""
+        if events is None or events.ended_at is None:
+            return slice(0, len(self.t))
+        first = int(np.searchsorted(self.t, events.started_at - 1e-12))
+        return slice(first, int(np.searchsorted(self.t, events.ended_at + 1e-12)))
+
+    def energy_balance(self, events=None) -> dict:
+        """Where the energy went, J (JSON-ready), over the run or one throw's window (its ThrowEvents).
+
+        Energy in: the supply, the motor's conversion mismatch (K_t - K_e) i omega_m (mechanical
+        power its back EMF does not draw from the circuit; 0 for a power-consistent motor) and
+        the work of external loads. Lost: every dissipation term (copper, viscous drive losses,
+        dampers, the lock, chair friction, Rayleigh damping, contact and obstruction damping), each
+        integrated as a quadrature with the states (see drivetrain.drive_equations and
+        model.SwitchModel for their derivation from eqs 1-9 and 24-28). Stored: magnetic, kinetic
+        and elastic energy (contact springs included) at the start and end of the window.
+        residual = energy in - lost - (stored at the end - stored at the start): zero for the
+        exact solution, so it measures the integration error; relative_residual is it over the
+        supply energy.
+        """
+        if self.quadratures is None:
+            raise ValueError("this result carries no energy terms (run it with an Integrator(energy=True), "
+                             "simulate()'s default)")
+        powers, stored_names, stored = self._energy_terms
+        window = self._window(events)
+        first, last = window.start, window.stop - 1
+        terms = dict(zip(powers, self.quadratures[last] - self.quadratures[first], strict=True))
+        start = dict(zip(stored_names, stored(self.X[first]), strict=True))
+        end = dict(zip(stored_names, stored(self.X[last]), strict=True))
+        put_in = sum(terms[name] for name in ENERGY_IN)
+        lost = {name: float(value) for name, value in terms.items() if name not in ENERGY_IN}
+        residual = put_in - sum(lost.values()) - sum(end[k] - start[k] for k in stored_names)
+        supply = float(terms["supply"])
+        return {**{f"{name}_J": float(terms[name]) for name in ENERGY_IN},
+                "dissipated_J": lost, "stored_start_J": {k: float(v) for k, v in start.items()},
+                "stored_end_J": {k: float(v) for k, v in end.items()},
+                "residual_J": float(residual), "relative_residual": float(residual / supply) if supply else None}
+
     def summary(self) -> dict:
-        """The throw's key figures (JSON-ready): events, peaks, energy, final positions."""
-        ev = self.events
-        throw = None if ev.closed_at is None else ev.closed_at - ev.switched_on_at
-        landing = None if ev.closed_at is None else self.signal_at("toe_a_velocity", ev.closed_at)
-        contact = np.maximum.reduce([self["contact_force_a"], self["contact_force_b"], self["obstruction_force"]])
-        return {
-            "closed": ev.closed_at is not None,
+        """The throw's key figures (JSON-ready): events, peaks, energy and its balance, final positions
+        (toe positions and penetrations in mm). A sequence of throws gives each throw's under "throws",
+        with the whole run's energy balance and final positions."""
+        run = {"final_toe_a_mm": 1e3 * float(self["toe_a"][-1]), "final_toe_b_mm": 1e3 * float(self["toe_b"][-1]),
+               "simulated_s": float(self.t[-1] - self.t[0]), "wall_time_s": self.metadata["wall_time_s"],
+               "realtime_factor": float((self.t[-1] - self.t[0]) / self.metadata["wall_time_s"]),
+               "solver": self.metadata["solver"],
+               "energy_balance": None if self.quadratures is None else self.energy_balance()}
+        if len(self.throws) == 1:
+            return {**self._throw_summary(self.throws[0]), **run}
+        return {"throws": [self._throw_summary(ev) for ev in self.throws], **run}
+
+    def _throw_summary(self, ev) -> dict:
+        window = self._window(ev if len(self.throws) > 1 else None)
+        contact = np.maximum.reduce([self[n][window] for n in ("contact_force_a", "contact_force_b",
+                                                                "obstruction_force")])
+        penetration = max(np.max(self["penetration_a"][window]), np.max(self["penetration_b"][window]))
+        energy = (float(self.quadratures[window.stop - 1, 0] - self.quadratures[window.start, 0])
+                  if self.quadratures is not None else float(np.trapezoid(self["power"][window], self.t[window])))
+        out = {
+            "direction": ev.direction, "closed": ev.closed_at is not None,
             "closed_at_s": ev.closed_at, "detected_at_s": ev.detected_at,
             "motor_off_at_s": ev.motor_off_at, "off_reason": ev.off_reason,
-            "throw_time_s": throw,
-            "peak_current_A": float(np.max(np.abs(self["current"]))),
-            "energy_J": float(np.trapezoid(self["power"], self.t)),
+            "throw_time_s": None if ev.closed_at is None else ev.closed_at - ev.switched_on_at,
+            "landing_speed_m_s": ev.landing_speed_m_s,
+            "obstruction_contact_at_s": ev.obstruction_contact_at,
+            "obstruction_released_at_s": ev.obstruction_released_at,
+            "peak_current_A": float(np.max(np.abs(self["current"][window]))),
+            "energy_J": energy,
             "peak_contact_force_N": float(np.max(contact)),
-            "peak_penetration_m": float(max(np.max(self["penetration_a"]), np.max(self["penetration_b"]))),
-            "landing_speed_m_s": landing,
-            "final_toe_a_m": float(self["toe_a"][-1]), "final_toe_b_m": float(self["toe_b"][-1]),
-            "simulated_s": float(self.t[-1] - self.t[0]),
-            "wall_time_s": self.metadata["wall_time_s"],
-            "realtime_factor": float((self.t[-1] - self.t[0]) / self.metadata["wall_time_s"]),
-            "solver": self.metadata["solver"],
+            "peak_penetration_mm": 1e3 * float(penetration),
         }
+        if len(self.throws) > 1:
+            out.update(started_at_s=ev.started_at, ended_at_s=ev.ended_at,
+                       end_toe_a_mm=1e3 * float(self["toe_a"][window][-1]),
+                       end_toe_b_mm=1e3 * float(self["toe_b"][window][-1]),
+                       energy_balance=None if self.quadratures is None else self.energy_balance(ev))
+        return out
 
     def events_dict(self) -> dict:
         return asdict(self.events)

@@ -90,6 +90,17 @@ def table2(params: SwitchParameters, n_elements: int = 20):
     return checks, rows
 
 
+def motor_statement(params: SwitchParameters) -> str:
+    """Which motor constants the throw figures used, said plainly."""
+    constants = f"K_t = {params.K_t:g} N*m/A, K_e = {params.K_e:g} V*s/rad"
+    if params.motor_is_power_consistent:
+        return f"Fig 7 motor: {constants}: power-consistent (no conversion mismatch in the energy balance)"
+    return (f"Fig 7 motor: {constants}{' (Table 1 as printed)' if (params.K_t, params.K_e) == (0.75, 0.2865) else ''}: "
+            f"not power-consistent, the motor delivers K_t/K_e = {params.K_t / params.K_e:.3g} times the mechanical "
+            "power its back EMF draws (the energy balance's conversion mismatch); "
+            "--params examples/power_consistent_motor.toml for K_t = K_e")
+
+
 def fig7(params: SwitchParameters, n_elements: int = 20):
     """Fig 7: the 120 V throw; closure, cut-off, hold, IDAS vs CVODES, mesh convergence."""
     model = SwitchModel(params, n_elements)
@@ -98,7 +109,8 @@ def fig7(params: SwitchParameters, n_elements: int = 20):
     closed = ev.closed_at if ev.closed_at is not None else float("nan")
     off = ev.motor_off_at if ev.motor_off_at is not None else float("nan")
     checks = [Check("fig7_closure_time", closed, 3.7, closed - 3.7, "3.4 s .. 4.1 s", 3.4 <= closed <= 4.1, "s",
-                    "paper: about 3.7 s; the table's motor and gearing give 2.8-3.0 s of travel after 1 s"),
+                    "paper: about 3.7 s; the table's motor and gearing give 2.8-3.0 s of travel after 1 s. "
+                    + motor_statement(params)),
               Check("fig7_motor_off_after_closure", off - closed, 0.0, off - closed, "< 0.2 s",
                     0 <= off - closed < 0.2, "s", f"cut-off reason: {ev.off_reason}")]
     hold = (res.t >= off) & (res.t <= off + 2.0)

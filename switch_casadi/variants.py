@@ -25,8 +25,8 @@ class FailedDriveModel(SwitchModel):
         self.failed = tuple(failed)
 
     def input_vector(self, voltage: float = 0.0, voltage_rate: float = 0.0, on: float = 1.0,
-                     loads: dict[str, float] | None = None):
-        u = super().input_vector(voltage, voltage_rate, on, loads)
+                     loads: dict[str, float] | None = None, direction=1.0):
+        u = super().input_vector(voltage, voltage_rate, on, loads, direction)
         for j in self.failed:
             u[self.inputs.index(f"act{j}.voltage")] = 0.0
             u[self.inputs.index(f"act{j}.voltage_rate")] = 0.0

@@ -3,7 +3,15 @@ import numpy as np
 import pytest
 
 from switch_casadi.blade import BladeMesh, element_sections
-from switch_casadi.contact import contact_force, friction_loads, smooth_sign
+from switch_casadi.contact import (
+    contact_damping_power,
+    contact_force,
+    contact_potential,
+    contact_spring,
+    friction_loads,
+    friction_power,
+    smooth_sign,
+)
 
 K, C, W = 1e7, 1e4, 2e-5
 
@@ -46,3 +54,28 @@ def test_friction_totals_mu_m_g_opposing_motion(params):
     m0 = float(element_sections(params, 20, True)[0][2])
     lateral = sum(float(loads[i]) for i in w_dofs)
     assert lateral == pytest.approx(-params.mu * params.g * (params.mass - m0 / 2), rel=1e-6)
+
+
+@pytest.mark.parametrize("d", [-1e-4, 0.0, 0.3 * W, W, 1.7 * W, 1e-3])
+def test_contact_potential_is_the_integral_of_the_spring(d):
+    """d/dd of the potential is the spring force (central difference), and it is continuous at d = w."""
+    h = 1e-9
+    slope = (float(contact_potential(d + h, K, W)) - float(contact_potential(d - h, K, W))) / (2 * h)
+    assert slope == pytest.approx(K * float(contact_spring(d, W)), rel=1e-5, abs=1e-6)
+    assert float(contact_potential(W * (1 - 1e-12), K, W)) == pytest.approx(float(contact_potential(W, K, W)))
+    assert float(contact_potential(1e-3, K, W)) == pytest.approx(K * (1e-3**2 / 2 - W * 1e-3 / 2 + W**2 / 6))
+
+
+def test_contact_damping_power_is_damper_force_times_rate():
+    for d in (-1e-5, W / 2, 1e-3):
+        damper = f(d, rate=0.2) - f(d)
+        assert float(contact_damping_power(d, 0.2, C, W)) == pytest.approx(damper * 0.2, abs=1e-12)
+
+
+def test_friction_power_is_the_loads_work(params):
+    """friction_power = -sum(load * velocity) of friction_loads, for a bent, moving blade."""
+    mesh = BladeMesh(12, ("A",), ())
+    v = np.random.default_rng(2).normal(size=mesh.n_dofs) * 1e-3
+    loads = friction_loads(params, mesh, "A", ca.DM(v))
+    work = -sum(float(load) * v[i] for i, load in loads.items())
+    assert float(friction_power(params, mesh, "A", ca.DM(v))) == pytest.approx(work, rel=1e-12)

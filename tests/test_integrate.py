@@ -65,9 +65,11 @@ def test_chunks_cover_the_grid_like_one_run(model):
     parts = list(integ.chunks(x0, z0, u, p, 0.0, 0.3, 1e-3))
     t = np.concatenate([c[0] for c in parts])
     np.testing.assert_allclose(t, np.arange(1, 301) * 1e-3, atol=1e-12)
-    X = np.vstack([c[1] for c in parts])
-    X1, _ = integ.run(x0, z0, u, p, 0.0, 0.3, 300)
+    X, Q = np.vstack([c[1] for c in parts]), np.vstack([c[3] for c in parts])
+    X1, _ = integ.run(x0, z0, u, p, 0.0, 0.3, 300, out=(np.empty((300, len(x0))), np.empty((300, len(z0))),
+                                                       Q1 := np.empty((300, len(model.powers)))))
     np.testing.assert_allclose(X, X1, atol=1e-7)
+    np.testing.assert_allclose(Q, Q1, rtol=1e-6, atol=1e-9)
 
 
 def test_call_sizes():
@@ -81,7 +83,7 @@ def test_chunks_end_where_the_horizon_asks(model):
     x0, z0, u, p = _moving_start(model)
     integ = Integrator(model, rtol=1e-8, atol=1e-8)
     parts = integ.chunks(x0, z0, u, p, 0.0, 0.3, 1e-3, horizon=lambda: 0.05)
-    t, X, _ = next(parts)
+    t, X, _, _ = next(parts)
     assert len(t) == 64 and t[-1] == pytest.approx(0.064)
     X1, _ = integ.run(x0, z0, u, p, 0.0, 0.064, 64)
     np.testing.assert_allclose(X, X1, atol=1e-12)
@@ -155,17 +157,89 @@ def test_stats_split_the_solver_time(model):
     assert 0 < st["residual_s"] + st["jacobian_s"] < st["solver_s"]
 
 
-def test_tight_tolerance_restarts_from_exact_accelerations(model):
-    """At 1e-9 a restart from interpolated accelerations failed (IDA_CONV_FAIL at 1.512 s)."""
-    res = simulate(model, rtol=1e-9, atol=1e-9)
-    assert res.summary()["closed_at_s"] == pytest.approx(4.00925, abs=1e-4)
+def test_tight_tolerances_complete(model):
+    """rtol = atol = 1e-10 at 20 elements: IDA_TOO_MUCH_WORK at 1.512 s while the accelerations' absolute
+    tolerances lay below the rounding error of their own equations (the Newton iteration cannot converge
+    there); with the floor it completes, and closes within 1 us of a 1e-8 run."""
+    res = simulate(model, rtol=1e-10, atol=1e-10)
+    looser = simulate(model, rtol=1e-8, atol=1e-8)
+    assert res.summary()["closed_at_s"] == pytest.approx(looser.summary()["closed_at_s"], abs=1e-6)
+    assert res.summary()["closed_at_s"] == pytest.approx(4.0092457, abs=1e-6)   # this run, pinned
 
 
-def test_fine_mesh_throw_runs():
-    """80 elements per blade failed after cut-off (IDA_CONV_FAIL) before the row scaling."""
-    model = SwitchModel(n_elements=80)
-    res = simulate(model, t_end=5.0)
-    assert res.summary()["closed_at_s"] == pytest.approx(4.0093, abs=2e-3)
+@pytest.mark.slow
+@pytest.mark.parametrize("n", [80, 160])
+def test_tight_tolerances_complete_on_fine_meshes(n):
+    """1e-8 at 80 and 160 elements: IDA_CONV_FAIL at the voltage step without the floor; the closure is
+    the 20-element one at 1e-10 (4.0092457 s, mesh-converged) within 2 us."""
+    model = SwitchModel(n_elements=n)
+    res = simulate(model, rtol=1e-8, atol=1e-8, t_end=4.5)
+    assert res.summary()["closed_at_s"] == pytest.approx(4.0092457, abs=2e-6)
+
+
+def test_absolute_tolerances_have_a_rounding_floor(model):
+    """Differential states get atol x their nominal size; an acceleration never less than ten times the
+    rounding error of its equation, eps * sum_j |d alg_i / d x_j| x_nom_j / |d alg_i / d a_i| (computed here
+    from the dense Jacobian, an independent evaluation)."""
+    x_nom, z_nom = model.nominal_magnitudes()
+    atol = Integrator(model, rtol=1e-10, atol=1e-10).absolute_tolerances()
+    nx = len(model.states)
+    np.testing.assert_allclose(atol[:nx], 1e-10 * x_nom)
+    _, alg = model.dae_function(model.t, model.x, model.z, model.u, model.p)
+    jx, jz = (np.abs(np.array(ca.Function("j", [model.x, model.z, model.p], [ca.jacobian(alg, v)])(
+        model.rest_state(), np.zeros(len(model.algebraics)), model.parameter_vector()))) for v in (model.x, model.z))
+    rounding = np.finfo(float).eps * (jx @ x_nom) / np.diag(jz)
+    np.testing.assert_allclose(atol[nx:], np.maximum(1e-10 * z_nom, 10 * rounding), rtol=1e-12)
+    assert np.all(atol[nx:] > 1e-10 * z_nom)      # at 1e-10 every acceleration is on the floor
+    default = Integrator(model).absolute_tolerances()   # at 1e-6 (20 elements) only some rotations are
+    on_floor = [model.algebraics.names[i] for i in np.flatnonzero(default[nx:] > 1e-6 * z_nom)]
+    assert 0 < len(on_floor) < len(z_nom) / 2 and all(".phi" in name for name in on_floor)
+
+
+def test_locate_steps_to_the_crossing(model):
+    """The current of the motor switched on at 120 V crosses 30 A on its rise: locate() from the start
+    against a 1 us grid of the same integrator (linear interpolation there is accurate to ~1e-12 s)."""
+    x0, z0, u, p = _moving_start(model)
+    integ = Integrator(model, rtol=1e-9, atol=1e-9)
+    t, rate = integ.locate(x0, z0, u, p, 0.0, 0.02, "current", 30.0)
+    X, _ = integ.run(x0, z0, u, p, 0.0, 0.01, 10000)
+    i = X[:, model.states.index("act0.current")]
+    k = int(np.flatnonzero(i >= 30.0)[0])
+    tk = np.arange(1, 10001) * 1e-6
+    reference = tk[k - 1] + (30.0 - i[k - 1]) / (i[k] - i[k - 1]) * 1e-6
+    assert t == pytest.approx(reference, abs=1e-9) and rate == pytest.approx((i[k] - i[k - 1]) / 1e-6, rel=1e-4)
+    early, _ = integ.locate(x0, z0, u, p, 0.0, 0.02, "current", 30.0, estimate=1e-5)   # a poor first guess
+    assert early == pytest.approx(t, abs=1e-9)
+
+
+def test_energy_terms_against_an_independent_quadrature(model):
+    """The SUNDIALS quadratures of the inrush against Simpson's rule on a 10 us grid of a tighter run's
+    powers (model.power_function on its samples): supply, copper loss and conversion mismatch."""
+    x0, z0, u, p = _moving_start(model)
+    nq = len(model.powers)
+    Q = np.empty((1, nq))
+    Integrator(model).run(x0, z0, u, p, 0.0, 0.05, 1, out=(np.empty((1, len(x0))), np.empty((1, len(z0))), Q))
+    X, Z = Integrator(model, rtol=1e-10, atol=1e-10, energy="off").run(x0, z0, u, p, 0.0, 0.05, 5000)
+    t = np.arange(0, 5001) * 1e-5
+    P = sample_evaluator(model, "power_function", (True, True, True, False, False))(
+        t, np.vstack([x0, X]), np.vstack([z0, Z]), u, p)[0]
+    simpson = (P[:, 0] + P[:, -1] + 4 * P[:, 1:-1:2].sum(axis=1) + 2 * P[:, 2:-1:2].sum(axis=1)) * 1e-5 / 3
+    for name in ("supply", "copper_R_m", "conversion_mismatch"):
+        k = model.powers.index(name)
+        assert Q[0, k] == pytest.approx(simpson[k], rel=1e-5)
+
+
+def test_energy_modes(model):
+    x0, z0, u, p = _moving_start(model)
+    Q = np.empty((4, len(model.powers)))
+    Integrator(model, energy="off").run(x0, z0, u, p, 0.0, 0.01, 4, q0=np.ones(len(model.powers)),
+                                        out=(np.empty((4, len(x0))), np.empty((4, len(z0))), Q))
+    assert np.all(np.isnan(Q))   # no energy terms integrated
+    Integrator(model, energy="uncontrolled").run(x0, z0, u, p, 0.0, 0.01, 4, q0=np.ones(len(model.powers)),
+                                                 out=(np.empty((4, len(x0))), np.empty((4, len(z0))), Q))
+    assert Q[0, model.powers.index("supply")] > 1.0 and Q[-1, model.powers.index("external_work")] == 1.0
+    with pytest.raises(ParameterError, match="energy = 'some'"):
+        Integrator(model, energy="some")
 
 
 def test_failure_in_a_call_names_time_and_solver(model):
@@ -193,7 +267,7 @@ def test_compiled_dae_gives_the_same_throw_and_is_cached(small, tmp_path, monkey
     second = Integrator(small, rtol=1e-4, atol=1e-4, compiled=True)
     assert second.compiled and second.compile_status.startswith("loaded") and len(list(tmp_path.glob("*.so"))) == 1
     # IDAS calls the library's own residual and Jacobian functions, not CasADi wrappers around them
-    assert {second.function(8).get_function(f).class_name() for f in ("daeF", "jacF")} == {"External"}
+    assert {second.function(8).get_function(f).class_name() for f in ("daeF", "jacF", "quadF")} == {"External"}
     vm = simulate(small, integrator=Integrator(small, rtol=1e-4, atol=1e-4))
     fast = simulate(small, integrator=second)
     assert np.max(np.abs(fast["toe_a"] - vm["toe_a"])) < 1e-9

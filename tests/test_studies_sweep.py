@@ -90,7 +90,7 @@ def test_small_sweep_records_results_traces_and_failures(tmp_path, cluster, caps
     row = done[(done["scenario"] == "drive_failed") & (done["mu"] == 0.3)].iloc[0]
     local = simulate(FAULTS["drive_failed"].structure.build(), t_step=0.2, t_end=1.5, dt=0.01,
                      params=SwitchParameters(mu=0.3)).summary()
-    assert row["final_toe_a_m"] == pytest.approx(local["final_toe_a_m"], rel=1e-9)
+    assert row["final_toe_a_mm"] == pytest.approx(local["final_toe_a_mm"], rel=1e-9)
     assert row["energy_J"] == pytest.approx(local["energy_J"], rel=1e-9)
     traces = read_traces(out)
     assert sorted(traces["case"].unique()) == sorted(done["case"])

@@ -82,7 +82,7 @@ def _check_noise(noise: dict) -> dict:
 
 def _labels(results):
     keep = ["case", "fault", "label", "severity", "status", "error", "closed_at_s", "throw_time_s",
-            "peak_current_A", "energy_J", "off_reason", "final_toe_a_m", "final_toe_b_m"]
+            "peak_current_A", "energy_J", "off_reason", "final_toe_a_mm", "final_toe_b_mm"]
     labels = results[keep].rename(columns={"case": "sample"})
     labels.insert(3, "label_id", labels["label"].map(LABELS.index).astype("int64"))
     labels["description"] = labels["fault"].map(lambda f: FAULTS[f].description)

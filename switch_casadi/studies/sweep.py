@@ -33,8 +33,8 @@ from .sampling import sample
 from .spec import SweepSpec
 
 FLOAT_METRICS = ("closed_at_s", "detected_at_s", "motor_off_at_s", "throw_time_s", "peak_current_A", "energy_J",
-                 "peak_contact_force_N", "peak_penetration_m", "landing_speed_m_s", "final_toe_a_m",
-                 "final_toe_b_m", "wall_time_s")
+                 "peak_contact_force_N", "peak_penetration_mm", "landing_speed_m_s", "final_toe_a_mm",
+                 "final_toe_b_mm", "wall_time_s")
 FLUSH_SECONDS = 5.0
 
 

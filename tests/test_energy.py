@@ -1,0 +1,93 @@
+"""The energy balance against the fault library, the controllers' scenarios and independent calculations.
+
+Every term is a SUNDIALS quadrature of a power derived from the equations (drivetrain.drive_equations,
+model.SwitchModel); the residual (energy in - lost - stored change) is zero for the exact solution, so it
+measures the integration: it must stay within 1e-4 of the supply energy in every throw.
+"""
+
+import math
+
+import numpy as np
+import pytest
+from switch_casadi_controllers.harness import HarnessConfig, run_closed_loop
+from switch_casadi_controllers.openloop import OpenLoop
+from switch_casadi_controllers.pid import CascadePID
+from switch_casadi_controllers.scenarios import SCENARIOS
+
+from switch_casadi import Integrator, SwitchParameters, simulate
+from switch_casadi.blade import element_sections
+from switch_casadi.static import blade_static, toe_stiffness
+from switch_casadi.studies.faults import FAULTS, THROW_SETTINGS
+
+LIMIT = 1e-4
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", list(FAULTS))
+def test_balance_closes_on_every_fault(name):
+    """Every severity of every fault of the library (12 s: the obstructed throws run to the timeout)."""
+    fault = FAULTS[name]
+    model = fault.structure.build()
+    integ = Integrator(model)
+    for level in range(1, len(fault.levels) + 1):
+        settings = fault.settings(level)
+        params = SwitchParameters().replace(**{k: v for k, v in settings.items() if k not in THROW_SETTINGS})
+        res = simulate(model, voltage=settings.get("voltage", 120.0), t_end=12.0, params=params, integrator=integ)
+        eb = res.energy_balance()
+        assert abs(eb["relative_residual"]) < LIMIT, (name, level, eb["residual_J"])
+        assert eb["supply_J"] > 400
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("scenario", list(SCENARIOS))
+def test_balance_closes_in_every_closed_loop_scenario(plant, scenario):
+    """The controllers' scenarios through the 100 Hz closed-loop harness (10 elements): open loop and PID."""
+    model, integ = plant
+    for controller in (OpenLoop(), CascadePID()):
+        res = run_closed_loop(model, controller, SCENARIOS[scenario], HarnessConfig(t_end=6.0), integ)
+        eb = res.sim.energy_balance()
+        assert abs(eb["relative_residual"]) < LIMIT, (controller.name, scenario, eb["residual_J"])
+
+
+def test_balance_against_a_separate_tight_integration(model, throw):
+    """Each term of the default throw (rtol 1e-6) against the same throw integrated at 1e-10: within 1e-5 of
+    the supply energy, and the tight run's own residual below 1e-7 of it."""
+    tight = simulate(model, integrator=Integrator(model, rtol=1e-10, atol=1e-10)).energy_balance()
+    eb = throw.energy_balance()
+    assert abs(tight["relative_residual"]) < 1e-7
+    scale = tight["supply_J"]
+    for key in ("supply_J", "conversion_mismatch_J"):
+        assert eb[key] == pytest.approx(tight[key], abs=1e-5 * scale)
+    for group in ("dissipated_J", "stored_end_J"):
+        for name, value in eb[group].items():
+            assert value == pytest.approx(tight[group][name], abs=1e-5 * scale), (group, name)
+
+
+def test_mid_throw_powers_match_the_hand_derived_steady_state(model, throw, params):
+    """Over 40 ms around mid-stroke the drive runs at its steady state (test_simulate derives it by virtual
+    work): the quadratures' supply, copper and conversion-mismatch energies there are the hand-derived
+    powers V i, R i^2, (K_t - K_e) i omega times the interval, within 0.2 %."""
+    k = int(np.argmin(np.abs(throw["toe_a"] - 0.05)))
+    a, b = k - 20, k + 20
+    v_toe = throw["toe_a_velocity"][k]
+    shape = blade_static(params, [(params.length, 1.0)], 20, True)
+    shape = shape / shape[-1]
+    mid = (shape[:-1] + shape[1:]) / 2
+    m_e = np.array([float(s[2]) for s in element_sections(params, 20, True)])
+    k_pair = toe_stiffness(params)
+    force = (2 * params.mu * params.g * m_e @ mid + k_pair * 0.05 + params.a1 * k_pair * v_toe
+             + params.a0 * 2 * (m_e @ mid**2) * v_toe)
+    ratio = params.lead / (2 * math.pi * params.n_gear)
+    damping = params.D_m + params.D_g + params.D_b / params.n_gear**2
+    omega = (120 - params.R_m * force * ratio / params.K_t) / (params.K_e + params.R_m * damping / params.K_t)
+    # quasi-steady: the bending load grows at k_pair v_toe, so the motor slows at d omega/dt = -(that r)/(K_t K_e
+    # / R_m + damping) and its rotors give back J d omega/dt; the current from the torque balance (120 - K_e
+    # omega would be a small difference of large numbers)
+    d_omega = -k_pair * v_toe * ratio / (params.K_t * params.K_e / params.R_m + damping)
+    inertia = params.J_m + params.J_g + params.J_b / params.n_gear**2
+    current = (force * ratio + damping * omega + inertia * d_omega) / params.K_t
+    span = throw.t[b] - throw.t[a]
+    dq = throw.quadratures[b] - throw.quadratures[a]
+    for name, power in (("supply", 120 * current), ("copper_R_m", params.R_m * current**2),
+                        ("conversion_mismatch", (params.K_t - params.K_e) * current * omega)):
+        assert dq[model.powers.index(name)] == pytest.approx(power * span, rel=2e-3), name

@@ -1,0 +1,65 @@
+"""SimulationResult: the summary's units, the energy balance's bookkeeping, final states, sequences."""
+
+import numpy as np
+import pytest
+
+from switch_casadi import Integrator, SwitchModel, simulate
+from switch_casadi.result import ENERGY_IN
+from switch_casadi.simulate import Throw, throw_sequence
+
+
+def test_summary_reports_positions_in_mm(throw):
+    s = throw.summary()
+    assert s["final_toe_a_mm"] == pytest.approx(1e3 * throw["toe_a"][-1], rel=1e-15)
+    assert s["final_toe_b_mm"] == pytest.approx(1e3 * throw["toe_b"][-1], rel=1e-15)
+    peak = max(throw["penetration_a"].max(), throw["penetration_b"].max())
+    assert s["peak_penetration_mm"] == pytest.approx(1e3 * peak, rel=1e-15)
+    assert 100 < s["final_toe_a_mm"] < 101 and s["direction"] == "normal"
+    assert not any(key.endswith("_m") for key in s)   # no position left in metres
+
+
+def test_energy_balance_bookkeeping(throw):
+    """residual = energy in - every loss - change of every store, term by term from the quadratures."""
+    eb = throw.energy_balance()
+    put_in = sum(eb[f"{name}_J"] for name in ENERGY_IN)
+    stored = sum(eb["stored_end_J"].values()) - sum(eb["stored_start_J"].values())
+    assert eb["residual_J"] == pytest.approx(put_in - sum(eb["dissipated_J"].values()) - stored, abs=1e-12)
+    assert eb["relative_residual"] == pytest.approx(eb["residual_J"] / eb["supply_J"])
+    assert abs(eb["relative_residual"]) < 1e-4
+    # the table's motor makes about a third of the supply from nothing (physics.md: ~295 J of ~871 J)
+    assert eb["conversion_mismatch_J"] == pytest.approx(295, rel=0.01)
+    assert eb["supply_J"] == pytest.approx(871, rel=0.01)
+    assert set(eb["stored_start_J"]) == set(eb["stored_end_J"]) and sum(eb["stored_start_J"].values()) == 0.0
+    assert all(v >= 0 for v in eb["dissipated_J"].values())
+    assert throw.summary()["energy_balance"] == eb
+
+
+def test_final_state_is_a_copy(throw):
+    x = throw.final_state()
+    assert np.array_equal(x, throw.X[-1]) and not np.shares_memory(x, throw.X)
+
+
+def test_a_result_without_energy_terms_says_so():
+    model = SwitchModel(n_elements=4)
+    res = simulate(model, t_end=1.5, integrator=Integrator(model, energy="off"))
+    assert res.quadratures is None and res.summary()["energy_balance"] is None
+    with pytest.raises(ValueError, match="no energy terms"):
+        res.energy_balance()
+
+
+def test_sequence_windows_add_up():
+    """Each throw's window of a sequence has its own summary and balance; the windows' terms add up to the run's."""
+    model = SwitchModel(n_elements=6)
+    res = throw_sequence(model, [Throw("normal", duration=4.5), Throw("reverse", t_step=0.5, duration=4.0)])
+    s = res.summary()
+    assert [t["direction"] for t in s["throws"]] == ["normal", "reverse"] and len(res.throws) == 2
+    assert s["throws"][1]["started_at_s"] == 4.5 and s["throws"][1]["ended_at_s"] == 8.5 and res.t[-1] == 8.5
+    first, second = (res.energy_balance(ev) for ev in res.throws)
+    whole = res.energy_balance()
+    assert first["supply_J"] + second["supply_J"] == pytest.approx(whole["supply_J"], rel=1e-12)
+    for name in whole["dissipated_J"]:
+        assert first["dissipated_J"][name] + second["dissipated_J"][name] == pytest.approx(
+            whole["dissipated_J"][name], rel=1e-9, abs=1e-12)
+    assert first["stored_end_J"] == second["stored_start_J"]     # the second starts where the first ended
+    assert s["throws"][0]["energy_J"] == pytest.approx(first["supply_J"])
+    assert s["throws"][1]["end_toe_b_mm"] == pytest.approx(1e3 * res["toe_b"][-1])
