@@ -124,7 +124,8 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
 
     sim = sub.add_parser("simulate", help="simulate a throw (default: the paper's Fig 7, 120 V at 1 s)",
-                         description="Simulate a throw from rest and print its summary.")
+                         description="Simulate a throw (normal: from rest; reverse: from the normal end) and "
+                                     "print its summary, with its energy balance.")
     sim.add_argument("--voltage", type=float, default=120.0,
                      help="supply voltage step, V, in the throw direction (default 120)")
     sim.add_argument("--direction", choices=("normal", "reverse"), default="normal",

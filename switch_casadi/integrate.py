@@ -232,7 +232,7 @@ class Integrator:
             Z[:] = 0.0
         if not self.energy:
             Q[:] = np.nan
-        elif q0 is not None:
+        elif q0 is not None and np.any(q0):
             Q += q0
         self.stats["calls"] += 1
         for key, value in stats.items():

@@ -13,6 +13,18 @@ outputs by name; only this module knows their offsets.
 Geometry of a throw: both toes sit at 0 at rest (blades unbent, B against its stock rail);
 blade A's stock rail is at +stroke. A normal throw moves both toes to +stroke (A closes on
 its rail, both blades bent), a reverse throw back to 0 (B closes on its rail).
+
+Energy balance (``powers``: W, integrated as quadratures; ``stored``: J). Eq 25 multiplied by
+v', with C = a0 M + a1 K_blades + C_bars (eqs 26-28) and K = K_blades + K_bars:
+
+    d/dt(v'M v/2) + d/dt(q'K_blades q/2 + q'K_bars q/2) = v'F - v'(a0 M + a1 K_blades) v - v'C_bars v,
+
+and v'F splits by load: the drives' F_j v_j (which their own balance, drive_equations, hands
+over: it cancels in the sum), the chair friction -sum_e f_e vbar_e (eq 24; the consistent
+loads weigh the element's mean velocity, contact.friction_power), each contact (eq 9
+corrected, penetration d) -F_c d' = -d/dt(K Phi(d)) - C fade(d) d'^2 with Phi the spring's
+potential (contact.contact_potential), and the external loads sum_k F_k v_k. With the drives'
+balance: supply + conversion mismatch + external work = every loss + d/dt(every store).
 """
 
 from __future__ import annotations
@@ -195,7 +207,7 @@ class SwitchModel:
         self._M, self._rhs = M, F - ca.mtimes(C, v) - ca.mtimes(K, q)
         self._K = K
 
-        # energy balance of the blades, eq 25 multiplied by v: d/dt(v'Mv/2 + q'Kq/2) + v'Cv = v'F
+        # the energy balance (module docstring): the drives' terms, then the blades'
         powers = {name: sum(d.powers[name] for d in drives) for name in DRIVE_POWERS}
         powers.update(friction=sum(friction_power(pv, mesh, blade, v) for blade in BLADES),
                       rayleigh_damping=_rayleigh_power(pv, mesh, v),

@@ -142,7 +142,8 @@ def throw_sequence(model, throws, dt: float = 1e-3, solver: str = "idas", params
     total = sum(spec.duration for spec in throws)
     run = _Run(model, integ, p, dt, int(np.ceil(total / dt)) + 8 * len(throws) + CALL_STEP)
     hold = as_direction(throws[0].direction).opposite
-    u0 = model.input_vector(profiles[0].value_right(0.0), direction=hold.sign)
+    relay = as_direction(throws[0].direction) if profiles[0].switch_on_time() <= 0 else hold
+    u0 = model.input_vector(profiles[0].value_right(0.0), direction=relay.sign)
     run.trace.add(0.0, x0, integ.consistent_algebraics(x0, u0, p), np.zeros(len(model.powers)), u0, 0.0)
     events, t0 = [], 0.0
     for spec, profile in zip(throws, profiles, strict=True):
@@ -151,12 +152,16 @@ def throw_sequence(model, throws, dt: float = 1e-3, solver: str = "idas", params
                                 t0, t0 + spec.duration, supervise))
         hold, t0 = as_direction(spec.direction), t0 + spec.duration
     wall = time.perf_counter() - wall
-    description = "; ".join(f"{spec.direction}: {prof.description}" for spec, prof in zip(throws, profiles,
-                                                                                        strict=True))
     t, X, Z, U, T0, Q = run.trace.arrays()
     return SimulationResult.from_run(model, t, X, Z, U, T0, p, params, events if len(events) > 1 else events[0],
-                                     integ, wall, description if len(throws) > 1 or throws[0].direction != "normal"
-                                     else profiles[0].description, quadratures=Q)
+                                     integ, wall, _describe(throws, profiles), quadratures=Q)
+
+
+def _describe(throws, profiles) -> str:
+    """The supply of a run in words: the profile of a normal throw, else each throw's with its direction."""
+    if len(throws) == 1 and throws[0].direction == "normal":
+        return profiles[0].description
+    return "; ".join(f"{spec.direction}: {prof.description}" for spec, prof in zip(throws, profiles, strict=True))
 
 
 def _as_throw(spec) -> Throw:
