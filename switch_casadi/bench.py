@@ -8,7 +8,9 @@ sides alike. ``switch-casadi bench [--quick] [--json]`` and ``benchmarks/bench_t
   with the fastest configuration (FAST, chosen by the accuracy study below), and its
   real-time factor; a profile of where its time goes.
 * accuracy: the same throw at a range of tolerances against a tight reference (REFERENCE):
-  wall time and the largest toe difference, the figure FAST must keep under 0.1 mm.
+  wall time and the largest toe difference, the figure FAST must keep under 0.1 mm, and the
+  energy balance's residual (a measure of the integration error: FAST integrates the energy
+  terms outside the error test).
 * linear solvers: the FAST throw with each of CasADi's linear solvers for IDAS's Newton
   matrix (CSparse, sparse QR, dense LAPACK LU).
 * scipy: the same equations, the model's own CasADi ODE right-hand side and its sparse

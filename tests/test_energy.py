@@ -14,7 +14,7 @@ from switch_casadi_controllers.openloop import OpenLoop
 from switch_casadi_controllers.pid import CascadePID
 from switch_casadi_controllers.scenarios import SCENARIOS
 
-from switch_casadi import Integrator, SwitchParameters, simulate
+from switch_casadi import Integrator, ParameterError, SwitchParameters, simulate
 from switch_casadi.blade import element_sections
 from switch_casadi.static import blade_static, toe_stiffness
 from switch_casadi.studies.faults import FAULTS, THROW_SETTINGS
@@ -91,3 +91,22 @@ def test_mid_throw_powers_match_the_hand_derived_steady_state(model, throw, para
     for name, power in (("supply", 120 * current), ("copper_R_m", params.R_m * current**2),
                         ("conversion_mismatch", (params.K_t - params.K_e) * current * omega)):
         assert dq[model.powers.index(name)] == pytest.approx(power * span, rel=2e-3), name
+
+
+def test_power_consistent_motor(model):
+    """The preset and its TOML file: K_t = K_e, no conversion mismatch, and the Fig 7 throw as measured
+    (closure 4.2574 s, pinned from this run: without the table's extra torque the load slows the throw)."""
+    from pathlib import Path
+
+    from switch_casadi.validation import motor_statement
+    preset = SwitchParameters.preset("power_consistent")
+    example = Path(__file__).resolve().parents[1] / "examples" / "power_consistent_motor.toml"
+    assert SwitchParameters.load(example) == preset and preset.motor_is_power_consistent
+    assert not SwitchParameters().motor_is_power_consistent and SwitchParameters.preset("paper") == SwitchParameters()
+    res = simulate(model, params=preset)
+    eb = res.energy_balance()
+    assert eb["conversion_mismatch_J"] == 0.0 and abs(eb["relative_residual"]) < LIMIT
+    assert res.events.closed_at == pytest.approx(4.2574, abs=1e-3) and res.events.off_reason == "end of stroke"
+    assert "power-consistent" in motor_statement(preset) and "not power-consistent" in motor_statement(model.params)
+    with pytest.raises(ParameterError, match="preset = 'fast'"):
+        SwitchParameters.preset("fast")
