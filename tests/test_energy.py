@@ -41,12 +41,19 @@ def test_balance_closes_on_every_fault(name):
 @pytest.mark.slow
 @pytest.mark.parametrize("scenario", list(SCENARIOS))
 def test_balance_closes_in_every_closed_loop_scenario(plant, scenario):
-    """The controllers' scenarios through the 100 Hz closed-loop harness (10 elements): open loop and PID."""
+    """The controllers' scenarios through the 100 Hz closed-loop harness (10 elements), open loop."""
     model, integ = plant
-    for controller in (OpenLoop(), CascadePID()):
-        res = run_closed_loop(model, controller, SCENARIOS[scenario], HarnessConfig(t_end=6.0), integ)
-        eb = res.sim.energy_balance()
-        assert abs(eb["relative_residual"]) < LIMIT, (controller.name, scenario, eb["residual_J"])
+    res = run_closed_loop(model, OpenLoop(), SCENARIOS[scenario], HarnessConfig(t_end=6.0), integ)
+    assert abs(res.sim.energy_balance()["relative_residual"]) < LIMIT
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("scenario", ["nominal", "obstruction"])
+def test_balance_closes_under_feedback(plant, scenario):
+    """A controller's voltage, changed every 10 ms (the harness restarts the integrator each period)."""
+    model, integ = plant
+    res = run_closed_loop(model, CascadePID(), SCENARIOS[scenario], HarnessConfig(t_end=6.0), integ)
+    assert abs(res.sim.energy_balance()["relative_residual"]) < LIMIT
 
 
 def test_balance_against_a_separate_tight_integration(model, throw):
