@@ -10,6 +10,7 @@ from switch_casadi.cli import print_json
 from switch_casadi.errors import ParameterError
 
 CONTROLLERS = ("open-loop", "pid", "optimal", "mpc")
+OPTIONAL = ("optimal-full",)   # not run by default: designs on the full model (about a minute at 20 elements)
 ROW_KEYS = ("controller", "scenario", "success", "closed_at_s", "peak_current_A", "energy_J",
             "landing_speed_m_s", "peak_contact_force_N")
 
@@ -19,10 +20,12 @@ def make_controller(name: str):
     from .mpc import NonlinearMPC
     from .openloop import OpenLoop
     from .optimal import ProfilePlayer
+    from .optimal_full import FullProfilePlayer
     from .pid import CascadePID
-    makers = {"open-loop": OpenLoop, "pid": CascadePID, "optimal": ProfilePlayer, "mpc": NonlinearMPC}
+    makers = {"open-loop": OpenLoop, "pid": CascadePID, "optimal": ProfilePlayer, "mpc": NonlinearMPC,
+              "optimal-full": FullProfilePlayer}
     if name not in makers:
-        raise ParameterError(f"controller {name!r} is unknown; allowed: {', '.join(CONTROLLERS)}")
+        raise ParameterError(f"controller {name!r} is unknown; allowed: {', '.join(CONTROLLERS + OPTIONAL)}")
     return makers[name]()
 
 
@@ -121,8 +124,9 @@ def register(subparsers) -> None:
                                 description="Run each controller through the closed-loop harness on the full "
                                             "model in each scenario and print success, closure time, peak "
                                             "current, energy, landing speed and peak contact force.")
-    par.add_argument("--controllers", nargs="+", default=list(CONTROLLERS), choices=CONTROLLERS,
-                     help=f"controllers to run (default: all of {', '.join(CONTROLLERS)})")
+    par.add_argument("--controllers", nargs="+", default=list(CONTROLLERS), choices=CONTROLLERS + OPTIONAL,
+                     help=f"controllers to run (default: all of {', '.join(CONTROLLERS)}; optimal-full: the "
+                          "minimum-energy profile designed on the full model itself instead of the reduced one)")
     par.add_argument("--scenarios", nargs="+", default=None, choices=[*SCENARIOS, "all"],
                      help="scenarios (default: all)")
     par.add_argument("--elements", type=int, default=20, help="elements per blade of the plant (default 20)")

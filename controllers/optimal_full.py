@@ -1,0 +1,353 @@
+"""Optimal supply-voltage profiles designed on the full model itself, replayed on the full model.
+
+optimal.py plans on the 3-state reduced model (fast, a few seconds); this module plans on the
+SwitchModel's own semi-explicit DAE (eq 25 with eqs 1-8: every blade node, the stretcher bars, the
+shaft, the lock), so the bounds it imposes are bounds on the plant to the accuracy of the
+discretisation, which a replay with IDAS at tight tolerance checks. The same ProfileRequest, the
+same piecewise-linear profile through N+1 knots, the same OptimalProfile come out:
+
+    variables   x(t) all states, a(t) the accelerations, V_0..V_N the knots, T (objective "time")
+    dynamics    x' = f(x, a, u(V)),  0 = g(x, a, u(V))             (model.dae_function)
+                Radau IIA collocation of degree d on each knot interval (L-stable and stiffly
+                accurate: the blades' fast poles, down to about -2e9 1/s, are damped, not resolved)
+    start       x(0) = rest state,  V_0 = 0
+    path        |V_k| <= V_max,  |i| <= (1 - margin) i_max,  omega_g >= 0,  toe_a <= stroke
+                at every collocation point (omega_g >= 0: the screw does not back-drive)
+    closure     toe_a(T) = stroke,  0 <= toe_a'(T) <= (1 - margin) v_land,
+                |V_N| / R_m <= (1 - margin) i_max
+    objective   "energy": int V i dt (Radau quadrature), "peak_current": max |i|, "time": T
+
+Contact and friction are the model's own (C1 contact that is exactly zero out of contact, friction
+v/sqrt(v^2 + eps^2) with the model's eps): nothing is smoothed further, because the plan is the
+plant. With toe_a <= stroke the stock-rail contact of blade A is never engaged before closure;
+blade B leaves its rail at once. The plan ends at closure, as the reduced design does; the profile
+then holds V_N until the supervisor cuts the motor off (cutoff_delay later), while the rotor stops
+on the rail and the current tends to V_N / R_m: the last closure constraint keeps that stall
+current inside the bound too. ``margin`` covers what the collocation points do not see (the
+current between them); the replay checks the request's bounds themselves.
+
+Scaling: every variable is divided by its nominal size (model.nominal_magnitudes()), the
+differential equations by the same, the algebraic rows by their largest coefficient (as IDAS
+gets them). The NLP keeps the DAE's band structure (one mapped interval function), and IPOPT
+gets exact first and second derivatives from CasADi; its sparse linear solver is MUMPS or SPRAL.
+The warm start is the reduced design's profile, simulated on the full model with IDAS.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field, replace
+
+import casadi as ca
+import numpy as np
+
+from switch_casadi.errors import ParameterError
+from switch_casadi.integrate import Integrator, _row_scales
+
+from .optimal import OptimalProfile, ProfilePlayer, ProfileRequest, _message, optimise, replay
+from .reduced import ReducedModel
+
+LINEAR_SOLVERS = ("mumps", "spral")
+
+
+@dataclass(frozen=True)
+class CollocationOptions:
+    """How the full-model NLP is discretised and solved.
+
+    degree: Radau IIA points per knot interval (1..5); margin: fraction kept free below the
+    current and landing-speed bounds for what happens between collocation points; tol: IPOPT's
+    tolerance (on the scaled problem); linear_solver: IPOPT's sparse solver (mumps or spral);
+    pivot_tolerance: its relative pivot threshold (mumps_pivtol, spral_u). The stiff blade rows make
+    the KKT matrix badly conditioned: with the solvers' default thresholds (1e-6, 1e-8) the inertia
+    they report is wrong and IPOPT regularises and restores endlessly; 1e-2 keeps it right.
+    ipopt: further IPOPT options.
+    """
+
+    degree: int = 3
+    margin: float = 2e-3
+    tol: float = 1e-6
+    linear_solver: str = "mumps"
+    pivot_tolerance: float = 1e-2
+    print_level: int = 0
+    ipopt: dict = field(default_factory=dict)
+
+    def __post_init__(self):
+        if not (isinstance(self.degree, int) and 1 <= self.degree <= 5):
+            raise ParameterError(f"degree = {self.degree!r} must be a whole number in 1..5")
+        if not 0 <= self.margin < 0.2:
+            raise ParameterError(f"margin = {self.margin!r} must lie in [0, 0.2)")
+        if not 0 < self.tol < 1e-2:
+            raise ParameterError(f"tol = {self.tol!r} must lie in (0, 1e-2)")
+        if not 0 < self.pivot_tolerance < 0.5:
+            raise ParameterError(f"pivot_tolerance = {self.pivot_tolerance!r} must lie in (0, 0.5)")
+        if self.linear_solver not in LINEAR_SOLVERS:
+            raise ParameterError(f"linear_solver = {self.linear_solver!r}; allowed: {', '.join(LINEAR_SOLVERS)}")
+
+
+@dataclass
+class FullProfile(OptimalProfile):
+    """An OptimalProfile designed on the full model, with the planned trajectory at the collocation
+    points (t_points from switch-on, X states, Z accelerations) and IPOPT's figures."""
+
+    t_points: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    X: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
+    Z: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
+    solver_stats: dict = field(default_factory=dict)
+    warm_start: OptimalProfile | None = None
+
+
+def radau_coefficients(degree: int):
+    """(tau, D, B) of Radau IIA collocation: points tau_0 = 0 < tau_1 .. tau_d = 1, D[j, r] the
+    derivative of the j-th Lagrange polynomial at tau_r, B[j] its integral over [0, 1]."""
+    tau = np.r_[0.0, ca.collocation_points(degree, "radau")]
+    D, B = np.zeros((degree + 1, degree + 1)), np.zeros(degree + 1)
+    for j in range(degree + 1):
+        basis = np.poly1d([1.0])
+        for r in range(degree + 1):
+            if r != j:
+                basis *= np.poly1d([1.0, -tau[r]]) / (tau[j] - tau[r])
+        D[j] = np.polyder(basis)(tau)
+        B[j] = np.polyint(basis)(1.0)
+    return tau, D, B
+
+
+class FullDesigner:
+    """The collocation NLP of one model, mesh and objective, built once and solved for any request
+    of that shape (bounds, throw time, parameters are solve-time values)."""
+
+    def __init__(self, model, request: ProfileRequest, options: CollocationOptions = CollocationOptions()):
+        self.model, self.options = model, options
+        self.objective, self.N = request.objective, request.intervals
+        self._limits = (request.max_iter, request.max_cpu_time)
+        self.tau, self.D, self.B = radau_coefficients(options.degree)
+        x_nom, _ = model.nominal_magnitudes()
+        self.x_nom = x_nom
+        self.nx = len(x_nom)
+        self._outputs = [model.outputs.index(n) for n in ("current", "toe_a", "toe_a_velocity", "power")]
+        self._toe_a, self._toe_b = model.output_states["toe_a"], model.output_states["toe_b"]
+        drives = range(len(model.actuators))
+        self._omega_g = [model.states.index(f"act{j}.omega_g") for j in drives]
+        self._currents = [model.states.index(f"act{j}.current") for j in drives]
+        self._R_m = model.parameters.index("R_m")
+        self._stroke = model.parameters.index("stroke")
+        self._velocities, self._integrated = self._split_states()
+        start = time.perf_counter()
+        self._build()
+        self.build_s = time.perf_counter() - start
+
+    # ------------------------------------------------------------------ the NLP
+    def _interval(self) -> ca.Function:
+        """Residuals, outputs, accelerations and energy of one knot interval (SX, scaled states).
+
+        The accelerations are the derivatives of the velocities' collocation polynomials
+        (a = v' holds exactly), so the DAE's 0 = M a + C v + K q - F is collocated as the implicit
+        ODE M v' + C v + K q = F: no separate algebraic unknowns, whose coupling to the rest
+        through the tiny mass terms would make the KKT matrix needlessly ill-conditioned.
+        """
+        m, d, nx = self.model, self.options.degree, self.nx
+        xs, Xc = ca.SX.sym("xs", nx), ca.SX.sym("Xc", nx, d)
+        v0, v1, h, p = ca.SX.sym("v0"), ca.SX.sym("v1"), ca.SX.sym("h"), ca.SX.sym("p", m.p.numel())
+        u_off = ca.DM(m.input_vector(0.0, 0.0, on=1.0))
+        u_sel = ca.DM(m.input_vector(1.0, 0.0, on=1.0)) - u_off
+        sx, rows = ca.DM(self.x_nom), ca.DM(_row_scales(m))
+        points = [xs] + [Xc[:, r] for r in range(d)]
+        residuals, outputs, accelerations, energy = [], [], [], 0
+        for r in range(1, d + 1):
+            x = sx * points[r]
+            rate = sx * sum(self.D[j, r] * points[j] for j in range(d + 1)) / h     # x'(tau_r)
+            z = rate[self._velocities]
+            u = u_off + (v0 + (v1 - v0) * self.tau[r]) * u_sel
+            ode, alg = m.dae_function(0, x, z, u, p)
+            residuals += [h * (rate - ode)[self._integrated] / sx[self._integrated], alg * rows]
+            y = m.output_function(0, x, z, u, p)[self._outputs]
+            outputs.append(y[:3])
+            accelerations.append(z)
+            energy += h * self.B[r] * y[3]
+        return ca.Function("collocation_interval", [xs, Xc, v0, v1, h, p],
+                           [ca.vertcat(*residuals), ca.horzcat(*outputs), ca.horzcat(*accelerations), energy],
+                           ["xs", "Xc", "v0", "v1", "h", "p"], ["residual", "outputs", "accelerations", "energy"])
+
+    def _split_states(self):
+        """Indices of the velocities whose derivatives are the algebraic accelerations (v' = a in the
+        model's ODE part, checked symbolically), and of the states integrated from their own ODE."""
+        m = self.model
+        ode, _ = m.dae_function(m.t, m.x, m.z, m.u, m.p)
+        velocities = [m.states.index(name.removesuffix("_ddot") + "_dot") for name in m.algebraics]
+        for k, i in enumerate(velocities):
+            if not ca.is_equal(ode[i], m.z[k]):
+                raise ValueError(f"state {m.states.names[i]!r}: its derivative is not the algebraic "
+                                 f"{m.algebraics.names[k]!r}")
+        integrated = [i for i in range(self.nx) if i not in set(velocities)]
+        return velocities, integrated
+
+    def _build(self):
+        m, d, N, nx = self.model, self.options.degree, self.N, self.nx
+        X, V = ca.MX.sym("X", nx, d * N), ca.MX.sym("V", N + 1)
+        p = ca.MX.sym("p", m.p.numel())
+        timed = self.objective == "time"
+        T = ca.MX.sym("T") if timed else ca.MX.sym("T_given")
+        peak = ca.MX.sym("peak") if self.objective == "peak_current" else None
+        x0 = ca.DM(m.rest_state() / self.x_nom)
+        starts = ca.horzcat(x0, X[:, [d * k + d - 1 for k in range(N - 1)]])
+        h = ca.repmat(T / N, 1, N)
+        res, out, acc, energy = self._interval().map(N, "serial")(starts, X, V[:N].T, V[1:].T, h, p)
+        current, toe_speed = out[0, :].T, out[2, -1]
+        g = [ca.vec(res), current, toe_speed, V[N] / p[self._R_m]]
+        if peak is not None:
+            g += [current - peak, current + peak]
+        self.evaluate = ca.Function("evaluate", [X, V, T, p], [acc, ca.sum2(energy)])
+        objective = {"energy": ca.sum2(energy) / 100, "peak_current": peak, "time": T}[self.objective]
+        w = [ca.vec(X), V] + ([T] if timed else []) + ([peak] if peak is not None else [])
+        params = ca.vertcat(p, T) if not timed else p
+        self.n_res, self.n_pts = res.numel(), d * N
+        nlp = {"x": ca.vertcat(*w), "p": params, "f": objective, "g": ca.vertcat(*g)}
+        o = self.options
+        self.solver = ca.nlpsol("full_profile", "ipopt", nlp, {
+            "print_time": o.print_level > 0, "error_on_fail": False,
+            "ipopt": {"print_level": o.print_level, "sb": "yes", "tol": o.tol, "linear_solver": o.linear_solver,
+                      "mu_strategy": "adaptive", "max_iter": self._limits[0],
+                      "max_cpu_time": self._limits[1],
+                      {"mumps": "mumps_pivtol", "spral": "spral_u"}[o.linear_solver]: o.pivot_tolerance, **o.ipopt}})
+
+    # ------------------------------------------------------------------ bounds and solve
+    def _bounds(self, rq: ProfileRequest, p: np.ndarray):
+        N, nx, npts = self.N, self.nx, self.n_pts
+        lim = 1 - self.options.margin
+        lbX, ubX = np.full((nx, npts), -np.inf), np.full((nx, npts), np.inf)
+        stroke = p[self._stroke]
+        lbX[self._omega_g] = 0.0
+        lbX[self._toe_b] = 0.0                    # blade B leaves its stock rail and stays off it
+        ubX[self._toe_a] = stroke                 # blade A reaches its rail at T, not before
+        lbX[self._toe_a, -1] = stroke
+        lbX, ubX = lbX / self.x_nom[:, None], ubX / self.x_nom[:, None]
+        lbV, ubV = np.full(N + 1, -rq.v_max), np.full(N + 1, rq.v_max)
+        lbV[0] = ubV[0] = 0.0
+        lbx, ubx = [lbX.ravel(order="F"), lbV], [ubX.ravel(order="F"), ubV]
+        if self.objective == "time":
+            lbx.append([0.1]), ubx.append([60.0])
+        if self.objective == "peak_current":
+            lbx.append([0.0]), ubx.append([rq.i_max])
+        lbg = [np.zeros(self.n_res), np.full(npts, -lim * rq.i_max), [0.0], [-lim * rq.i_max]]
+        ubg = [np.zeros(self.n_res), np.full(npts, lim * rq.i_max), [lim * rq.v_land], [lim * rq.i_max]]
+        if self.objective == "peak_current":
+            lbg += [np.full(npts, -np.inf), np.zeros(npts)]
+            ubg += [np.zeros(npts), np.full(npts, np.inf)]
+        return np.concatenate(lbx), np.concatenate(ubx), np.concatenate(lbg), np.concatenate(ubg)
+
+    def collocation_times(self, T: float) -> np.ndarray:
+        """Times (s from switch-on) of the collocation points, interval by interval."""
+        knots = np.linspace(0.0, T, self.N + 1)
+        return (knots[:-1, None] + (T / self.N) * self.tau[None, 1:]).ravel()
+
+    def solve(self, rq: ProfileRequest, params=None, warm: OptimalProfile | None = None,
+              guess: tuple | None = None) -> FullProfile:
+        """Solve for request rq (its objective and interval count must be this designer's); guess:
+        (T, V knots, X states at the collocation points), else made from warm by a full-model simulation."""
+        if rq.objective != self.objective or rq.intervals != self.N:
+            raise ParameterError(f"this designer solves objective {self.objective!r} on {self.N} intervals, "
+                                 f"not {rq.objective!r} on {rq.intervals}")
+        p = self.model.parameter_vector(params)
+        T0, V0, X0 = guess if guess is not None else self.initial_guess(warm, params)
+        w0 = [(X0 / self.x_nom).ravel(), V0]   # X0 is (points, states): its rows are vec's columns
+        if self.objective == "time":
+            w0.append([T0])
+        if self.objective == "peak_current":
+            w0.append([np.max(np.abs(X0[:, self._currents].sum(axis=1)))])
+        lbx, ubx, lbg, ubg = self._bounds(rq, p)
+        start = time.perf_counter()
+        sol = self.solver(x0=np.concatenate(w0), p=p if self.objective == "time" else np.r_[p, rq.throw_time],
+                          lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg)
+        wall = time.perf_counter() - start
+        return self._profile(rq, sol, p, wall, warm)
+
+    def _profile(self, rq, sol, p, wall, warm) -> FullProfile:
+        m, N, nx, npts = self.model, self.N, self.nx, self.n_pts
+        stats = self.solver.stats()
+        w = np.asarray(sol["x"]).ravel()
+        Xs, V = w[:nx * npts].reshape(npts, nx), w[nx * npts:nx * npts + N + 1]
+        T = float(w[nx * npts + N + 1]) if self.objective == "time" else float(rq.throw_time)
+        acc, energy = self.evaluate(Xs.T, V, T, p)
+        X, Z, V = Xs * self.x_nom, np.asarray(acc).T, np.clip(V, -rq.v_max, rq.v_max)   # IPOPT relaxes bounds by 1e-8
+        Y = np.asarray(m.output_function(0, X.T, Z.T, np.zeros((len(m.inputs), 1)), p))
+        ok, status = bool(stats["success"]), stats["return_status"]
+        its = stats.get("iterations", {})
+        solver_stats = {"iterations": int(stats.get("iter_count", 0)), "wall_s": wall, "build_s": self.build_s,
+                        "primal_infeasibility": float(its["inf_pr"][-1]) if its.get("inf_pr") else None,
+                        "dual_infeasibility": float(its["inf_du"][-1]) if its.get("inf_du") else None,
+                        "variables": int(w.size), "constraints": int(np.asarray(sol["g"]).size)}
+        predicted = {"peak_current_A": float(np.max(np.abs(Y[m.outputs.index("current")]))),
+                     "energy_J": float(energy), "throw_time_s": T,
+                     "landing_speed_m_s": float(Y[m.outputs.index("toe_a_velocity"), -1])}
+        message = (f"IPOPT on the full model: {status}" if ok
+                   else f"no profile found on the full model (IPOPT: {status})")
+        return FullProfile(rq, ok, status, message, T, np.linspace(0.0, T, N + 1), V, predicted, wall,
+                           t_points=self.collocation_times(T), X=X, Z=Z, solver_stats=solver_stats, warm_start=warm)
+
+    def initial_guess(self, warm: OptimalProfile, params=None):
+        """(T, V, X): the warm profile's knots on this mesh and the full model's response to it
+        (IDAS, unsupervised, from switch-on), sampled at the collocation points."""
+        from switch_casadi.simulate import simulate
+        T = warm.throw_time
+        knots = np.linspace(0.0, T, self.N + 1)
+        V = np.interp(knots, warm.t, warm.V)
+        V[0] = 0.0
+        res = simulate(self.model, list(zip(knots, V, strict=True)), t_step=0.0, t_end=T, dt=min(1e-3, T / 1000),
+                       params=params, supervise=False)
+        tc = self.collocation_times(T)
+        return T, V, np.column_stack([np.interp(tc, res.t, col) for col in res.X.T])
+
+
+WARM_INTERVALS = 60   # the reduced design's own resolution: its RK4 stays stable and accurate there
+
+
+def optimise_full(request: ProfileRequest, model, params=None, options: CollocationOptions = CollocationOptions(),
+                  warm: OptimalProfile | None = None, designer: FullDesigner | None = None) -> FullProfile:
+    """Solve the request on the full model, warm-started from the reduced design (computed here
+    unless given). A request the reduced design finds infeasible is returned at once, unsuccessful,
+    with the reduced design's reason (a throw faster than the no-load speed allows fails on any model)."""
+    start = time.perf_counter()
+    reduced = ReducedModel(params if params is not None else model.params, model.n_elements)
+    if warm is None:
+        warm = optimise(replace(request, intervals=max(request.intervals, WARM_INTERVALS)), reduced)
+    if not warm.success:
+        return FullProfile(request, False, warm.status, f"warm start on the reduced model failed: {warm.message}",
+                           warm.throw_time, warm.t, warm.V, dict(warm.predicted), time.perf_counter() - start,
+                           warm_start=warm)
+    designer = designer or FullDesigner(model, request, options)
+    profile = designer.solve(request, params, warm)
+    profile.solve_s = time.perf_counter() - start
+    if not profile.success:
+        profile.message = f"on the full model: {_message(False, profile.status, request, reduced.c)}"
+    return profile
+
+
+def verify(model, profile: OptimalProfile, t_start: float = 1.0, params=None, rtol: float = 1e-8) -> dict:
+    """Replay a profile on the full model with IDAS at tolerance rtol (optimal.replay) and check the
+    request's bounds as they are, with no allowance: {"bounds": {name: held}, "excess": {...}, ...}."""
+    rq = profile.request
+    rep = replay(model, profile, t_start, params, Integrator(model, "idas", rtol, rtol))
+    s, res = rep["summary"], rep["result"]
+    landing, peak_v = s["landing_speed_m_s"], float(np.max(np.abs(res["supply_voltage"])))
+    rep["bounds"] = {"closed": s["closed"], "voltage": peak_v <= rq.v_max, "current": s["peak_current_A"] <= rq.i_max,
+                     "landing_speed": landing is not None and 0.0 <= landing <= rq.v_land}
+    rep["excess"] = {"voltage_V": max(0.0, peak_v - rq.v_max), "current_A": max(0.0, s["peak_current_A"] - rq.i_max),
+                     "landing_speed_m_s": None if landing is None else max(0.0, landing - rq.v_land)}
+    return rep
+
+
+class FullProfilePlayer(ProfilePlayer):
+    """ProfilePlayer whose profile is designed on the harness's full design model at reset."""
+
+    name = "optimal-full"
+
+    def __init__(self, request: ProfileRequest | None = None, profile: OptimalProfile | None = None,
+                 options: CollocationOptions = CollocationOptions()):
+        super().__init__(request, profile)
+        self.options = options
+
+    def reset(self, context) -> None:
+        if self.profile is None:
+            self.profile = optimise_full(self.request, context.model, options=self.options)
+            if not self.profile.success:
+                raise ParameterError(self.profile.message)
+        super().reset(context)
