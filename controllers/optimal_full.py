@@ -48,6 +48,8 @@ from .optimal import OptimalProfile, ProfilePlayer, ProfileRequest, _message, op
 from .reduced import ReducedModel
 
 LINEAR_SOLVERS = ("mumps", "spral")
+LIMIT_STATUSES = ("Maximum_Iterations_Exceeded", "Maximum_CpuTime_Exceeded", "Maximum_WallTime_Exceeded")
+PLAYER_REQUEST = ProfileRequest("energy", 3.4, intervals=16, max_cpu_time=600.0)   # a grid IPOPT converges on
 
 
 @dataclass(frozen=True)
@@ -284,17 +286,44 @@ class FullDesigner:
                            t_points=self.collocation_times(T), X=X, Z=Z, solver_stats=solver_stats, warm_start=warm)
 
     def initial_guess(self, warm: OptimalProfile, params=None):
-        """(T, V, X): the warm profile's knots on this mesh and the full model's response to it
-        (IDAS, unsupervised, from switch-on), sampled at the collocation points."""
+        """(T, V, X): the warm profile's knots on this mesh and this discretisation's own response to
+        them: interval by interval, the collocation equations solved by Newton's method from the full
+        model's IDAS response (sampled at the collocation points). The start then satisfies the
+        discretised DAE exactly, where the samples would not (the shaft's 109 Hz mode, which the
+        collocation damps, rings in them)."""
         from switch_casadi.simulate import simulate
-        T = warm.throw_time
+        T, d, p = warm.throw_time, self.options.degree, self.model.parameter_vector(params)
         knots = np.linspace(0.0, T, self.N + 1)
         V = np.interp(knots, warm.t, warm.V)
         V[0] = 0.0
         res = simulate(self.model, list(zip(knots, V, strict=True)), t_step=0.0, t_end=T, dt=min(1e-3, T / 1000),
                        params=params, supervise=False)
         tc = self.collocation_times(T)
-        return T, V, np.column_stack([np.interp(tc, res.t, col) for col in res.X.T])
+        X = np.column_stack([np.interp(tc, res.t, col) for col in res.X.T]) / self.x_nom
+        step = self._step_solver()
+        xs = self.model.rest_state() / self.x_nom
+        for k in range(self.N):
+            rows = slice(d * k, d * (k + 1))
+            sol = np.asarray(step(X[rows].T, xs, V[k], V[k + 1], T / self.N, p))
+            if np.all(np.isfinite(sol)):
+                X[rows] = sol.T
+            xs = X[d * k + d - 1]
+        return T, V, X * self.x_nom
+
+    def _step_solver(self) -> ca.Function:
+        """Xc = step(guess, xs, v0, v1, h, p): one interval's collocation equations solved for its points."""
+        nx, d = self.nx, self.options.degree
+        Xc, xs, v0, v1, h, p = (ca.SX.sym("Xc", nx, d), ca.SX.sym("xs", nx), ca.SX.sym("v0"), ca.SX.sym("v1"),
+                                ca.SX.sym("h"), ca.SX.sym("p", self.model.p.numel()))
+        residual = self._interval()(xs, Xc, v0, v1, h, p)[0]
+        root = ca.rootfinder("collocation_step", "newton", {"x": ca.vec(Xc), "p": ca.vertcat(xs, v0, v1, h, p),
+                                                            "g": residual},
+                             {"linear_solver": "csparse", "error_on_fail": False, "max_iter": 50})
+        g0 = ca.MX.sym("g0", nx, d)
+        xm, v0m, v1m, hm, pm = ca.MX.sym("xs", nx), ca.MX.sym("v0"), ca.MX.sym("v1"), ca.MX.sym("h"), \
+            ca.MX.sym("p", self.model.p.numel())
+        out = ca.reshape(root(ca.vec(g0), ca.vertcat(xm, v0m, v1m, hm, pm)), nx, d)
+        return ca.Function("step", [g0, xm, v0m, v1m, hm, pm], [out])
 
 
 WARM_INTERVALS = 60   # the reduced design's own resolution: its RK4 stays stable and accurate there
@@ -316,7 +345,10 @@ def optimise_full(request: ProfileRequest, model, params=None, options: Collocat
     designer = designer or FullDesigner(model, request, options)
     profile = designer.solve(request, params, warm)
     profile.solve_s = time.perf_counter() - start
-    if not profile.success:
+    if not profile.success and profile.status in LIMIT_STATUSES:
+        profile.message = (f"no profile found on the full model: IPOPT stopped at a limit ({profile.status}, "
+                           f"max_iter = {request.max_iter}, max_cpu_time = {request.max_cpu_time:g} s)")
+    elif not profile.success:
         profile.message = f"on the full model: {_message(False, profile.status, request, reduced.c)}"
     return profile
 
@@ -342,7 +374,7 @@ class FullProfilePlayer(ProfilePlayer):
 
     def __init__(self, request: ProfileRequest | None = None, profile: OptimalProfile | None = None,
                  options: CollocationOptions = CollocationOptions()):
-        super().__init__(request, profile)
+        super().__init__(request or PLAYER_REQUEST, profile)
         self.options = options
 
     def reset(self, context) -> None:
