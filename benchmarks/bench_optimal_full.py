@@ -4,8 +4,8 @@ Run: .venv/bin/python benchmarks/bench_optimal_full.py [--elements 20] [--interv
      [--objectives energy peak_current time] [--repeats 1] [--out FILE.json]
 
 For each objective (3.4 s throw for energy and peak current): the reduced design (optimal.optimise,
-the baseline, timed in the same run, on at least its own 60 intervals) and the full-model design (optimal_full.optimise_full, warm
-started from it), each replayed with IDAS at rtol = atol = 1e-8 under the supervisor
+the baseline, timed in the same run, on at least its own 60 intervals) and the full-model design
+(optimal_full.optimise_full, warm started from it), each replayed with IDAS at rtol = atol = 1e-8 under the supervisor
 (optimal_full.verify) and checked against the request's bounds with no allowance. Reported: solve
 wall and CPU time (median over repeats; the full time includes the reduced warm start, the NLP build
 and the warm start's IDAS run), IPOPT iterations and status, and on replay the energy to closure and
@@ -62,7 +62,8 @@ def run_objective(model, objective: str, intervals: int, repeats: int, options: 
     red, full = red_runs[-1][0], full_runs[-1][0]
     build = timed(lambda: FullDesigner(model, rq, options))[1]
     row = {"objective": objective, "intervals": intervals,
-           "reduced": {"status": red.status, "intervals": red_rq.intervals, "wall_s": float(np.median([r[1] for r in red_runs])),
+           "reduced": {"status": red.status, "intervals": red_rq.intervals,
+                       "wall_s": float(np.median([r[1] for r in red_runs])),
                        "cpu_s": float(np.median([r[2] for r in red_runs])), "planned": red.predicted,
                        "replay": replay_figures(model, red)},
            "full": {"status": full.status, "wall_s": float(np.median([r[1] for r in full_runs])),
