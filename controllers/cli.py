@@ -13,6 +13,7 @@ CONTROLLERS = ("open-loop", "pid", "optimal", "mpc")
 SUCCESS = ("success: the switch closed and was cut off at the end of stroke with the peak current within the "
            "harness's current limit (45 A by default); in the obstruction scenario: stopped without reporting "
            "closure, within the limit")
+OPTIONAL = ("optimal-full",)   # not run by default: designs on the full model (about a minute at 20 elements)
 ROW_KEYS = ("controller", "scenario", "success", "closed_at_s", "peak_current_A", "energy_J",
             "landing_speed_m_s", "peak_contact_force_N")
 
@@ -22,10 +23,12 @@ def make_controller(name: str):
     from .mpc import NonlinearMPC
     from .openloop import OpenLoop
     from .optimal import ProfilePlayer
+    from .optimal_full import FullProfilePlayer
     from .pid import CascadePID
-    makers = {"open-loop": OpenLoop, "pid": CascadePID, "optimal": ProfilePlayer, "mpc": NonlinearMPC}
+    makers = {"open-loop": OpenLoop, "pid": CascadePID, "optimal": ProfilePlayer, "mpc": NonlinearMPC,
+              "optimal-full": FullProfilePlayer}
     if name not in makers:
-        raise ParameterError(f"controller {name!r} is unknown; allowed: {', '.join(CONTROLLERS)}")
+        raise ParameterError(f"controller {name!r} is unknown; allowed: {', '.join(CONTROLLERS + OPTIONAL)}")
     return makers[name]()
 
 
@@ -152,8 +155,9 @@ def register(subparsers) -> None:
                                             "0 when the comparison ran (some throws are expected to fail, e.g. "
                                             "the optimal profile planned for 120 V at 90 V); with --strict, 1 if "
                                             f"any throw did not succeed. {SUCCESS[0].upper()}{SUCCESS[1:]}.")
-    par.add_argument("--controllers", nargs="+", default=list(CONTROLLERS), choices=CONTROLLERS,
-                     help=f"controllers to run (default: all of {', '.join(CONTROLLERS)})")
+    par.add_argument("--controllers", nargs="+", default=list(CONTROLLERS), choices=CONTROLLERS + OPTIONAL,
+                     help=f"controllers to run (default: all of {', '.join(CONTROLLERS)}; optimal-full: the "
+                          "minimum-energy profile designed on the full model itself instead of the reduced one)")
     par.add_argument("--scenarios", nargs="+", default=None, choices=[*SCENARIOS, "all"],
                      help="scenarios (default: all)")
     par.add_argument("--elements", type=positive_int, default=20,
