@@ -229,17 +229,17 @@ class Integrator:
 
         Returns (X, Z): arrays of shape (n, nx) and (n, nz).
         """
-        return self._integrate(self._call(n), x0, z0, u, p, t0, t1, out, q0)
-
-    def _integrate(self, call: _Call, x0, z0, u, p, t0: float, t1: float, out=None, q0=None,
-                   steady_check: bool = True):
-        """run() with the given integrator (steady_check: first test for a state at rest)."""
-        n = call.n
-        X, Z, Q = self._out(n, out)
-        if steady_check and self._at_steady_state(x0, z0, u, p):   # every power is zero too (at rest)
+        if self._at_steady_state(x0, z0, u, p):   # every power is zero too (at rest): nothing to build
+            X, Z, Q = self._out(n, out)
             self.stats["calls"] += 1
             X[:], Z[:], Q[:] = x0, z0, 0.0 if q0 is None else q0
             return X, Z
+        return self._integrate(self._call(n), x0, z0, u, p, t0, t1, out, q0)
+
+    def _integrate(self, call: _Call, x0, z0, u, p, t0: float, t1: float, out=None, q0=None):
+        """run() with the given integrator, from a state not at rest."""
+        n = call.n
+        X, Z, Q = self._out(n, out)
         try:
             with solver_output(self.solver, t0, t1 - t0) as printed:
                 stats = call(x0, z0, u, p, t1 - t0, X, Z, Q)
@@ -292,7 +292,7 @@ class Integrator:
         t_est = 0.5 * (t0 + t1) if estimate is None else min(max(float(estimate), t0), t1)
         for _ in range(EVENT_ITERATIONS):
             if t_est > t0:
-                X, Z = self._integrate(call, x0, z0, u, p, t0, t_est, steady_check=False)
+                X, Z = self._integrate(call, x0, z0, u, p, t0, t_est)
                 x, z = X[0], Z[0]
             else:
                 x, z = x0, z0

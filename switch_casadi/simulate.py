@@ -290,7 +290,8 @@ def _check_memory(model, t_end: float, dt: float) -> None:
     exceed the memory budget, before anything is allocated."""
     budget = _memory_budget()
     rows = int(np.ceil(t_end / dt)) + 8 + CALL_STEP
-    columns = len(model.states) + len(model.algebraics) + len(model.inputs) + len(model.outputs) + 2
+    columns = (len(model.states) + len(model.algebraics) + len(model.powers) + len(model.inputs)
+               + len(model.outputs) + 2)
     need = 8 * rows * columns
     if need > budget * 1e9:
         dt_min = 1.01 * 8 * columns * t_end / (budget * 1e9)

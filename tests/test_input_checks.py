@@ -73,9 +73,9 @@ def test_voltage_function_returning_an_array(small):
 
 def test_memory_budget(small, monkeypatch):
     monkeypatch.setenv("SWITCH_CASADI_MAX_RESULT_GB", "0.01")
-    # 4 elements: 37 states + 16 accelerations + 3 inputs + 15 outputs + time and piece start = 73 values a
-    # sample; 6 s / 0.1 ms = 60 000 samples (+ 136 of slack): 8 B * 73 * 60 136 = 35.1 MB > 10 MB
-    with pytest.raises(ParameterError, match=r"60,136 samples of 73 values: 0.0351 GB, above the 0.01 GB budget"):
+    # 4 elements: 37 states + 16 accelerations + 16 energy terms + 4 inputs + 16 outputs + time and piece
+    # start = 91 values a sample; 6 s / 0.1 ms = 60 000 samples (+ 136 of slack): 8 B * 91 * 60 136 = 43.8 MB > 10 MB
+    with pytest.raises(ParameterError, match=r"60,136 samples of 91 values: 0.0438 GB, above the 0.01 GB budget"):
         simulate(small, dt=1e-4, t_end=6.0)
     monkeypatch.setenv("SWITCH_CASADI_MAX_RESULT_GB", "lots")
     with pytest.raises(ParameterError, match="SWITCH_CASADI_MAX_RESULT_GB = 'lots'"):
@@ -99,11 +99,11 @@ def test_two_elements_and_the_mesh_range():
 def test_mesh_finer_than_its_tolerances_is_refused_up_front(capsys):
     from switch_casadi.cli import main
     from switch_casadi.model import check_mesh_for_tolerances, max_elements
-    assert (max_elements(1e-6, 1e-6), max_elements(1e-4, 1e-3), max_elements(1e-3, 1e-3)) == (280, 800, 1500)
-    assert (max_elements(1e-8, 1e-6), max_elements(1e-9, 1e-9), max_elements(1e-12, 1e-3)) == (60, 30, 20)
-    check_mesh_for_tolerances(280, 1e-6, 1e-6)
-    with pytest.raises(ParameterError, match=r"n_elements = 300 .* at most 280 .*; up to 400 at tolerances >= 1e-05"):
-        check_mesh_for_tolerances(300, 1e-6, 1e-6)
-    assert main(["simulate", "--elements", "300"]) == 2          # refused before the model is built
+    assert (max_elements(1e-6, 1e-6), max_elements(1e-4, 1e-3), max_elements(1e-3, 1e-3)) == (500, 800, 1500)
+    assert (max_elements(1e-8, 1e-6), max_elements(1e-9, 1e-9), max_elements(1e-12, 1e-3)) == (200, 80, 20)
+    check_mesh_for_tolerances(500, 1e-6, 1e-6)
+    with pytest.raises(ParameterError, match=r"n_elements = 600 .* at most 500 .*; up to 800 at tolerances >= 0.0001"):
+        check_mesh_for_tolerances(600, 1e-6, 1e-6)
+    assert main(["simulate", "--elements", "600"]) == 2          # refused before the model is built
     out, err = capsys.readouterr()
-    assert out == "" and "at most 280 elements per blade" in err and err.count("\n") == 1
+    assert out == "" and "at most 500 elements per blade" in err and err.count("\n") == 1

@@ -137,8 +137,11 @@ def test_simulation_result_from_csv(tmp_path):
     assert (tmp_path / "plain.csv").read_text().startswith("t [s],toe_a [m]")    # any CSV reader takes it
     exact, plain = SimulationResult.from_csv(tmp_path / "meta.csv"), SimulationResult.from_csv(tmp_path / "plain.csv")
     assert exact.events == res.events and exact.metadata["rtol"] == res.metadata["rtol"]
-    for name in ("switched_on_at", "closed_at", "detected_at", "motor_off_at"):   # found again from the signals
-        assert getattr(plain.events, name) == pytest.approx(getattr(res.events, name), abs=1e-9)
+    # found again from the signals by linear interpolation between the samples, where the simulation located them
+    # on the integrator's solution: the switch-on and cut-off are samples; detection and closure lie between
+    # samples, closure where the rail starts braking the toe within the next 1 ms sample (6 us off, measured)
+    for name, within in (("switched_on_at", 1e-9), ("motor_off_at", 1e-9), ("detected_at", 1e-6), ("closed_at", 2e-5)):
+        assert getattr(plain.events, name) == pytest.approx(getattr(res.events, name), abs=within), name
     assert plain.events.off_reason is None and plain.X is None
     expected = res.summary()
     for back in (exact, plain):

@@ -261,10 +261,13 @@ def test_a_case_recorded_twice_is_read_once(tmp_path):
         for k in (1, 2):
             writer.add({**_row(cases[k]), "energy_J": run}, {**_trace(k), "current": [run]})
         writer.flush()
-    first = pq.read_table(sorted((tmp_path / "results").glob("part-*.parquet"))[0]).column("energy_J")[0].as_py()
+    first = {}   # each case's value in the first part (by name) that holds it
+    for part in sorted((tmp_path / "results").glob("part-*.parquet")):
+        for row in pq.read_table(part).to_pylist():
+            first.setdefault(row["case"], row["energy_J"])
     results, traces = read_results(tmp_path), read_traces(tmp_path)
-    assert results["case"].tolist() == [1, 2] and results["energy_J"].tolist() == [first, first]
-    assert traces["case"].tolist() == [1, 2] and traces["current"].tolist() == [first, first]
+    assert results["case"].tolist() == [1, 2] and results["energy_J"].tolist() == [first[1], first[2]]
+    assert traces["case"].tolist() == [1, 2] and traces["current"].tolist() == [first[1], first[2]]
 
 
 def test_damaged_parts_are_set_aside_and_their_cases_run_again(tmp_path, client, caplog):
@@ -313,15 +316,17 @@ CRAWL = """
 [sweep]
 name = "crawl"
 method = "grid"
-case_timeout = 3.0
+case_timeout = 2.0
 
 [throw]
-rtol = 1e-10
-atol = 1e-10
+n_elements = 80
+rtol = 1e-9
+atol = 1e-9
+t_end = 6.0
 dt = 0.001
 
 [parameters.voltage]
-values = [0.0, 120.0, 0.0]      # at rest (no solver steps), a throw at rtol 1e-10 (minutes), at rest
+values = [0.0, 120.0, 0.0]      # at rest (no solver steps), a throw of over ten seconds (80 elements, 1e-9), at rest
 """
 
 
@@ -331,8 +336,8 @@ def test_a_case_over_its_time_limit_is_stopped_and_recorded(tmp_path, client):
     assert (counts["done"], counts["failed"]) == (2, 1)
     df = read_results(tmp_path)
     slow = df[df["voltage"] == 120.0].iloc[0]
-    assert slow["status"] == "failed" and slow["error"].startswith("CaseTimeout: stopped after case_timeout = 3 s")
-    assert slow["case_wall_s"] >= 3.0
+    assert slow["status"] == "failed" and slow["error"].startswith("CaseTimeout: stopped after case_timeout = 2 s")
+    assert slow["case_wall_s"] >= 2.0
     with pytest.raises(ProcessLookupError):                       # its process was stopped, not left crawling
         os.kill(int(slow["worker"].split(":")[1]), 0)
     assert (df[df["voltage"] == 0.0]["status"] == "done").all()
