@@ -1,10 +1,11 @@
 """The plant as an FMU, checked with FMPy (a client this project did not write) against the native model.
 
 The FMU is compiled once per module (skipped with a message where no C compiler exists);
-the Fig 7 throw simulated by FMPy's CVODE must match simulate() (toe within 0.1 mm over the whole
-throw, current within 0.1 A before the cut-off, closure and cut-off within 0.1 ms), its derivatives
-the model's own ODE form (a different factorisation: CasADi's MX linear solve), its directional
-derivatives central finite differences of its own derivatives.
+throws simulated by FMPy's CVODE must match simulate() both ways (toe within 0.1 mm over the
+whole throw, current within 0.1 A before the cut-off, closure, detection and cut-off within
+0.1 ms), its energy terms the native quadratures, its derivatives the model's own ODE form (a
+different factorisation: CasADi's MX linear solve), its directional derivatives central finite
+differences of its own derivatives.
 """
 
 import json
@@ -18,6 +19,8 @@ from switch_casadi import parameters as params_mod
 from switch_casadi.cli import main
 from switch_casadi.fmu import FmuBuildError, export_fmu
 from switch_casadi.fmu.units import base_exponents, modelica_name
+from switch_casadi.result import ENERGY_IN
+from switch_casadi.simulate import Throw, throw_sequence
 
 fmpy = pytest.importorskip("fmpy", reason="the FMU tests need FMPy: pip install 'switch-casadi[fmu]'")
 from fmpy import extract, read_model_description, simulate_fmu  # noqa: E402
@@ -26,14 +29,18 @@ from fmpy.validation import validate_fmu  # noqa: E402
 
 HAS_CC = shutil.which("cc") or shutil.which("gcc")
 needs_cc = pytest.mark.skipif(not HAS_CC, reason="no C compiler (cc, gcc): the FMU's binary cannot be built here")
+NORMAL, REVERSE = 1, -1   # the ThrowDirection enumeration's values (the model's relay sign)
 FIG7 = np.array([(0.0, 0.0, True), (1.0, 0.0, True), (1.0, 120.0, True), (6.0, 120.0, True)],
                 dtype=[("time", float), ("act0.voltage", float), ("act0.on", bool)])
-SIGNALS = ["toe_a", "toe_b", "current", "closed_at", "motor_off_at", "detected_at", "off_reason", "motor_on"]
+REVERSE_FIG7 = np.array([(0.0, 0.0, REVERSE), (1.0, 0.0, REVERSE), (1.0, 120.0, REVERSE), (6.0, 120.0, REVERSE)],
+                        dtype=[("time", float), ("act0.voltage", float), ("direction", np.int32)])
+SIGNALS = ["toe_a", "toe_b", "current", "closed_at", "motor_off_at", "detected_at", "off_reason", "motor_on", "relay"]
+BOUNDS = {"toe_m": 1e-4, "current_A": 0.1, "event_s": 1e-4}   # what the FMU must match simulate() to
 
 
 @pytest.fixture(scope="module")
 def fmu_path(model, tmp_path_factory):
-    """The default plant (2 x 20 elements) as an FMU."""
+    """The default plant (2 x 20 elements) as an FMU, the points starting in the reverse position (rest)."""
     if not HAS_CC:
         pytest.skip("no C compiler (cc, gcc): the FMU's binary cannot be built here")
     path = tmp_path_factory.mktemp("fmu") / "switch.fmu"
@@ -42,18 +49,24 @@ def fmu_path(model, tmp_path_factory):
 
 
 class Opened:
-    """An FMU instance through FMPy's low-level API, in continuous-time mode, variables by name."""
+    """An FMU instance through FMPy's low-level API, in continuous-time mode, variables by name.
+
+    start: values set before initialisation, {name: value} (Real, or Integer for the enumerations)."""
 
     def __init__(self, path, start=None):
         self.md = read_model_description(path)
         self.dir = extract(path)
         self.vr = {v.name: v.valueReference for v in self.md.modelVariables}
+        types = {v.name: v.type for v in self.md.modelVariables}
         self.fmu = FMU2Model(guid=self.md.guid, unzipDirectory=self.dir, instanceName="test",
                              modelIdentifier=self.md.modelExchange.modelIdentifier)
         self.fmu.instantiate()
         self.fmu.setupExperiment(startTime=0.0)
         for name, value in (start or {}).items():
-            self.fmu.setReal([self.vr[name]], [value])
+            if types[name] == "Enumeration":
+                self.fmu.setInteger([self.vr[name]], [value])
+            else:
+                self.fmu.setReal([self.vr[name]], [value])
         self.fmu.enterInitializationMode()
         self.fmu.exitInitializationMode()
         self.fmu.newDiscreteStates()
@@ -68,6 +81,11 @@ class Opened:
         self.fmu.getDerivatives(dx.ctypes.data_as(fmpy.fmi2.POINTER(fmpy.fmi2.fmi2Real)), self.nx)
         return dx
 
+    def states(self):
+        x = np.zeros(self.nx)
+        self.fmu.getContinuousStates(x.ctypes.data_as(fmpy.fmi2.POINTER(fmpy.fmi2.fmi2Real)), self.nx)
+        return x
+
     def set_state(self, x):
         x = np.ascontiguousarray(x, dtype=float)
         self.fmu.setContinuousStates(x.ctypes.data_as(fmpy.fmi2.POINTER(fmpy.fmi2.fmi2Real)), self.nx)
@@ -78,36 +96,89 @@ class Opened:
         shutil.rmtree(self.dir, ignore_errors=True)
 
 
-def _compare(result, native, tol_s=1e-4):
-    """The FMPy result against a native SimulationResult: the errors the claims are about."""
+def _compare(result, native, windows=None):
+    """The FMPy result against a native SimulationResult: the largest toe difference over the run, and
+    the largest current difference before the cut-off of each throw (windows: (from, cut-off) pairs;
+    default: the throw's start to its cut-off)."""
     t = result["time"]
-    summary = native.summary()
     toe = max(np.max(np.abs(result[k] - np.interp(t, native.t, native[k]))) for k in ("toe_a", "toe_b"))
-    off = summary["motor_off_at_s"] if summary["motor_off_at_s"] is not None else np.inf
-    before = t < off - tol_s
+    if windows is None:
+        off = native.summary()["motor_off_at_s"]
+        windows = [(0.0, np.inf if off is None else off)]
+    before = np.zeros(len(t), dtype=bool)
+    for start, off in windows:
+        before |= (t >= start) & (t < off - BOUNDS["event_s"])
     current = np.max(np.abs(result["current"] - np.interp(t, native.t, native["current"]))[before])
-    return toe, current, summary
+    return toe, current
+
+
+def _assert_events_match(result, events, at=-1):
+    """The FMU's event-time outputs (sample ``at``) equal a throw's native events within the bound."""
+    for fmu_name, native in (("closed_at", events.closed_at), ("detected_at", events.detected_at),
+                             ("motor_off_at", events.motor_off_at)):
+        assert result[fmu_name][at] == pytest.approx(-1 if native is None else native, abs=BOUNDS["event_s"])
 
 
 @pytest.mark.slow
 @needs_cc
-def test_fig7_throw_in_fmpy_matches_simulate(fmu_path, throw):
-    """The FMU validates clean, and FMPy's CVODE reproduces the native Fig 7 throw, cut-off included."""
+def test_fig7_throw_in_fmpy_matches_simulate(fmu_path, model, throw):
+    """The FMU validates clean, and FMPy's CVODE reproduces the native Fig 7 throw, cut-off included; its
+    energy terms, integrated from its outputs, are the native quadratures and balance."""
     assert validate_fmu(str(fmu_path)) == []
-    result = simulate_fmu(str(fmu_path), stop_time=6.0, input=FIG7, output=SIGNALS, output_interval=1e-3)
-    toe, current, summary = _compare(result, throw)
-    assert toe < 1e-4 and current < 0.1
-    assert result["closed_at"][-1] == pytest.approx(summary["closed_at_s"], abs=1e-4)
-    assert result["detected_at"][-1] == pytest.approx(summary["detected_at_s"], abs=1e-4)
-    assert result["motor_off_at"][-1] == pytest.approx(summary["motor_off_at_s"], abs=1e-4)
+    powers, stores = [f"power.{n}" for n in model.powers], [f"energy.{n}" for n in model.stored]
+    result = simulate_fmu(str(fmu_path), stop_time=6.0, input=FIG7, output=SIGNALS + powers + stores,
+                          output_interval=1e-3)
+    toe, current = _compare(result, throw)
+    assert toe < BOUNDS["toe_m"] and current < BOUNDS["current_A"]
+    _assert_events_match(result, throw.events)
     assert result["off_reason"][-1] == 1 and not result["motor_on"][-1]   # 1: end_of_stroke
-    assert result["toe_a"][-1] == pytest.approx(summary["final_toe_a_m"], abs=1e-4)
+    assert result["toe_a"][-1] * 1e3 == pytest.approx(throw.summary()["final_toe_a_mm"], abs=BOUNDS["toe_m"] * 1e3)
+    # the relay: at relay_start (reverse: the end the points start at) until the switch-on, then normal
+    assert set(result["relay"][result["time"] < 1.0]) == {REVERSE} and result["relay"][-1] == NORMAL
+
+    # energy: each term's power, integrated from the 1 ms samples (trapezoid), against IDAS's quadrature
+    # of it; the sampling costs 0.13 J of the 871 J supplied (measured), the bound is 0.5 J
+    t = result["time"]
+    fmu_terms = {n: np.trapezoid(result[f"power.{n}"], t) for n in model.powers}
+    native = throw.energy_balance()
+    native_terms = {**{n: native[f"{n}_J"] for n in ENERGY_IN}, **native["dissipated_J"]}
+    for name in model.powers:
+        assert fmu_terms[name] == pytest.approx(native_terms[name], abs=0.5), name
+    np.testing.assert_allclose([result[s][-1] for s in stores], list(native["stored_end_J"].values()),
+                               rtol=1e-4, atol=1e-6)
+    # and the balance closes on the FMU's outputs alone: in = lost + change of stored (residual 3e-5 of the
+    # supply measured)
+    put_in = sum(fmu_terms[n] for n in ENERGY_IN)
+    lost = sum(v for n, v in fmu_terms.items() if n not in ENERGY_IN)
+    stored = sum(result[s][-1] - result[s][0] for s in stores)
+    assert abs(put_in - lost - stored) < 1e-4 * fmu_terms["supply"]
+
+
+@pytest.mark.slow
+@needs_cc
+def test_reverse_throw_from_the_normal_end_matches_simulate(fmu_path, model):
+    """A reverse throw in FMPy (direction = reverse), the states started at model.end_state("normal") and
+    the relay at normal, as simulate(direction="reverse") starts it: blade B closes on its rail."""
+    native = simulate(model, direction="reverse")
+    x0 = model.end_state("normal")
+    start = {**{name: float(x0[i]) for i, name in enumerate(model.states)}, "relay_start": NORMAL}
+    result = simulate_fmu(str(fmu_path), stop_time=6.0, input=REVERSE_FIG7, output=[*SIGNALS, "gap_b"],
+                          output_interval=1e-3, start_values=start)
+    toe, current = _compare(result, native)
+    assert toe < BOUNDS["toe_m"] and current < BOUNDS["current_A"]
+    _assert_events_match(result, native.events)
+    assert native.events.direction == "reverse" and result["off_reason"][-1] == 1
+    assert abs(result["gap_b"][-1]) < 1e-3   # B against its rail (its penetration, 0.5 mm)
+    before = result["time"] < 1.0    # the relay held at normal (relay_start) until the switch-on
+    assert set(result["relay"][before]) == {NORMAL} and result["relay"][-1] == REVERSE
 
 
 @pytest.mark.slow
 @needs_cc
 @pytest.mark.parametrize("changes, reason, code", [
-    ({"obstruction_gap": 0.02, "trip_current": 8.0}, "overload trip", 2),   # stalls at a stone, trips
+    # a stone 20 mm before the rail: the toe stops on it at 3.44 s and the current rises from its 0.5 A
+    # running level through a 0.7 A trip (armed after 1 s, once the inrush has passed)
+    ({"obstruction_gap": 0.02, "trip_current": 0.7, "trip_blanking": 1.0}, "overload trip", 2),
     ({"throw_timeout": 2.0}, "timeout", 3),                                  # cut before it closes
 ])
 def test_supervisor_cut_offs_match_simulate(fmu_path, model, changes, reason, code):
@@ -115,11 +186,11 @@ def test_supervisor_cut_offs_match_simulate(fmu_path, model, changes, reason, co
     native = simulate(model, params=SwitchParameters().replace(**changes))
     result = simulate_fmu(str(fmu_path), stop_time=6.0, input=FIG7, output=SIGNALS, output_interval=1e-3,
                           start_values=changes)
-    toe, current, summary = _compare(result, native)
-    assert summary["off_reason"] == reason and result["off_reason"][-1] == code
-    assert result["motor_off_at"][-1] == pytest.approx(summary["motor_off_at_s"], abs=1e-4)
-    assert toe < 1e-4 and current < 0.1
-    assert result["closed_at"][-1] == -1 and summary["closed_at_s"] is None
+    toe, current = _compare(result, native)
+    assert native.events.off_reason == reason and result["off_reason"][-1] == code
+    _assert_events_match(result, native.events)
+    assert toe < BOUNDS["toe_m"] and current < BOUNDS["current_A"]
+    assert result["closed_at"][-1] == -1 and native.events.closed_at is None
 
 
 @pytest.mark.slow
@@ -129,33 +200,43 @@ def test_without_the_supervisor_the_motor_stays_on(fmu_path, model):
     native = simulate(model, supervise=False)
     result = simulate_fmu(str(fmu_path), stop_time=6.0, input=FIG7, output=SIGNALS, output_interval=1e-3,
                           start_values={"supervise": False})
-    toe, current, _ = _compare(result, native)
-    assert toe < 1e-4 and current < 0.1 and result["motor_on"][-1] and result["motor_off_at"][-1] == -1
-    assert result["closed_at"][-1] == pytest.approx(native.summary()["closed_at_s"], abs=1e-4)
+    toe, current = _compare(result, native)
+    assert toe < BOUNDS["toe_m"] and current < BOUNDS["current_A"]
+    assert result["motor_on"][-1] and native.events.motor_off_at is None
+    _assert_events_match(result, native.events)
 
 
 @pytest.mark.slow
 @needs_cc
-def test_supervisor_rearms_when_the_supply_goes(fmu_path):
-    """Supply off after the throw and on again: a second throw starts, finds the toe closed, cuts off."""
-    signal = np.array([(0.0, 0.0), (1.0, 0.0), (1.0, 120.0), (5.0, 120.0), (5.0, 0.0), (5.5, 0.0), (5.5, 120.0),
-                       (6.0, 120.0)], dtype=[("time", float), ("act0.voltage", float)])
-    result = simulate_fmu(str(fmu_path), stop_time=6.0, input=signal, output=[*SIGNALS, "switched_on_at"],
+def test_a_normal_then_a_reverse_throw_in_one_run(fmu_path, model):
+    """Supply off after the normal throw, direction set to reverse while it is off, supply on again: the
+    relay holds normal until the second switch-on (the lock holds the normal end), the supervisor re-arms
+    and watches blade B; the run matches throw_sequence() throw by throw."""
+    native = throw_sequence(model, [Throw("normal", 120.0, 1.0, 5.0), Throw("reverse", 120.0, 0.5, 4.0)])
+    signal = np.array([(0.0, 0.0, NORMAL), (1.0, 0.0, NORMAL), (1.0, 120.0, NORMAL), (5.0, 120.0, NORMAL),
+                       (5.0, 0.0, REVERSE), (5.5, 0.0, REVERSE), (5.5, 120.0, REVERSE), (9.0, 120.0, REVERSE)],
+                      dtype=[("time", float), ("act0.voltage", float), ("direction", np.int32)])
+    result = simulate_fmu(str(fmu_path), stop_time=9.0, input=signal, output=[*SIGNALS, "switched_on_at"],
                           output_interval=1e-3)
-    assert result["switched_on_at"][-1] == pytest.approx(5.5)
-    assert result["closed_at"][-1] == pytest.approx(5.5)
-    assert result["motor_off_at"][-1] == pytest.approx(5.5 + SwitchParameters().cutoff_delay)
-    assert result["off_reason"][-1] == 1
+    first, second = native.throws
+    toe, current = _compare(result, native, [(0.0, first.motor_off_at), (5.0, second.motor_off_at)])
+    assert toe < BOUNDS["toe_m"] and current < BOUNDS["current_A"]
+    t = result["time"]
+    _assert_events_match(result, first, at=np.searchsorted(t, 5.25))   # the first throw's, before the second's
+    _assert_events_match(result, second)
+    assert result["switched_on_at"][-1] == pytest.approx(5.5) and result["off_reason"][-1] == 1
+    assert set(result["relay"][(t > 1.0) & (t < 5.5)]) == {NORMAL} and result["relay"][-1] == REVERSE
 
 
 @needs_cc
 def test_derivatives_outputs_and_directional_derivatives(fmu_path, model, throw):
-    """At a moving state: derivatives and outputs equal the model's own functions; the directional
-    derivatives equal central differences of the FMU's derivatives and outputs."""
-    fmu = Opened(fmu_path)
+    """At a moving state of a normal throw: derivatives, outputs and energy terms equal the model's own
+    functions; the directional derivatives equal central differences of the FMU's derivatives, outputs
+    and energy terms."""
+    fmu = Opened(fmu_path, start={"relay_start": NORMAL})
     try:
         k = np.searchsorted(throw.t, 2.5)
-        x, z, u, p = throw.X[k], throw.Z[k], model.input_vector(120.0), model.parameter_vector()
+        x, z, u, p = throw.X[k], throw.Z[k], model.input_vector(120.0, direction="normal"), model.parameter_vector()
         fmu.fmu.setTime(2.5)
         fmu.fmu.setReal(fmu.vrs(["act0.voltage"]), [120.0])
         fmu.set_state(x)
@@ -164,22 +245,26 @@ def test_derivatives_outputs_and_directional_derivatives(fmu_path, model, throw)
         y_ref = np.asarray(model.output_function(2.5, x, z, u, p)).ravel()
         y = np.array(fmu.fmu.getReal(fmu.vrs(model.outputs)))
         np.testing.assert_allclose(y, y_ref, rtol=1e-7, atol=1e-9)
+        energy = [f"power.{n}" for n in model.powers] + [f"energy.{n}" for n in model.stored]
+        e_ref = np.r_[np.asarray(model.power_function(2.5, x, z, u, p)).ravel(),
+                      np.asarray(model.stored_energy_function(x, p)).ravel()]
+        np.testing.assert_allclose(fmu.fmu.getReal(fmu.vrs(energy)), e_ref, rtol=1e-7, atol=1e-9)
 
         rng = np.random.default_rng(1)
         nominal, _ = model.nominal_magnitudes()
         seed_x, seed_u = rng.normal(size=len(x)) * nominal, rng.normal() * 10.0
-        unknown = fmu.vrs([f"der({s})" for s in model.states] + list(model.outputs))
+        unknown = fmu.vrs([f"der({s})" for s in model.states] + list(model.outputs) + energy)
         known = fmu.vrs([*model.states, "act0.voltage"])
         ad = np.array(fmu.fmu.getDirectionalDerivative(unknown, known, [*seed_x, seed_u]))
 
         def evaluate(h):
             fmu.set_state(x + h * seed_x)
             fmu.fmu.setReal(fmu.vrs(["act0.voltage"]), [120.0 + h * seed_u])
-            return np.r_[fmu.derivatives(), fmu.fmu.getReal(fmu.vrs(model.outputs))]
+            return np.r_[fmu.derivatives(), fmu.fmu.getReal(fmu.vrs(list(model.outputs) + energy))]
         h = 1e-6
         fd = (evaluate(h) - evaluate(-h)) / (2 * h)
-        n = len(x)
-        for part in (slice(0, n), slice(n, None)):   # derivatives, outputs
+        n, m = len(x), len(model.outputs)
+        for part in (slice(0, n), slice(n, n + m), slice(n + m, None)):   # derivatives, outputs, energy terms
             assert np.max(np.abs(ad[part] - fd[part])) < 1e-7 * np.max(np.abs(ad[part]))
     finally:
         fmu.close()
@@ -221,6 +306,32 @@ def test_bad_parameters_are_refused_with_their_range(fmu_path, capsys):
     assert "planed_length = 9 must be at most length = 8" in capsys.readouterr().out
 
 
+@needs_cc
+def test_bad_directions_are_refused(fmu_path, capsys):
+    """direction and relay_start take a ThrowDirection only; relay_start is fixed once initialised; a
+    direction set while the supply is off waits for the next switch-on."""
+    fmu = Opened(fmu_path)
+    try:
+        fmu.fmu.enterEventMode()
+        with pytest.raises(Exception, match="fmi2SetInteger failed"):
+            fmu.fmu.setInteger(fmu.vrs(["direction"]), [0])
+        assert "direction = 0 is not a ThrowDirection: allowed 1 (normal) or -1 (reverse)" in capsys.readouterr().out
+        with pytest.raises(Exception, match="fmi2SetInteger failed"):
+            fmu.fmu.setInteger(fmu.vrs(["relay_start"]), [NORMAL])
+        assert "relay_start (a fixed parameter) is not allowed in this state" in capsys.readouterr().out
+        with pytest.raises(Exception, match="fmi2SetInteger failed"):
+            fmu.fmu.setInteger(fmu.vrs(["relay"]), [NORMAL])
+        fmu.fmu.setInteger(fmu.vrs(["direction"]), [NORMAL])
+        fmu.fmu.newDiscreteStates()
+        assert fmu.fmu.getInteger(fmu.vrs(["direction", "relay"])) == [NORMAL, REVERSE]
+    finally:
+        fmu.close()
+    fmu = Opened.__new__(Opened)
+    with pytest.raises(Exception, match="fmi2SetInteger failed"):
+        Opened.__init__(fmu, fmu_path, start={"relay_start": 2})
+    assert "relay_start = 2 is not a ThrowDirection" in capsys.readouterr().out
+
+
 def test_model_description_from_the_model_names(tmp_path):
     """Every parameter with its unit, range and source, start values from the parameter set; inputs,
     outputs and states by the model's names, for any drives and load points; dependencies exact."""
@@ -237,24 +348,60 @@ def test_model_description_from_the_model_names(tmp_path):
         assert v.unit == modelica_name(row["unit"]) and row["source"] in v.description
         assert float(v.min) == row["lo"] and float(v.max) == row["hi"]
     assert [v.name for v in md.modelVariables if v.causality == "input"] == \
-        ["act0.voltage", "act1.voltage", "F_B2", "act0.on", "act1.on"]
+        ["act0.voltage", "act1.voltage", "F_B2", "act0.on", "act1.on", "direction"]
+    direction = variables["direction"]
+    assert (direction.type, direction.declaredType.name, direction.start) == ("Enumeration", "ThrowDirection", "1")
+    assert [(item.name, item.value) for item in direction.declaredType.items] == [("normal", "1"), ("reverse", "-1")]
+    assert (variables["relay_start"].variability, variables["relay_start"].start) == ("fixed", "-1")
     outputs = [v.name for v in md.modelVariables if v.causality == "output"]
-    assert outputs[:len(model.outputs)] == list(model.outputs) and "act1.force" in outputs
+    energy = [f"power.{n}" for n in model.powers] + [f"energy.{n}" for n in model.stored]
+    assert outputs[:len(model.outputs) + len(energy)] == list(model.outputs) + energy and "act1.force" in outputs
+    assert {"relay", "off_reason", "closed_at"} <= set(outputs)
     assert [d.variable.name for d in md.derivatives] == [f"der({s})" for s in model.states]
     assert md.numberOfContinuousStates == len(model.states) and md.numberOfEventIndicators == 4
-    # toe_a is the state A.w4 alone; the supply voltage feeds through from its input; current is a state sum
+    # toe_a is the state A.w4 alone; the supply voltage feeds through from its input (the relay is latched:
+    # no continuous dependency); current is a state sum; the magnetic energy is L i^2/2 of each drive
     deps = {u.variable.name: sorted(d.name for d in u.dependencies) for u in md.outputs}
-    assert deps["toe_a"] == ["A.w4"] and deps["supply_voltage"] == ["act0.voltage"]
-    assert deps["current"] == ["act0.current", "act1.current"] and deps["closed"] == []
+    assert deps["toe_a"] == ["A.w4"] and deps["supply_voltage"] == ["act0.voltage"] and deps["gap_b"] == ["B.w4"]
+    assert deps["current"] == ["act0.current", "act1.current"] == deps["energy.magnetic"] and deps["closed"] == []
+    assert deps["power.supply"] == ["act0.current", "act0.voltage", "act1.current", "act1.voltage"]
+    # the reverse position (rest) at t = 0 unless asked otherwise
+    assert all(float(variables[s].start) == 0.0 for s in model.states)
+
+
+def test_start_in_the_normal_position(tmp_path):
+    """start="normal": the states start at model.end_state("normal") for the export's parameters and the
+    relay at normal; refused where that end holds an obstacle, or for a position that does not exist."""
+    model = SwitchModel(n_elements=4)
+    params = SwitchParameters().replace(E=2.0e11)
+    done = export_fmu(model, tmp_path / "n.fmu", params, start="normal", binary=False)
+    variables = {v.name: v for v in read_model_description(str(tmp_path / "n.fmu")).modelVariables}
+    end = model.end_state("normal", params)
+    assert done.start == "normal" and float(variables["A.w4"].start) == pytest.approx(params.stroke, abs=1e-12)
+    np.testing.assert_array_equal([float(variables[s].start) for s in model.states], end)
+    assert variables["relay_start"].start == "1"
+    with pytest.raises(ParameterError, match=r"obstruction_gap = 0\.02 m puts an obstacle where blade A is held"):
+        export_fmu(model, tmp_path / "x.fmu", params.replace(obstruction_gap=0.02), start="normal", binary=False)
+    with pytest.raises(ParameterError, match="start = 'middle' is not allowed; use 'reverse'"):
+        export_fmu(model, tmp_path / "x.fmu", start="middle", binary=False)
+    assert not (tmp_path / "x.fmu").exists()
 
 
 @needs_cc
 def test_two_drives_and_a_load_through_the_c_wrapper(tmp_path):
-    """Inputs reach the model by name: each drive's voltage and circuit, a point load; derivatives and
-    outputs equal the model's own at a random state (drive 1's circuit open: on = 0, as at a cut-off)."""
+    """Inputs reach the model by name: each drive's voltage and circuit, the relay every drive's direction,
+    a point load; derivatives and outputs equal the model's own at a random state (drive 1's circuit open:
+    on = 0, as at a cut-off; the relay reverse). Exported to start in the normal position, the binary
+    starts there, its relay normal."""
     model = SwitchModel(n_elements=4, actuators=(Actuator("A"), Actuator("A", 2)), load_points=(("B", 2),))
-    export_fmu(model, tmp_path / "two.fmu")
+    export_fmu(model, tmp_path / "two.fmu", start="normal")
     fmu = Opened(tmp_path / "two.fmu")
+    try:
+        np.testing.assert_array_equal(fmu.states(), model.end_state("normal"))
+        assert fmu.fmu.getInteger(fmu.vrs(["relay"])) == [NORMAL]
+    finally:
+        fmu.close()
+    fmu = Opened(tmp_path / "two.fmu", start={"relay_start": REVERSE})
     try:
         rng = np.random.default_rng(2)
         nominal, _ = model.nominal_magnitudes()
@@ -264,7 +411,7 @@ def test_two_drives_and_a_load_through_the_c_wrapper(tmp_path):
         fmu.fmu.setBoolean(fmu.vrs(["act1.on"]), [False])
         fmu.set_state(x)
         u = model.inputs.vector({"act0.voltage": 100.0, "act1.voltage": -30.0, "F_B2": 250.0, "act0.on": 1.0,
-                                 "act1.on": 0.0})
+                                 "act1.on": 0.0, "act0.direction": -1.0, "act1.direction": -1.0})
         p = model.parameter_vector()
         ref = np.asarray(model.ode_function(0.7, x, u, p)).ravel()
         np.testing.assert_allclose(fmu.derivatives(), ref, rtol=1e-9, atol=1e-9 * np.max(np.abs(ref)))
@@ -288,8 +435,8 @@ def test_sources_alone_build_with_fmpys_cmake(tmp_path, plant):
     (tmp_path / "build").mkdir()
     build_platform_binary(folder, build_dir=tmp_path / "build")
     result = simulate_fmu(folder, stop_time=6.0, input=FIG7, output=SIGNALS, output_interval=1e-3)
-    toe, current, _ = _compare(result, simulate(model, integrator=integrator))
-    assert toe < 1e-4 and current < 0.1
+    toe, current = _compare(result, simulate(model, integrator=integrator))
+    assert toe < BOUNDS["toe_m"] and current < BOUNDS["current_A"]
 
 
 def test_export_is_reproducible(tmp_path):
@@ -324,11 +471,15 @@ def test_cli_export_and_its_errors(tmp_path, capsys, monkeypatch):
     assert main(["export-fmu", "--out", str(out), "--elements", "4", "--sources-only", "--json"]) == 0
     report = json.loads(capsys.readouterr().out)
     assert report["platform"] is None and report["states"] == len(SwitchModel(n_elements=4).states) and out.exists()
+    assert report["start"] == "reverse" and "direction" in report["inputs"] and "power.supply" in report["outputs"]
     SwitchParameters().replace(mu=0.31).save(tmp_path / "p.toml")
     assert main(["export-fmu", "--out", str(out), "--elements", "4", "--sources-only", "--params",
-                 str(tmp_path / "p.toml")]) == 0
-    assert "FMU written to" in capsys.readouterr().out
-    assert next(float(v.start) for v in read_model_description(str(out)).modelVariables if v.name == "mu") == 0.31
+                 str(tmp_path / "p.toml"), "--start", "normal"]) == 0
+    assert "the points start in the normal position" in capsys.readouterr().out
+    starts = {v.name: v.start for v in read_model_description(str(out)).modelVariables}
+    assert float(starts["mu"]) == 0.31 and starts["relay_start"] == "1" and float(starts["A.w4"]) == 0.1
+    assert main(["export-fmu", "--out", str(out), "--start", "sideways"]) == 2
+    assert "argument --start: invalid choice: 'sideways'" in capsys.readouterr().err
     assert main(["export-fmu", "--out", str(out), "--params", str(tmp_path / "missing.toml")]) == 2
     assert "missing.toml" in capsys.readouterr().err
     monkeypatch.setattr("switch_casadi.fmu.build.resources.files", _no_fmpy)

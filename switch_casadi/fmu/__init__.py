@@ -1,9 +1,11 @@
 """The plant as an FMI 2.0 model-exchange FMU, generated from the symbolic model.
 
-``export_fmu(model, "switch.fmu")`` writes an FMU whose derivatives, outputs and Jacobian-vector
-products are CasADi's C of the model (functions.py), with the supervisor's cut-off logic as
-event indicators and time events (switch_plant_fmu.c, a C template shipped as package data) and
-every scalar parameter as a tunable FMU parameter with its unit, range and source (description.py).
+``export_fmu(model, "switch.fmu")`` writes an FMU whose derivatives, outputs, energy terms and
+Jacobian-vector products are CasADi's C of the model (functions.py), with the direction relay
+and the supervisor's cut-off logic as event indicators and time events (switch_plant_fmu.c, a C
+template shipped as package data) and every scalar parameter as a tunable FMU parameter with its
+unit, range and source (description.py). It throws both ways: the input ``direction`` picks the
+closing blade, and ``start`` picks the end position the states start at.
 """
 
 from .build import FmuBuildError, FmuExport, export_fmu

@@ -44,9 +44,10 @@ SOURCES = (WRAPPER, f"{PREFIX}_model.c")
 COMPILE_FLAGS = ("-std=c99", "-O2", "-fPIC", "-shared", "-fvisibility=hidden")
 # pairs of parameters that SwitchParameters keeps in order (a <= b, or a < b if strict)
 ORDERED = (("planed_length", "length", False), ("obstruction_gap", "stroke", True),
-           ("z_p1", "length", False), ("z_p2", "length", False), ("z_p3", "length", False))
-# the signals and parameters the supervisor reads, by name
-SUPERVISOR_OUTPUTS = {"Y_GAP": "gap_a", "Y_CURRENT": "current"}
+           ("obstruction_gap_b", "stroke", True), ("z_p1", "length", False), ("z_p2", "length", False),
+           ("z_p3", "length", False))
+# the signals and parameters the supervisor reads, by name (the closing gap: A's in a normal throw, B's in a reverse)
+SUPERVISOR_OUTPUTS = {"Y_GAP_A": "gap_a", "Y_GAP_B": "gap_b", "Y_CURRENT": "current"}
 SUPERVISOR_PARAMETERS = {"P_DETECTION_GAP": "detection_gap", "P_CUTOFF_DELAY": "cutoff_delay",
                          "P_TRIP_CURRENT": "trip_current", "P_TRIP_BLANKING": "trip_blanking",
                          "P_THROW_TIMEOUT": "throw_timeout"}
@@ -63,6 +64,7 @@ class FmuExport:
     path: Path
     guid: str
     platform: str | None
+    start: str
     states: int
     inputs: list[str]
     outputs: list[str]
@@ -72,28 +74,35 @@ class FmuExport:
     build_s: float
 
     def as_dict(self) -> dict:
-        return {"path": str(self.path), "guid": self.guid, "platform": self.platform, "states": self.states,
+        return {"path": str(self.path), "guid": self.guid, "platform": self.platform, "start": self.start,
+                "states": self.states,
                 "inputs": self.inputs, "outputs": self.outputs, "parameters": self.parameters,
                 "event_indicators": self.event_indicators, "size_bytes": self.size_bytes, "build_s": self.build_s}
 
 
-def export_fmu(model, path, params=None, *, binary: bool = True, progress=None) -> FmuExport:
+def export_fmu(model, path, params=None, *, start: str = "reverse", binary: bool = True,
+               progress=None) -> FmuExport:
     """Write ``model`` as an FMU to ``path`` (atomically), ``params`` (default: the model's) as start values.
 
+    start: where the points are at t = 0, which sets the states' start values and the relay's
+    (relay_start): "reverse" (rest_state: blade B on its stock rail, ready for a normal throw) or
+    "normal" (model.end_state("normal", params): blade A on its rail, ready for a reverse throw).
+    The states stay settable, so an importer can start anywhere (with relay_start to match).
     binary: compile the shared library for this platform (with $CC, else cc or gcc; the sources
     go in either way). progress(message): called before each slow stage.
     """
-    start = time.perf_counter()
+    began = time.perf_counter()
     say = progress or (lambda message: None)
     params = model.params if params is None else params
     if not isinstance(params, SwitchParameters):
         raise ParameterError(f"params must be a SwitchParameters, got {type(params).__name__}")
+    lay = layout(model, params, start)
     headers = fmi_headers()
     say("generating C from the model")
     functions = plant_functions(model)
-    lay = layout(model, params)
     description = (f"Railway track switch (Li et al. 2023, corrected), {model.n_elements} elements per blade, "
-                   f"{len(model.actuators)} drive(s): {len(model.states)} states")
+                   f"{len(model.actuators)} drive(s): {len(model.states)} states; the points start in the {start} "
+                   "position")
     with tempfile.TemporaryDirectory() as tmp:
         src = Path(tmp)
         files = _write_sources(src, functions, headers)
@@ -109,8 +118,8 @@ def export_fmu(model, path, params=None, *, binary: bool = True, progress=None) 
     data = _zip(xml, files, platform, library)
     write_bytes_atomic(Path(path), data)
     by = {kind: [v.name for v in lay.variables if v.causality == kind] for kind in ("input", "output", "parameter")}
-    return FmuExport(Path(path), guid, platform, len(model.states), by["input"], by["output"], by["parameter"],
-                     N_EVENT_INDICATORS, len(data), time.perf_counter() - start)
+    return FmuExport(Path(path), guid, platform, start, len(model.states), by["input"], by["output"], by["parameter"],
+                     N_EVENT_INDICATORS, len(data), time.perf_counter() - began)
 
 
 def _write_sources(folder: Path, functions, headers: Path) -> dict[str, bytes]:
@@ -200,16 +209,19 @@ def _config_header(lay, guid: str, functions) -> str:
     voltage_real = [lay.real_inputs.index(i) for i in lay.voltage_inputs]
     defines = {
         "MODEL_GUID": f'"{guid}"', "NX": len(model.states), "NU": len(model.inputs), "NP": len(model.parameters),
-        "NY": len(model.outputs), "N_D": functions.mass.nnz_out(0), "N_LT": max(n_lt, 1),
+        "NY": len(model.outputs), "NE": lay.groups["energy"][1], "N_D": functions.mass.nnz_out(0),
+        "N_LT": max(n_lt, 1),
         "N_REAL_IN": len(lay.real_inputs), "N_DRIVES": len(lay.on_inputs), "N_ORDERED": len(ordered),
         "N_EVENT_INDICATORS": N_EVENT_INDICATORS,
         **{key: model.outputs.index(name) for key, name in SUPERVISOR_OUTPUTS.items()},
         **{key: index[name] for key, name in SUPERVISOR_PARAMETERS.items()},
         "VR_X": first["states"], "VR_DX": first["derivatives"], "VR_P": first["parameters"],
         "VR_SWITCH_ON": first["fmu_parameters"], "VR_U": first["inputs"], "VR_Y": first["outputs"],
-        "VR_EVENT_TIMES": first["event_times"], "VR_REAL_END": real_end,
+        "VR_E": first["energy"], "VR_EVENT_TIMES": first["event_times"], "VR_REAL_END": real_end,
         "BVR_SUPERVISE": first["supervise"], "BVR_ON": first["on_inputs"], "BVR_STATUS": first["status"],
+        "IVR_DIRECTION": first["direction"], "IVR_RELAY_START": first["relay_start"], "IVR_RELAY": first["relay"],
         "IVR_OFF_REASON": first["off_reason"], "SWITCH_ON_VOLTAGE_START": repr(SWITCH_ON_VOLTAGE),
+        "RELAY_START": lay.group("relay_start")[0].start,
     }
     lines = ["/* switch_plant_config.h: generated by switch-casadi from the model's names (do not edit) */",
              f"/* {len(model.states)} states, {len(model.inputs)} model inputs, {len(model.parameters)} "
@@ -222,6 +234,7 @@ def _config_header(lay, guid: str, functions) -> str:
         _array("double", "INPUT_START", model.input_vector()),
         _array("int", "REAL_INPUT_INDEX", lay.real_inputs),
         _array("int", "ON_INPUT_INDEX", lay.on_inputs),
+        _array("int", "DIRECTION_INPUT_INDEX", lay.direction_inputs),
         _array("int", "VOLTAGE_REAL_INPUT", voltage_real),
         _array("double", "PARAM_START", [v.start for v in params]),
         _array("double", "PARAM_MIN", [v.min for v in params]),

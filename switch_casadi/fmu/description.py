@@ -1,12 +1,18 @@
 """The FMU's variables, from the model's names, and its FMI 2.0 modelDescription.xml.
 
 Every variable comes from the model by name: its states (and their derivatives), its scalar
-parameters (unit, range and source from parameters.py), its inputs and its outputs. Of the
-model's per-drive inputs, ``act<j>.voltage_rate`` is held at 0 (an importer feeds the voltage
-itself, continuously) and ``act<j>.on`` becomes a Boolean input that the built-in supervisor can
-override; every other model input (the supply voltages, point loads) is a Real input. The
-supervisor adds its own discrete outputs (closure, detection, cut-off and their times) and two
-parameters of its own (``supervise``, ``switch_on_voltage``).
+parameters (unit, range and source from parameters.py), its inputs, its outputs and the terms
+of its energy balance (``power.<term>`` of model.powers, ``energy.<store>`` of model.stored). Of
+the model's per-drive inputs, ``act<j>.voltage_rate`` is held at 0 (an importer feeds the voltage
+itself, continuously), ``act<j>.on`` becomes a Boolean input that the built-in supervisor can
+override, and every ``act<j>.direction`` is driven by the FMU's direction relay: the enumeration
+input ``direction`` (normal = +1, reverse = -1, the model's sign) is latched into the relay
+(output ``relay``) at each switch-on and held until the next, as a point machine's relay holds
+the last throw's direction (the screw lock holds that end; see drivetrain.lock_torque); before
+the first switch-on the relay is at the parameter ``relay_start``. Every other model input (the
+supply voltages, point loads) is a Real input. The supervisor adds its own discrete outputs
+(closure, detection, cut-off and their times) and parameters (``supervise``,
+``switch_on_voltage``).
 
 Value references are grouped by type (Real, Boolean, Integer, each numbered from 0) in the order
 of ``Layout``; the C wrapper knows only the group offsets, which build.py writes into its
@@ -21,6 +27,7 @@ from dataclasses import dataclass, field
 
 from .. import __version__
 from .. import parameters as params_mod
+from ..errors import ParameterError
 from .units import base_exponents, modelica_name
 
 SWITCH_ON_VOLTAGE = 1e-3   # V: default of the supervisor's switch-on threshold
@@ -29,9 +36,14 @@ OFF_REASONS = (("none", "the motor circuit has not been opened"),
                ("overload_trip", "|current| > trip_current after the inrush blanking time"),
                ("timeout", "throw_timeout after switch-on without closure"))
 # what the supervisor reports (Boolean outputs, then Real ones: the time each event happened)
+DIRECTIONS = (("normal", 1, "blade A closes on its stock rail (toe_a = stroke): gap_a is watched"),
+              ("reverse", -1, "blade B closes on its stock rail (toe_b = 0): gap_b is watched"))
+START_POSITIONS = ("reverse", "normal")   # where the points are at t = 0 (export_fmu's start)
 STATUS_FLAGS = (("switched_on", "a throw is under way: the supply magnitude exceeds switch_on_voltage"),
-                ("detected", "detection made: the closing toe (blade A) came within detection_gap of its stock rail"),
-                ("closed", "closure: the closing toe (blade A) reached its stock rail (gap_a <= 0)"),
+                ("detected", "detection made in this throw: the closing blade's toe (A normal, B reverse) came "
+                             "within detection_gap of its stock rail"),
+                ("closed", "closure in this throw: the closing blade's toe reached its stock rail (gap_a <= 0 "
+                           "normal, gap_b <= 0 reverse)"),
                 ("motor_on", "the motor circuit is closed (no supervisor cut-off, act<j>.on true)"))
 EVENT_TIMES = (("switched_on_at", "time of the latest switch-on (-1 before the first)"),
                ("detected_at", "time detection was made in this throw (-1 until then)"),
@@ -42,23 +54,49 @@ _DRIVE_STATE_TEXT = {"current": "armature current (eq 1)", "omega_m": "motor spe
                      "shaft_twist": "shaft twist theta_m - theta_g (eq 4)",
                      "x_nut": "ball-screw nut position (eq 8)"}
 _OUTPUT_TEXT = {
-    "toe_a": "toe of blade A (the closing blade): lateral position, 0 at rest, stroke at its stock rail",
-    "toe_b": "toe of blade B: lateral position, 0 against its stock rail",
+    "toe_a": "toe of blade A: lateral position, 0 at rest, stroke against its stock rail (the normal end)",
+    "toe_b": "toe of blade B: lateral position, 0 against its stock rail (the reverse end)",
     "toe_a_velocity": "toe of blade A: lateral velocity", "toe_b_velocity": "toe of blade B: lateral velocity",
-    "gap_a": "gap between blade A's toe and its stock rail (stroke - toe_a)",
-    "current": "motor current, summed over the drives", "supply_voltage": "supply voltage at drive 0's motor",
+    "gap_a": "gap between blade A's toe and its stock rail (stroke - toe_a): closes in a normal throw",
+    "gap_b": "gap between blade B's toe and its stock rail (toe_b): closes in a reverse throw",
+    "current": "motor current, summed over the drives",
+    "supply_voltage": "armature supply of drive 0: relay sign * on * act0.voltage (negative in a reverse throw)",
     "motor_speed": "motor speed of drive 0", "actuator_force": "force of the drives on the blades (eq 8)",
     "power": "electrical power supplied", "contact_force_a": "stock-rail contact force on blade A (eq 9)",
     "contact_force_b": "stock-rail contact force on blade B (eq 9)",
-    "obstruction_force": "force of an obstruction before blade A's rail (obstruction_gap > 0)",
+    "obstruction_force": "force of an obstruction in a gap (obstruction_gap > 0: A's, obstruction_gap_b > 0: B's)",
     "penetration_a": "blade A's penetration into its stock rail", "penetration_b": "blade B's penetration",
 }
+
+
+# the energy balance's terms (model.powers, model.stored); energy in: supply, conversion_mismatch, external_work
+_POWER_TEXT = {
+    "supply": "energy in: electrical power from the supply, summed over the drives",
+    "copper_R_m": "lost: armature copper loss R_m i^2", "copper_R_brake": "lost: in the braking resistor after cut-off",
+    "conversion_mismatch": "energy in: (K_t - K_e) i omega_m, mechanical power the motor delivers beyond what its "
+                           "back EMF draws (0 for a power-consistent motor)",
+    "motor_viscous": "lost: motor viscous friction D_m", "gear_viscous": "lost: gearbox viscous friction D_g",
+    "screw_viscous": "lost: ball-screw viscous friction D_b", "shaft_damper": "lost: shaft damping C_s",
+    "linkage_damper": "lost: linkage damping C_b", "lock": "lost: the non-back-drivable screw lock",
+    "friction": "lost: slide-chair friction of both blades (eq 24)",
+    "rayleigh_damping": "lost: the blades' Rayleigh damping (eq 26)", "bar_dampers": "lost: stretcher-bar dampers",
+    "contact_damping": "lost: stock-rail contact damping (eq 9)", "obstruction_damping": "lost: obstruction damping",
+    "external_work": "energy in: work of the external point loads",
+}
+_STORED_TEXT = {
+    "magnetic": "armature inductance L_m i^2/2", "kinetic_drive": "rotor and gearbox inertia",
+    "elastic_drive": "shaft twist and linkage spring", "kinetic_blades": "blades' kinetic energy v'Mv/2",
+    "elastic_blades": "blades' bending energy", "elastic_bars": "stretcher-bar springs",
+    "contact_springs": "stock-rail and obstruction contact springs",
+}
+ENERGY_BALANCE = ("energy balance: supply + conversion_mismatch + external_work = the other power.* terms + "
+                  "d/dt of the sum of energy.*")
 
 
 @dataclass
 class Variable:
     name: str
-    type: str            # Real, Boolean, Enumeration
+    type: str            # Real, Boolean, Enumeration (an Integer of the named declared type)
     causality: str
     variability: str
     description: str
@@ -69,6 +107,7 @@ class Variable:
     max: float | None = None
     min_open: bool = False             # the value must exceed min (the FMU checks; FMI's min is inclusive)
     nominal: float | None = None
+    declared_type: str | None = None   # an Enumeration's type: ThrowDirection, CutOffReason
     derivative: int | None = None      # for a state derivative: the 0-based position of its state
     vr: int = -1                       # value reference within its type group
     index: int = -1                    # 1-based position in ModelVariables
@@ -84,17 +123,19 @@ class Layout:
     real_inputs: list[int] = field(default_factory=list)    # model input index of each Real input
     on_inputs: list[int] = field(default_factory=list)      # model input index of each Boolean act<j>.on
     voltage_inputs: list[int] = field(default_factory=list)  # model input index of each act<j>.voltage
+    direction_inputs: list[int] = field(default_factory=list)  # model input index of each act<j>.direction
 
     def group(self, name: str) -> list[Variable]:
         first, count = self.groups[name]
         return self.variables[first:first + count]
 
 
-def layout(model, params) -> Layout:
-    """Every FMU variable of ``model``, with ``params`` as the parameters' start values."""
+def layout(model, params, start: str = "reverse") -> Layout:
+    """Every FMU variable of ``model``, with ``params`` as the parameters' start values and the states
+    starting at the ``start`` end position (start_state)."""
     out = Layout(model)
     x_nominal, _ = model.nominal_magnitudes()
-    x_start = model.rest_state()
+    x_start = start_state(model, params, start)
     u_start = model.input_vector()
 
     def add(group, variables):
@@ -117,12 +158,16 @@ def layout(model, params) -> Layout:
     held = {model.inputs.index(f"act{j}.voltage_rate") for j in drives}
     out.on_inputs = [model.inputs.index(f"act{j}.on") for j in drives]
     out.voltage_inputs = [model.inputs.index(f"act{j}.voltage") for j in drives]
-    out.real_inputs = [i for i in range(len(model.inputs)) if i not in held and i not in out.on_inputs]
+    out.direction_inputs = [model.inputs.index(f"act{j}.direction") for j in drives]
+    out.real_inputs = [i for i in range(len(model.inputs))
+                       if i not in held and i not in out.on_inputs and i not in out.direction_inputs]
     add("inputs", [Variable(model.inputs.names[i], "Real", "input", "continuous", _input_text(model.inputs.names[i]),
                             start=float(u_start[i]), unit=model.inputs.units[model.inputs.names[i]])
                    for i in out.real_inputs])
     add("outputs", [Variable(name, "Real", "output", "continuous", _OUTPUT_TEXT.get(name, f"model output {name}"),
                              "calculated", unit=model.outputs.units[name]) for name in model.outputs])
+    add("energy", [Variable(name, "Real", "output", "continuous", f"{text} ({ENERGY_BALANCE})", "calculated",
+                            unit=unit) for name, text, unit in energy_terms(model)])
     add("event_times", [Variable(name, "Real", "output", "discrete", text, "calculated", unit="s")
                         for name, text in EVENT_TIMES])
     add("supervise", [Variable("supervise", "Boolean", "parameter", "tunable",
@@ -133,13 +178,43 @@ def layout(model, params) -> Layout:
                                f"through R_brake, as at a cut-off)", start=True)
                       for j, i in enumerate(out.on_inputs)])
     add("status", [Variable(name, "Boolean", "output", "discrete", text, "calculated") for name, text in STATUS_FLAGS])
+    relay = {"normal": 1, "reverse": -1}
+    add("direction", [Variable("direction", "Enumeration", "input", "discrete",
+                               "the throw direction commanded (normal: blade A closes, reverse: blade B closes); "
+                               "the relay takes it at the next switch-on and holds it until the one after",
+                               start=1, declared_type="ThrowDirection")])
+    add("relay_start", [Variable("relay_start", "Enumeration", "parameter", "fixed",
+                                 "the direction relay before the first switch-on: the end the points were last "
+                                 "thrown to, which the screw lock holds (the start position of the states)", "exact",
+                                 relay[start], declared_type="ThrowDirection")])
+    add("relay", [Variable("relay", "Enumeration", "output", "discrete",
+                           "the direction relay of every drive: the armature sees relay * on * act<j>.voltage, the "
+                           "screw lock holds against rotation opposite to it, the supervisor watches its closing "
+                           "blade", "calculated", declared_type="ThrowDirection")])
     add("off_reason", [Variable("off_reason", "Enumeration", "output", "discrete",
-                                "why the supervisor opened the motor circuit in this throw", "calculated")])
+                                "why the supervisor opened the motor circuit in this throw", "calculated",
+                                declared_type="CutOffReason")])
     counters = {"Real": 0, "Boolean": 0, "Enumeration": 0}
     for k, v in enumerate(out.variables):
         v.vr, v.index = counters[v.type], k + 1
         counters[v.type] += 1
     return out
+
+
+def start_state(model, params, start: str):
+    """The states at t = 0: the points at their ``start`` end, "reverse" (rest_state: blade B on its rail,
+    unbent, ready for a normal throw) or "normal" (end_state("normal"): blade A on its rail, ready for
+    a reverse throw), with ``params``."""
+    if start not in START_POSITIONS:
+        raise ParameterError(f"start = {start!r} is not allowed; use 'reverse' (blade B on its stock rail, the "
+                             "rest state) or 'normal' (blade A on its stock rail, model.end_state('normal'))")
+    return model.rest_state() if start == "reverse" else model.end_state("normal", params)
+
+
+def energy_terms(model) -> list[tuple[str, str, str]]:
+    """(FMU name, description, unit) of every power term and stored energy of the model's balance."""
+    return ([(f"power.{n}", f"power: {_POWER_TEXT.get(n, n)}", "W") for n in model.powers]
+            + [(f"energy.{n}", f"stored: {_STORED_TEXT.get(n, n)}", "J") for n in model.stored])
 
 
 def _parameter(name: str, row: dict, value: float) -> Variable:
@@ -200,9 +275,14 @@ def model_description_xml(lay: Layout, functions, guid: str, sources: list[str],
         element = ET.SubElement(units, "Unit", {"name": unit})
         ET.SubElement(element, "BaseUnit", {k: str(e) for k, e in base_exponents(source).items()})
     types = ET.SubElement(root, "TypeDefinitions")
-    enum = ET.SubElement(ET.SubElement(types, "SimpleType", {"name": "CutOffReason"}), "Enumeration")
-    for value, (name, text) in enumerate(OFF_REASONS):
-        ET.SubElement(enum, "Item", {"name": name, "value": str(value), "description": text})
+    enumerations = (("ThrowDirection", "the points' direction relay", DIRECTIONS),
+                    ("CutOffReason", "why the motor circuit opened",
+                     [(name, value, text) for value, (name, text) in enumerate(OFF_REASONS)]))
+    for type_name, text, items in enumerations:
+        enum = ET.SubElement(ET.SubElement(types, "SimpleType", {"name": type_name, "description": text}),
+                             "Enumeration")
+        for name, value, item_text in items:
+            ET.SubElement(enum, "Item", {"name": name, "value": str(value), "description": item_text})
     logs = ET.SubElement(root, "LogCategories")
     for name, text in LOG_CATEGORIES:
         ET.SubElement(logs, "Category", {"name": name, "description": text})
@@ -215,7 +295,9 @@ def model_description_xml(lay: Layout, functions, guid: str, sources: list[str],
                                                       if i in lay.real_inputs else None
                                                       for i in range(len(lay.model.inputs))]
     outputs = ET.SubElement(structure, "Outputs")
-    output_deps = {v.index: d for v, d in zip(lay.group("outputs"), functions.output_dependencies, strict=True)}
+    continuous = lay.group("outputs") + lay.group("energy")
+    output_deps = {v.index: d for v, d in zip(continuous, functions.output_dependencies + functions.energy_dependencies,
+                                              strict=True)}
     for v in lay.variables:
         if v.causality == "output":
             deps = output_deps.get(v.index, [])   # discrete outputs change at events only
@@ -243,13 +325,14 @@ def _scalar_variable(v: Variable, lay: Layout, n_states: int) -> ET.Element:
         attrs["initial"] = v.initial
     element = ET.Element("ScalarVariable", attrs)
     typed: dict[str, str] = {}
-    if v.type == "Enumeration":
-        typed["declaredType"] = "CutOffReason"
+    if v.declared_type:
+        typed["declaredType"] = v.declared_type
     unit = modelica_name(v.unit) if v.unit else None
     if unit:
         typed["unit"] = unit
     if v.start is not None:
-        typed["start"] = ("true" if v.start else "false") if v.type == "Boolean" else repr(float(v.start))
+        typed["start"] = {"Boolean": "true" if v.start else "false", "Enumeration": str(v.start)}.get(
+            v.type, repr(float(v.start)))
     for key in ("min", "max", "nominal"):
         value = getattr(v, key)
         if value is not None:

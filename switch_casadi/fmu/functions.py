@@ -8,9 +8,10 @@ the accelerations are solved for,
     a = M^-1 r             (two triangular solves and a diagonal scaling),
 
 with the factorisation a function of p only, evaluated once per change of parameters, and the
-solve inside the derivatives. Both are SX expressions, so CasADi generates them as flat C; no
-equation of the model is written again: M and r are read off the model's own residual (M as
-its Jacobian in a, r as minus the residual at a = 0).
+solve inside the derivatives. Both are SX expressions, so CasADi generates them as flat C, with
+common subexpressions merged first (casadi.cse: the element matrices' parameter terms repeat),
+which shrinks the C and its compile time; no equation of the model is written again: M and r are
+read off the model's own residual (M as its Jacobian in a, r as minus the residual at a = 0).
 """
 
 from __future__ import annotations
@@ -31,19 +32,25 @@ class PlantFunctions:
     mass(p) -> (D, LT): the LDL^T factors of M (D the diagonal, LT the strict upper factor);
     derivatives(t, x, u, p, D, LT) -> dx: the ODE right-hand side;
     outputs(t, x, u, p, D, LT) -> y: the model's outputs;
-    directional(t, x, u, p, D, LT, seed_x, seed_u) -> (d dx, d y): forward-mode derivatives along a seed.
-    derivative_dependencies / output_dependencies: for each row, the columns of [x; u] it depends on.
+    energy(t, x, u, p, D, LT) -> e: the energy balance's power terms (model.powers), then its stored
+    energies (model.stored), apart from the outputs so that the supervisor's frequent reads of y
+    do not pay for them;
+    directional(t, x, u, p, D, LT, seed_x, seed_u) -> (d dx, d y, d e): forward-mode derivatives along a seed.
+    derivative_dependencies / output_dependencies / energy_dependencies: for each row, the columns of
+    [x; u] it depends on.
     """
 
     mass: ca.Function
     derivatives: ca.Function
     outputs: ca.Function
+    energy: ca.Function
     directional: ca.Function
     derivative_dependencies: list[list[int]]
     output_dependencies: list[list[int]]
+    energy_dependencies: list[list[int]]
 
     def all(self) -> tuple[ca.Function, ...]:
-        return self.mass, self.derivatives, self.outputs, self.directional
+        return self.mass, self.derivatives, self.outputs, self.energy, self.directional
 
 
 def plant_functions(model) -> PlantFunctions:
@@ -60,20 +67,28 @@ def plant_functions(model) -> PlantFunctions:
     a = ca.ldl_solve(-residual_at_rest, D, LT, order)
     dx = ca.substitute(ode, z, a)
     y = ca.substitute(model.output_function(t, x, z, u, p), z, a)
+    e = ca.substitute(ca.vertcat(model.power_function(t, x, z, u, p), model.stored_energy_function(x, p)), z, a)
     seed_x, seed_u = ca.SX.sym("seed_x", x.shape), ca.SX.sym("seed_u", u.shape)
     known = ca.vertcat(x, u)
     seed = ca.vertcat(seed_x, seed_u)
     args, names = [t, x, u, p, D, LT], ["t", "x", "u", "p", "D", "LT"]
     return PlantFunctions(
-        mass=ca.Function(f"{PREFIX}_mass", [p], [D_expr, LT_expr], ["p"], ["D", "LT"]),
-        derivatives=ca.Function(f"{PREFIX}_derivatives", args, [dx], names, ["dx"]),
-        outputs=ca.Function(f"{PREFIX}_outputs", args, [y], names, ["y"]),
-        directional=ca.Function(f"{PREFIX}_directional", [*args, seed_x, seed_u],
-                                [ca.jtimes(dx, known, seed), ca.jtimes(y, known, seed)],
-                                [*names, "seed_x", "seed_u"], ["d_dx", "d_y"]),
+        mass=_generated("mass", [p], [D_expr, LT_expr], ["p"], ["D", "LT"]),
+        derivatives=_generated("derivatives", args, [dx], names, ["dx"]),
+        outputs=_generated("outputs", args, [y], names, ["y"]),
+        energy=_generated("energy", args, [e], names, ["e"]),
+        directional=_generated("directional", [*args, seed_x, seed_u],
+                               [ca.jtimes(dx, known, seed), ca.jtimes(y, known, seed), ca.jtimes(e, known, seed)],
+                               [*names, "seed_x", "seed_u"], ["d_dx", "d_y", "d_e"]),
         derivative_dependencies=_dependencies(dx, known),
         output_dependencies=_dependencies(y, known),
+        energy_dependencies=_dependencies(e, known),
     )
+
+
+def _generated(name: str, inputs, outputs, input_names, output_names) -> ca.Function:
+    """switch_plant_<name>: a Function of the outputs with their common subexpressions merged."""
+    return ca.Function(f"{PREFIX}_{name}", inputs, ca.cse(list(outputs)), input_names, output_names)
 
 
 def _dependencies(expr: ca.SX, known: ca.SX) -> list[list[int]]:

@@ -7,7 +7,13 @@
    follows switch_casadi/supervisor.py:
 
    - the throw starts (switch-on) when the largest supply magnitude rises above switch_on_voltage;
-   - detection when gap_a <= detection_gap, closure when gap_a <= 0 (state events);
+     the direction relay then takes the commanded direction (input "direction": +1 normal, -1
+     reverse) and holds it until the next switch-on: every drive's armature sees relay * on *
+     voltage, its screw lock holds against rotation opposite to the relay (so the end the last
+     throw reached stays held), and the supervisor watches the closing blade's gap, gap_a in a
+     normal throw, gap_b in a reverse one; before the first switch-on the relay is at relay_start;
+   - detection when that gap <= detection_gap, closure when it is <= 0 (state events, from the
+     first switch-on on);
    - the motor circuit opens cutoff_delay after closure (a time event), on an overload
      (|current| >= trip_current once trip_blanking has passed since switch-on: a time event arms
      it, a state event trips it) or throw_timeout after switch-on (a time event); it stays open
@@ -40,6 +46,7 @@ typedef struct {
     double u_real[N_REAL_IN];
     int supervise;
     int on_in[N_DRIVES];
+    int direction_in, relay_start, relay;   /* +1 normal, -1 reverse */
     /* the supervisor's discrete states */
     int switched_on, armed, detected, closed, motor_off, off_reason;
     double t_on, t_detected, t_closed, t_off;
@@ -52,8 +59,8 @@ typedef struct {
     fmi2ComponentEnvironment env;
     int log_events, log_errors;
     /* caches, valid until what they depend on changes */
-    double u[NU], D[N_D], LT[N_LT], dx[NX], y[NY];
-    int valid_mass, valid_dx, valid_y;
+    double u[NU], D[N_D], LT[N_LT], dx[NX], y[NY], e[NE];
+    int valid_mass, valid_dx, valid_y, valid_e;
     /* work space of the generated functions */
     const casadi_real** arg;
     casadi_real** res;
@@ -116,18 +123,22 @@ static int run(Instance* c, Generated f, const double** in, int n_in, double** o
 }
 
 static void invalidate(Instance* c, int mass) {
-    c->valid_dx = c->valid_y = 0;
+    c->valid_dx = c->valid_y = c->valid_e = 0;
     if (mass) c->valid_mass = 0;
 }
 
 /* the model's input vector: FMU inputs, voltage rates held at 0, each drive's circuit open if
-   its act<j>.on input is false or the supervisor has cut the motors off */
+   its act<j>.on input is false or the supervisor has cut the motors off, every drive's
+   direction the relay's */
 static void model_inputs(Instance* c) {
     int k;
     int cut = c->s.supervise && c->s.motor_off;
     for (k = 0; k < NU; k++) c->u[k] = INPUT_START[k];
     for (k = 0; k < N_REAL_IN; k++) c->u[REAL_INPUT_INDEX[k]] = c->s.u_real[k];
-    for (k = 0; k < N_DRIVES; k++) c->u[ON_INPUT_INDEX[k]] = (c->s.on_in[k] && !cut) ? 1.0 : 0.0;
+    for (k = 0; k < N_DRIVES; k++) {
+        c->u[ON_INPUT_INDEX[k]] = (c->s.on_in[k] && !cut) ? 1.0 : 0.0;
+        c->u[DIRECTION_INPUT_INDEX[k]] = (double)c->s.relay;
+    }
 }
 
 static int parameters_consistent(Instance* c) {
@@ -164,25 +175,31 @@ static int ensure_mass(Instance* c) {
     return 1;
 }
 
-static int ensure(Instance* c, int outputs) {
+enum { DERIVATIVES, OUTPUTS, ENERGY };
+
+/* the derivatives, the outputs or the energy terms at the current time, state and inputs (cached) */
+static int ensure(Instance* c, int what) {
+    static const char* const NAME[] = {"derivative", "output", "energy term"};
     const double* in[6];
     double* out[1];
-    int k, n = outputs ? NY : NX;
-    double* values = outputs ? c->y : c->dx;
-    if (outputs ? c->valid_y : c->valid_dx) return 1;
+    Generated f[3] = {switch_plant_derivatives, switch_plant_outputs, switch_plant_energy};
+    double* values[3] = {c->dx, c->y, c->e};
+    int* valid[3] = {&c->valid_dx, &c->valid_y, &c->valid_e};
+    int size[3] = {NX, NY, NE};
+    int k;
+    if (*valid[what]) return 1;
     if (!ensure_mass(c)) return 0;
     model_inputs(c);
     in[0] = &c->s.time; in[1] = c->s.x; in[2] = c->u; in[3] = c->s.p; in[4] = c->D; in[5] = c->LT;
-    out[0] = values;
-    if (run(c, outputs ? switch_plant_outputs : switch_plant_derivatives, in, 6, out, 1)) return 0;
-    for (k = 0; k < n; k++) {
-        if (!isfinite(values[k])) {
-            say(c, fmi2Error, "logStatusError", "%s %d is not finite at t = %.9g s", outputs ? "output" : "derivative",
-                k, c->s.time);
+    out[0] = values[what];
+    if (run(c, f[what], in, 6, out, 1)) return 0;
+    for (k = 0; k < size[what]; k++) {
+        if (!isfinite(values[what][k])) {
+            say(c, fmi2Error, "logStatusError", "%s %d is not finite at t = %.9g s", NAME[what], k, c->s.time);
             return 0;
         }
     }
-    if (outputs) c->valid_y = 1; else c->valid_dx = 1;
+    *valid[what] = 1;
     return 1;
 }
 
@@ -212,22 +229,32 @@ static double scheduled_off(Instance* c, int* why) {
     return off;
 }
 
+/* the gap the supervisor watches: the closing blade's, by the relay (A's normal, B's reverse) */
+static double closing_gap(Instance* c) { return c->y[c->s.relay > 0 ? Y_GAP_A : Y_GAP_B]; }
+
+/* a throw has started: detection and closure are watched from the first switch-on on */
+static int thrown(const State* s) { return s->t_on >= 0; }
+
 static fmi2Status supervise(Instance* c, fmi2EventInfo* info) {
     State* s = &c->s;
-    double t = s->time, v, gap, off;
+    double t = s->time, v, gap, current, off;
     int why;
-    if (!ensure(c, 1)) return fmi2Error;
+    if (!ensure(c, OUTPUTS)) return fmi2Error;
     v = supply_magnitude(c);
-    gap = c->y[Y_GAP];
+    current = c->y[Y_CURRENT];
     if (!s->switched_on && v > s->switch_on_voltage) {
         s->switched_on = 1; s->t_on = t; s->armed = 0;
         s->detected = s->closed = s->motor_off = 0; s->off_reason = OFF_NONE;
         s->t_detected = s->t_closed = s->t_off = -1;
-        say(c, fmi2OK, "logEvents", "t = %.9g s: switch-on (supply %g V)", t, v);
+        s->relay = s->direction_in;
+        invalidate(c, 0);   /* the relay may have reversed the armature's supply */
+        say(c, fmi2OK, "logEvents", "t = %.9g s: switch-on (supply %g V), %s throw", t, v,
+            s->relay > 0 ? "normal" : "reverse");
     } else if (s->switched_on && v <= s->switch_on_voltage) {
         s->switched_on = 0;
         say(c, fmi2OK, "logEvents", "t = %.9g s: supply off, supervisor re-armed", t);
     }
+    gap = thrown(s) ? closing_gap(c) : 1.0;   /* gaps are positions: the relay does not change them */
     if (!s->detected && gap <= s->p[P_DETECTION_GAP]) {
         s->detected = 1; s->t_detected = t;
         say(c, fmi2OK, "logEvents", "t = %.9g s: detection made (gap %g m)", t, gap);
@@ -240,7 +267,7 @@ static fmi2Status supervise(Instance* c, fmi2EventInfo* info) {
     if (s->supervise && s->switched_on && !s->motor_off) {
         if (!s->armed && close_to(t, s->t_on + s->p[P_TRIP_BLANKING])) s->armed = 1;
         off = scheduled_off(c, &why);
-        if (s->armed && fabs(c->y[Y_CURRENT]) >= s->p[P_TRIP_CURRENT] && !close_to(t, off)) {
+        if (s->armed && fabs(current) >= s->p[P_TRIP_CURRENT] && !close_to(t, off)) {
             off = t; why = OFF_OVERLOAD_TRIP;
         }
         if (close_to(t, off)) {
@@ -263,9 +290,10 @@ static fmi2Status supervise(Instance* c, fmi2EventInfo* info) {
    event has happened (or cannot happen) is held at 1 until the next event */
 static fmi2Status indicators(Instance* c, double* z) {
     State* s = &c->s;
-    if (!ensure(c, 1)) return fmi2Error;
-    z[0] = s->closed ? 1.0 : c->y[Y_GAP];
-    z[1] = s->detected ? 1.0 : c->y[Y_GAP] - s->p[P_DETECTION_GAP];
+    int watching = thrown(s);
+    if (!ensure(c, OUTPUTS)) return fmi2Error;
+    z[0] = (s->closed || !watching) ? 1.0 : closing_gap(c);
+    z[1] = (s->detected || !watching) ? 1.0 : closing_gap(c) - s->p[P_DETECTION_GAP];
     z[2] = (s->supervise && s->switched_on && s->armed && !s->motor_off)
         ? s->p[P_TRIP_CURRENT] - fabs(c->y[Y_CURRENT]) : 1.0;
     z[3] = supply_magnitude(c) - s->switch_on_voltage;
@@ -282,17 +310,19 @@ static void defaults(State* s) {
     for (k = 0; k < NP; k++) s->p[k] = PARAM_START[k];
     for (k = 0; k < N_REAL_IN; k++) s->u_real[k] = INPUT_START[REAL_INPUT_INDEX[k]];
     for (k = 0; k < N_DRIVES; k++) s->on_in[k] = 1;
+    s->direction_in = 1;
+    s->relay_start = s->relay = RELAY_START;
     s->switch_on_voltage = SWITCH_ON_VOLTAGE_START;
     s->supervise = 1;
     s->t_on = s->t_detected = s->t_closed = s->t_off = -1;
 }
 
 static int work_space(Instance* c) {
-    GeneratedWork sizes[4] = {switch_plant_mass_work, switch_plant_derivatives_work, switch_plant_outputs_work,
-                               switch_plant_directional_work};
+    GeneratedWork sizes[5] = {switch_plant_mass_work, switch_plant_derivatives_work, switch_plant_outputs_work,
+                               switch_plant_energy_work, switch_plant_directional_work};
     casadi_int n_arg = 0, n_res = 0, n_iw = 0, n_w = 0, a, r, i, w;
     int k;
-    for (k = 0; k < 4; k++) {
+    for (k = 0; k < 5; k++) {
         if (sizes[k](&a, &r, &i, &w)) return 0;
         if (a > n_arg) n_arg = a;
         if (r > n_res) n_res = r;
@@ -422,15 +452,19 @@ FMI2_Export fmi2Status fmi2GetReal(fmi2Component component, const fmi2ValueRefer
         fmi2ValueReference r = vr[k];
         if (r < VR_DX) value[k] = s->x[r - VR_X];
         else if (r < VR_P) {
-            if (!ensure(c, 0)) return fmi2Error;
+            if (!ensure(c, DERIVATIVES)) return fmi2Error;
             value[k] = c->dx[r - VR_DX];
         }
         else if (r < VR_SWITCH_ON) value[k] = s->p[r - VR_P];
         else if (r == VR_SWITCH_ON) value[k] = s->switch_on_voltage;
         else if (r < VR_Y) value[k] = s->u_real[r - VR_U];
-        else if (r < VR_EVENT_TIMES) {
-            if (!ensure(c, 1)) return fmi2Error;
+        else if (r < VR_E) {
+            if (!ensure(c, OUTPUTS)) return fmi2Error;
             value[k] = c->y[r - VR_Y];
+        }
+        else if (r < VR_EVENT_TIMES) {
+            if (!ensure(c, ENERGY)) return fmi2Error;
+            value[k] = c->e[r - VR_E];
         }
         else if (r == VR_EVENT_TIMES) value[k] = s->t_on;
         else if (r == VR_EVENT_TIMES + 1) value[k] = s->t_detected;
@@ -523,22 +557,48 @@ FMI2_Export fmi2Status fmi2SetBoolean(fmi2Component component, const fmi2ValueRe
 FMI2_Export fmi2Status fmi2GetInteger(fmi2Component component, const fmi2ValueReference vr[], size_t n,
                                       fmi2Integer value[]) {
     Instance* c = (Instance*)component;
+    State* s = &c->s;
     size_t k;
     if (!allowed(c, "fmi2GetInteger", ANY)) return fmi2Error;
     for (k = 0; k < n; k++) {
-        if (vr[k] != IVR_OFF_REASON)
-            return fail(c, "fmi2GetInteger: no Integer variable has value reference %u", (unsigned)vr[k]);
-        value[k] = c->s.off_reason;
+        fmi2ValueReference r = vr[k];
+        if (r == IVR_DIRECTION) value[k] = s->direction_in;
+        else if (r == IVR_RELAY_START) value[k] = s->relay_start;
+        else if (r == IVR_RELAY) value[k] = s->relay;
+        else if (r == IVR_OFF_REASON) value[k] = s->off_reason;
+        else return fail(c, "fmi2GetInteger: no Integer variable has value reference %u", (unsigned)r);
     }
     return fmi2OK;
+}
+
+static int check_direction(Instance* c, const char* name, fmi2Integer value) {
+    if (value == 1 || value == -1) return 1;
+    say(c, fmi2Error, "logStatusError", "%s = %d is not a ThrowDirection: allowed 1 (normal) or -1 (reverse)", name,
+        (int)value);
+    return 0;
 }
 
 FMI2_Export fmi2Status fmi2SetInteger(fmi2Component component, const fmi2ValueReference vr[], size_t n,
                                       const fmi2Integer value[]) {
     Instance* c = (Instance*)component;
-    (void)value;
-    if (n == 0) return fmi2OK;
-    return fail(c, "fmi2SetInteger: value reference %u is an output, not settable", (unsigned)vr[0]);
+    State* s = &c->s;
+    size_t k;
+    if (!allowed(c, "fmi2SetInteger", ANY_ACTIVE)) return fmi2Error;
+    for (k = 0; k < n; k++) {
+        fmi2ValueReference r = vr[k];
+        if (r == IVR_DIRECTION) {
+            if (!check_direction(c, "direction", value[k])) return fmi2Error;
+            s->direction_in = value[k];   /* the relay takes it at the next switch-on */
+        } else if (r == IVR_RELAY_START) {
+            if (!allowed(c, "fmi2SetInteger of relay_start (a fixed parameter)", SETUP)
+                || !check_direction(c, "relay_start", value[k])) return fmi2Error;
+            s->relay_start = s->relay = value[k];
+            invalidate(c, 0);
+        } else {
+            return fail(c, "fmi2SetInteger: value reference %u is an output, not settable", (unsigned)r);
+        }
+    }
+    return fmi2OK;
 }
 
 FMI2_Export fmi2Status fmi2GetString(fmi2Component component, const fmi2ValueReference vr[], size_t n,
@@ -617,9 +677,9 @@ FMI2_Export fmi2Status fmi2GetDirectionalDerivative(fmi2Component component, con
                                                     size_t n_known, const fmi2Real seed[], fmi2Real value[]) {
     Instance* c = (Instance*)component;
     State* s = &c->s;
-    double seed_x[NX], seed_u[NU], d_dx[NX], d_y[NY];
+    double seed_x[NX], seed_u[NU], d_dx[NX], d_y[NY], d_e[NE];
     const double* in[8];
-    double* out[2];
+    double* out[3];
     size_t k;
     if (!allowed(c, "fmi2GetDirectionalDerivative", RUNNING) || !ensure_mass(c)) return fmi2Error;
     memset(seed_x, 0, sizeof seed_x);
@@ -633,12 +693,13 @@ FMI2_Export fmi2Status fmi2GetDirectionalDerivative(fmi2Component component, con
     model_inputs(c);
     in[0] = &s->time; in[1] = s->x; in[2] = c->u; in[3] = s->p; in[4] = c->D; in[5] = c->LT;
     in[6] = seed_x; in[7] = seed_u;
-    out[0] = d_dx; out[1] = d_y;
-    if (run(c, switch_plant_directional, in, 8, out, 2)) return fmi2Error;
+    out[0] = d_dx; out[1] = d_y; out[2] = d_e;
+    if (run(c, switch_plant_directional, in, 8, out, 3)) return fmi2Error;
     for (k = 0; k < n_unknown; k++) {
         fmi2ValueReference r = unknown[k];
         if (r >= VR_DX && r < VR_P) value[k] = d_dx[r - VR_DX];
-        else if (r >= VR_Y && r < VR_EVENT_TIMES) value[k] = d_y[r - VR_Y];
+        else if (r >= VR_Y && r < VR_E) value[k] = d_y[r - VR_Y];
+        else if (r >= VR_E && r < VR_EVENT_TIMES) value[k] = d_e[r - VR_E];
         else return fail(c, "fmi2GetDirectionalDerivative: value reference %u is not a derivative "
                          "or a continuous output", (unsigned)r);
     }
@@ -698,7 +759,7 @@ FMI2_Export fmi2Status fmi2GetDerivatives(fmi2Component component, fmi2Real deri
     Instance* c = (Instance*)component;
     if (!allowed(c, "fmi2GetDerivatives", RUNNING)) return fmi2Error;
     if (nx != NX) return fail(c, "fmi2GetDerivatives: %u derivatives asked for, %d exist", (unsigned)nx, NX);
-    if (!ensure(c, 0)) return fmi2Error;
+    if (!ensure(c, DERIVATIVES)) return fmi2Error;
     memcpy(derivatives, c->dx, sizeof c->dx);
     return fmi2OK;
 }
