@@ -1,15 +1,19 @@
-"""The plant's FMU in FMPy: export time, the Fig 7 throw's simulation time and accuracy, where the time goes.
+"""The plant's FMU in FMPy: export time, both throws' simulation time and accuracy, where the time goes.
 
 Run: .venv/bin/python benchmarks/bench_fmu.py [--repeats 5] [--elements 10 20 40] [--out FILE.json]
 For each mesh: the FMU is exported (code generation, then compilation), one untimed FMPy run
 warms up, then the Fig 7 throw (120 V at 1 s, 6 s, 1 ms output) is simulated by FMPy's CVode
 (BDF, dense difference-quotient Jacobian; FMPy does not call fmi2GetDirectionalDerivative) at the
-FMU's default tolerance (1e-6) and at 1e-4; medians over the repeats. Baselines in the same run:
-simulate() with its defaults (IDAS, rtol 1e-6) and in its fastest configuration (compiled, 1e-3),
-each with its integrator built once and reused.
-Accuracy is against simulate()'s defaults: toe over the throw, current before the cut-off. The
-cost breakdown counts FMPy's calls into the FMU and times fmi2GetDerivatives alone, and the design
-choice: derivatives with the mass matrix factored in every call against factored once.
+FMU's default tolerance (1e-6) and at 1e-4, and the reverse throw (direction = reverse, the states
+started at model.end_state("normal"), relay_start normal) at 1e-6; medians over the repeats.
+Baselines in the same run: simulate() with its defaults (IDAS, rtol 1e-6) and in its fastest
+configuration (compiled, 1e-3), each with its integrator built once and reused.
+Accuracy is against simulate()'s defaults in the same direction: toe over the throw, current
+before the cut-off, closure time. The cost breakdown counts FMPy's calls into the FMU and times
+fmi2GetDerivatives alone, the size of each generated function, and the design choice: derivatives
+with the mass matrix factored in every call against factored once (the same expressions, compiled
+and called alike). The robustness table runs FMPy on a stone in blade A's gap (the toe pressed on
+a 1e9 N/m contact) at four tolerances, for two trip settings, and counts the runs CVode completes.
 """
 
 from __future__ import annotations
@@ -28,12 +32,20 @@ import numpy as np
 from fmpy import extract, read_model_description, simulate_fmu
 from fmpy.fmi2 import FMU2Model
 
-from switch_casadi import Integrator, SwitchModel, simulate
+from switch_casadi import Integrator, SwitchModel, SwitchParameters, simulate
 from switch_casadi.fmu import export_fmu, plant_functions
 from switch_casadi.integrate import PointEvaluator
 
 FIG7 = np.array([(0.0, 0.0, True), (1.0, 0.0, True), (1.0, 120.0, True), (6.0, 120.0, True)],
                 dtype=[("time", float), ("act0.voltage", float), ("act0.on", bool)])
+REVERSE = np.array([(0.0, 0.0, -1), (1.0, 0.0, -1), (1.0, 120.0, -1), (6.0, 120.0, -1)],
+                   dtype=[("time", float), ("act0.voltage", float), ("direction", np.int32)])
+OUTPUTS = ["toe_a", "toe_b", "current", "closed_at"]
+# a stone 20 mm before blade A's rail: a 0.7 A trip armed after 1 s trips 0.12 s after the toe meets it;
+# an 8 A trip only after 2 s pressed on it
+STONES = ({"obstruction_gap": 0.02, "trip_current": 0.7, "trip_blanking": 1.0},
+          {"obstruction_gap": 0.02, "trip_current": 8.0})
+STONE_TOLERANCES = (1e-4, 2e-5, 2e-6, 1e-6)
 
 
 def median_time(run, repeats: int) -> tuple[float, object]:
@@ -105,10 +117,13 @@ def derivative_call_us(path: Path, state: np.ndarray, n: int = 20000) -> float:
 
 def factoring_cost_us(model, state: np.ndarray, folder: Path, n: int = 20000) -> dict:
     """Microseconds per derivative evaluation, compiled alike and called alike (CasADi buffers): the mass
-    matrix factored inside every call (the model's ODE form, CasADi's MX "ldl" solve) against factored
-    once per parameter set (the FMU's: the factors are an input)."""
+    matrix factored inside every call (the FMU's derivatives with its factors computed from p in the same
+    expression, common subexpressions merged alike) against factored once per parameter set (the FMU's:
+    the factors are an input)."""
     fns = plant_functions(model)
-    per_call = ca.Function("per_call", model.ode_function.mx_in(), model.ode_function.call(model.ode_function.mx_in()))
+    t, x, u, p = (ca.SX.sym(name, *fns.derivatives.size_in(name)) for name in ("t", "x", "u", "p"))
+    inline = fns.derivatives(t, x, u, p, *fns.mass(p))
+    per_call = ca.Function("per_call", [t, x, u, p], ca.cse([inline]))
     generator = ca.CodeGenerator("factoring.c")
     generator.add(per_call)
     generator.add(fns.derivatives)
@@ -126,7 +141,25 @@ def factoring_cost_us(model, state: np.ndarray, folder: Path, n: int = 20000) ->
         for _ in range(n):
             f(*args)
         out[name] = (time.perf_counter() - t0) / n * 1e6
-    return {"factored_per_call_us": out["per_call"], "factored_once_us": out[fns.derivatives.name()]}
+    return {"factored_per_call_us": out["per_call"], "factored_once_us": out[fns.derivatives.name()],
+            "instructions": {f.name(): f.n_instructions() for f in (*fns.all(), per_call)}}
+
+
+def stone_robustness(model, path: Path) -> list[dict]:
+    """Does FMPy's CVode complete a throw with the toe pressed on a stone? Each case at each tolerance,
+    with the trip time's difference from simulate()'s where it does."""
+    rows = []
+    for changes in STONES:
+        native = simulate(model, params=SwitchParameters().replace(**changes)).events.motor_off_at
+        for tol in STONE_TOLERANCES:
+            row = {**changes, "rtol": tol, "native_motor_off_at": native}
+            try:
+                result = simulate_fmu(str(path), stop_time=6.0, input=FIG7, relative_tolerance=tol,
+                                      output_interval=1e-3, output=["motor_off_at"], start_values=changes)
+                rows.append({**row, "completed": True, "motor_off_error_s": float(result["motor_off_at"][-1]) - native})
+            except Exception as exc:   # FMPy raises a bare Exception with CVode's message
+                rows.append({**row, "completed": False, "error": str(exc)[-160:]})
+    return rows
 
 
 def bench_mesh(n_elements: int, repeats: int, folder: Path) -> dict:
@@ -137,16 +170,21 @@ def bench_mesh(n_elements: int, repeats: int, folder: Path) -> dict:
     compile_s = export.build_s - (stages[1][0] - stages[0][0]) if len(stages) > 1 else float("nan")
     default, fast = Integrator(model), Integrator(model, rtol=1e-3, atol=1e-3, compiled=True)
     native_default = simulate(model, integrator=default)   # also the warm-up of both integrators
+    native_reverse = simulate(model, integrator=default, direction="reverse")
     simulate(model, integrator=fast)
     row = {"elements": n_elements, "states": len(model.states), "export_s": export.build_s,
            "compile_s": compile_s, "fmu_kib": export.size_bytes / 1024}
-    for tol in (1e-6, 1e-4):
-        def fmpy_run(tol=tol):
-            return simulate_fmu(str(path), stop_time=6.0, input=FIG7, relative_tolerance=tol, output_interval=1e-3,
-                                output=["toe_a", "toe_b", "current", "closed_at"])
+    end = model.end_state("normal")
+    from_normal_end = {**{name: float(end[i]) for i, name in enumerate(model.states)}, "relay_start": 1}
+    runs = (("fmpy_rtol_1e-06", 1e-6, FIG7, {}, native_default), ("fmpy_rtol_0.0001", 1e-4, FIG7, {}, native_default),
+            ("fmpy_reverse_rtol_1e-06", 1e-6, REVERSE, from_normal_end, native_reverse))
+    for key, tol, signal, start, native in runs:
+        def fmpy_run(tol=tol, signal=signal, start=start):
+            return simulate_fmu(str(path), stop_time=6.0, input=signal, relative_tolerance=tol, output_interval=1e-3,
+                                output=OUTPUTS, start_values=start)
         fmpy_run()   # warm-up: loading the library, first-touch memory
         seconds, result = median_time(fmpy_run, repeats)
-        row[f"fmpy_rtol_{tol:g}"] = {"s": seconds, **errors(result, native_default)}
+        row[key] = {"s": seconds, **errors(result, native)}
     row["simulate_default_s"], _ = median_time(lambda: simulate(model, integrator=default), repeats)
     row["simulate_fastest_s"], _ = median_time(lambda: simulate(model, integrator=fast), repeats)
     row["ratio_fmpy_to_simulate_default"] = row["fmpy_rtol_1e-06"]["s"] / row["simulate_default_s"]
@@ -154,6 +192,7 @@ def bench_mesh(n_elements: int, repeats: int, folder: Path) -> dict:
     moving = native_default.X[np.searchsorted(native_default.t, 2.5)]
     row["get_derivatives_us"] = derivative_call_us(path, moving)
     row.update(factoring_cost_us(model, moving, folder))
+    row["stone_robustness"] = stone_robustness(model, path)
     return row
 
 
@@ -177,6 +216,9 @@ def main() -> None:
               f"{f6['current_A']:.1e} A, closure {f6['closure_s']:.1e} s)")
         print(f"  FMPy CVode rtol 1e-4: {f4['s'] * 1e3:.0f} ms  (toe {f4['toe_mm']:.1e} mm, current "
               f"{f4['current_A']:.1e} A, closure {f4['closure_s']:.1e} s)")
+        fr = r["fmpy_reverse_rtol_1e-06"]
+        print(f"  FMPy CVode rtol 1e-6, reverse throw: {fr['s'] * 1e3:.0f} ms  (toe {fr['toe_mm']:.1e} mm, current "
+              f"{fr['current_A']:.1e} A, closure {fr['closure_s']:.1e} s)")
         print(f"  simulate() defaults {r['simulate_default_s'] * 1e3:.1f} ms, fastest "
               f"{r['simulate_fastest_s'] * 1e3:.1f} ms; FMPy / simulate() defaults = "
               f"{r['ratio_fmpy_to_simulate_default']:.0f}x")
@@ -184,7 +226,12 @@ def main() -> None:
         print(f"  FMPy calls per throw: {r['calls']}; fmi2GetDerivatives {r['get_derivatives_us']:.1f} us per call "
               f"({inside:.0f} ms of the throw)")
         print(f"  derivatives with M factored in every call {r['factored_per_call_us']:.1f} us, factored once "
-              f"{r['factored_once_us']:.1f} us")
+              f"{r['factored_once_us']:.1f} us; generated instructions {r['instructions']}")
+        for case in STONES:
+            runs = [s for s in r["stone_robustness"] if all(s[k] == v for k, v in case.items())]
+            done = ", ".join(f"{s['rtol']:g} "
+                             + (f"trip {s['motor_off_error_s']:+.1e} s" if s["completed"] else "failed") for s in runs)
+            print(f"  stone, trip {case['trip_current']:g} A: {done}")
     if args.out:
         Path(args.out).write_text(json.dumps({**load, "rows": rows}, indent=2) + "\n")
 
