@@ -276,8 +276,8 @@ def build_parser() -> argparse.ArgumentParser:
     sim.add_argument("--solver", choices=("idas", "cvodes"), default="idas",
                      help="idas: sparse DAE (fast, default); cvodes: ODE with the mass matrix solved")
     sim.add_argument("--elements", type=positive_int, default=20,
-                     help="elements per blade (default 20): 2 to 280 at the default tolerances, to 800 at 1e-4, "
-                          "1500 at 1e-3, 2000 at 1e-2 (the README's mesh range)")
+                     help="elements per blade (default 20): 2 to 1000 at the default tolerances, 1500 at 1e-3, "
+                          "2000 at 1e-2, 200 at 1e-8, 160 at 1e-9, 80 at 1e-10 (the README's mesh range)")
     sim.add_argument("--rtol", type=float, default=1e-6, help="relative tolerance (default 1e-6)")
     sim.add_argument("--atol", type=float, default=1e-6,
                      help="absolute tolerance as a fraction of each variable's nominal size (default 1e-6)")

@@ -124,11 +124,12 @@ class Names:
 
 # The finest mesh (elements per blade) whose throw IDAS integrates, by the tighter of rtol and atol:
 # (tolerance at least, elements at most), measured on the paper's Fig 7 throw with
-# benchmarks/bench_elements.py (below 1e-9 not measured: 20 assumed). Finer meshes end in IDA_CONV_FAIL soon after
+# benchmarks/bench_elements.py (below 1e-10 not measured: 20 assumed; 1e-5 and looser measured before the
+# acceleration tolerance floor, which tighter tolerances needed). Finer meshes end in IDA_CONV_FAIL soon after
 # the integrator restarts (at the step, or where a call ends). The static and modal analyses take up
 # to MAX_ELEMENTS (blade.py).
-MESH_LIMITS = ((1e-2, 2000), (1e-3, 1500), (1e-4, 800), (1e-5, 400), (1e-6, 500), (1e-7, 160), (1e-8, 200),
-               (1e-9, 80), (0.0, 20))
+MESH_LIMITS = ((1e-2, 2000), (1e-3, 1500), (1e-4, 800), (1e-5, 400), (1e-6, 1000), (1e-7, 400), (1e-8, 200),
+               (1e-9, 160), (1e-10, 80), (0.0, 20))
 
 
 def max_elements(rtol: float, atol: float) -> int:

@@ -99,11 +99,13 @@ def test_two_elements_and_the_mesh_range():
 def test_mesh_finer_than_its_tolerances_is_refused_up_front(capsys):
     from switch_casadi.cli import main
     from switch_casadi.model import check_mesh_for_tolerances, max_elements
-    assert (max_elements(1e-6, 1e-6), max_elements(1e-4, 1e-3), max_elements(1e-3, 1e-3)) == (500, 800, 1500)
-    assert (max_elements(1e-8, 1e-6), max_elements(1e-9, 1e-9), max_elements(1e-12, 1e-3)) == (200, 80, 20)
-    check_mesh_for_tolerances(500, 1e-6, 1e-6)
-    with pytest.raises(ParameterError, match=r"n_elements = 600 .* at most 500 .*; up to 800 at tolerances >= 0.0001"):
-        check_mesh_for_tolerances(600, 1e-6, 1e-6)
-    assert main(["simulate", "--elements", "600"]) == 2          # refused before the model is built
+    assert (max_elements(1e-6, 1e-6), max_elements(1e-4, 1e-3), max_elements(1e-3, 1e-3)) == (1000, 800, 1500)
+    assert (max_elements(1e-8, 1e-6), max_elements(1e-9, 1e-9), max_elements(1e-10, 1e-10)) == (200, 160, 80)
+    assert max_elements(1e-12, 1e-3) == 20
+    check_mesh_for_tolerances(1000, 1e-6, 1e-6)
+    refused = r"n_elements = 1200 .* at most 1000 .*; up to 1500 at tolerances >= 0.001"
+    with pytest.raises(ParameterError, match=refused):
+        check_mesh_for_tolerances(1200, 1e-6, 1e-6)
+    assert main(["simulate", "--elements", "1200"]) == 2          # refused before the model is built
     out, err = capsys.readouterr()
-    assert out == "" and "at most 500 elements per blade" in err and err.count("\n") == 1
+    assert out == "" and "at most 1000 elements per blade" in err and err.count("\n") == 1

@@ -144,10 +144,20 @@ def test_simulation_result_from_csv(tmp_path):
         assert getattr(plain.events, name) == pytest.approx(getattr(res.events, name), abs=within), name
     assert plain.events.off_reason is None and plain.X is None
     expected = res.summary()
+    got = exact.summary()
+    for key in ("closed_at_s", "throw_time_s", "peak_current_A", "landing_speed_m_s", "final_toe_a_mm"):
+        assert got[key] == pytest.approx(expected[key], rel=1e-8), key
+    got = plain.summary()
+    for key in ("peak_current_A", "final_toe_a_mm"):
+        assert got[key] == pytest.approx(expected[key], rel=1e-8), key
+    assert got["throw_time_s"] == pytest.approx(expected["throw_time_s"], abs=2e-5)
+    assert got["landing_speed_m_s"] is None          # a plain CSV has no toe velocity at the closure
     for back in (exact, plain):
-        got = back.summary()
-        for key in ("closed_at_s", "throw_time_s", "peak_current_A", "energy_J", "landing_speed_m_s", "final_toe_a_m"):
-            assert got[key] == pytest.approx(expected[key], rel=1e-8), key
+        # a CSV holds no quadratures: the energy is the trapezoid of the power on the 1 ms samples, which cuts the
+        # corner of the inrush (1e-4 low against the integrator's quadrature, measured)
+        assert back.quadratures is None
+        assert back.summary()["energy_J"] == pytest.approx(np.trapezoid(res["power"], res.t), rel=1e-8)
+        assert back.summary()["energy_J"] == pytest.approx(expected["energy_J"], rel=2e-4)
     with pytest.raises(ParameterError, match="holds no node deflections"):
         plain.deflection   # noqa: B018
     measured = write(tmp_path, "t [ms],current [mA],gap_a [mm]\n0,0,100\n1000,500,5\n2000,400,-1\n", "m.csv")

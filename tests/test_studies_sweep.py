@@ -316,17 +316,17 @@ CRAWL = """
 [sweep]
 name = "crawl"
 method = "grid"
-case_timeout = 2.0
+case_timeout = 1.5
 
 [throw]
-n_elements = 80
+n_elements = 160
 rtol = 1e-9
 atol = 1e-9
-t_end = 6.0
-dt = 0.001
+t_end = 12.0
+dt = 0.01
 
 [parameters.voltage]
-values = [0.0, 120.0, 0.0]      # at rest (no solver steps), a throw of over ten seconds (80 elements, 1e-9), at rest
+values = [0.0, 60.0, 0.0]      # at rest (no solver steps, under 0.1 s); a throw of 25 s (quiet 2-core machine)
 """
 
 
@@ -335,9 +335,9 @@ def test_a_case_over_its_time_limit_is_stopped_and_recorded(tmp_path, client):
     counts = run_sweep(parse_spec(CRAWL), tmp_path, client=client, progress=False)
     assert (counts["done"], counts["failed"]) == (2, 1)
     df = read_results(tmp_path)
-    slow = df[df["voltage"] == 120.0].iloc[0]
-    assert slow["status"] == "failed" and slow["error"].startswith("CaseTimeout: stopped after case_timeout = 2 s")
-    assert slow["case_wall_s"] >= 2.0
+    slow = df[df["voltage"] == 60.0].iloc[0]
+    assert slow["status"] == "failed" and slow["error"].startswith("CaseTimeout: stopped after case_timeout = 1.5 s")
+    assert slow["case_wall_s"] >= 1.5
     with pytest.raises(ProcessLookupError):                       # its process was stopped, not left crawling
         os.kill(int(slow["worker"].split(":")[1]), 0)
     assert (df[df["voltage"] == 0.0]["status"] == "done").all()

@@ -9,7 +9,8 @@ import numpy as np
 from ..cli import output_file_arg, plot_file_arg, positive_int, print_json, progress_bar, write_outputs
 
 FAST = 1e4   # rad/s: poles faster than this are listed only by count (static in any control band)
-CHECK_TOL = 1e-9   # the tolerance of the linear-vs-nonlinear step check (validate.py) sets the finest mesh
+CHECK_TOL = 1e-9   # the tolerance of the linear-vs-nonlinear step check (validate.py)
+MAX_ELEMENTS = 30  # the finest mesh whose balanced reduction (scipy's sorted Schur form) succeeds, measured: 60 fails
 
 
 def register(subparsers) -> None:
@@ -41,8 +42,7 @@ def register(subparsers) -> None:
     p.add_argument("--step", type=float, default=1.0,
                    help="voltage step of the linear vs nonlinear check, V (default 1)")
     p.add_argument("--elements", type=positive_int, default=20,
-                   help="elements per blade, 2 to 30 (default 20): the step check integrates at rtol 1e-9 "
-                        "(the README's mesh range)")
+                   help="elements per blade, 2 to 30 (default 20): finer meshes fail the balanced reduction")
     p.add_argument("--params", metavar="FILE.toml", help="parameter file (default: the built-in defaults)")
     p.add_argument("--bode", metavar="FILE.png", type=plot_file_arg("--bode"),
                    help="write the Bode plot of the full and reduced models (png, pdf, svg, ...)")
@@ -128,8 +128,13 @@ def _analyse(args, progress=None):
 
 
 def cmd_linearise(args) -> int:
+    from ..errors import ParameterError
     from ..model import check_mesh_for_tolerances
     check_mesh_for_tolerances(args.elements, CHECK_TOL, CHECK_TOL)
+    if args.elements > MAX_ELEMENTS:
+        raise ParameterError(f"--elements = {args.elements}: linearise takes at most {MAX_ELEMENTS} elements per "
+                             "blade (the balanced reduction of finer meshes fails in scipy's sorted Schur form); "
+                             "the API's linearise() takes any mesh a throw integrates")
     bar = progress_bar(len(STEPS), "linearise", disable=args.json)
     started = []
 
