@@ -1,0 +1,274 @@
+"""Forward sensitivities of a throw: IDAS on the model's DAE augmented with k sensitivity directions.
+
+Every scalar parameter is a symbolic input p of the model, so for a direction s of p the
+sensitivities X_s = (dx/dp) s and Z_s = (dz/dp) s obey the directional derivative of the DAE
+(CasADi's ``jtimes`` of the model's own equations):
+
+    X_s' = f_x X_s + f_z Z_s + f_p s,      0 = g_x X_s + g_z Z_s + g_p s.
+
+They are integrated by IDAS together with the DAE as one augmented DAE of (k+1)(nx+nz) unknowns
+(the Integrator's time-scaled form, x' = h f(h tau), the interval length h one more parameter),
+with its exact Newton matrix and every sensitivity in the error test. The augmented DAE is built
+here rather than by differentiating a CasADi integrator: casadi 3.8.2 copies the DAE's
+per-variable ``abstolv`` unchanged into its derivative integrator, whose vector is k+1 times
+longer, and IDAS stops at once ("Some initial ewt component = 0.0 illegal").
+
+Three things decide the accuracy of a sensitivity:
+
+* its tolerance. IDAS weighs each unknown by atol_i + rtol |y_i|, and a sensitivity takes the
+  absolute tolerance of its variable (atol times the variable's nominal size). A parameter that
+  moves the toe by 2 um per unit of ln p then has its toe sensitivity controlled only to
+  atol * 0.1 m, 5 % of itself at atol = 1e-6. So each direction is scaled before the run so that
+  its sensitivities have the size of the states (``balanced_seeds``, from a pilot run), and every
+  direction is controlled relative to its own size, whichever others are integrated with it;
+* the first step. CasADi starts IDAS with x' = 0, far from the true derivative just after a
+  voltage step (di/dt = V/L_m), and at tight tolerances IDAS's first error tests then fail until
+  the step is below its minimum. The first step is therefore given, ``FIRST_STEP`` times rtol
+  of the call, and IDAS doubles it from there;
+* consistent restarts. Each call starts from z and Z_s solved from x and X_s
+  (``consistent_start``): the algebraic sensitivities follow from the accelerations' derivative.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import casadi as ca
+import numpy as np
+
+from .errors import ParameterError, SimulationError
+from .integrate import Integrator, _solver_message, _time_reached, compiled_dae
+
+FIRST_STEP = 1e-4   # first IDAS step of a call, as a fraction of the call's length, per unit of rtol
+MAX_STEPS = 500000
+
+
+@dataclass
+class Trajectory:
+    """States, algebraics and their sensitivities at the n output times of one call.
+
+    X (n, nx), Z (n, nz), XS (n, nx, k), ZS (n, nz, k): XS[i, :, j] = dx/dp s_j at time i.
+    """
+
+    X: np.ndarray
+    Z: np.ndarray
+    XS: np.ndarray
+    ZS: np.ndarray
+
+
+class SensitivityIntegrator:
+    """IDAS on the model's DAE plus ``directions`` forward-sensitivity directions.
+
+    The directions are the columns of a seed matrix S (n_parameters, k) given to each run; the
+    augmented DAE is built once, one CasADi integrator per output grid (cached). directions = 0
+    integrates the DAE alone with the same settings. compiled: the augmented residual and its
+    Jacobian as generated C (cached on disk like the Integrator's), or as CasADi's virtual
+    machine if no compiler is found (``compile_status`` says which).
+    """
+
+    def __init__(self, model, directions: int, rtol: float = 1e-9, atol: float = 1e-9,
+                 compiled: bool = False):
+        if isinstance(directions, bool) or not isinstance(directions, int) or directions < 0:
+            raise ParameterError(f"directions = {directions!r} must be a whole number >= 0")
+        base = Integrator(model, rtol=rtol, atol=atol)      # validates the tolerances; its scaled DAE
+        self.model, self.k, self.rtol, self.atol = model, directions, rtol, atol
+        self._dae = self._augmented(base.scaled_dae)
+        self.compiled, self.compile_status = False, "not asked"
+        if compiled:
+            library, self.compile_status = compiled_dae(self._dae)
+            if library is not None:
+                self._dae, self.compiled = library["switch_dae"], True
+        self._residual = self._residual_function()
+        self._cache: dict = {}
+        self._start = self._start_function()
+        self.stats = {"calls": 0, "steps": 0}
+
+    # ------------------------------------------------------------------ build
+    def _augmented(self, dae: dict) -> dict:
+        """The DAE with k sensitivity directions: x_aug = [x; vec(X_s)], z_aug = [z; vec(Z_s)],
+        parameters [p; h; vec(S)] (the seeds act on p only: interval lengths are not differentiated)."""
+        x, z, P = dae["x"], dae["z"], dae["p"]
+        n_p = self.model.p.numel()
+        k = self.k
+        X, Z, S = (ca.SX.sym(name, n, k) for name, n in (("X", x.numel()), ("Z", z.numel()), ("S", n_p)))
+        wrt = ca.vertcat(x, z, P[:n_p])
+        ode = [dae["ode"]] + [ca.jtimes(dae["ode"], wrt, ca.vertcat(X[:, j], Z[:, j], S[:, j])) for j in range(k)]
+        alg = [dae["alg"]] + [ca.jtimes(dae["alg"], wrt, ca.vertcat(X[:, j], Z[:, j], S[:, j])) for j in range(k)]
+        return {"t": dae["t"], "x": ca.vertcat(x, ca.vec(X)), "z": ca.vertcat(z, ca.vec(Z)), "u": dae["u"],
+                "p": ca.vertcat(P, ca.vec(S)), "ode": ca.vertcat(*ode), "alg": ca.vertcat(*alg)}
+
+    def _residual_function(self) -> ca.Function:
+        d = self._dae
+        if isinstance(d, ca.Function):
+            return d
+        return ca.Function("aug_residual", [d["t"], d["x"], d["z"], d["u"], d["p"]], [d["ode"], d["alg"]],
+                           ["t", "x", "z", "u", "p"], ["ode", "alg"])
+
+    def _start_function(self) -> ca.Function:
+        """(t, x, u, p, X_s, S) -> (z, Z_s): accelerations consistent with x and their sensitivities."""
+        m = self.model
+        t, x, u, p = (ca.MX.sym(name, s.numel()) for name, s in (("t", m.t), ("x", m.x), ("u", m.u), ("p", m.p)))
+        X, S = ca.MX.sym("X", x.numel(), self.k), ca.MX.sym("S", p.numel(), self.k)
+        a = m.acceleration_function(t, x, u, p)
+        Za = ca.jtimes(a, ca.vertcat(x, p), ca.vertcat(X, S)) if self.k else ca.MX(a.numel(), 0)
+        return ca.Function("consistent_start", [t, x, u, p, X, S], [a, Za])
+
+    def _integrator(self, grid: tuple) -> ca.Function:
+        if grid not in self._cache:
+            x_nom, z_nom = self.model.nominal_magnitudes()
+            k = self.k + 1
+            opts = {"reltol": self.rtol, "abstolv": list(self.atol * np.r_[np.tile(x_nom, k), np.tile(z_nom, k)]),
+                    "max_num_steps": MAX_STEPS, "linear_solver": "csparse", "calc_ic": False,
+                    "suppress_algebraic": True, "step0": FIRST_STEP * self.rtol}
+            times = np.arange(1, grid[1] + 1) / grid[1] if grid[0] == "uniform" else np.array(grid)
+            self._cache[grid] = _Call(ca.integrator(f"sensitivity_{self.k}_{len(self._cache)}", "idas", self._dae,
+                                                    0.0, list(times), opts), self.model, self.k, len(times))
+        return self._cache[grid]
+
+    # ------------------------------------------------------------------ use
+    def consistent_start(self, t: float, x, Xs, u, p, S) -> tuple[np.ndarray, np.ndarray]:
+        """Accelerations z consistent with state x, and their sensitivities Z_s (nz, k)."""
+        z, Zs = self._start(t, x, u, p, np.reshape(Xs, (len(x), self.k)), np.reshape(S, (len(p), self.k)))
+        return np.asarray(z).ravel(), np.asarray(Zs).reshape(len(self.model.algebraics), self.k)
+
+    def run(self, x, Xs, u, p, S, t0: float, times) -> Trajectory:
+        """Integrate from (x, X_s) at t0 with inputs u held, to the output times (> t0, increasing).
+
+        x (nx,), Xs (nx, k), S (n_p, k) the seeds; u holds at t0 (a voltage ramp goes on from
+        there). Starts from consistent algebraics. A steady state (time-invariant inputs, every
+        residual of the augmented DAE zero) is returned as it is, without starting SUNDIALS.
+        """
+        times = np.asarray(times, dtype=float)
+        if times.ndim != 1 or len(times) == 0 or times[0] <= t0 or np.any(np.diff(times) <= 0):
+            raise ParameterError("times must be increasing and after t0")
+        x, p = np.asarray(x, dtype=float), np.asarray(p, dtype=float)
+        Xs, S = np.reshape(Xs, (len(x), self.k)), np.reshape(S, (len(p), self.k))
+        z, Zs = self.consistent_start(0.0, x, Xs, u, p, S)
+        h = times[-1] - t0
+        xa, za, pa = np.r_[x, Xs.ravel(order="F")], np.r_[z, Zs.ravel(order="F")], np.r_[p, h, S.ravel(order="F")]
+        n = len(times)
+        self.stats["calls"] += 1
+        if self.model.is_time_invariant(u):
+            ode, alg = self._residual(0.0, xa, za, u, pa)
+            if not (np.any(np.asarray(ode)) or np.any(np.asarray(alg))):
+                return _hold(xa, za, n, len(x), len(z), self.k)
+        call = self._integrator(_grid_key(times, t0))
+        try:
+            steps = call(xa, za, u, pa)
+        except RuntimeError as exc:
+            raise SimulationError(_time_reached(str(exc), t0, h), "idas", "sensitivity integration failed: "
+                                  + _solver_message(str(exc))) from None
+        self.stats["steps"] += steps
+        out = call.trajectory()
+        if not (np.all(np.isfinite(out.X[-1])) and np.all(np.isfinite(out.XS[-1]))):
+            raise SimulationError(times[-1], "idas", "the solution or its sensitivities became NaN or infinite")
+        return out
+
+
+def _grid_key(times: np.ndarray, t0: float) -> tuple:
+    """("uniform", n) for times t0 + (1..n) dt, else the normalised times themselves."""
+    n, h = len(times), times[-1] - t0
+    tau = (times - t0) / h
+    if np.allclose(tau, np.arange(1, n + 1) / n, rtol=0, atol=1e-12):
+        return ("uniform", n)
+    return tuple(np.round(tau, 14))
+
+
+def _hold(xa, za, n, nx, nz, k) -> Trajectory:
+    X, XS = xa[:nx], xa[nx:].reshape(nx, k, order="F")
+    Z, ZS = za[:nz], za[nz:].reshape(nz, k, order="F")
+    return Trajectory(np.tile(X, (n, 1)), np.tile(Z, (n, 1)), np.tile(XS, (n, 1, 1)), np.tile(ZS, (n, 1, 1)))
+
+
+class _Call:
+    """One augmented integrator with numpy buffers in and out (no DM conversion of the
+    (k+1)(nx+nz) x n outputs)."""
+
+    def __init__(self, F: ca.Function, model, k: int, n: int):
+        self.F, self.n, self.k = F, n, k
+        self.nx, self.nz = len(model.states), len(model.algebraics)
+        self.buf, self.eval = F.buffer()
+        self.args = {name: np.zeros(F.nnz_in(name)) for name in ("x0", "z0", "p", "u")}
+        for name, a in self.args.items():
+            if a.size:
+                self.buf.set_arg(F.index_in(name), memoryview(a))
+        self.xf, self.zf = np.zeros(F.nnz_out("xf")), np.zeros(F.nnz_out("zf"))
+        self.buf.set_res(F.index_out("xf"), memoryview(self.xf))
+        self.buf.set_res(F.index_out("zf"), memoryview(self.zf))
+
+    def __call__(self, xa, za, u, pa) -> int:
+        a = self.args
+        a["x0"][:], a["z0"][:], a["p"][:] = xa, za, pa
+        a["u"].reshape(self.n, -1)[:] = u
+        self.eval()
+        return int(self.buf.stats().get("nsteps", 0))
+
+    def trajectory(self) -> Trajectory:
+        """The outputs as arrays (copies: the buffers are reused by the next call)."""
+        n, k, nx, nz = self.n, self.k, self.nx, self.nz
+        xf = self.xf.reshape(n, k + 1, nx)   # column-major (nx_aug, n): each time's values contiguous
+        zf = self.zf.reshape(n, k + 1, nz)
+        return Trajectory(xf[:, 0].copy(), zf[:, 0].copy(), np.moveaxis(xf[:, 1:], 1, 2).copy(),
+                          np.moveaxis(zf[:, 1:], 1, 2).copy())
+
+
+def balanced_seeds(S: np.ndarray, sizes: np.ndarray, limit: float = 1e8) -> tuple[np.ndarray, np.ndarray]:
+    """Seeds whose sensitivities have the size of the states: column j divided by sizes[j].
+
+    sizes: each direction's sensitivity size relative to the states' nominal sizes (``sensitivity_size``
+    of a pilot run); a direction with no effect keeps its seed. Returns (scaled seeds, the factors
+    that multiply each scaled direction's results back to the original seeds).
+    """
+    sizes = np.asarray(sizes, dtype=float)
+    factors = np.where(sizes > 0, np.clip(sizes, 1.0 / limit, limit), 1.0)
+    return S / factors, factors
+
+
+def sensitivity_size(model, XS: np.ndarray) -> np.ndarray:
+    """Largest |X_s| / nominal size over variables (and times) for each direction: XS (..., nx, k)."""
+    x_nom, _ = model.nominal_magnitudes()
+    scaled = np.abs(XS) / x_nom[:, None]
+    return scaled.reshape(-1, XS.shape[-1]).max(axis=0)
+
+
+class OutputSensitivities:
+    """Chosen outputs y = h(t, x, z, u, p) and their sensitivities h_x X_s + h_z Z_s + h_p S at many
+    samples (one mapped CasADi call), and their time derivatives at a point."""
+
+    def __init__(self, model, names, directions: int):
+        self.model, self.names, self.k = model, list(names), directions
+        rows = [model.outputs.index(n) for n in self.names]
+        m = model
+        t, x, z, u, p = m.t, m.x, m.z, m.u, m.p
+        X, Z, S = (ca.SX.sym(name, s.numel(), directions) for name, s in (("X", x), ("Z", z), ("S", p)))
+        y = m.output_function(t, x, z, u, p)[rows]
+        dy = ca.jtimes(y, ca.vertcat(x, z, p), ca.vertcat(X, Z, S)) if directions else ca.SX(len(rows), 0)
+        self._f = ca.Function("output_sensitivities", [t, x, z, u, p, X, Z, S], [y, dy])
+        self._rows = rows
+        self._mapped: dict[int, ca.Function] = {}
+        # time derivative at a point: x' = f(t, x, a(t, x)), and the outputs as functions of (t, x) alone
+        tm, xm, um, pm = (ca.MX.sym(name, s.numel()) for name, s in (("t", t), ("x", x), ("u", u), ("p", p)))
+        a = m.acceleration_function(tm, xm, um, pm)
+        xdot = m.dae_function(tm, xm, a, um, pm)[0]
+        ym = m.output_function(tm, xm, a, um, pm)[rows]             # y(t, x): z is a function of them
+        ydot = ca.jtimes(ym, ca.vertcat(tm, xm), ca.vertcat(1, xdot))
+        self._rate = ca.Function("output_rates", [tm, xm, um, pm], [ydot])
+
+    def __call__(self, t, traj: Trajectory, u, p, S) -> tuple[np.ndarray, np.ndarray]:
+        """y (n, m) and dy (n, m, k) at the trajectory's samples; t: their local times (n,)."""
+        n = len(t)
+        if n not in self._mapped:
+            self._mapped[n] = self._f.map(n, "serial")
+        k = self.k
+        XS = np.moveaxis(traj.XS, 0, 1).reshape(traj.X.shape[1], n * k, order="C") if k else np.zeros((0, 0))
+        ZS = np.moveaxis(traj.ZS, 0, 1).reshape(traj.Z.shape[1], n * k, order="C") if k else np.zeros((0, 0))
+        y, dy = self._mapped[n](np.asarray(t, dtype=float)[None, :], traj.X.T, traj.Z.T, u, p,
+                                XS, ZS, np.reshape(S, (len(p), k)))
+        y = np.asarray(y).T
+        m = len(self.names)
+        dy = np.asarray(dy).reshape(m, n, k).transpose(1, 0, 2) if k else np.zeros((n, m, 0))
+        return y, dy
+
+    def rates(self, t: float, x, u, p) -> np.ndarray:
+        """dy/dt of the outputs at one point (x' from the DAE, z' from the accelerations)."""
+        return np.asarray(self._rate(t, x, u, p)).ravel()
