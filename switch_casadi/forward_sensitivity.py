@@ -60,7 +60,8 @@ class SensitivityIntegrator:
     """IDAS on the model's DAE plus ``directions`` forward-sensitivity directions.
 
     The directions are the columns of a seed matrix S (n_parameters, k) given to each run; the
-    augmented DAE is built once, one CasADi integrator per output grid (cached). directions = 0
+    augmented DAE is built once, one CasADi integrator per number of output intervals (cached:
+    building one costs about as much as a throw, so callers use a few sizes). directions = 0
     integrates the DAE alone with the same settings. compiled: the augmented residual and its
     Jacobian as generated C (cached on disk like the Integrator's), or as CasADi's virtual
     machine if no compiler is found (``compile_status`` says which).
@@ -101,8 +102,8 @@ class SensitivityIntegrator:
         d = self._dae
         if isinstance(d, ca.Function):
             return d
-        return ca.Function("aug_residual", [d["t"], d["x"], d["z"], d["u"], d["p"]], [d["ode"], d["alg"]],
-                           ["t", "x", "z", "u", "p"], ["ode", "alg"])
+        return ca.Function("aug_residual", [d[k] for k in ca.dyn_in()], [d.get(k, ca.SX(0, 1)) for k in ca.dyn_out()],
+                           ca.dyn_in(), ca.dyn_out())
 
     def _start_function(self) -> ca.Function:
         """(t, x, u, p, X_s, S) -> (z, Z_s): accelerations consistent with x and their sensitivities."""
@@ -113,17 +114,18 @@ class SensitivityIntegrator:
         Za = ca.jtimes(a, ca.vertcat(x, p), ca.vertcat(X, S)) if self.k else ca.MX(a.numel(), 0)
         return ca.Function("consistent_start", [t, x, u, p, X, S], [a, Za])
 
-    def _integrator(self, grid: tuple) -> ca.Function:
-        if grid not in self._cache:
+    def _integrator(self, n: int) -> _Call:
+        """The augmented integrator over n equal intervals of [0, 1] (built on first use, then cached)."""
+        if n not in self._cache:
             x_nom, z_nom = self.model.nominal_magnitudes()
             k = self.k + 1
             opts = {"reltol": self.rtol, "abstolv": list(self.atol * np.r_[np.tile(x_nom, k), np.tile(z_nom, k)]),
                     "max_num_steps": MAX_STEPS, "linear_solver": "csparse", "calc_ic": False,
                     "suppress_algebraic": True, "step0": FIRST_STEP * self.rtol}
-            times = np.arange(1, grid[1] + 1) / grid[1] if grid[0] == "uniform" else np.array(grid)
-            self._cache[grid] = _Call(ca.integrator(f"sensitivity_{self.k}_{len(self._cache)}", "idas", self._dae,
-                                                    0.0, list(times), opts), self.model, self.k, len(times))
-        return self._cache[grid]
+            grid = list(np.arange(1, n + 1) / n)
+            self._cache[n] = _Call(ca.integrator(f"sensitivity_{self.k}_{n}", "idas", self._dae, 0.0, grid, opts),
+                                   self.model, self.k, n)
+        return self._cache[n]
 
     # ------------------------------------------------------------------ use
     def consistent_start(self, t: float, x, Xs, u, p, S) -> tuple[np.ndarray, np.ndarray]:
@@ -131,47 +133,41 @@ class SensitivityIntegrator:
         z, Zs = self._start(t, x, u, p, np.reshape(Xs, (len(x), self.k)), np.reshape(S, (len(p), self.k)))
         return np.asarray(z).ravel(), np.asarray(Zs).reshape(len(self.model.algebraics), self.k)
 
-    def run(self, x, Xs, u, p, S, t0: float, times) -> Trajectory:
-        """Integrate from (x, X_s) at t0 with inputs u held, to the output times (> t0, increasing).
+    def run(self, x, Xs, U, p, S, h: float, n: int = 1) -> Trajectory:
+        """Integrate from (x, X_s) over n equal intervals of total length h, to their ends.
 
-        x (nx,), Xs (nx, k), S (n_p, k) the seeds; u holds at t0 (a voltage ramp goes on from
-        there). Starts from consistent algebraics. A steady state (time-invariant inputs, every
-        residual of the augmented DAE zero) is returned as it is, without starting SUNDIALS.
+        U: the inputs, one row per interval (n, nu), or one row for all; each row holds over its
+        interval, and where it changes IDAS restarts there (local time runs from 0 at the start of
+        the call: a voltage ramp is voltage + voltage_rate * t). The algebraic equations do not
+        contain the inputs, so z stays consistent across such a change. x (nx,), Xs (nx, k), S
+        (n_p, k) the seeds. Starts from consistent algebraics. A steady state (time-invariant
+        inputs, every residual of the augmented DAE zero) is returned as it is.
         """
-        times = np.asarray(times, dtype=float)
-        if times.ndim != 1 or len(times) == 0 or times[0] <= t0 or np.any(np.diff(times) <= 0):
-            raise ParameterError("times must be increasing and after t0")
+        if not (isinstance(h, int | float) and h > 0 and np.isfinite(h)):
+            raise ParameterError(f"h = {h!r} must be a positive length of time")
         x, p = np.asarray(x, dtype=float), np.asarray(p, dtype=float)
+        U = np.broadcast_to(np.asarray(U, dtype=float), (n, len(self.model.inputs)))
         Xs, S = np.reshape(Xs, (len(x), self.k)), np.reshape(S, (len(p), self.k))
-        z, Zs = self.consistent_start(0.0, x, Xs, u, p, S)
-        h = times[-1] - t0
+        z, Zs = self.consistent_start(0.0, x, Xs, U[0], p, S)
         xa, za, pa = np.r_[x, Xs.ravel(order="F")], np.r_[z, Zs.ravel(order="F")], np.r_[p, h, S.ravel(order="F")]
-        n = len(times)
         self.stats["calls"] += 1
-        if self.model.is_time_invariant(u):
-            ode, alg = self._residual(0.0, xa, za, u, pa)
-            if not (np.any(np.asarray(ode)) or np.any(np.asarray(alg))):
+        if np.all(U[0] == U) and self.model.is_time_invariant(U[0]):
+            res = self._residual(t=0.0, x=xa, z=za, u=U[0], p=pa)
+            if not (np.any(np.asarray(res["ode"])) or np.any(np.asarray(res["alg"]))):
                 return _hold(xa, za, n, len(x), len(z), self.k)
-        call = self._integrator(_grid_key(times, t0))
+        call = self._integrator(n)
         try:
-            steps = call(xa, za, u, pa)
+            steps = call(xa, za, U, pa)
         except RuntimeError as exc:
-            raise SimulationError(_time_reached(str(exc), t0, h), "idas", "sensitivity integration failed: "
+            raise SimulationError(_time_reached(str(exc), 0.0, h), "idas", "sensitivity integration failed: "
                                   + _solver_message(str(exc))) from None
         self.stats["steps"] += steps
         out = call.trajectory()
         if not (np.all(np.isfinite(out.X[-1])) and np.all(np.isfinite(out.XS[-1]))):
-            raise SimulationError(times[-1], "idas", "the solution or its sensitivities became NaN or infinite")
+            bad = np.flatnonzero(~np.all(np.isfinite(out.X), axis=1))
+            raise SimulationError(h * ((bad[0] if len(bad) else n - 1) + 1) / n, "idas",
+                                  "the solution or its sensitivities became NaN or infinite")
         return out
-
-
-def _grid_key(times: np.ndarray, t0: float) -> tuple:
-    """("uniform", n) for times t0 + (1..n) dt, else the normalised times themselves."""
-    n, h = len(times), times[-1] - t0
-    tau = (times - t0) / h
-    if np.allclose(tau, np.arange(1, n + 1) / n, rtol=0, atol=1e-12):
-        return ("uniform", n)
-    return tuple(np.round(tau, 14))
 
 
 def _hold(xa, za, n, nx, nz, k) -> Trajectory:
@@ -196,10 +192,10 @@ class _Call:
         self.buf.set_res(F.index_out("xf"), memoryview(self.xf))
         self.buf.set_res(F.index_out("zf"), memoryview(self.zf))
 
-    def __call__(self, xa, za, u, pa) -> int:
+    def __call__(self, xa, za, U, pa) -> int:
         a = self.args
         a["x0"][:], a["z0"][:], a["p"][:] = xa, za, pa
-        a["u"].reshape(self.n, -1)[:] = u
+        a["u"].reshape(self.n, -1)[:] = U
         self.eval()
         return int(self.buf.stats().get("nsteps", 0))
 

@@ -14,7 +14,8 @@ simulate()'s interpolated closure; by the implicit function theorem
 and any output y at closure has the total derivative dy/dp = dy/dp|_t + (dy/dt) dt_c/dp, with
 dy/dt from x' = f and the accelerations' own time derivative. Each direction is d/d ln p (d/dp
 where p = 0), rescaled from a loose pilot run so that its sensitivities have the size of the
-states (``balanced_seeds``): every direction is then controlled relative to its own size.
+states over the throw (``balanced_seeds``): every direction is then controlled relative to its
+own size.
 
 ``reference_closure`` is the independent check: CVODES on the ODE form (M solved inside the
 right-hand side), no sensitivities, at a much tighter tolerance, Newton on the end time.
@@ -35,7 +36,7 @@ AT_CLOSURE = ("toe_a_velocity", "current", "actuator_force", "motor_speed")
 # m: Newton on the closure time ends with the step from a gap this small; it converges
 # quadratically (the step's own error is about (toe acceleration / 2 v) (gap / v)^2, 1e-18 s here)
 GAP_TOL = 1e-9
-PILOT_RTOL = 1e-6   # tolerance of the pilot run that sizes the directions
+PILOT_RTOL, PILOT_POINTS = 1e-6, 64   # the pilot run that sizes the directions: its tolerance, samples
 MAX_NEWTON = 20
 SEARCH_POINTS, SEARCH_REACH = 400, 1.2   # the reference brackets the closure on this grid, up to 1.2 h
 
@@ -81,7 +82,7 @@ class ClosureSensitivity:
         h = self._simulated_closure(params) - self.t_step
         x0, u = self.model.rest_state(), self.model.input_vector(self.voltage)
         for _ in range(MAX_NEWTON):
-            traj = self._plain.run(x0, np.zeros((len(x0), 0)), u, p, np.zeros((len(p), 0)), 0.0, [h])
+            traj = self._plain.run(x0, np.zeros((len(x0), 0)), u, p, np.zeros((len(p), 0)), h)
             gap = self._gap(np.array([h]), traj, u, p, np.zeros((len(p), 0)))[0][0, 0]
             rate = self._gap.rates(h, traj.X[-1], u, p)[0]
             if rate >= 0:
@@ -122,9 +123,9 @@ class ClosureSensitivity:
         x0, u = self.model.rest_state(), self.model.input_vector(self.voltage)
         relative = self._seeds(p)
         X0 = np.zeros((len(x0), len(self.names)))
-        pilot = self._pilot.run(x0, X0, u, p, relative, 0.0, [h])
+        pilot = self._pilot.run(x0, X0, u, p, relative, h, PILOT_POINTS)
         seeds, factors = balanced_seeds(relative, sensitivity_size(self.model, pilot.XS))
-        traj = self._sens.run(x0, X0, u, p, seeds, 0.0, [h])
+        traj = self._sens.run(x0, X0, u, p, seeds, h)
         y, dy = self._outputs(np.array([h]), traj, u, p, seeds)
         y, dy = y[0], dy[0] * factors / np.diag(relative[[self.model.parameters.index(n) for n in self.names]])
         rates = self._outputs.rates(h, traj.X[-1], u, p)
