@@ -6,27 +6,35 @@ sensitivities X_s = (dx/dp) s and Z_s = (dz/dp) s obey the directional derivativ
 
     X_s' = f_x X_s + f_z Z_s + f_p s,      0 = g_x X_s + g_z Z_s + g_p s.
 
-They are integrated by IDAS together with the DAE as one augmented DAE of (k+1)(nx+nz) unknowns
-(the Integrator's time-scaled form, x' = h f(h tau), the interval length h one more parameter),
+They are integrated by IDAS together with the DAE as one augmented DAE of (k+1)(nx+nz) unknowns,
 with its exact Newton matrix and every sensitivity in the error test. The augmented DAE is built
 here rather than by differentiating a CasADi integrator: casadi 3.8.2 copies the DAE's
 per-variable ``abstolv`` unchanged into its derivative integrator, whose vector is k+1 times
 longer, and IDAS stops at once ("Some initial ewt component = 0.0 illegal").
+
+One integrator covers n output intervals of any lengths: the physical time T is a state
+(dT/dtau = H, dx/dtau = H f(T - T_piece, x, z, u, p) on tau in [0, 1]) and each interval's
+length (H = n times it), the start of its supply piece and the model's inputs are CasADi
+inputs, constant over an interval. CasADi restarts IDAS where an input changes (a knot of the
+supply, a change of spacing) and nowhere else, so a throw's calls need only a few sizes, each
+built once (building one costs about as much as integrating a throw).
 
 Three things decide the accuracy of a sensitivity:
 
 * its tolerance. IDAS weighs each unknown by atol_i + rtol |y_i|, and a sensitivity takes the
   absolute tolerance of its variable (atol times the variable's nominal size). A parameter that
   moves the toe by 2 um per unit of ln p then has its toe sensitivity controlled only to
-  atol * 0.1 m, 5 % of itself at atol = 1e-6. So each direction is scaled before the run so that
-  its sensitivities have the size of the states (``balanced_seeds``, from a pilot run), and every
-  direction is controlled relative to its own size, whichever others are integrated with it;
+  atol * 0.1 m, 5 % of itself at atol = 1e-6, and how well depends on the step sizes the other
+  directions force. So callers scale each direction so that its sensitivities have the size of
+  the states (``balanced_seeds``, from a pilot run): every direction is then controlled relative
+  to its own size;
 * the first step. CasADi starts IDAS with x' = 0, far from the true derivative just after a
   voltage step (di/dt = V/L_m), and at tight tolerances IDAS's first error tests then fail until
   the step is below its minimum. The first step is therefore given, ``FIRST_STEP`` times rtol
   of the call, and IDAS doubles it from there;
-* consistent restarts. Each call starts from z and Z_s solved from x and X_s
-  (``consistent_start``): the algebraic sensitivities follow from the accelerations' derivative.
+* consistent starts. Each call starts from z and Z_s solved from x and X_s (the accelerations
+  and their derivative); the algebraic equations contain neither the inputs nor the time, so z
+  stays consistent where an input changes within a call.
 """
 
 from __future__ import annotations
@@ -37,7 +45,7 @@ import casadi as ca
 import numpy as np
 
 from .errors import ParameterError, SimulationError
-from .integrate import Integrator, _solver_message, _time_reached, compiled_dae
+from .integrate import Integrator, _row_scales, _solver_message, _time_reached, compiled_dae
 
 FIRST_STEP = 1e-4   # first IDAS step of a call, as a fraction of the call's length, per unit of rtol
 MAX_STEPS = 500000
@@ -60,50 +68,53 @@ class SensitivityIntegrator:
     """IDAS on the model's DAE plus ``directions`` forward-sensitivity directions.
 
     The directions are the columns of a seed matrix S (n_parameters, k) given to each run; the
-    augmented DAE is built once, one CasADi integrator per number of output intervals (cached:
-    building one costs about as much as a throw, so callers use a few sizes). directions = 0
-    integrates the DAE alone with the same settings. compiled: the augmented residual and its
-    Jacobian as generated C (cached on disk like the Integrator's), or as CasADi's virtual
-    machine if no compiler is found (``compile_status`` says which).
+    augmented DAE is built once, one CasADi integrator per number of output intervals (cached).
+    directions = 0 integrates the DAE alone with the same settings. compiled: the augmented
+    residual and its Jacobian as generated C (cached on disk like the Integrator's), or CasADi's
+    virtual machine if no compiler is found (``compile_status`` says which).
     """
 
     def __init__(self, model, directions: int, rtol: float = 1e-9, atol: float = 1e-9,
                  compiled: bool = False):
         if isinstance(directions, bool) or not isinstance(directions, int) or directions < 0:
             raise ParameterError(f"directions = {directions!r} must be a whole number >= 0")
-        base = Integrator(model, rtol=rtol, atol=atol)      # validates the tolerances; its scaled DAE
+        Integrator(model, rtol=rtol, atol=atol)             # the same checks of the tolerances
         self.model, self.k, self.rtol, self.atol = model, directions, rtol, atol
-        self._dae = self._augmented(base.scaled_dae)
+        self._dae = self._augmented(self._timed_dae())
         self.compiled, self.compile_status = False, "not asked"
         if compiled:
             library, self.compile_status = compiled_dae(self._dae)
             if library is not None:
                 self._dae, self.compiled = library["switch_dae"], True
-        self._residual = self._residual_function()
-        self._cache: dict = {}
+        self._residual = self._dae if isinstance(self._dae, ca.Function) else ca.Function(
+            "aug_residual", [self._dae[k] for k in ca.dyn_in()],
+            [self._dae.get(k, ca.SX(0, 1)) for k in ca.dyn_out()], ca.dyn_in(), ca.dyn_out())
         self._start = self._start_function()
+        self._cache: dict[int, _Call] = {}
         self.stats = {"calls": 0, "steps": 0}
 
     # ------------------------------------------------------------------ build
+    def _timed_dae(self) -> dict:
+        """The model's DAE on tau in [0, 1] with the physical time T as a state, the interval rate H
+        = dt/dtau and the supply piece's start T_piece as inputs; algebraic rows scaled as the
+        Integrator scales them (balanced Newton matrix; the solution is unchanged)."""
+        m = self.model
+        tau, T, H, T_piece = (ca.SX.sym(name) for name in ("tau", "T", "H", "T_piece"))
+        ode, alg = m.dae_function(T - T_piece, m.x, m.z, m.u, m.p)
+        return {"t": tau, "x": ca.vertcat(m.x, T), "z": m.z, "u": ca.vertcat(m.u, H, T_piece), "p": m.p,
+                "ode": ca.vertcat(H * ode, H), "alg": alg * ca.DM(_row_scales(m))}
+
     def _augmented(self, dae: dict) -> dict:
         """The DAE with k sensitivity directions: x_aug = [x; vec(X_s)], z_aug = [z; vec(Z_s)],
-        parameters [p; h; vec(S)] (the seeds act on p only: interval lengths are not differentiated)."""
-        x, z, P = dae["x"], dae["z"], dae["p"]
-        n_p = self.model.p.numel()
+        parameters [p; vec(S)]."""
+        x, z, p = dae["x"], dae["z"], dae["p"]
         k = self.k
-        X, Z, S = (ca.SX.sym(name, n, k) for name, n in (("X", x.numel()), ("Z", z.numel()), ("S", n_p)))
-        wrt = ca.vertcat(x, z, P[:n_p])
+        X, Z, S = (ca.SX.sym(name, n, k) for name, n in (("X", x.numel()), ("Z", z.numel()), ("S", p.numel())))
+        wrt = ca.vertcat(x, z, p)
         ode = [dae["ode"]] + [ca.jtimes(dae["ode"], wrt, ca.vertcat(X[:, j], Z[:, j], S[:, j])) for j in range(k)]
         alg = [dae["alg"]] + [ca.jtimes(dae["alg"], wrt, ca.vertcat(X[:, j], Z[:, j], S[:, j])) for j in range(k)]
         return {"t": dae["t"], "x": ca.vertcat(x, ca.vec(X)), "z": ca.vertcat(z, ca.vec(Z)), "u": dae["u"],
-                "p": ca.vertcat(P, ca.vec(S)), "ode": ca.vertcat(*ode), "alg": ca.vertcat(*alg)}
-
-    def _residual_function(self) -> ca.Function:
-        d = self._dae
-        if isinstance(d, ca.Function):
-            return d
-        return ca.Function("aug_residual", [d[k] for k in ca.dyn_in()], [d.get(k, ca.SX(0, 1)) for k in ca.dyn_out()],
-                           ca.dyn_in(), ca.dyn_out())
+                "p": ca.vertcat(p, ca.vec(S)), "ode": ca.vertcat(*ode), "alg": ca.vertcat(*alg)}
 
     def _start_function(self) -> ca.Function:
         """(t, x, u, p, X_s, S) -> (z, Z_s): accelerations consistent with x and their sensitivities."""
@@ -115,9 +126,10 @@ class SensitivityIntegrator:
         return ca.Function("consistent_start", [t, x, u, p, X, S], [a, Za])
 
     def _integrator(self, n: int) -> _Call:
-        """The augmented integrator over n equal intervals of [0, 1] (built on first use, then cached)."""
+        """The augmented integrator over n intervals of [0, 1] (built on first use, then cached)."""
         if n not in self._cache:
             x_nom, z_nom = self.model.nominal_magnitudes()
+            x_nom = np.r_[x_nom, 1.0]                       # the time state T, in s
             k = self.k + 1
             opts = {"reltol": self.rtol, "abstolv": list(self.atol * np.r_[np.tile(x_nom, k), np.tile(z_nom, k)]),
                     "max_num_steps": MAX_STEPS, "linear_solver": "csparse", "calc_ic": False,
@@ -133,47 +145,52 @@ class SensitivityIntegrator:
         z, Zs = self._start(t, x, u, p, np.reshape(Xs, (len(x), self.k)), np.reshape(S, (len(p), self.k)))
         return np.asarray(z).ravel(), np.asarray(Zs).reshape(len(self.model.algebraics), self.k)
 
-    def run(self, x, Xs, U, p, S, h: float, n: int = 1) -> Trajectory:
-        """Integrate from (x, X_s) over n equal intervals of total length h, to their ends.
+    def run(self, x, Xs, p, S, t0: float, times, U, piece_starts=None) -> Trajectory:
+        """Integrate from (x, X_s) at time t0 to each of the n output times (increasing, > t0).
 
-        U: the inputs, one row per interval (n, nu), or one row for all; each row holds over its
-        interval, and where it changes IDAS restarts there (local time runs from 0 at the start of
-        the call: a voltage ramp is voltage + voltage_rate * t). The algebraic equations do not
-        contain the inputs, so z stays consistent across such a change. x (nx,), Xs (nx, k), S
-        (n_p, k) the seeds. Starts from consistent algebraics. A steady state (time-invariant
-        inputs, every residual of the augmented DAE zero) is returned as it is.
+        U: the model's inputs over each interval (n, nu), or one row for all; piece_starts: the
+        time each interval's supply piece began (n,), default t0 (the supply is voltage +
+        voltage_rate * (t - piece start)). x (nx,), Xs (nx, k), S (n_p, k) the seeds. Starts from
+        consistent algebraics. A steady state (time-invariant inputs, every residual of the
+        augmented DAE zero) is returned as it is, without starting SUNDIALS.
         """
-        if not (isinstance(h, int | float) and h > 0 and np.isfinite(h)):
-            raise ParameterError(f"h = {h!r} must be a positive length of time")
+        times = np.asarray(times, dtype=float).ravel()
+        n = len(times)
+        lengths = np.diff(np.r_[t0, times])
+        if n == 0 or not np.all(lengths > 0) or not np.all(np.isfinite(times)):
+            raise ParameterError("times must be finite, increasing and after t0")
         x, p = np.asarray(x, dtype=float), np.asarray(p, dtype=float)
         U = np.broadcast_to(np.asarray(U, dtype=float), (n, len(self.model.inputs)))
+        starts = np.broadcast_to(np.asarray(t0 if piece_starts is None else piece_starts, dtype=float), (n,))
         Xs, S = np.reshape(Xs, (len(x), self.k)), np.reshape(S, (len(p), self.k))
-        z, Zs = self.consistent_start(0.0, x, Xs, U[0], p, S)
-        xa, za, pa = np.r_[x, Xs.ravel(order="F")], np.r_[z, Zs.ravel(order="F")], np.r_[p, h, S.ravel(order="F")]
+        z, Zs = self.consistent_start(t0 - starts[0], x, Xs, U[0], p, S)
+        nx = len(x)
+        xa = np.r_[x, t0, np.r_[Xs, np.zeros((1, self.k))].ravel(order="F")]
+        za, pa = np.r_[z, Zs.ravel(order="F")], np.r_[p, S.ravel(order="F")]
+        Ua = np.column_stack([U, n * lengths, starts])
         self.stats["calls"] += 1
         if np.all(U[0] == U) and self.model.is_time_invariant(U[0]):
-            res = self._residual(t=0.0, x=xa, z=za, u=U[0], p=pa)
-            if not (np.any(np.asarray(res["ode"])) or np.any(np.asarray(res["alg"]))):
-                return _hold(xa, za, n, len(x), len(z), self.k)
+            res = self._residual(t=0.0, x=xa, z=za, u=Ua[0], p=pa)
+            if not np.any(np.asarray(res["ode"])[:nx]) and not np.any(np.asarray(res["ode"])[nx + 1:]) \
+                    and not np.any(np.asarray(res["alg"])):
+                return _hold(x, Xs, z, Zs, n)
         call = self._integrator(n)
         try:
-            steps = call(xa, za, U, pa)
+            steps = call(xa, za, Ua, pa)
         except RuntimeError as exc:
-            raise SimulationError(_time_reached(str(exc), 0.0, h), "idas", "sensitivity integration failed: "
-                                  + _solver_message(str(exc))) from None
+            raise SimulationError(_time_reached(str(exc), t0, times[-1] - t0), "idas",
+                                  "sensitivity integration failed: " + _solver_message(str(exc))) from None
         self.stats["steps"] += steps
         out = call.trajectory()
-        if not (np.all(np.isfinite(out.X[-1])) and np.all(np.isfinite(out.XS[-1]))):
-            bad = np.flatnonzero(~np.all(np.isfinite(out.X), axis=1))
-            raise SimulationError(h * ((bad[0] if len(bad) else n - 1) + 1) / n, "idas",
+        finite = np.all(np.isfinite(out.X), axis=1) & np.all(np.isfinite(out.XS), axis=(1, 2))
+        if not finite[-1]:
+            raise SimulationError(times[int(np.argmin(finite))], "idas",
                                   "the solution or its sensitivities became NaN or infinite")
         return out
 
 
-def _hold(xa, za, n, nx, nz, k) -> Trajectory:
-    X, XS = xa[:nx], xa[nx:].reshape(nx, k, order="F")
-    Z, ZS = za[:nz], za[nz:].reshape(nz, k, order="F")
-    return Trajectory(np.tile(X, (n, 1)), np.tile(Z, (n, 1)), np.tile(XS, (n, 1, 1)), np.tile(ZS, (n, 1, 1)))
+def _hold(x, Xs, z, Zs, n) -> Trajectory:
+    return Trajectory(np.tile(x, (n, 1)), np.tile(z, (n, 1)), np.tile(Xs, (n, 1, 1)), np.tile(Zs, (n, 1, 1)))
 
 
 class _Call:
@@ -192,17 +209,17 @@ class _Call:
         self.buf.set_res(F.index_out("xf"), memoryview(self.xf))
         self.buf.set_res(F.index_out("zf"), memoryview(self.zf))
 
-    def __call__(self, xa, za, U, pa) -> int:
+    def __call__(self, xa, za, Ua, pa) -> int:
         a = self.args
         a["x0"][:], a["z0"][:], a["p"][:] = xa, za, pa
-        a["u"].reshape(self.n, -1)[:] = U
+        a["u"].reshape(self.n, -1)[:] = Ua
         self.eval()
         return int(self.buf.stats().get("nsteps", 0))
 
     def trajectory(self) -> Trajectory:
-        """The outputs as arrays (copies: the buffers are reused by the next call)."""
+        """The outputs as arrays without the time state (copies: the buffers are reused)."""
         n, k, nx, nz = self.n, self.k, self.nx, self.nz
-        xf = self.xf.reshape(n, k + 1, nx)   # column-major (nx_aug, n): each time's values contiguous
+        xf = self.xf.reshape(n, k + 1, nx + 1)[:, :, :nx]   # column-major (nx_aug, n): a time's values contiguous
         zf = self.zf.reshape(n, k + 1, nz)
         return Trajectory(xf[:, 0].copy(), zf[:, 0].copy(), np.moveaxis(xf[:, 1:], 1, 2).copy(),
                           np.moveaxis(zf[:, 1:], 1, 2).copy())
@@ -240,30 +257,29 @@ class OutputSensitivities:
         y = m.output_function(t, x, z, u, p)[rows]
         dy = ca.jtimes(y, ca.vertcat(x, z, p), ca.vertcat(X, Z, S)) if directions else ca.SX(len(rows), 0)
         self._f = ca.Function("output_sensitivities", [t, x, z, u, p, X, Z, S], [y, dy])
-        self._rows = rows
         self._mapped: dict[int, ca.Function] = {}
         # time derivative at a point: x' = f(t, x, a(t, x)), and the outputs as functions of (t, x) alone
         tm, xm, um, pm = (ca.MX.sym(name, s.numel()) for name, s in (("t", t), ("x", x), ("u", u), ("p", p)))
         a = m.acceleration_function(tm, xm, um, pm)
         xdot = m.dae_function(tm, xm, a, um, pm)[0]
-        ym = m.output_function(tm, xm, a, um, pm)[rows]             # y(t, x): z is a function of them
-        ydot = ca.jtimes(ym, ca.vertcat(tm, xm), ca.vertcat(1, xdot))
-        self._rate = ca.Function("output_rates", [tm, xm, um, pm], [ydot])
+        ym = m.output_function(tm, xm, a, um, pm)[rows]
+        self._rate = ca.Function("output_rates", [tm, xm, um, pm], [ca.jtimes(ym, ca.vertcat(tm, xm),
+                                                                              ca.vertcat(1, xdot))])
 
-    def __call__(self, t, traj: Trajectory, u, p, S) -> tuple[np.ndarray, np.ndarray]:
-        """y (n, m) and dy (n, m, k) at the trajectory's samples; t: their local times (n,)."""
-        n = len(t)
+    def __call__(self, t, traj: Trajectory, U, p, S) -> tuple[np.ndarray, np.ndarray]:
+        """y (n, m) and dy (n, m, k) at the trajectory's samples; t: each sample's time within its
+        supply piece (n,), U: the inputs there (n, nu) or one row for all."""
+        n, k, m = len(t), self.k, len(self.names)
         if n not in self._mapped:
             self._mapped[n] = self._f.map(n, "serial")
-        k = self.k
-        XS = np.moveaxis(traj.XS, 0, 1).reshape(traj.X.shape[1], n * k, order="C") if k else np.zeros((0, 0))
-        ZS = np.moveaxis(traj.ZS, 0, 1).reshape(traj.Z.shape[1], n * k, order="C") if k else np.zeros((0, 0))
-        y, dy = self._mapped[n](np.asarray(t, dtype=float)[None, :], traj.X.T, traj.Z.T, u, p,
-                                XS, ZS, np.reshape(S, (len(p), k)))
-        y = np.asarray(y).T
-        m = len(self.names)
+        U = np.broadcast_to(np.asarray(U, dtype=float), (n, len(self.model.inputs)))
+        nx, nz = traj.X.shape[1], traj.Z.shape[1]
+        XS = np.moveaxis(traj.XS, 0, 1).reshape(nx, n * k)     # sample i's (nx, k) block in columns i k ..
+        ZS = np.moveaxis(traj.ZS, 0, 1).reshape(nz, n * k)
+        y, dy = self._mapped[n](np.asarray(t, dtype=float)[None, :], traj.X.T, traj.Z.T, U.T, p, XS, ZS,
+                                np.reshape(S, (len(p), k)))
         dy = np.asarray(dy).reshape(m, n, k).transpose(1, 0, 2) if k else np.zeros((n, m, 0))
-        return y, dy
+        return np.asarray(y).T, dy
 
     def rates(self, t: float, x, u, p) -> np.ndarray:
         """dy/dt of the outputs at one point (x' from the DAE, z' from the accelerations)."""

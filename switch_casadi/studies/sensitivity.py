@@ -82,7 +82,7 @@ class ClosureSensitivity:
         h = self._simulated_closure(params) - self.t_step
         x0, u = self.model.rest_state(), self.model.input_vector(self.voltage)
         for _ in range(MAX_NEWTON):
-            traj = self._plain.run(x0, np.zeros((len(x0), 0)), u, p, np.zeros((len(p), 0)), h)
+            traj = self._plain.run(x0, np.zeros((len(x0), 0)), p, np.zeros((len(p), 0)), 0.0, [h], u)
             gap = self._gap(np.array([h]), traj, u, p, np.zeros((len(p), 0)))[0][0, 0]
             rate = self._gap.rates(h, traj.X[-1], u, p)[0]
             if rate >= 0:
@@ -123,9 +123,9 @@ class ClosureSensitivity:
         x0, u = self.model.rest_state(), self.model.input_vector(self.voltage)
         relative = self._seeds(p)
         X0 = np.zeros((len(x0), len(self.names)))
-        pilot = self._pilot.run(x0, X0, u, p, relative, h, PILOT_POINTS)
+        pilot = self._pilot.run(x0, X0, p, relative, 0.0, h * np.arange(1, PILOT_POINTS + 1) / PILOT_POINTS, u)
         seeds, factors = balanced_seeds(relative, sensitivity_size(self.model, pilot.XS))
-        traj = self._sens.run(x0, X0, u, p, seeds, h)
+        traj = self._sens.run(x0, X0, p, seeds, 0.0, [h], u)
         y, dy = self._outputs(np.array([h]), traj, u, p, seeds)
         y, dy = y[0], dy[0] * factors / np.diag(relative[[self.model.parameters.index(n) for n in self.names]])
         rates = self._outputs.rates(h, traj.X[-1], u, p)
