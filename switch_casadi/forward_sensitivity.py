@@ -167,7 +167,7 @@ class SensitivityIntegrator:
         nx = len(x)
         xa = np.r_[x, t0, np.r_[Xs, np.zeros((1, self.k))].ravel(order="F")]
         za, pa = np.r_[z, Zs.ravel(order="F")], np.r_[p, S.ravel(order="F")]
-        Ua = np.column_stack([U, n * lengths, starts])
+        Ua = np.column_stack([U, n * _even(lengths), starts])
         self.stats["calls"] += 1
         if np.all(U[0] == U) and self.model.is_time_invariant(U[0]):
             res = self._residual(t=0.0, x=xa, z=za, u=Ua[0], p=pa)
@@ -187,6 +187,16 @@ class SensitivityIntegrator:
             raise SimulationError(times[int(np.argmin(finite))], "idas",
                                   "the solution or its sensitivities became NaN or infinite")
         return out
+
+
+def _even(lengths: np.ndarray) -> np.ndarray:
+    """Interval lengths with round-off removed: a length within 1e-9 of the one before it is made
+    equal to it, so CasADi (which restarts IDAS wherever an input changes) sees no change there."""
+    out = lengths.copy()
+    for i in range(1, len(out)):
+        if abs(out[i] - out[i - 1]) <= 1e-9 * out[i - 1]:
+            out[i] = out[i - 1]
+    return out
 
 
 def _hold(x, Xs, z, Zs, n) -> Trajectory:
@@ -246,12 +256,16 @@ def sensitivity_size(model, XS: np.ndarray) -> np.ndarray:
 
 class OutputSensitivities:
     """Chosen outputs y = h(t, x, z, u, p) and their sensitivities h_x X_s + h_z Z_s + h_p S at many
-    samples (one mapped CasADi call), and their time derivatives at a point."""
+    samples, and their time derivatives at a point. Outputs that are states as they are (the toe
+    positions, the current) are read from the trajectory; the others are evaluated by one mapped
+    CasADi call."""
 
     def __init__(self, model, names, directions: int):
         self.model, self.names, self.k = model, list(names), directions
-        rows = [model.outputs.index(n) for n in self.names]
         m = model
+        self._states = [(i, m.output_states[n]) for i, n in enumerate(self.names) if n in m.output_states]
+        self._derived = [i for i, n in enumerate(self.names) if n not in m.output_states]
+        rows = [m.outputs.index(self.names[i]) for i in self._derived]
         t, x, z, u, p = m.t, m.x, m.z, m.u, m.p
         X, Z, S = (ca.SX.sym(name, s.numel(), directions) for name, s in (("X", x), ("Z", z), ("S", p)))
         y = m.output_function(t, x, z, u, p)[rows]
@@ -259,6 +273,7 @@ class OutputSensitivities:
         self._f = ca.Function("output_sensitivities", [t, x, z, u, p, X, Z, S], [y, dy])
         self._mapped: dict[int, ca.Function] = {}
         # time derivative at a point: x' = f(t, x, a(t, x)), and the outputs as functions of (t, x) alone
+        rows = [m.outputs.index(n) for n in self.names]
         tm, xm, um, pm = (ca.MX.sym(name, s.numel()) for name, s in (("t", t), ("x", x), ("u", u), ("p", p)))
         a = m.acceleration_function(tm, xm, um, pm)
         xdot = m.dae_function(tm, xm, a, um, pm)[0]
@@ -269,17 +284,23 @@ class OutputSensitivities:
     def __call__(self, t, traj: Trajectory, U, p, S) -> tuple[np.ndarray, np.ndarray]:
         """y (n, m) and dy (n, m, k) at the trajectory's samples; t: each sample's time within its
         supply piece (n,), U: the inputs there (n, nu) or one row for all."""
-        n, k, m = len(t), self.k, len(self.names)
-        if n not in self._mapped:
-            self._mapped[n] = self._f.map(n, "serial")
-        U = np.broadcast_to(np.asarray(U, dtype=float), (n, len(self.model.inputs)))
-        nx, nz = traj.X.shape[1], traj.Z.shape[1]
-        XS = np.moveaxis(traj.XS, 0, 1).reshape(nx, n * k)     # sample i's (nx, k) block in columns i k ..
-        ZS = np.moveaxis(traj.ZS, 0, 1).reshape(nz, n * k)
-        y, dy = self._mapped[n](np.asarray(t, dtype=float)[None, :], traj.X.T, traj.Z.T, U.T, p, XS, ZS,
-                                np.reshape(S, (len(p), k)))
-        dy = np.asarray(dy).reshape(m, n, k).transpose(1, 0, 2) if k else np.zeros((n, m, 0))
-        return np.asarray(y).T, dy
+        n, k = len(t), self.k
+        y, dy = np.empty((n, len(self.names))), np.empty((n, len(self.names), k))
+        for i, column in self._states:
+            y[:, i], dy[:, i] = traj.X[:, column], traj.XS[:, column]
+        if self._derived:
+            if n not in self._mapped:
+                self._mapped[n] = self._f.map(n, "serial")
+            U = np.broadcast_to(np.asarray(U, dtype=float), (n, len(self.model.inputs)))
+            nx, nz = traj.X.shape[1], traj.Z.shape[1]
+            XS = np.moveaxis(traj.XS, 0, 1).reshape(nx, n * k)     # sample i's (nx, k) block in columns i k ..
+            ZS = np.moveaxis(traj.ZS, 0, 1).reshape(nz, n * k)
+            yd, dyd = self._mapped[n](np.asarray(t, dtype=float)[None, :], traj.X.T, traj.Z.T, U.T, p, XS, ZS,
+                                      np.reshape(S, (len(p), k)))
+            y[:, self._derived] = np.asarray(yd).T
+            if k:
+                dy[:, self._derived] = np.asarray(dyd).reshape(len(self._derived), n, k).transpose(1, 0, 2)
+        return y, dy
 
     def rates(self, t: float, x, u, p) -> np.ndarray:
         """dy/dt of the outputs at one point (x' from the DAE, z' from the accelerations)."""

@@ -1,0 +1,71 @@
+"""The replays of several recordings evaluated in parallel, in forked worker processes.
+
+The workers are forked after the first evaluation, so each inherits the built model and
+integrators; worker w keeps recordings w, w + W, ... for the whole fit (their state, such as the
+direction sizes, stays with them), so results do not depend on scheduling.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import multiprocessing
+
+from ..errors import SimulationError
+
+
+def _serve(conn, replays) -> None:
+    while True:
+        task = conn.recv()
+        if task is None:
+            return
+        p, seeds = task
+        try:
+            conn.send(("ok", [r.evaluate(p, seeds) for r in replays]))
+        except SimulationError as exc:
+            conn.send(("simulation", (exc.t_reached, exc.solver, exc.solver_message)))
+        except Exception as exc:   # anything else: reported in the parent, not lost in the worker
+            conn.send(("error", f"{type(exc).__name__}: {exc}"))
+
+
+class ReplayPool:
+    """workers processes, each evaluating a fixed share of the replays."""
+
+    def __init__(self, replays, workers: int):
+        context = multiprocessing.get_context("fork")
+        self.n = len(replays)
+        self._workers = []
+        for w in range(min(workers, self.n)):
+            mine = list(range(w, self.n, workers))
+            parent, child = context.Pipe()
+            process = context.Process(target=_serve, args=(child, [replays[i] for i in mine]), daemon=True)
+            process.start()
+            child.close()
+            self._workers.append((parent, process, mine))
+
+    def evaluate(self, p, seeds) -> list:
+        for conn, _, _ in self._workers:
+            conn.send((p, seeds))
+        out: list = [None] * self.n
+        failure = None
+        for conn, _, mine in self._workers:
+            status, payload = conn.recv()
+            if status == "ok":
+                for i, result in zip(mine, payload, strict=True):
+                    out[i] = result
+            else:
+                failure = failure or (status, payload)
+        if failure is not None:
+            status, payload = failure
+            if status == "simulation":
+                raise SimulationError(*payload)
+            raise RuntimeError(f"a replay worker failed: {payload}")
+        return out
+
+    def close(self) -> None:
+        for conn, process, _ in self._workers:
+            with contextlib.suppress(BrokenPipeError, OSError):
+                conn.send(None)
+            process.join(timeout=5)
+            if process.is_alive():
+                process.terminate()
+        self._workers = []
