@@ -161,7 +161,7 @@ def _extensions():
     import importlib
     found = []
     for module in ("switch_casadi.analysis.cli", "switch_casadi_controllers.cli", "switch_casadi.studies.cli",
-                   "switch_casadi.bench"):
+                   "switch_casadi.bench", "switch_casadi.calibration.cli"):
         try:
             found.append(importlib.import_module(module).register)
         except ModuleNotFoundError as exc:

@@ -45,7 +45,7 @@ import casadi as ca
 import numpy as np
 
 from .errors import ParameterError, SimulationError
-from .integrate import Integrator, _row_scales, _solver_message, _time_reached, compiled_dae
+from .integrate import Integrator, _row_scales, _solver_message, _time_reached
 
 FIRST_STEP = 1e-4   # first IDAS step of a call, as a fraction of the call's length, per unit of rtol
 MAX_STEPS = 500000
@@ -69,26 +69,17 @@ class SensitivityIntegrator:
 
     The directions are the columns of a seed matrix S (n_parameters, k) given to each run; the
     augmented DAE is built once, one CasADi integrator per number of output intervals (cached).
-    directions = 0 integrates the DAE alone with the same settings. compiled: the augmented
-    residual and its Jacobian as generated C (cached on disk like the Integrator's), or CasADi's
-    virtual machine if no compiler is found (``compile_status`` says which).
+    directions = 0 integrates the DAE alone with the same settings.
     """
 
-    def __init__(self, model, directions: int, rtol: float = 1e-9, atol: float = 1e-9,
-                 compiled: bool = False):
+    def __init__(self, model, directions: int, rtol: float = 1e-9, atol: float = 1e-9):
         if isinstance(directions, bool) or not isinstance(directions, int) or directions < 0:
             raise ParameterError(f"directions = {directions!r} must be a whole number >= 0")
         Integrator(model, rtol=rtol, atol=atol)             # the same checks of the tolerances
         self.model, self.k, self.rtol, self.atol = model, directions, rtol, atol
         self._dae = self._augmented(self._timed_dae())
-        self.compiled, self.compile_status = False, "not asked"
-        if compiled:
-            library, self.compile_status = compiled_dae(self._dae)
-            if library is not None:
-                self._dae, self.compiled = library["switch_dae"], True
-        self._residual = self._dae if isinstance(self._dae, ca.Function) else ca.Function(
-            "aug_residual", [self._dae[k] for k in ca.dyn_in()],
-            [self._dae.get(k, ca.SX(0, 1)) for k in ca.dyn_out()], ca.dyn_in(), ca.dyn_out())
+        self._residual = ca.Function("aug_residual", [self._dae[k] for k in ca.dyn_in()],
+                                     [self._dae.get(k, ca.SX(0, 1)) for k in ca.dyn_out()], ca.dyn_in(), ca.dyn_out())
         self._start = self._start_function()
         self._cache: dict[int, _Call] = {}
         self.stats = {"calls": 0, "steps": 0}
@@ -250,8 +241,10 @@ def balanced_seeds(S: np.ndarray, sizes: np.ndarray, limit: float = 1e8) -> tupl
 def sensitivity_size(model, XS: np.ndarray) -> np.ndarray:
     """Largest |X_s| / nominal size over variables (and times) for each direction: XS (..., nx, k)."""
     x_nom, _ = model.nominal_magnitudes()
-    scaled = np.abs(XS) / x_nom[:, None]
-    return scaled.reshape(-1, XS.shape[-1]).max(axis=0)
+    k = XS.shape[-1]
+    if k == 0 or XS.size == 0:
+        return np.zeros(k)
+    return (np.abs(XS) / x_nom[:, None]).reshape(-1, k).max(axis=0)
 
 
 class OutputSensitivities:

@@ -30,6 +30,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import time
+import weakref
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -54,16 +55,16 @@ class ConvergenceError(SwitchCasadiError):
 
 @dataclass(frozen=True)
 class Settings:
-    """How the fit runs. rtol, atol: of the replays' integration; max_iterations of one fit;
-    workers: processes for the recordings (1: in this process); compiled: generated C for the
-    sensitivity DAE (cached on disk; the first use of a model structure and direction count compiles)."""
+    """How the fit runs. rtol, atol: of the replays' integration (atol relative to each variable's
+    nominal size); max_iterations of one search; xtol: the search ends when no parameter moves by
+    more than this (relative); workers: processes for the recordings (1: in this process);
+    noise_rounds: refits after re-estimating the noise levels from the residuals."""
 
     rtol: float = 1e-6
     atol: float = 1e-6
     max_iterations: int = 40
     xtol: float = 1e-7
     workers: int = 1
-    compiled: bool = False
     noise_rounds: int = 4
 
 
@@ -90,8 +91,6 @@ class Unknown:
 def unknowns(names, start: SwitchParameters) -> list[Unknown]:
     """The fitted parameters with their transformation and bounds from the parameter table."""
     table = {row["name"]: row for row in describe()}
-    if not names:
-        raise ParameterError("fit: name at least one parameter to fit")
     out = []
     for name in names:
         if name not in table:
@@ -130,6 +129,8 @@ class Calibration:
     at_bounds: list[str] = field(default_factory=list)
     wall_s: float = 0.0
     profiles: dict = field(default_factory=dict)
+    fitted: list[dict[str, np.ndarray]] = field(default_factory=list)   # per recording: the model at each sample
+    static_stiffness: float | None = None                              # N/m, the fitted pair's, with static data
     phi: np.ndarray | None = None
     phi_covariance: np.ndarray | None = None
 
@@ -152,6 +153,19 @@ class Calibration:
 
 
 # ----------------------------------------------------------------------------- the problem
+_INTEGRATORS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+
+
+def sensitivity_integrator(model, directions: int, rtol: float, atol: float) -> SensitivityIntegrator:
+    """One SensitivityIntegrator per model, direction count and tolerances, kept while the model lives
+    (its CasADi integrators are built once per call size: fits and diagnoses reuse them)."""
+    cache = _INTEGRATORS.setdefault(model, {})
+    key = (directions, rtol, atol)
+    if key not in cache:
+        cache[key] = SensitivityIntegrator(model, directions, rtol, atol)
+    return cache[key]
+
+
 class Problem:
     """Residuals e(phi) and their Jacobian for a set of throws and static data sharing parameters."""
 
@@ -175,12 +189,14 @@ class Problem:
         self.noise = {s: float(given.get(s, self._data_noise(s))) for s in self.signals}
         if static is not None:
             self.noise[STATIC] = float(given.get(STATIC, max(1e-3 * np.max(np.abs(static.force)), 1e-12)))
-        self._integrator = SensitivityIntegrator(model, len(self.unknowns), settings.rtol, settings.atol,
-                                                 settings.compiled) if self.throws else None
+        self._integrator = sensitivity_integrator(model, len(self.unknowns), settings.rtol, settings.atol) \
+            if self.throws else None
         self.replays = [Replay(model, th, self._integrator) for th in self.throws]
         self._stiffness = PairStiffness(model.n_elements, model.mesh.bars, model.mesh.tapered) if static else None
         self._pool = None
         self.evaluations = 0
+        self.last_outputs: list[dict[str, np.ndarray]] = []
+        self.last_stiffness: float | None = None
 
     def _data_noise(self, signal: str) -> float:
         levels = [th.noise[signal] for th in self.throws if signal in th.noise]
@@ -210,14 +226,16 @@ class Problem:
         """(signal, model - data, d(model)/d phi) blocks over valid samples, unweighted."""
         p, S = self.parameters(phi), self.seeds(phi)
         self.evaluations += 1
-        out = []
+        out, self.last_outputs = [], []
         for th, (Y, dY) in zip(self.throws, self._replays(p, S), strict=True):
+            self.last_outputs.append({name: Y[:, j] for j, name in enumerate(th.signals)})
             for j, name in enumerate(th.signals):
                 data = th.signals[name]
                 ok = ~np.isnan(data)
                 out.append((name, Y[ok, j] - data[ok], dY[ok, j]))
         if self.static is not None:
             k, dk = self._stiffness(p)
+            self.last_stiffness = k
             out.append((STATIC, k * self.static.toe - self.static.force, np.outer(self.static.toe, dk @ S)))
         return out
 
@@ -317,6 +335,8 @@ def calibrate(model, throws: list[MeasuredThrow], fit, start: SwitchParameters |
     the search does not converge (nothing of a half-done fit is returned).
     """
     wall = time.perf_counter()
+    if not list(fit):
+        raise ParameterError("fit: name at least one parameter to fit")
     problem = Problem(model, throws, list(fit), start, static, noise, settings)
     try:
         phi = problem.phi0()
@@ -343,6 +363,8 @@ def calibrate(model, throws: list[MeasuredThrow], fit, start: SwitchParameters |
                                    "(--params) or fewer parameters")
         e, J, blocks = problem.residuals(search.phi)
         result = summarise(problem, search.phi, e, J, blocks, iterations)
+        result.fitted = problem.last_outputs
+        result.static_stiffness = problem.last_stiffness
     finally:
         problem.close()
     result.wall_s = time.perf_counter() - wall

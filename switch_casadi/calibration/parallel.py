@@ -69,3 +69,53 @@ class ReplayPool:
             if process.is_alive():
                 process.terminate()
         self._workers = []
+
+
+def _run_group(conn, function, items) -> None:
+    try:
+        conn.send(("ok", [function(item) for item in items]))
+    except SimulationError as exc:
+        conn.send(("simulation", (exc.t_reached, exc.solver, exc.solver_message)))
+    except Exception as exc:
+        conn.send(("error", f"{type(exc).__name__}: {exc}"))
+    conn.close()
+
+
+def fork_map(function, items, workers: int, key=None) -> list:
+    """[function(item) for item in items] on ``workers`` forked processes.
+
+    Items with the same key(item) run in the same process, one after another (so what they share,
+    a model and its integrators, is built once); the groups are dealt to the processes largest
+    first. Results come back in the order of items.
+    """
+    items = list(items)
+    groups: dict = {}
+    for i, item in enumerate(items):
+        groups.setdefault(key(item) if key else i, []).append(i)
+    shares: list[list[int]] = [[] for _ in range(max(1, min(workers, len(groups))))]
+    for members in sorted(groups.values(), key=len, reverse=True):
+        min(shares, key=len).extend(members)
+    context = multiprocessing.get_context("fork")
+    running = []
+    for share in shares:
+        parent, child = context.Pipe()
+        process = context.Process(target=_run_group, args=(child, function, [items[i] for i in share]), daemon=True)
+        process.start()
+        child.close()
+        running.append((parent, process, share))
+    out: list = [None] * len(items)
+    failure = None
+    for conn, process, share in running:
+        status, payload = conn.recv()
+        process.join()
+        if status == "ok":
+            for i, result in zip(share, payload, strict=True):
+                out[i] = result
+        else:
+            failure = failure or (status, payload)
+    if failure is not None:
+        status, payload = failure
+        if status == "simulation":
+            raise SimulationError(*payload)
+        raise RuntimeError(f"a worker failed: {payload}")
+    return out

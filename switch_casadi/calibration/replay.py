@@ -208,6 +208,7 @@ class MeasuredThrow:
     signals: dict[str, np.ndarray]
     noise: dict[str, float]
     supply: SupplyProfile
+    units: dict[str, str] = field(default_factory=dict)
     metadata: dict = field(default_factory=dict)
 
     @property
@@ -254,7 +255,8 @@ def measured_throw(recording, model, signals=None, voltage: float | None = None,
     noise = {n: noise_level(t, y) for n, y in signals_.items()}
     _check_at_rest(recording.source, signals_["current"] if "current" in signals_ else recording.signals["current"],
                    noise.get("current", 0.0))
-    return MeasuredThrow(str(recording.source), t, signals_, noise, supply, dict(recording.metadata))
+    units = {n: model.outputs.units[n] for n in names}
+    return MeasuredThrow(str(recording.source), t, signals_, noise, supply, units, dict(recording.metadata))
 
 
 def _check_at_rest(source: str, current: np.ndarray, noise: float) -> None:

@@ -1,0 +1,265 @@
+"""``switch-casadi calibrate`` and ``switch-casadi diagnose``: measured throws in, a calibrated
+parameter file or a ranked fault diagnosis out.
+
+Bad input (a file without time or current, time not increasing, an unknown parameter, a
+parameter with no influence on the data) ends with one line and exit status 2; a fit that does
+not converge, or a solver failure, with exit status 3, and nothing is written.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from ..cli import positive_int, print_json
+from ..errors import ParameterError
+
+
+def _names(text: str) -> list[str]:
+    names = [n.strip() for n in text.split(",") if n.strip()]
+    if not names:
+        raise argparse.ArgumentTypeError("give parameter names separated by commas, e.g. R_m,K_e")
+    return names
+
+
+def _noise(text: str) -> dict[str, float]:
+    out = {}
+    for item in text.split(","):
+        name, _, value = item.partition("=")
+        try:
+            out[name.strip()] = float(value)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{item!r}: write signal=standard deviation in SI units, "
+                                             "e.g. current=0.1,toe_a=1e-4") from None
+    return out
+
+
+def _positive(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    if not value > 0:
+        raise argparse.ArgumentTypeError(f"{value} must be > 0")
+    return value
+
+
+def _status(text: str, quiet: bool) -> None:
+    if not quiet:
+        print(f"  {text}", file=sys.stderr)
+
+
+def _load_params(path):
+    from ..parameters import SwitchParameters
+    return SwitchParameters.load(path) if path else SwitchParameters()
+
+
+def _throws(args, model):
+    from ..recording import read_recording
+    from .replay import measured_throw
+    return [measured_throw(read_recording(path, required=("current",)), model, args.signals, args.voltage,
+                           args.t_step, args.supply_tolerance) for path in args.data]
+
+
+def _static(spec):
+    if spec is None:
+        return None
+    from .static import read_static, table2_experiment
+    return table2_experiment() if spec == "table2" else read_static(spec)
+
+
+def cmd_calibrate(args) -> int:
+    from ..model import SwitchModel
+    from .estimate import ConvergenceError, Settings, calibrate, profile_likelihood
+    if not args.data and args.static is None:
+        raise ParameterError("calibrate: give recordings (DATA ...), static data (--static), or both")
+    start = _load_params(args.params)
+    model = SwitchModel(start, n_elements=args.elements)
+    throws = _throws(args, model)
+    static = _static(args.static)
+    settings = Settings(rtol=args.rtol, atol=args.rtol, max_iterations=args.max_iterations, workers=args.workers)
+    _status(f"fitting {', '.join(args.fit)} to {len(throws)} recording(s)"
+            + (f" and {static.source}" if static else ""), args.json)
+    try:
+        result = calibrate(model, throws, args.fit, start, static, args.noise, settings,
+                           progress=lambda text: _status(text, args.json))
+    except ConvergenceError as exc:
+        print(f"switch-casadi: {exc}", file=sys.stderr)
+        return 3
+    if args.profile and len(result.names) >= 1:
+        for name in _most_correlated(result):
+            _status(f"profile likelihood of {name}", args.json)
+            result.profiles[name] = profile_likelihood(model, throws, result, name, start, static,
+                                                       settings=settings)
+    if args.out:
+        result.params.save(args.out)
+    if args.plot:
+        _plots(result, throws, static, args.plot)
+    if args.json:
+        print_json(result.to_json())
+    else:
+        print(report(result, args))
+    return 0
+
+
+def _most_correlated(result) -> list[str]:
+    """The two parameters with the largest |correlation| (one if only one was fitted)."""
+    import numpy as np
+    n = len(result.names)
+    if n == 1:
+        return list(result.names)
+    c = np.abs(result.correlation - np.eye(n))
+    i, j = np.unravel_index(int(np.argmax(c)), c.shape)
+    return [result.names[i], result.names[j]]
+
+
+def _plots(result, throws, static, path) -> None:
+    from ..plotting import save_figure
+    from .plots import correlation_figure, fit_figure, profile_figure
+    path = Path(path)
+    save_figure(fit_figure(result, throws, static), path)
+    save_figure(correlation_figure(result), path.with_name(f"{path.stem}_correlation{path.suffix}"))
+    if result.profiles:
+        save_figure(profile_figure(result.profiles), path.with_name(f"{path.stem}_profile{path.suffix}"))
+
+
+def report(result, args) -> str:
+    lines = [f"Calibration: {result.iterations} iterations, converged, {result.n_data} residuals, "
+             f"chi^2 {result.chi2:.6g} ({result.wall_s:.1f} s)", "",
+             f"  {'parameter':16s} {'estimate':>13s} {'std error':>11s}   95 % interval"]
+    for name in result.names:
+        se = result.std_errors[name]
+        lo, hi = result.ci95[name]
+        flag = "  UNIDENTIFIABLE" if name in result.unidentifiable else ""
+        lines.append(f"  {name:16s} {result.estimates[name]:13.6g} {'-' if se is None else f'{se:.3g}':>11s}   "
+                     f"[{lo:.6g}, {hi:.6g}]{flag}")
+    lines += ["", "  fit quality (RMS residual, noise level):"]
+    lines += [f"    {s:14s} {result.rmse[s]:.4g}  (noise {result.noise[s]:.4g})" for s in result.rmse]
+    for c in result.combinations:
+        se = c["std_error"]
+        lines.append(f"  not determined by the data: {c['expression']} (standard error "
+                     f"{'infinite' if se is None else f'{se:.3g}'} in ln units)")
+    if result.at_bounds:
+        lines.append(f"  at a bound of its range: {', '.join(result.at_bounds)}")
+    for name, prof in result.profiles.items():
+        lo, hi = prof["ci95"]
+        lines.append(f"  profile likelihood of {name}: 95 % [{lo if lo is not None else 'beyond grid'}, "
+                     f"{hi if hi is not None else 'beyond grid'}] (Wald [{prof['wald_ci95'][0]:.6g}, "
+                     f"{prof['wald_ci95'][1]:.6g}])")
+    if args.out:
+        lines.append(f"  parameters written to {args.out}")
+    if args.plot:
+        lines.append(f"  figures written to {args.plot} (and _correlation, _profile)")
+    return "\n".join(lines)
+
+
+def cmd_diagnose(args) -> int:
+    from ..recording import read_recording
+    from ..studies.faults import DUAL_DRIVE, HEALTHY
+    from .diagnosis import diagnose
+    from .estimate import Settings
+    baseline = _load_params(args.params)
+    base = (DUAL_DRIVE if args.drives == 2 else HEALTHY).with_elements(args.elements)
+    recording = read_recording(args.data, required=("current",))
+    _status(f"diagnosing {args.data} against every fault class", args.json)
+    result = diagnose(recording, baseline, base, args.criterion, args.margin, args.rated_voltage,
+                      args.regulation, args.voltage, args.t_step,
+                      Settings(rtol=args.rtol, atol=args.rtol, workers=args.workers))
+    if args.json:
+        print_json(result.to_json())
+        return 0
+    verdict = (f"ambiguous: {result.ranking[0].label} or {', '.join(result.inseparable)} (margin "
+               f"{result.margin:.3g} < {args.margin:g})" if result.ambiguous
+               else f"most likely: {result.most_likely} (margin {result.margin:.4g} to {result.ranking[1].label})")
+    lines = [f"Diagnosis of {args.data}: {verdict}", "",
+             f"  {'class':16s} {'variant':22s} {result.criterion.upper():>12s}   severity"]
+    for r in result.ranking:
+        severity = ", ".join(f"{k} = {v:.4g}" for k, v in r.severity.items()) or "-"
+        lines.append(f"  {r.label:16s} {r.variant:22s} {r.criterion:12.1f}   {severity}")
+    if result.current_inseparable:
+        lines.append(f"  the current alone does not separate {result.ranking[0].label} from: "
+                     f"{', '.join(result.current_inseparable)}")
+    if result.needs_toe:
+        lines.append(f"  the toe position is what separates it from: {', '.join(result.needs_toe)}")
+    for label, why in result.not_applicable.items():
+        lines.append(f"  {label}: not tested ({why})")
+    print("\n".join(lines))
+    return 0
+
+
+def _common(p) -> None:
+    p.add_argument("--params", metavar="FILE.toml", help="parameter file: starting values (calibrate) or the "
+                                                          "healthy machine (diagnose); default the built-in values")
+    p.add_argument("--elements", type=positive_int, default=20, help="elements per blade (default 20)")
+    p.add_argument("--voltage", type=float, help="supply step, V, for a recording without supply_voltage")
+    p.add_argument("--t-step", type=float, help="time of that step, s (default: the first sample)")
+    p.add_argument("--supply-tolerance", type=_positive, metavar="V",
+                   help="how far the replayed supply may be from the measured one, V (default: 4 times the "
+                        "voltage's noise and at least 0.1 %% of its peak)")
+    p.add_argument("--rtol", type=_positive, default=1e-6,
+                   help="tolerance of the replays' integration (rtol = atol, nominal-scaled; default 1e-6)")
+    p.add_argument("--workers", type=positive_int, default=1,
+                   help="processes: recordings (calibrate) or fault classes (diagnose) in parallel (default 1)")
+    p.add_argument("--json", action="store_true", help="print the result as one JSON object")
+
+
+def register(subparsers) -> None:
+    cal = subparsers.add_parser(
+        "calibrate", help="fit parameters to measured throws and/or static force-displacement data",
+        description="Weighted least squares of the --fit parameters against recordings (CSV as simulate --out "
+                    "writes them, or Parquet: t [s], current [A], supply_voltage [V], toe_a [m] or [mm], ...; the "
+                    "measured supply is replayed as the input) and static data (toe [mm], force [N]), with exact "
+                    "derivatives from forward sensitivities. Prints estimates, standard errors, 95 % intervals, "
+                    "correlations and the combinations the data cannot determine.")
+    cal.add_argument("data", nargs="*", metavar="DATA", help="recordings (.csv or .parquet); they share parameters")
+    cal.add_argument("--fit", type=_names, required=True, metavar="NAMES",
+                     help="parameters to fit, comma-separated (e.g. R_m,K_e,L_m,mu)")
+    cal.add_argument("--static", metavar="F.csv",
+                     help="static force-displacement data (toe [mm], force [N]); 'table2' for the paper's "
+                          "experimental column")
+    cal.add_argument("--signals", type=_names, metavar="NAMES",
+                     help="recorded signals to fit (default: every model output recorded but the supply voltage "
+                          "and power)")
+    cal.add_argument("--noise", type=_noise, metavar="S=STD,...",
+                     help="noise standard deviations in SI units, e.g. current=0.1,toe_a=1e-4 (default: estimated "
+                          "from the data, then from the residuals)")
+    cal.add_argument("--out", metavar="FITTED.toml", help="write the fitted parameters (a file --params accepts)")
+    cal.add_argument("--plot", metavar="F.png", help="write measured vs fitted with residuals (F.png), the "
+                                                      "correlation heat map (F_correlation.png) and, with "
+                                                      "--profile, the profiles (F_profile.png)")
+    cal.add_argument("--profile", action="store_true",
+                     help="profile likelihood of the two most correlated parameters")
+    cal.add_argument("--max-iterations", type=positive_int, default=40,
+                     help="iterations of the search before it counts as not converged (default 40)")
+    _common(cal)
+    cal.set_defaults(func=cmd_calibrate)
+
+    dia = subparsers.add_parser(
+        "diagnose", help="rank the fault classes of the library as the explanation of a recorded throw",
+        description="Fit each fault class's parameters (friction, obstruction gap, bar stiffness, lock, blade "
+                    "stiffness, supply level; lost bars and failed drives as structures) to one recording, rank "
+                    "the classes by BIC (or AIC), and report the most likely with its severity and the margin to "
+                    "the next, or 'ambiguous' when the margin is below --margin.")
+    dia.add_argument("data", metavar="DATA", help="the recording (.csv or .parquet)")
+    dia.add_argument("--criterion", choices=("bic", "aic"), default="bic", help="ranking criterion (default bic)")
+    dia.add_argument("--margin", type=_positive, default=10.0,
+                     help="criterion difference below which two classes count as not separated (default 10)")
+    dia.add_argument("--drives", type=int, choices=(1, 2), default=1,
+                     help="drives of the machine: 1 at blade A's toe (default), 2 at both toes")
+    dia.add_argument("--rated-voltage", type=_positive, default=120.0, help="the supply's rating, V (default 120)")
+    dia.add_argument("--regulation", type=_positive, default=0.03,
+                     help="standard deviation of a healthy supply about its rating, a fraction (default 0.03)")
+    _common_diagnose(dia)
+    dia.set_defaults(func=cmd_diagnose)
+
+
+def _common_diagnose(p) -> None:
+    p.add_argument("--params", metavar="FILE.toml", help="the healthy machine's parameters (default built-in)")
+    p.add_argument("--elements", type=positive_int, default=20, help="elements per blade (default 20)")
+    p.add_argument("--voltage", type=float, help="supply step, V, for a recording without supply_voltage")
+    p.add_argument("--t-step", type=float, help="time of that step, s (default: the first sample)")
+    p.add_argument("--rtol", type=_positive, default=1e-6,
+                   help="tolerance of the replays' integration (rtol = atol, nominal-scaled; default 1e-6)")
+    p.add_argument("--workers", type=positive_int, default=1, help="processes for the fault classes (default 1)")
+    p.add_argument("--json", action="store_true", help='print {"most_likely", "ambiguous", "ranking", ...} as JSON')
