@@ -243,8 +243,8 @@ def register(subparsers) -> None:
                     "the next, or 'ambiguous' when the margin is below --margin.")
     dia.add_argument("data", metavar="DATA", help="the recording (.csv or .parquet)")
     dia.add_argument("--criterion", choices=("bic", "aic"), default="bic", help="ranking criterion (default bic)")
-    dia.add_argument("--margin", type=_positive, default=10.0,
-                     help="criterion difference below which two classes count as not separated (default 10)")
+    dia.add_argument("--margin", type=_positive, default=6.0,
+                     help="criterion difference below which two classes count as not separated (default 6)")
     dia.add_argument("--drives", type=int, choices=(1, 2), default=1,
                      help="drives of the machine: 1 at blade A's toe (default), 2 at both toes")
     dia.add_argument("--rated-voltage", type=_positive, default=120.0, help="the supply's rating, V (default 120)")

@@ -7,7 +7,9 @@ E), or a change of structure (a stretcher bar lost, one of several drives withou
 nothing (healthy). Each is fitted by the same least squares as a calibration, every class with
 the same noise levels (estimated once from the recording's own second differences), from
 several starting values (the baseline and the library's severities, the best of them refined),
-and ranked by BIC = chi^2 + k ln N (or AIC = chi^2 + 2k), k its number of fitted parameters.
+and ranked by BIC = chi^2 + k ln N (or AIC = chi^2 + 2k), k its number of fitted parameters. BIC is
+the default: a fault class fitted to a healthy throw lands at its healthy value and gains about one
+unit of chi^2, which AIC's penalty of 2 per parameter cannot tell from a fault.
 
 The supply voltage is replayed, so a low supply does not show in the fit of the current or the
 toe; it shows in the voltage itself. The supply hypothesis fits the supply's level (k = 1),
@@ -36,7 +38,10 @@ from .estimate import Problem, Settings, levenberg_marquardt
 from .replay import MeasuredThrow, measured_throw
 
 CRITERIA = ("bic", "aic")
-MARGIN = 10.0                 # criterion difference below which two classes are not told apart
+# criterion difference below which two classes are not told apart: 6 is "strong evidence" for a BIC
+# difference (Kass & Raftery 1995); it must stay below BIC's penalty ln N of one parameter (9.2 for
+# 10^4 samples), or a healthy throw could never be told from a fault fitted at its healthy value
+MARGIN = 6.0
 SUPPLY_TOLERANCE = 0.03       # a healthy supply's regulation: standard deviation, fraction of the rating
 
 

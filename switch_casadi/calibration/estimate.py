@@ -45,6 +45,7 @@ Z95 = 1.959963984540054          # two-sided 95 % normal quantile
 CHI2_95 = 3.841458820694124       # 95 % quantile of chi^2 with one degree of freedom
 MAX_LN_ERROR = math.log(2) / Z95  # a combination known worse than a factor of 2 at 95 % is unidentifiable
 NO_INFLUENCE = 1e-6               # |d chi / d phi| below this: the parameter does not reach the data
+MAX_SE = 1e6                      # a standard error (in ln units) beyond this is reported as none: unbounded
 CHI2_TOL = 1e-3                   # converged when a Gauss-Newton step would lower chi^2 by less than this
 STATIC = "force"                  # the static data's signal name
 
@@ -410,16 +411,11 @@ def summarise(problem: Problem, phi, e, J, blocks, iterations: int, converged: b
     std = np.outer(se_phi, se_phi)
     correlation = np.where(std > 0, cov / np.where(std > 0, std, 1.0), 0.0)
     estimates, std_errors, ci95, at_bounds = {}, {}, {}, []
-    table = {row["name"]: row for row in describe()}
     for j, (u, f) in enumerate(zip(problem.unknowns, phi, strict=True)):
-        theta = u.to_theta(f)
-        estimates[u.name] = theta
-        finite = se_phi[j] < 1e100
-        std_errors[u.name] = float(u.dtheta_dphi(f) * se_phi[j]) if finite else None
-        row = table[u.name]
-        lo = u.to_theta(f - Z95 * se_phi[j]) if finite else row["lo"]
-        hi = u.to_theta(f + Z95 * se_phi[j]) if finite else row["hi"]
-        ci95[u.name] = [float(max(lo, row["lo"])), float(min(hi, row["hi"]))]
+        estimates[u.name] = u.to_theta(f)
+        std_errors[u.name] = float(u.dtheta_dphi(f) * se_phi[j]) if se_phi[j] < MAX_SE else None
+        lo, hi = max(f - Z95 * se_phi[j], u.lo), min(f + Z95 * se_phi[j], u.hi)   # clipped to the range
+        ci95[u.name] = [float(u.to_theta(lo)), float(u.to_theta(hi))]
         if np.isclose(f, u.lo) or np.isclose(f, u.hi):
             at_bounds.append(u.name)
     combinations = []
@@ -428,7 +424,7 @@ def summarise(problem: Problem, phi, e, J, blocks, iterations: int, converged: b
             v = Vt[k] / np.max(np.abs(Vt[k]))
             combinations.append({"parameters": {n: float(c) for n, c in zip(names, v, strict=True) if abs(c) > 0.05},
                                  "expression": _expression(problem.unknowns, v),
-                                 "std_error": float(inv_sv[k]) if inv_sv[k] < 1e100 else None})
+                                 "std_error": float(inv_sv[k]) if inv_sv[k] < MAX_SE else None})
     unidentifiable = [n for n, s in zip(names, se_phi, strict=True) if s > MAX_LN_ERROR]
     rmse, counts = {}, {}
     for name, r, _ in blocks:

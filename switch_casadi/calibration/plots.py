@@ -14,7 +14,8 @@ def fit_figure(result, throws, static=None):
     from ..plotting import plt
     signals = list(dict.fromkeys(s for th in throws for s in th.signals))
     columns = len(throws) + (static is not None)
-    fig, axes = plt.subplots(2 * max(len(signals), 1), columns, figsize=(4.2 * columns, 2.3 * 2 * len(signals)),
+    rows = 2 * max(len(signals), 1)
+    fig, axes = plt.subplots(rows, columns, figsize=(4.2 * columns, 2.3 * rows),
                              squeeze=False, sharex="col")
     for c, (th, fitted) in enumerate(zip(throws, result.fitted, strict=True)):
         for r, name in enumerate(signals):

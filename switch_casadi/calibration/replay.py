@@ -32,6 +32,7 @@ from ..forward_sensitivity import (
 
 SUPPLY = "supply_voltage"
 NOT_FITTED = (SUPPLY, "power")      # the input itself, and a product of it with the current
+SMOOTHING = 11                      # samples of the moving average the supply's knots are chosen on
 CALL_SIZES = (256, 2048)            # intervals per integrator call (each size is built once)
 ON_GRID = 1e-6                      # a time within this fraction of the interval of a grid time is on it
 
@@ -62,8 +63,8 @@ class SupplyProfile:
     """The replayed supply: knots (t_i, V_i) joined linearly, a jump where two knots share a time,
     and the time the motor circuit opens (None: it stays closed).
 
-    max_error, rms_error: of the knots' line against the measured samples [V] (at a jump, a sample
-    belongs to the side whose level it shows).
+    tolerance: how far from the smoothed measurement the line may be [V]; max_error, rms_error: of
+    the line against the raw samples [V] (at a jump, a sample belongs to the side whose level it shows).
     """
 
     times: np.ndarray
@@ -107,15 +108,17 @@ class SupplyProfile:
 
 
 def compress_supply(t: np.ndarray, v: np.ndarray, tolerance: float | None = None) -> SupplyProfile:
-    """A few linear pieces through a measured supply voltage, every sample within ``tolerance``.
+    """A few linear pieces through a measured supply voltage, within ``tolerance`` of it smoothed.
 
-    tolerance [V]: default four times the voltage's noise level (``noise_level``) and at least
+    tolerance [V]: default three times the voltage's noise level (``noise_level``) and at least
     0.1 % of its largest value. Jumps (a change of more than ten tolerances and 5 % of the largest
     value from one sample to the next) are kept as jumps at the last sample that shows the old
-    level (where simulate() puts them); the stretches between jumps are fitted by
-    Douglas-Peucker knot selection and a least-squares fit of the knot values, with knots added
-    until every sample is within the tolerance. A stretch within the tolerance of zero is exactly
-    zero. The motor circuit opens at the start of the last zero stretch after switch-on.
+    level (where simulate() puts them). Each stretch between jumps is smoothed by a centred
+    moving average of SMOOTHING samples (noise falls by its square root), its knots chosen by
+    Douglas-Peucker on the smoothed samples, the knot values fitted by least squares to the raw
+    samples, and knots added until every smoothed sample is within the tolerance. A stretch within
+    the tolerance of zero is exactly zero. The motor circuit opens at the start of the last zero
+    stretch after switch-on. The profile's max_error and rms_error are against the raw samples.
     """
     ok = ~np.isnan(v)
     t, v = np.asarray(t, dtype=float)[ok], np.asarray(v, dtype=float)[ok]
@@ -123,7 +126,7 @@ def compress_supply(t: np.ndarray, v: np.ndarray, tolerance: float | None = None
         raise ParameterError("supply voltage: fewer than two valid samples")
     peak = float(np.max(np.abs(v)))
     if tolerance is None:
-        tolerance = max(4.0 * noise_level(t, v), 1e-3 * peak, 1e-9)
+        tolerance = max(3.0 * noise_level(t, v), 1e-3 * peak, 1e-9)
     elif not (isinstance(tolerance, int | float) and tolerance > 0):
         raise ParameterError(f"supply tolerance = {tolerance!r} V must be > 0")
     jump = max(10 * tolerance, 0.05 * peak)
@@ -132,7 +135,7 @@ def compress_supply(t: np.ndarray, v: np.ndarray, tolerance: float | None = None
     times, values, zero = [], [], []
     for a, b in zip(starts, ends, strict=True):
         kt, kv = _fit_stretch(t[a:b + 1], v[a:b + 1], tolerance)
-        if np.all(np.abs(v[a:b + 1]) <= tolerance):
+        if np.all(np.abs(_smoothed(v[a:b + 1])) <= tolerance):
             kv = np.zeros_like(kv)
         if a > 0:                                                  # the jump at the previous stretch's end
             kt[0] = t[a - 1]
@@ -153,15 +156,28 @@ def compress_supply(t: np.ndarray, v: np.ndarray, tolerance: float | None = None
     return profile
 
 
+def _smoothed(v: np.ndarray, window: int | None = None) -> np.ndarray:
+    """Centred moving average over ``window`` samples (fewer, still centred, near the ends)."""
+    window = SMOOTHING if window is None else window
+    half = min(window // 2, (len(v) - 1) // 2)
+    if half == 0:
+        return v.copy()
+    c = np.r_[0.0, np.cumsum(v)]
+    i = np.arange(len(v))
+    reach = np.minimum(np.minimum(i, len(v) - 1 - i), half)
+    return (c[i + reach + 1] - c[i - reach]) / (2 * reach + 1)
+
+
 def _fit_stretch(t: np.ndarray, v: np.ndarray, tol: float) -> tuple[np.ndarray, np.ndarray]:
-    """Knots of a continuous piecewise-linear least-squares fit within tol of every sample."""
+    """Knots of a continuous piecewise-linear least-squares fit within tol of every smoothed sample."""
     if len(t) == 1:
         return t.copy(), v.copy()
-    knots = sorted(_douglas_peucker(t, v, tol))
+    smooth = _smoothed(v)
+    knots = sorted(_douglas_peucker(t, smooth, tol))
     while True:
         idx = np.array(knots)
         values = _least_squares_knots(t, v, idx)
-        error = np.abs(np.interp(t, t[idx], values) - v)
+        error = np.abs(np.interp(t, t[idx], values) - smooth)
         worst = int(np.argmax(error))
         if error[worst] <= tol or worst in knots:
             return t[idx], values
