@@ -128,7 +128,9 @@ def test_bad_recordings(small, recording):
     with pytest.raises(ParameterError, match="--voltage"):
         measured_throw(no_supply, small)
     throw = measured_throw(no_supply, small, voltage=120.0, t_step=0.5)
-    assert list(throw.supply.values) == [0.0, 0.0, 120.0] and throw.supply.off_at is None
+    assert list(throw.supply.values) == [0.0, 0.0, 120.0]
+    # the cut-off found in the current: within one sample of the supervisor's (at the end of stroke)
+    assert throw.supply.off_at == pytest.approx(recording.metadata["events"]["motor_off_at"], abs=1.01e-3)
     empty = Recording(recording.t, {**signals, "toe_a": np.full(len(recording.t), np.nan)}, recording.units, "x")
     with pytest.raises(ParameterError, match="no valid sample"):
         measured_throw(empty, small)

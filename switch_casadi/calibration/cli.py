@@ -59,7 +59,7 @@ def _throws(args, model):
     from ..recording import read_recording
     from .replay import measured_throw
     return [measured_throw(read_recording(path, required=("current",)), model, args.signals, args.voltage,
-                           args.t_step, args.supply_tolerance) for path in args.data]
+                           args.t_step, args.supply_tolerance, args.t_off) for path in args.data]
 
 
 def _static(spec):
@@ -164,7 +164,7 @@ def cmd_diagnose(args) -> int:
     recording = read_recording(args.data, required=("current",))
     _status(f"diagnosing {args.data} against every fault class", args.json)
     result = diagnose(recording, baseline, base, args.criterion, args.margin, args.rated_voltage,
-                      args.regulation, args.voltage, args.t_step,
+                      args.regulation, args.voltage, args.t_step, args.t_off,
                       Settings(rtol=args.rtol, atol=args.rtol, workers=args.workers))
     if args.json:
         print_json(result.to_json())
@@ -194,6 +194,9 @@ def _common(p) -> None:
     p.add_argument("--elements", type=positive_int, default=20, help="elements per blade (default 20)")
     p.add_argument("--voltage", type=float, help="supply step, V, for a recording without supply_voltage")
     p.add_argument("--t-step", type=float, help="time of that step, s (default: the first sample)")
+    p.add_argument("--t-off", type=float,
+                   help="when the motor was cut, s, for a recording without supply_voltage (default: found in the "
+                        "current, where it falls fastest after the inrush)")
     p.add_argument("--supply-tolerance", type=_positive, metavar="V",
                    help="how far the replayed supply may be from the measured one, V (default: 4 times the "
                         "voltage's noise and at least 0.1 %% of its peak)")
@@ -259,6 +262,9 @@ def _common_diagnose(p) -> None:
     p.add_argument("--elements", type=positive_int, default=20, help="elements per blade (default 20)")
     p.add_argument("--voltage", type=float, help="supply step, V, for a recording without supply_voltage")
     p.add_argument("--t-step", type=float, help="time of that step, s (default: the first sample)")
+    p.add_argument("--t-off", type=float,
+                   help="when the motor was cut, s, for a recording without supply_voltage (default: found in the "
+                        "current, where it falls fastest after the inrush)")
     p.add_argument("--rtol", type=_positive, default=1e-6,
                    help="tolerance of the replays' integration (rtol = atol, nominal-scaled; default 1e-6)")
     p.add_argument("--workers", type=positive_int, default=1, help="processes for the fault classes (default 1)")

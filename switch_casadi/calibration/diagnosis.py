@@ -136,12 +136,13 @@ class Diagnosis:
 def diagnose(recording, baseline: SwitchParameters | None = None, base: Structure = HEALTHY,
              criterion: str = "bic", margin: float = MARGIN, rated_voltage: float = 120.0,
              supply_tolerance: float = SUPPLY_TOLERANCE, voltage: float | None = None, t_step: float | None = None,
-             settings: Settings | None = None) -> Diagnosis:
+             t_off: float | None = None, settings: Settings | None = None) -> Diagnosis:
     """Rank every fault class of the library as the explanation of ``recording`` (a Recording).
 
     baseline: the machine's parameters when healthy (default the model's defaults); base: its
-    structure (drives, bars, mesh). voltage, t_step: the supply step if the recording has no
-    supply voltage. settings: of the fits (settings.workers: processes for the classes).
+    structure (drives, bars, mesh). voltage, t_step, t_off: the supply step and its cut-off if the
+    recording has no supply voltage (``measured_throw``). settings: of the fits (settings.workers:
+    processes for the classes).
     """
     settings = Settings() if settings is None else settings
     if criterion not in CRITERIA:
@@ -153,7 +154,7 @@ def diagnose(recording, baseline: SwitchParameters | None = None, base: Structur
     baseline = SwitchParameters() if baseline is None else baseline
     candidates, skipped = hypotheses(base)
     reference = base.build(baseline)
-    throw = measured_throw(recording, reference, voltage=voltage, t_step=t_step)
+    throw = measured_throw(recording, reference, voltage=voltage, t_step=t_step, t_off=t_off)
     noise = {s: max(v, 1e-12) for s, v in throw.noise.items()}
     tasks = [(h, throw, baseline, noise, settings) for h in candidates]
     if settings.workers > 1:

@@ -233,12 +233,13 @@ class MeasuredThrow:
 
 
 def measured_throw(recording, model, signals=None, voltage: float | None = None, t_step: float | None = None,
-                   tolerance: float | None = None) -> MeasuredThrow:
+                   tolerance: float | None = None, t_off: float | None = None) -> MeasuredThrow:
     """Prepare a recording (``switch_casadi.recording.Recording``) for fitting ``model``.
 
     signals: the outputs to fit (default every model output in the recording except the supply
     voltage and the power). The supply comes from the recording's supply_voltage column, or, if
-    it has none, from ``voltage`` (a step at ``t_step``).
+    it has none, from ``voltage``: a step at ``t_step`` (default the first sample), cut off at
+    ``t_off`` (default: found in the current, ``cut_off_in_current``).
     """
     t = np.asarray(recording.t, dtype=float)
     if "current" not in recording.signals:
@@ -260,10 +261,7 @@ def measured_throw(recording, model, signals=None, voltage: float | None = None,
     if SUPPLY in recording.signals:
         supply = compress_supply(t, recording.signals[SUPPLY], tolerance)
     elif voltage is not None:
-        step_at = t[0] if t_step is None else float(t_step)
-        if not t[0] <= step_at < t[-1]:
-            raise ParameterError(f"t_step = {step_at!r} s lies outside the recording ({t[0]:g} .. {t[-1]:g} s)")
-        supply = SupplyProfile(np.array([t[0], step_at, step_at]), np.array([0.0, 0.0, float(voltage)]), None, 0.0)
+        supply = _step_supply(t, np.asarray(recording.signals["current"], dtype=float), float(voltage), t_step, t_off)
     else:
         raise ParameterError(f"{recording.source}: no supply_voltage column; give the supply voltage (--voltage) "
                              "and its step time (--t-step)")
@@ -273,6 +271,36 @@ def measured_throw(recording, model, signals=None, voltage: float | None = None,
                    noise.get("current", 0.0))
     units = {n: model.outputs.units[n] for n in names}
     return MeasuredThrow(str(recording.source), t, signals_, noise, supply, units, dict(recording.metadata))
+
+
+def _step_supply(t, current, voltage: float, t_step, t_off) -> SupplyProfile:
+    step_at = t[0] if t_step is None else float(t_step)
+    if not t[0] <= step_at < t[-1]:
+        raise ParameterError(f"t_step = {step_at!r} s lies outside the recording ({t[0]:g} .. {t[-1]:g} s)")
+    off = cut_off_in_current(t, current, step_at) if t_off is None else float(t_off)
+    if off is not None and not step_at < off <= t[-1]:
+        raise ParameterError(f"t_off = {off!r} s must lie after the step ({step_at:g} s) and within the recording")
+    return SupplyProfile(np.array([t[0], step_at, step_at]), np.array([0.0, 0.0, voltage]), off, 0.0)
+
+
+def cut_off_in_current(t: np.ndarray, current: np.ndarray, t_step: float) -> float | None:
+    """When the motor circuit opened, from the current alone: the sample before its largest fall
+    from one sample to the next after the inrush peak. At a cut-off the armature current collapses
+    within L_m/R_m (4 ms), and reverses where the armature is shorted; during a throw it changes
+    slowly. None if no fall exceeds ten noise levels and 10 % of the peak (no cut-off recorded)."""
+    ok = ~np.isnan(current)
+    t, i = t[ok], current[ok]
+    after = np.flatnonzero(t > t_step)
+    if len(after) < 3:
+        return None
+    peak = after[0] + int(np.argmax(i[after]))
+    falls = -np.diff(i[peak:])
+    if len(falls) == 0:
+        return None
+    k = int(np.argmax(falls))
+    if falls[k] < max(10 * noise_level(t, i), 0.1 * float(np.max(np.abs(i)))):
+        return None
+    return float(t[peak + k])
 
 
 def _check_at_rest(source: str, current: np.ndarray, noise: float) -> None:

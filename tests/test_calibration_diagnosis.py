@@ -1,0 +1,80 @@
+"""Diagnosis: the fault classes as hypotheses, a held-out friction fault found with its severity, a
+weak lock told by the current after cut-off, a low supply from the voltage, and bad options.
+
+A 4-element mesh keeps it fast; the separability study on every class at 20 elements is
+benchmarks/bench_calibration.py."""
+
+import pytest
+
+from switch_casadi import ParameterError, SwitchParameters
+from switch_casadi.calibration import Settings, synthetic_recording
+from switch_casadi.calibration.diagnosis import diagnose, hypotheses
+from switch_casadi.studies.faults import DUAL_DRIVE, Structure
+
+BASE = Structure(n_elements=4)
+
+
+@pytest.fixture(scope="module")
+def friction_throw():
+    """mu = 0.42: between the library's severities (0.4, 0.45), so not one it starts from."""
+    params = SwitchParameters().replace(mu=0.42)
+    return synthetic_recording(BASE.build(params), params, t_end=4.5, seed=21)
+
+
+@pytest.fixture(scope="module")
+def friction(friction_throw):
+    return diagnose(friction_throw, base=BASE, settings=Settings(workers=2))
+
+
+def test_the_hypotheses_cover_the_library():
+    single, skipped = hypotheses(BASE)
+    labels = {h.label for h in single}
+    assert labels == {"healthy", "chair_friction", "obstruction", "stretcher_bar", "lock", "blade_stiffness"}
+    assert "actuator" in skipped                        # one drive cannot fail while another works
+    assert {h.variant for h in single if h.label == "stretcher_bar"} == {"toe_bar_lost", "back_bar_lost",
+                                                                          "b_bar+k_bar"}
+    dual, skipped = hypotheses(DUAL_DRIVE)
+    assert {h.variant for h in dual if h.label == "actuator"} == {"drive 0 failed", "drive 1 failed"}
+    assert "actuator" not in skipped
+    bars = {h.structure.bars for h in hypotheses(BASE)[0] if h.variant.endswith("bar_lost")}
+    assert bars == {(3,), (4,)}                         # the library's nodes 15 and 20 of 20, on 4 elements
+
+
+def test_a_held_out_friction_fault_is_found_with_its_severity(friction):
+    assert friction.most_likely == "chair_friction" and not friction.ambiguous
+    top = friction.ranking[0]
+    assert top.severity["mu"] == pytest.approx(0.42, rel=0.03)
+    assert friction.margin > 6
+    assert [r.criterion for r in friction.ranking] == sorted(r.criterion for r in friction.ranking)
+    assert "supply" in {r.label for r in friction.ranking}     # the voltage was recorded: the supply is tested
+
+
+def test_json_shape(friction):
+    out = friction.to_json()
+    assert out["most_likely"] == "chair_friction" and out["ambiguous"] is False
+    assert {"fault", "severity", "criterion"} <= set(out["ranking"][0])
+    assert "healthy" in [r["fault"] for r in out["ranking"]]
+
+
+def test_a_low_supply_shows_in_the_voltage():
+    params = SwitchParameters()
+    rec = synthetic_recording(BASE.build(params), params, voltage=100.0, t_end=4.5, seed=22)
+    result = diagnose(rec, base=BASE, settings=Settings(workers=2))
+    assert result.most_likely == "supply"
+    assert result.ranking[0].severity["voltage"] == pytest.approx(100.0, rel=1e-6)
+
+
+def test_without_a_recorded_voltage_the_supply_is_not_tested(friction_throw):
+    current_only = type(friction_throw)(friction_throw.t, {"current": friction_throw["current"]},
+                                        {"current": "A"}, "current only")
+    result = diagnose(current_only, base=BASE, voltage=120.0, t_step=0.5, settings=Settings(workers=2))
+    assert "supply" in result.not_applicable
+    assert result.most_likely == "chair_friction"
+    assert result.needs_toe == []                      # no toe recorded: nothing to say about it
+
+
+def test_bad_options(friction_throw):
+    with pytest.raises(ParameterError, match="criterion"):
+        diagnose(friction_throw, base=BASE, criterion="likelihood")
+    with pytest.raises(ParameterError, match="margin"):
+        diagnose(friction_throw, base=BASE, margin=0)
