@@ -79,8 +79,6 @@ def cmd_calibrate(args) -> int:
     throws = _throws(args, model)
     static = _static(args.static)
     settings = Settings(rtol=args.rtol, atol=args.rtol, max_iterations=args.max_iterations, workers=args.workers)
-    _status(f"fitting {', '.join(args.fit)} to {len(throws)} recording(s)"
-            + (f" and {static.source}" if static else ""), args.json)
     try:
         result = calibrate(model, throws, args.fit, start, static, args.noise, settings,
                            progress=lambda text: _status(text, args.json))

@@ -343,6 +343,10 @@ def calibrate(model, throws: list[MeasuredThrow], fit, start: SwitchParameters |
         phi = problem.phi0()
         first = problem.residuals(phi)
         _check_influence(problem, first[1])
+        if progress:
+            progress(f"fitting {', '.join(fit)} to {len(problem.throws)} recording(s)"
+                     + (f" and {static.source}" if static is not None else "")
+                     + f": {len(first[0])} residuals, chi2 {float(first[0] @ first[0]):.6g} at the start")
         problem.start_workers()
         search = levenberg_marquardt(problem, phi, first=first, progress=progress)
         iterations = search.iterations
