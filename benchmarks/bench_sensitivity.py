@@ -15,8 +15,10 @@ For the default throw (120 V at 1 s, 2 x 20 elements) and each scalar parameter:
 * the verdict for the closure time and each output at closure (toe velocity, current, actuator
   force, motor speed): "ok" when |sensitivity - reference| <= 1e-3 |reference|; "zero" when both
   are exactly zero (the parameter does not reach the throw before closure); "unresolved" when both
-  elasticities |dy/dp p / y| are below 1e-8 (the metric moves by less than 1e-10 of itself over the
-  finite-difference steps, below the reference's resolution); otherwise "FAIL". A parameter on a
+  elasticities |dy/dp p / y| are below 1e-7: the sensitivities control each direction to about rtol
+  = 1e-9 of its largest state sensitivity, so an output moved by less than 100 times that has no
+  relative accuracy to check (and the reference resolves such a change, 1e-9 of the metric over
+  its steps, only to a few per cent); otherwise "FAIL". A parameter on a
   branch point of the model (obstruction_gap = 0: any positive value puts an obstacle in the toe's
   way) has no derivative and is listed as such.
 
@@ -43,7 +45,7 @@ from switch_casadi.studies.sensitivity import AT_CLOSURE, ClosureSensitivity, Re
 
 GROUP = 8
 RELATIVE = 1e-3
-RESOLUTION = 1e-8
+RESOLUTION = 1e-7   # elasticity below which neither computation resolves a derivative (100 x the sensitivities' rtol)
 BRANCH_POINTS = {"obstruction_gap": "no derivative at 0: any positive gap puts an obstacle in the toe's way"}
 METRICS = ("closed_at_s", *AT_CLOSURE)
 
