@@ -244,7 +244,8 @@ def sensitivity_size(model, XS: np.ndarray) -> np.ndarray:
     k = XS.shape[-1]
     if k == 0 or XS.size == 0:
         return np.zeros(k)
-    return (np.abs(XS) / x_nom[:, None]).reshape(-1, k).max(axis=0)
+    largest = np.abs(XS.reshape(-1, *XS.shape[-2:])).max(axis=0)      # over times first: (nx, k)
+    return (largest / x_nom[:, None]).max(axis=0)
 
 
 class OutputSensitivities:

@@ -208,17 +208,17 @@ def _fit_hypothesis(task) -> Ranked:
             first = problem.residuals(phi)
         except SimulationError:
             continue
-        cost = float(first[0] @ first[0])
+        cost = first.chi2
         if best is None or cost < best[0]:
             best = (cost, phi, first)
     if best is None:
         raise SimulationError(0.0, "idas", f"{hyp.label} ({hyp.variant}): no starting value could be simulated")
     _, phi, first = best
-    if not hyp.fit or np.all(np.linalg.norm(first[1], axis=0) == 0):   # nothing to fit, or nothing reaches the data
-        return _ranked(hyp, _severity(problem, phi), first[2], noise, len(hyp.fit),
+    if not hyp.fit or np.all(np.linalg.norm(first.J, axis=0) == 0):   # nothing to fit, or nothing reaches the data
+        return _ranked(hyp, _severity(problem, phi), first.blocks, noise, len(hyp.fit),
                        note="" if not hyp.fit else "no influence at its best start")
     search = levenberg_marquardt(problem, phi, first=first)
-    return _ranked(hyp, _severity(problem, search.phi), search.blocks, noise, len(hyp.fit), search.converged)
+    return _ranked(hyp, _severity(problem, search.phi), search.at.blocks, noise, len(hyp.fit), search.converged)
 
 
 def _severity(problem: Problem, phi) -> dict[str, float]:

@@ -22,7 +22,8 @@ Uncertainty: with J = U S V^T at the optimum, Cov(phi) = V S^-2 V^T; standard er
 intervals follow (in theta: exp(phi +- 1.96 se) for a logarithmic parameter, clipped to its
 range). A direction v_k of parameter space whose standard error 1/s_k exceeds ``MAX_LN_ERROR``
 (the data cannot pin that combination, prod theta_i^v_ik, within a factor of two at 95 %) is
-reported as unidentifiable, with the parameters whose own interval is that wide.
+reported as undetermined, and the parameters that take part in it (|v_ik| >= 0.3 of its largest
+component) or whose own interval is that wide as unidentifiable.
 """
 
 from __future__ import annotations
@@ -45,6 +46,7 @@ Z95 = 1.959963984540054          # two-sided 95 % normal quantile
 CHI2_95 = 3.841458820694124       # 95 % quantile of chi^2 with one degree of freedom
 MAX_LN_ERROR = math.log(2) / Z95  # a combination known worse than a factor of 2 at 95 % is unidentifiable
 NO_INFLUENCE = 1e-6               # |d chi / d phi| below this: the parameter does not reach the data
+INVOLVED = 0.3                    # a parameter with this share of an undetermined combination is not determined
 MAX_SE = 1e6                      # a standard error (in ln units) beyond this is reported as none: unbounded
 CHI2_TOL = 1e-3                   # converged when a Gauss-Newton step would lower chi^2 by less than this
 STATIC = "force"                  # the static data's signal name
@@ -154,6 +156,28 @@ class Calibration:
 
 
 # ----------------------------------------------------------------------------- the problem
+@dataclass
+class Evaluation:
+    """One evaluation of the model against the data: raw residual blocks (signal, model - data,
+    d(model)/d phi), the model at every sample, the static stiffness, and the weighted e and J."""
+
+    blocks: list
+    outputs: list
+    stiffness: float | None
+    e: np.ndarray | None = None
+    J: np.ndarray | None = None
+
+    def weighted(self, noise: dict) -> Evaluation:
+        """The same evaluation with its residuals divided by the noise levels."""
+        e = np.concatenate([r / noise[s] for s, r, _ in self.blocks])
+        J = np.concatenate([d / noise[s] for s, _, d in self.blocks])
+        return Evaluation(self.blocks, self.outputs, self.stiffness, e, J)
+
+    @property
+    def chi2(self) -> float:
+        return float(self.e @ self.e)
+
+
 _INTEGRATORS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
 
 
@@ -196,8 +220,6 @@ class Problem:
         self._stiffness = PairStiffness(model.n_elements, model.mesh.bars, model.mesh.tapered) if static else None
         self._pool = None
         self.evaluations = 0
-        self.last_outputs: list[dict[str, np.ndarray]] = []
-        self.last_stiffness: float | None = None
 
     def _data_noise(self, signal: str) -> float:
         levels = [th.noise[signal] for th in self.throws if signal in th.noise]
@@ -223,35 +245,32 @@ class Problem:
             S[self._index[j], j] = u.dtheta_dphi(f)
         return S
 
-    def raw(self, phi: np.ndarray) -> list[tuple[str, np.ndarray, np.ndarray]]:
-        """(signal, model - data, d(model)/d phi) blocks over valid samples, unweighted."""
+    def raw(self, phi: np.ndarray) -> tuple[list, list[dict[str, np.ndarray]], float | None]:
+        """(signal, model - data, d(model)/d phi) blocks over valid samples, unweighted; the model's
+        signals at every sample of each recording; the pair's static stiffness (or None)."""
         p, S = self.parameters(phi), self.seeds(phi)
         self.evaluations += 1
-        out, self.last_outputs = [], []
+        blocks, outputs, stiffness = [], [], None
         for th, (Y, dY) in zip(self.throws, self._replays(p, S), strict=True):
-            self.last_outputs.append({name: Y[:, j] for j, name in enumerate(th.signals)})
+            outputs.append({name: Y[:, j] for j, name in enumerate(th.signals)})
             for j, name in enumerate(th.signals):
                 data = th.signals[name]
                 ok = ~np.isnan(data)
-                out.append((name, Y[ok, j] - data[ok], dY[ok, j]))
+                blocks.append((name, Y[ok, j] - data[ok], dY[ok, j]))
         if self.static is not None:
-            k, dk = self._stiffness(p)
-            self.last_stiffness = k
-            out.append((STATIC, k * self.static.toe - self.static.force, np.outer(self.static.toe, dk @ S)))
-        return out
+            stiffness, dk = self._stiffness(p)
+            blocks.append((STATIC, stiffness * self.static.toe - self.static.force,
+                           np.outer(self.static.toe, dk @ S)))
+        return blocks, outputs, stiffness
 
     def _replays(self, p, S):
         if self._pool is not None:
             return self._pool.evaluate(p, S)
         return [r.evaluate(p, S) for r in self.replays]
 
-    def residuals(self, phi: np.ndarray, noise: dict | None = None):
-        """Weighted residuals e, their Jacobian J, and each block's signal name and raw residuals."""
-        noise = self.noise if noise is None else noise
-        blocks = self.raw(phi)
-        e = np.concatenate([r / noise[s] for s, r, _ in blocks])
-        J = np.concatenate([d / noise[s] for s, _, d in blocks])
-        return e, J, blocks
+    def residuals(self, phi: np.ndarray, noise: dict | None = None) -> Evaluation:
+        """The weighted residuals e and their Jacobian J at phi (with everything raw() gives)."""
+        return Evaluation(*self.raw(phi)).weighted(self.noise if noise is None else noise)
 
     def start_workers(self) -> None:
         """Spread the recordings over settings.workers processes (after the integrators are built)."""
@@ -269,28 +288,25 @@ class Problem:
 @dataclass
 class _Search:
     phi: np.ndarray
-    e: np.ndarray
-    J: np.ndarray
-    blocks: list
+    at: Evaluation
     iterations: int = 0
     converged: bool = False
 
 
 def levenberg_marquardt(problem: Problem, phi: np.ndarray, free: np.ndarray | None = None,
-                        noise: dict | None = None, first=None, progress=None) -> _Search:
+                        noise: dict | None = None, first: Evaluation | None = None, progress=None) -> _Search:
     """Minimise |e(phi)|^2 over the free components of phi (others held), projected onto the bounds.
 
-    progress(text): told of each accepted step."""
+    first: the evaluation at phi if already made; progress(text): told of each accepted step."""
     s = problem.settings
     free = np.ones(len(phi), bool) if free is None else free
     lo, hi = np.array([u.lo for u in problem.unknowns]), np.array([u.hi for u in problem.unknowns])
-    e, J, blocks = first if first is not None else problem.residuals(phi, noise)
-    search = _Search(phi.copy(), e, J, blocks)
-    cost, lam, nu = float(e @ e), 1e-3, 2.0
+    search = _Search(phi.copy(), first if first is not None else problem.residuals(phi, noise))
+    cost, lam, nu = search.at.chi2, 1e-3, 2.0
     for it in range(1, s.max_iterations + 1):
         search.iterations = it
-        Jf = search.J[:, free]
-        g, H = Jf.T @ search.e, Jf.T @ Jf
+        Jf = search.at.J[:, free]
+        g, H = Jf.T @ search.at.e, Jf.T @ Jf
         if float(g @ (np.linalg.pinv(H) @ g)) < CHI2_TOL:     # a full Gauss-Newton step would gain nothing
             search.converged = True
             return search
@@ -305,8 +321,8 @@ def levenberg_marquardt(problem: Problem, phi: np.ndarray, free: np.ndarray | No
                 search.converged = True
                 return search
             try:
-                e_t, J_t, blocks_t = problem.residuals(trial, noise)
-                cost_t = float(e_t @ e_t)
+                at = problem.residuals(trial, noise)
+                cost_t = at.chi2
             except SimulationError:
                 cost_t = math.inf
             rho = (cost - cost_t) / predicted
@@ -315,7 +331,7 @@ def levenberg_marquardt(problem: Problem, phi: np.ndarray, free: np.ndarray | No
             lam, nu = lam * nu, nu * 2
             if lam > 1e16:
                 return search
-        search.phi, search.e, search.J, search.blocks, cost = trial, e_t, J_t, blocks_t, cost_t
+        search.phi, search.at, cost = trial, at, cost_t
         if progress:
             progress(f"iteration {it}: chi2 {cost:.6g}, largest step {float(np.max(np.abs(taken))):.2e}, "
                      f"damping {lam:.1e}")
@@ -342,23 +358,24 @@ def calibrate(model, throws: list[MeasuredThrow], fit, start: SwitchParameters |
     try:
         phi = problem.phi0()
         first = problem.residuals(phi)
-        _check_influence(problem, first[1])
+        _check_influence(problem, first.J)
         if progress:
             progress(f"fitting {', '.join(fit)} to {len(problem.throws)} recording(s)"
                      + (f" and {static.source}" if static is not None else "")
-                     + f": {len(first[0])} residuals, chi2 {float(first[0] @ first[0]):.6g} at the start")
+                     + f": {len(first.e)} residuals, chi2 {first.chi2:.6g} at the start")
         problem.start_workers()
         search = levenberg_marquardt(problem, phi, first=first, progress=progress)
         iterations = search.iterations
         for _ in range(settings.noise_rounds):
             if not search.converged:
                 break
-            updated = _noise_from_residuals(problem, search.blocks)
+            updated = _noise_from_residuals(problem, search.at.blocks)
             change = max(abs(updated[s] / problem.noise[s] - 1) for s in updated) if updated else 0.0
             problem.noise.update(updated)
+            search.at = search.at.weighted(problem.noise)
             if change < 0.01:
                 break
-            search = levenberg_marquardt(problem, search.phi)
+            search = levenberg_marquardt(problem, search.phi, first=search.at)
             iterations += search.iterations
             if progress:
                 progress(f"noise re-estimated; refit in {search.iterations} iterations")
@@ -366,10 +383,7 @@ def calibrate(model, throws: list[MeasuredThrow], fit, start: SwitchParameters |
             raise ConvergenceError(f"calibrate: the fit did not converge in {settings.max_iterations} iterations "
                                    f"(last estimates: {_format(problem, search.phi)}); try other starting values "
                                    "(--params) or fewer parameters")
-        e, J, blocks = problem.residuals(search.phi)
-        result = summarise(problem, search.phi, e, J, blocks, iterations)
-        result.fitted = problem.last_outputs
-        result.static_stiffness = problem.last_stiffness
+        result = summarise(problem, search.phi, search.at, iterations)
     finally:
         problem.close()
     result.wall_s = time.perf_counter() - wall
@@ -405,8 +419,9 @@ def _format(problem: Problem, phi) -> str:
     return ", ".join(f"{u.name} = {u.to_theta(f):.6g}" for u, f in zip(problem.unknowns, phi, strict=True))
 
 
-def summarise(problem: Problem, phi, e, J, blocks, iterations: int, converged: bool = True) -> Calibration:
-    """Estimates, covariance, intervals, correlation and identifiability at phi."""
+def summarise(problem: Problem, phi, at: Evaluation, iterations: int, converged: bool = True) -> Calibration:
+    """Estimates, covariance, intervals, correlation and identifiability at phi (evaluated: ``at``)."""
+    e, J, blocks = at.e, at.J, at.blocks
     names = [u.name for u in problem.unknowns]
     _, sv, Vt = np.linalg.svd(J, full_matrices=False)
     inv_sv = 1.0 / np.maximum(sv, 1e-150)                 # a zero singular value: a variance of 1e300
@@ -422,14 +437,15 @@ def summarise(problem: Problem, phi, e, J, blocks, iterations: int, converged: b
         ci95[u.name] = [float(u.to_theta(lo)), float(u.to_theta(hi))]
         if np.isclose(f, u.lo) or np.isclose(f, u.hi):
             at_bounds.append(u.name)
-    combinations = []
+    combinations, involved = [], set()
     for k in range(len(sv)):
         if inv_sv[k] > MAX_LN_ERROR:
             v = Vt[k] / np.max(np.abs(Vt[k]))
             combinations.append({"parameters": {n: float(c) for n, c in zip(names, v, strict=True) if abs(c) > 0.05},
                                  "expression": _expression(problem.unknowns, v),
                                  "std_error": float(inv_sv[k]) if inv_sv[k] < MAX_SE else None})
-    unidentifiable = [n for n, s in zip(names, se_phi, strict=True) if s > MAX_LN_ERROR]
+            involved |= {n for n, c in zip(names, v, strict=True) if abs(c) >= INVOLVED}
+    unidentifiable = [n for n, s in zip(names, se_phi, strict=True) if s > MAX_LN_ERROR or n in involved]
     rmse, counts = {}, {}
     for name, r, _ in blocks:
         rmse[name] = rmse.get(name, 0.0) + float(r @ r)
@@ -437,7 +453,8 @@ def summarise(problem: Problem, phi, e, J, blocks, iterations: int, converged: b
     rmse = {n: math.sqrt(v / counts[n]) for n, v in rmse.items()}
     return Calibration(names, estimates, std_errors, ci95, correlation, rmse, dict(problem.noise), iterations,
                        converged, unidentifiable, combinations, [float(s) for s in sv], float(e @ e), len(e),
-                       problem.switch_parameters(phi), at_bounds, phi=np.array(phi), phi_covariance=cov)
+                       problem.switch_parameters(phi), at_bounds, fitted=at.outputs, static_stiffness=at.stiffness,
+                       phi=np.array(phi), phi_covariance=cov)
 
 
 def _expression(unknowns, v) -> str:
@@ -478,10 +495,9 @@ def profile_likelihood(model, throws, result: Calibration, name: str, start: Swi
                 phi[j] = grid[idx]
                 if free.any():
                     search = levenberg_marquardt(problem, phi, free)
-                    phi, values[idx] = search.phi, float(search.e @ search.e)
+                    phi, values[idx] = search.phi, search.at.chi2
                 else:
-                    e = problem.residuals(phi)[0]
-                    values[idx] = float(e @ e)
+                    values[idx] = problem.residuals(phi).chi2
         chi2 = values - result.chi2
     finally:
         problem.close()

@@ -33,7 +33,7 @@ from ..forward_sensitivity import (
 SUPPLY = "supply_voltage"
 NOT_FITTED = (SUPPLY, "power")      # the input itself, and a product of it with the current
 SMOOTHING = 11                      # samples of the moving average the supply's knots are chosen on
-CALL_SIZES = (256, 2048)            # intervals per integrator call (each size is built once)
+CALL_SIZES = (256, 1024, 2048)      # intervals per integrator call (each size is built once)
 ON_GRID = 1e-6                      # a time within this fraction of the interval of a grid time is on it
 
 
