@@ -140,20 +140,27 @@ def _case_structure(variant, elements) -> tuple[Structure, Structure]:
     return single, single
 
 
+def _cpu() -> float:
+    """CPU seconds of this process and of its (forked, finished) workers."""
+    import resource
+    children = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return time.process_time() + children.ru_utime + children.ru_stime
+
+
 def diagnosis(elements: int, workers: int) -> dict:
     rows = []
     for k, (label, settings, variant, voltage) in enumerate(CASES):
         source, base = _case_structure(variant, elements)
         params = SwitchParameters().replace(**settings)
         rec = synthetic_recording(source.build(params), params, voltage=voltage, seed=500 + k)
-        start = time.perf_counter()
+        start, cpu = time.perf_counter(), _cpu()
         result = diagnose(rec, base=base, settings=Settings(workers=workers))
-        wall = time.perf_counter() - start
+        wall, cpu = time.perf_counter() - start, _cpu() - cpu
         top = result.ranking[0]
         rows.append({"truth": label, "settings": settings, "variant": variant, "voltage": voltage,
                      "most_likely": result.most_likely, "ambiguous": result.ambiguous, "margin": result.margin,
                      "inseparable": result.inseparable, "current_alone_inseparable": result.current_inseparable,
-                     "needs_toe": result.needs_toe, "severity": top.severity, "wall_s": wall,
+                     "needs_toe": result.needs_toe, "severity": top.severity, "wall_s": wall, "cpu_s": cpu,
                      "ranking": [(r.label, r.variant, r.criterion) for r in result.ranking]})
         verdict = "ambiguous" if result.ambiguous else ("right" if result.most_likely == label else "WRONG")
         print(f"diagnosis {label} {settings or variant or ''}: {result.most_likely} ({verdict}, margin "
@@ -164,7 +171,8 @@ def diagnosis(elements: int, workers: int) -> dict:
             "share_right": len(right) / max(len(confident), 1),
             "ambiguous": len(rows) - len(confident),
             "wall_s_median": float(np.median([r["wall_s"] for r in rows])),
-            "wall_s_max": float(np.max([r["wall_s"] for r in rows]))}
+            "wall_s_max": float(np.max([r["wall_s"] for r in rows])),
+            "cpu_s_median": float(np.median([r["cpu_s"] for r in rows]))}
 
 
 # ----------------------------------------------------------------------------- supply replay
@@ -226,8 +234,8 @@ def main(argv=None) -> int:
                                                  "mean_relative_se", "wall_s")}
     if "diagnosis" in results:
         d = results["diagnosis"]
-        summary["diagnosis"] = {k: d[k] for k in ("confident", "right", "share_right", "ambiguous",
-                                                  "wall_s_median", "wall_s_max")}
+        summary["diagnosis"] = {k: d.get(k) for k in ("confident", "right", "share_right", "ambiguous",
+                                                      "wall_s_median", "wall_s_max", "cpu_s_median")}
     print(json.dumps(summary, indent=1, default=float))
     return 0
 

@@ -120,8 +120,8 @@ def main(argv=None) -> int:
             s = sens[name]["d_closed_at_s" if metric == "closed_at_s" else f"d_{metric}"][name]
             value = nominal[metric] - (1.0 if metric == "closed_at_s" else 0.0)   # the duration for t_c
             f, f_err = fd[metric]
-            rows.append({"parameter": name, "value": p[i], "metric": metric, "sensitivity": s, "reference": f,
-                         "reference_error": f_err,
+            rows.append({"parameter": name, "value": p[i], "metric": metric, "metric_value": value,
+                         "sensitivity": s, "reference": f, "reference_error": f_err,
                          "relative_error": abs(s - f) / abs(f) if f else (0.0 if s == 0 else float("inf")),
                          "elasticity": s * scale / value, "status": verdict(s, f, value, scale)})
     summary = {"elements": args.elements, "closed_at_s": nominal["closed_at_s"], "rows": rows,

@@ -267,8 +267,8 @@ def measured_throw(recording, model, signals=None, voltage: float | None = None,
                              "and its step time (--t-step)")
     signals_ = {n: np.asarray(recording.signals[n], dtype=float) for n in names}
     noise = {n: noise_level(t, y) for n, y in signals_.items()}
-    _check_at_rest(recording.source, signals_["current"] if "current" in signals_ else recording.signals["current"],
-                   noise.get("current", 0.0))
+    current = np.asarray(recording.signals["current"], dtype=float)
+    _check_at_rest(recording.source, current, noise_level(t, current))
     units = {n: model.outputs.units[n] for n in names}
     return MeasuredThrow(str(recording.source), t, signals_, noise, supply, units, dict(recording.metadata))
 
@@ -326,7 +326,7 @@ class _Grid:
     weights: np.ndarray         # (n, 4) their weights
 
 
-def _grid(model, throw: MeasuredThrow, supply_scale: float = 1.0) -> _Grid:
+def _grid(model, throw: MeasuredThrow) -> _Grid:
     t = throw.t
     dt = float(np.median(np.diff(t)))
     count = int(np.ceil((t[-1] - t[0]) / dt - ON_GRID)) + 1
@@ -340,8 +340,7 @@ def _grid(model, throw: MeasuredThrow, supply_scale: float = 1.0) -> _Grid:
         times[np.argmin(np.abs(times - k))] = k
     starts_of = np.array([a for a, *_ in pieces])
     piece = np.clip(np.searchsorted(starts_of, times[:-1], side="right") - 1, 0, len(pieces) - 1)
-    U = np.array([model.input_vector(supply_scale * pieces[j][2], supply_scale * pieces[j][3], on=pieces[j][4])
-                  for j in piece])
+    U = np.array([model.input_vector(pieces[j][2], pieces[j][3], on=pieces[j][4]) for j in piece])
     starts = starts_of[piece]
     local = np.r_[0.0, times[1:] - starts]
     rows, weights = _reading(t, times, starts_of)
@@ -377,12 +376,12 @@ class Replay:
     columns (shared between replays; its integrators are built once per call size).
     """
 
-    def __init__(self, model, throw: MeasuredThrow, integrator: SensitivityIntegrator, supply_scale: float = 1.0):
+    def __init__(self, model, throw: MeasuredThrow, integrator: SensitivityIntegrator):
         if integrator.model is not model:
             raise ParameterError("integrator was built for another model")
         self.model, self.throw, self.integ = model, throw, integrator
         self.names = list(throw.signals)
-        self.grid = _grid(model, throw, supply_scale)
+        self.grid = _grid(model, throw)
         self._outputs = OutputSensitivities(model, self.names, integrator.k)
         self._sizes: np.ndarray | None = None     # each direction's sensitivity size at the last call
 
