@@ -36,9 +36,13 @@ def truth(small):
 
 @pytest.fixture(scope="module")
 def throws(small, truth):
-    """Two throws (120 and 100 V) with realistic noise: current 0.1 A, toe 0.1 mm, 1 kHz."""
-    return [measured_throw(synthetic_recording(small, truth, voltage=v, t_end=4.0, seed=seed), small)
-            for v, seed in ((120.0, 11), (100.0, 12))]
+    """Two throws (120 and 100 V) with realistic noise: current 0.1 A, toe 0.1 mm, 1 kHz; the first
+    with missing toe samples and a 0.1 s gap in its current (NaN: left out of the fit)."""
+    recordings = [synthetic_recording(small, truth, voltage=v, t_end=4.0, seed=seed)
+                  for v, seed in ((120.0, 11), (100.0, 12))]
+    recordings[0].signals["toe_a"][::7] = np.nan
+    recordings[0].signals["current"][2000:2100] = np.nan
+    return [measured_throw(r, small) for r in recordings]
 
 
 @pytest.fixture(scope="module")
@@ -57,12 +61,15 @@ def test_recovers_the_truth_within_its_intervals(fitted, truth):
     assert fitted.unidentifiable == [] and fitted.combinations == []
 
 
-def test_noise_levels_are_estimated(fitted):
+def test_noise_levels_are_estimated(fitted, throws):
     # the synthetic noise was 0.1 A and 1e-4 m; the residuals' estimate, with its degrees of freedom
     assert fitted.noise["current"] == pytest.approx(0.1, rel=0.03)
     assert fitted.noise["toe_a"] == pytest.approx(1e-4, rel=0.03)
     assert fitted.rmse["current"] == pytest.approx(fitted.noise["current"], rel=0.01)
     assert fitted.chi2 == pytest.approx(fitted.n_data - len(FIT), rel=1e-3)   # sigma^2 = RSS / (N - n)
+    missing = sum(int(np.isnan(y).sum()) for th in throws for y in th.signals.values())
+    assert missing > 650                                                        # every 7th toe sample, 0.1 s of current
+    assert fitted.n_data == sum(len(th.t) * len(th.signals) for th in throws) - missing   # left out of the fit
 
 
 def test_json_has_the_documented_shape(fitted):
