@@ -167,8 +167,8 @@ def cmd_diagnose(args) -> int:
     if args.json:
         print_json(result.to_json())
         return 0
-    verdict = (f"ambiguous: {result.ranking[0].label} or {', '.join(result.inseparable)} (margin "
-               f"{result.margin:.3g} < {args.margin:g})" if result.ambiguous
+    verdict = (f"ambiguous between {' and '.join(result.candidates)} (margin {result.margin:.3g} < "
+               f"{args.margin:g})" if result.ambiguous
                else f"most likely: {result.most_likely} (margin {result.margin:.4g} to {result.ranking[1].label})")
     lines = [f"Diagnosis of {args.data}: {verdict}", "",
              f"  {'class':16s} {'variant':22s} {result.criterion.upper():>12s}   severity"]

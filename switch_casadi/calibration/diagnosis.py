@@ -106,7 +106,10 @@ class Ranked:
 
 @dataclass
 class Diagnosis:
-    """The ranked classes (best first), the verdict and what the current alone could tell."""
+    """The ranked classes (best first), the verdict and what the current alone could tell.
+
+    most_likely: the best-ranked class; ambiguous: whether others are within the margin of it
+    (then ``candidates`` names them all, and no one of them is the diagnosis)."""
 
     most_likely: str
     ambiguous: bool
@@ -121,9 +124,14 @@ class Diagnosis:
     n_data: int = 0
     wall_s: float = 0.0
 
+    @property
+    def candidates(self) -> list[str]:
+        """The classes the data cannot tell apart from the best (the best first)."""
+        return [self.most_likely, *self.inseparable]
+
     def to_json(self) -> dict:
         """``diagnose --json``."""
-        return {"most_likely": self.most_likely, "ambiguous": self.ambiguous,
+        return {"most_likely": self.most_likely, "ambiguous": self.ambiguous, "candidates": self.candidates,
                 "ranking": [{"fault": r.label, "severity": r.severity, "criterion": r.criterion, "variant": r.variant,
                              "chi2": r.chi2, "parameters": r.k, "converged": r.converged}
                             for r in self.ranking],
