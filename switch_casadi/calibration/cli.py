@@ -141,9 +141,8 @@ def report(result, args) -> str:
     if result.at_bounds:
         lines.append(f"  at a bound of its range: {', '.join(result.at_bounds)}")
     for name, prof in result.profiles.items():
-        lo, hi = prof["ci95"]
-        lines.append(f"  profile likelihood of {name}: 95 % [{lo if lo is not None else 'beyond grid'}, "
-                     f"{hi if hi is not None else 'beyond grid'}] (Wald [{prof['wald_ci95'][0]:.6g}, "
+        lo, hi = (f"{b:.6g}" if b is not None else "beyond the grid" for b in prof["ci95"])
+        lines.append(f"  profile likelihood of {name}: 95 % [{lo}, {hi}] (Wald [{prof['wald_ci95'][0]:.6g}, "
                      f"{prof['wald_ci95'][1]:.6g}])")
     if args.out:
         lines.append(f"  parameters written to {args.out}")
