@@ -289,7 +289,7 @@ class Problem:
 class _Search:
     phi: np.ndarray
     at: Evaluation
-    iterations: int = 0
+    iterations: int = 0          # accepted steps
     converged: bool = False
 
 
@@ -303,8 +303,7 @@ def levenberg_marquardt(problem: Problem, phi: np.ndarray, free: np.ndarray | No
     lo, hi = np.array([u.lo for u in problem.unknowns]), np.array([u.hi for u in problem.unknowns])
     search = _Search(phi.copy(), first if first is not None else problem.residuals(phi, noise))
     cost, lam, nu = search.at.chi2, 1e-3, 2.0
-    for it in range(1, s.max_iterations + 1):
-        search.iterations = it
+    for _ in range(s.max_iterations):
         Jf = search.at.J[:, free]
         g, H = Jf.T @ search.at.e, Jf.T @ Jf
         if float(g @ (np.linalg.pinv(H) @ g)) < CHI2_TOL:     # a full Gauss-Newton step would gain nothing
@@ -332,9 +331,10 @@ def levenberg_marquardt(problem: Problem, phi: np.ndarray, free: np.ndarray | No
             if lam > 1e16:
                 return search
         search.phi, search.at, cost = trial, at, cost_t
+        search.iterations += 1
         if progress:
-            progress(f"iteration {it}: chi2 {cost:.6g}, largest step {float(np.max(np.abs(taken))):.2e}, "
-                     f"damping {lam:.1e}")
+            progress(f"iteration {search.iterations}: chi2 {cost:.6g}, "
+                     f"largest step {float(np.max(np.abs(taken))):.2e}, damping {lam:.1e}")
         lam, nu = lam * max(1 / 3, 1 - (2 * rho - 1) ** 3), 2.0
         if float(np.max(np.abs(taken))) < s.xtol:
             search.converged = True
@@ -372,13 +372,14 @@ def calibrate(model, throws: list[MeasuredThrow], fit, start: SwitchParameters |
             updated = _noise_from_residuals(problem, search.at.blocks)
             change = max(abs(updated[s] / problem.noise[s] - 1) for s in updated) if updated else 0.0
             problem.noise.update(updated)
-            search.at = search.at.weighted(problem.noise)
-            if change < 0.01:
-                break
-            search = levenberg_marquardt(problem, search.phi, first=search.at)
+            # refit under the new weights (free when the optimum has not moved: the first
+            # Gauss-Newton check ends it), so the estimates are the optimum of the noise reported
+            search = levenberg_marquardt(problem, search.phi, first=search.at.weighted(problem.noise))
             iterations += search.iterations
             if progress:
-                progress(f"noise re-estimated; refit in {search.iterations} iterations")
+                progress(f"noise re-estimated (largest change {100 * change:.2g} %); refit")
+            if change < 0.01:
+                break
         if not search.converged:
             raise ConvergenceError(f"calibrate: the fit did not converge in {settings.max_iterations} iterations "
                                    f"(last estimates: {_format(problem, search.phi)}); try other starting values "

@@ -3,6 +3,8 @@ of the estimates, and a likelihood profile (matplotlib figures; the caller saves
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 
 UNIT_SCALE = {"m": (1e3, "mm"), "m/s": (1e3, "mm/s")}
@@ -64,7 +66,9 @@ def fit_figure(result, throws, static=None):
 
 
 def _short(source: str, width: int = 40) -> str:
-    return source if len(source) <= width else "..." + source[-width + 3:]
+    """A recording's file name (or description), shortened to ``width``."""
+    name = Path(source).name if ("/" in source or "\\" in source) else source
+    return name if len(name) <= width else "..." + name[-width + 3:]
 
 
 def correlation_figure(result):
