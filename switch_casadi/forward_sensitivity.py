@@ -48,7 +48,7 @@ from .errors import ParameterError, SimulationError
 from .integrate import Integrator, _row_scales, _solver_message, _time_reached
 
 FIRST_STEP = 1e-4   # first IDAS step of a call, as a fraction of the call's length, per unit of rtol
-MAX_STEPS = 500000
+MAX_STEPS = 100000   # IDAS steps of one call: far above a throw's (a few thousand), so a runaway fails fast
 
 
 @dataclass

@@ -17,6 +17,9 @@ every other class takes the rated voltage with a regulation tolerance (a Gaussia
 deviation ``supply_tolerance`` times the rating), which adds ((V - V_rated) / (tol V_rated))^2
 to its chi^2. Without a recorded voltage the supply cannot be tested and is left out.
 
+Each fault parameter is held on its fault's side of the healthy value (a fault hypothesis is never
+fitted as a "better than healthy" switch), every step of the search at most a factor e^2.
+
 The most likely class is reported with its fitted severity and the evidence margin to the next
 class (the criterion's difference); below ``margin`` the diagnosis is "ambiguous" and names the
 classes it cannot separate. From the same fits, the margins on the current alone say which
@@ -56,6 +59,19 @@ class Hypothesis:
     fit: tuple[str, ...] = ()
     starts: tuple[tuple[tuple[str, float], ...], ...] = ()
 
+    def bounds(self, baseline: SwitchParameters) -> dict[str, tuple[float, float]]:
+        """Each fault parameter held on its fault's side of the healthy value (friction up, the
+        lock's brake down, ...): the side all the library's severities lie on."""
+        out = {}
+        for name in self.fit:
+            healthy = float(getattr(baseline, name))
+            levels = [dict(start)[name] for start in self.starts]
+            if all(v >= healthy for v in levels):
+                out[name] = (healthy, math.inf)
+            elif all(v <= healthy for v in levels):
+                out[name] = (-math.inf, healthy)
+        return out
+
 
 def hypotheses(base: Structure = HEALTHY) -> tuple[list[Hypothesis], dict[str, str]]:
     """The library's classes as hypotheses on a machine of structure ``base``, and the classes
@@ -72,7 +88,7 @@ def hypotheses(base: Structure = HEALTHY) -> tuple[list[Hypothesis], dict[str, s
         names = tuple(sorted({k for level in fault.levels for k in level if k not in THROW_SETTINGS}))
         by_fit.setdefault((fault.label, names), []).extend(fault.levels)
     for (label, names), levels in by_fit.items():
-        starts = tuple(tuple((n, float(level[n])) for n in names) for level in levels)
+        starts = tuple(dict.fromkeys(tuple((n, float(level[n])) for n in names) for level in levels))
         out.append(Hypothesis(label, "+".join(names), base, names, starts))
     return out, skipped
 
@@ -167,8 +183,7 @@ def diagnose(recording, baseline: SwitchParameters | None = None, base: Structur
     tasks = [(h, throw, baseline, noise, settings) for h in candidates]
     if settings.workers > 1:
         from .parallel import fork_map
-        fitted = fork_map(_fit_hypothesis, tasks, settings.workers,
-                          key=lambda task: (task[0].structure, len(task[0].fit)))
+        fitted = fork_map(_fit_hypothesis, tasks, settings.workers)   # dealt out one by one: balanced
     else:
         fitted = [_fit_hypothesis(task) for task in tasks]
     n_data = int(sum(np.sum(~np.isnan(y)) for y in throw.signals.values()))
@@ -201,10 +216,15 @@ def diagnose(recording, baseline: SwitchParameters | None = None, base: Structur
 
 
 def _fit_hypothesis(task) -> Ranked:
-    """Fit one hypothesis: every starting value evaluated, the best refined by Levenberg-Marquardt."""
+    """Fit one hypothesis: every starting value simulated (without sensitivities), the best refined
+    by Levenberg-Marquardt."""
     hyp, throw, baseline, noise, settings = task
-    problem = Problem(_model(hyp.structure, baseline), [throw], list(hyp.fit), baseline, noise=noise,
-                      settings=settings)
+    model = _model(hyp.structure, baseline)
+    probe = Problem(model, [throw], [], baseline, noise=noise, settings=settings)
+    if not hyp.fit:
+        return _ranked(hyp, {}, probe.residuals(np.zeros(0)).blocks, noise, 0)
+    problem = Problem(model, [throw], list(hyp.fit), baseline, noise=noise, settings=settings,
+                      bounds=hyp.bounds(baseline))
     best = None
     for start in ((), *hyp.starts):
         values = {**{u.name: u.to_theta(f) for u, f in zip(problem.unknowns, problem.phi0(), strict=True)},
@@ -212,19 +232,20 @@ def _fit_hypothesis(task) -> Ranked:
         if any(u.log and values[u.name] <= 0 for u in problem.unknowns):
             continue                                   # a severity of zero is out of a logarithmic range
         phi = np.array([min(max(u.to_phi(values[u.name]), u.lo), u.hi) for u in problem.unknowns])
+        probe.p0 = problem.parameters(phi)
         try:
-            first = problem.residuals(phi)
+            cost = probe.residuals(np.zeros(0)).chi2
         except SimulationError:
             continue
-        cost = first.chi2
         if best is None or cost < best[0]:
-            best = (cost, phi, first)
+            best = (cost, phi)
     if best is None:
         raise SimulationError(0.0, "idas", f"{hyp.label} ({hyp.variant}): no starting value could be simulated")
-    _, phi, first = best
-    if not hyp.fit or np.all(np.linalg.norm(first.J, axis=0) == 0):   # nothing to fit, or nothing reaches the data
+    phi = best[1]
+    first = problem.residuals(phi)
+    if np.all(np.linalg.norm(first.J, axis=0) == 0):              # the fault parameters do not reach the data
         return _ranked(hyp, _severity(problem, phi), first.blocks, noise, len(hyp.fit),
-                       note="" if not hyp.fit else "no influence at its best start")
+                       note="no influence at its best start")
     search = levenberg_marquardt(problem, phi, first=first)
     return _ranked(hyp, _severity(problem, search.phi), search.at.blocks, noise, len(hyp.fit), search.converged)
 

@@ -48,6 +48,7 @@ MAX_LN_ERROR = math.log(2) / Z95  # a combination known worse than a factor of 2
 NO_INFLUENCE = 1e-6               # |d chi / d phi| below this: the parameter does not reach the data
 INVOLVED = 0.3                    # a parameter with this share of an undetermined combination is not determined
 MAX_SE = 1e6                      # a standard error (in ln units) beyond this is reported as none: unbounded
+MAX_STEP = 2.0                    # the largest step of one iteration in phi (a factor e^2 for ln theta)
 CHI2_TOL = 1e-3                   # converged when a Gauss-Newton step would lower chi^2 by less than this
 STATIC = "force"                  # the static data's signal name
 
@@ -91,9 +92,11 @@ class Unknown:
         return math.exp(phi) if self.log else self.scale
 
 
-def unknowns(names, start: SwitchParameters) -> list[Unknown]:
-    """The fitted parameters with their transformation and bounds from the parameter table."""
+def unknowns(names, start: SwitchParameters, bounds: dict | None = None) -> list[Unknown]:
+    """The fitted parameters with their transformation and bounds: the parameter table's range,
+    narrowed to bounds[name] = (lo, hi) where given."""
     table = {row["name"]: row for row in describe()}
+    bounds = bounds or {}
     out = []
     for name in names:
         if name not in table:
@@ -101,12 +104,13 @@ def unknowns(names, start: SwitchParameters) -> list[Unknown]:
         if names.count(name) > 1:
             raise ParameterError(f"fit: {name!r} is named twice")
         row, value = table[name], float(getattr(start, name))
+        lo, hi = bounds.get(name, (row["lo"], row["hi"]))
+        lo, hi = max(lo, row["lo"]), min(hi, row["hi"])
         if row["lo"] >= 0 and value > 0:
-            lo = math.log(row["lo"]) if row["lo"] > 0 else -math.inf
-            out.append(Unknown(name, True, 1.0, lo, math.log(row["hi"])))
+            out.append(Unknown(name, True, 1.0, math.log(lo) if lo > 0 else -math.inf, math.log(hi)))
         else:
             scale = abs(value) if value != 0 else 1.0
-            out.append(Unknown(name, False, scale, row["lo"] / scale, row["hi"] / scale))
+            out.append(Unknown(name, False, scale, lo / scale, hi / scale))
     return out
 
 
@@ -195,12 +199,13 @@ class Problem:
     """Residuals e(phi) and their Jacobian for a set of throws and static data sharing parameters."""
 
     def __init__(self, model, throws: list[MeasuredThrow], names: list[str], start: SwitchParameters | None = None,
-                 static: StaticData | None = None, noise: dict | None = None, settings: Settings = Settings()):
+                 static: StaticData | None = None, noise: dict | None = None, settings: Settings = Settings(),
+                 bounds: dict | None = None):
         if not throws and static is None:
             raise ParameterError("calibrate: give at least one recording or static data")
         self.model, self.throws, self.static, self.settings = model, list(throws), static, settings
         self.start = model.params if start is None else start
-        self.unknowns = unknowns(list(names), self.start)
+        self.unknowns = unknowns(list(names), self.start, bounds)
         self.p0 = model.parameter_vector(self.start)
         self._index = [model.parameters.index(u.name) for u in self.unknowns]
         self.signals = list(dict.fromkeys(s for th in self.throws for s in th.signals))
@@ -312,6 +317,7 @@ def levenberg_marquardt(problem: Problem, phi: np.ndarray, free: np.ndarray | No
         D = np.diag(np.maximum(np.diag(H), 1e-12 * max(float(np.max(np.diag(H))), 1e-300)))
         while True:
             step = np.linalg.solve(H + lam * D, -g)
+            step *= min(1.0, MAX_STEP / float(np.max(np.abs(step))))   # at most a factor e^2 per step
             trial = search.phi.copy()
             trial[free] = np.clip(search.phi[free] + step, lo[free], hi[free])
             taken = trial[free] - search.phi[free]

@@ -86,7 +86,7 @@ def fork_map(function, items, workers: int, key=None) -> list:
 
     Items with the same key(item) run in the same process, one after another (so what they share,
     a model and its integrators, is built once); the groups are dealt to the processes largest
-    first. Results come back in the order of items.
+    first (without a key, the items one by one in turn). Results come back in the order of items.
     """
     items = list(items)
     groups: dict = {}
