@@ -13,9 +13,10 @@ For the default throw (120 V at 1 s, 2 x 20 elements) and each scalar parameter:
   closure), Richardson-extrapolated central differences at relative steps 1e-2 and 5e-3 (absolute
   where the value is 0), on --workers processes;
 * the verdict for the closure time and each output at closure (toe velocity, current, actuator
-  force, motor speed): "ok" when |sensitivity - reference| <= 1e-3 |reference|; "zero" when both
+  force, motor speed): "ok" when |sensitivity - reference| <= 1e-3 |reference| + the reference's own
+  error estimate (the Richardson extrapolation against the finer central difference); "zero" when both
   are exactly zero (the parameter does not reach the throw before closure); "unresolved" when both
-  elasticities |dy/dp p / y| are below 1e-7: the sensitivities control each direction to about rtol
+  elasticities |dy/dp p / y| are below 1e-7 (checked first): the sensitivities control each direction to about rtol
   = 1e-9 of its largest state sensitivity, so an output moved by less than 100 times that has no
   relative accuracy to check (and the reference resolves such a change, 1e-9 of the metric over
   its steps, only to a few per cent); otherwise "FAIL". A parameter on a
@@ -64,13 +65,13 @@ def _reference_row(args):
     return name, fd, time.perf_counter() - start
 
 
-def verdict(sens: float, fd: float, value: float, scale: float) -> str:
+def verdict(sens: float, fd: float, fd_error: float, value: float, scale: float) -> str:
     if sens == 0 and fd == 0:
         return "zero"
-    if abs(sens - fd) <= RELATIVE * abs(fd):
-        return "ok"
     if max(abs(sens), abs(fd)) * scale / abs(value) < RESOLUTION:
         return "unresolved"
+    if abs(sens - fd) <= RELATIVE * abs(fd) + fd_error:
+        return "ok"
     return "FAIL"
 
 
@@ -80,7 +81,11 @@ def main(argv=None) -> int:
     ap.add_argument("--names", help="comma-separated parameters (default: all)")
     ap.add_argument("--workers", type=int, default=2, help="processes for the reference (default 2)")
     ap.add_argument("--out", default="benchmarks/bench_sensitivity_results.json")
+    ap.add_argument("--tabulate", action="store_true",
+                    help="recompute the verdicts and the table from --out's stored numbers, without integrating")
     args = ap.parse_args(argv)
+    if args.tabulate:
+        return tabulate(Path(args.out))
     names = args.names.split(",") if args.names else parameter_names()
     model = SwitchModel(n_elements=args.elements)
     p = model.parameter_vector()
@@ -123,7 +128,7 @@ def main(argv=None) -> int:
             rows.append({"parameter": name, "value": p[i], "metric": metric, "metric_value": value,
                          "sensitivity": s, "reference": f, "reference_error": f_err,
                          "relative_error": abs(s - f) / abs(f) if f else (0.0 if s == 0 else float("inf")),
-                         "elasticity": s * scale / value, "status": verdict(s, f, value, scale)})
+                         "elasticity": s * scale / value, "status": verdict(s, f, f_err, value, scale)})
     summary = {"elements": args.elements, "closed_at_s": nominal["closed_at_s"], "rows": rows,
                "sensitivity_timings": timings, "reference_s": reference_s, "workers": args.workers,
                "L_m_independence": independence, "cpu_count": os.cpu_count(),
@@ -132,6 +137,21 @@ def main(argv=None) -> int:
     print(table(rows))
     print(f"\nstatus counts: {summary['counts']}; L_m dt_c/dL_m {independence}; reference {reference_s:.0f} s")
     return 0 if not any(r["status"] == "FAIL" for r in rows) else 1
+
+
+def tabulate(path: Path) -> int:
+    """Verdicts and table again from a results file (after a change of the criteria)."""
+    summary = json.loads(path.read_text())
+    for r in summary["rows"]:
+        if r["metric"] != "all":
+            scale = abs(r["value"]) if r["value"] != 0 else 1.0
+            r["status"] = verdict(r["sensitivity"], r["reference"], r["reference_error"], r["metric_value"], scale)
+    statuses = {r["status"] for r in summary["rows"]}
+    summary["counts"] = {s: sum(r["status"] == s for r in summary["rows"]) for s in statuses}
+    write_text_atomic(path, json.dumps(summary, indent=1, default=float))
+    print(table(summary["rows"]))
+    print(f"\nstatus counts: {summary['counts']}")
+    return 0 if not any(r["status"] == "FAIL" for r in summary["rows"]) else 1
 
 
 def table(rows) -> str:
