@@ -10,7 +10,7 @@ from switch_casadi.cli import print_json
 from switch_casadi.errors import ParameterError
 
 CONTROLLERS = ("open-loop", "pid", "optimal", "mpc")
-ROW_KEYS = ("controller", "scenario", "success", "closed_at_s", "peak_current_A", "energy_J",
+ROW_KEYS = ("controller", "scenario", "success", "closed_at_s", "peak_current_A", "peak_drive_current_A", "energy_J",
             "landing_speed_m_s", "peak_contact_force_N")
 
 
@@ -53,14 +53,16 @@ def compare(controllers=CONTROLLERS, scenarios=None, n_elements: int = 20, progr
 
 
 def format_table(out: dict) -> str:
-    head = (f"{'controller':10s} {'scenario':14s} {'ok':3s} {'closed at s':>11s} {'peak I A':>9s} {'energy J':>9s} "
+    head = (f"{'controller':10s} {'scenario':14s} {'ok':3s} {'closed at s':>11s} {'peak I A':>9s} {'drive I A':>9s} "
+            f"{'energy J':>9s} "
             f"{'landing mm/s':>12s} {'contact N':>10s}")
     lines = [head, "-" * len(head)]
     for r in out["rows"]:
         def f(v, fmt):
             return format("-", ">" + fmt.split(".")[0]) if v is None else format(v, fmt)
         lines.append(f"{r['controller']:10s} {r['scenario']:14s} {'yes' if r['success'] else 'NO':3s} "
-                     f"{f(r['closed_at_s'], '11.3f')} {r['peak_current_A']:9.1f} {r['energy_J']:9.0f} "
+                     f"{f(r['closed_at_s'], '11.3f')} {r['peak_current_A']:9.1f} {r['peak_drive_current_A']:9.1f} "
+                     f"{r['energy_J']:9.0f} "
                      f"{f(None if r['landing_speed_m_s'] is None else r['landing_speed_m_s'] * 1e3, '12.1f')} "
                      f"{r['peak_contact_force_N']:10.0f}")
     if out["mpc_solve_ms_median"] is not None:

@@ -36,7 +36,8 @@ from .scenarios import Scenario
 
 @dataclass(frozen=True)
 class Sensors:
-    """Measurement noise (standard deviations) and quantisation steps; 0 = ideal."""
+    """Measurement noise (standard deviations) and quantisation steps; 0 = ideal. The position sensor
+    (toe_*) reads the closing blade's gap."""
 
     toe_noise_m: float = 0.0
     current_noise_A: float = 0.0
@@ -58,10 +59,11 @@ class Sensors:
 
 @dataclass(frozen=True)
 class Measurement:
-    """What a controller sees at a sample: time (s), toe A position (m), current (A), motor speed (rad/s)."""
+    """What a controller sees at a sample: time (s), the closing blade's gap to its stock rail (m,
+    <= 0 once closed), motor current (A), motor speed (rad/s)."""
 
     t: float
-    toe: float
+    gap: float
     current: float
     speed: float
 
@@ -125,19 +127,33 @@ class ClosedLoopResult:
         """The comparison row, JSON-ready."""
         s = self.sim.summary()
         return {"controller": self.controller, "scenario": self.scenario.name, "success": self.success(),
-                "closed_at_s": s["closed_at_s"], "peak_current_A": s["peak_current_A"], "energy_J": s["energy_J"],
+                "closed_at_s": s["closed_at_s"], "peak_current_A": s["peak_current_A"],
+                "peak_drive_current_A": self.peak_drive_current(), "energy_J": s["energy_J"],
                 "landing_speed_m_s": s["landing_speed_m_s"], "peak_contact_force_N": s["peak_contact_force_N"],
                 "motor_off_at_s": s["motor_off_at_s"], "off_reason": s["off_reason"],
                 "throw_time_s": s["throw_time_s"]}
 
+    def peak_drive_current(self) -> float:
+        """Peak |current| (A) while the supply drives the motor, up to the cut-off: what the controller's
+        current limit governs. After the cut-off the armature is shorted (dynamic braking) and the
+        current is K_e omega / (R_m + R_brake) from the speed at cut-off, outside the controller's reach."""
+        off = self.sim.events.motor_off_at
+        on = self.sim.t <= (np.inf if off is None else off)
+        return float(np.max(np.abs(self.sim["current"][on])))
+
+    def reached_obstruction(self) -> bool:
+        """True if the closing toe came to the obstruction's face (its gap down to obstruction_gap)."""
+        gap = self.sim.metadata["parameters"]["obstruction_gap"]
+        return bool(gap > 0 and np.min(self.sim["gap_a"]) <= gap)
+
     def success(self) -> bool:
-        """Closed and cut off at the end of stroke (or, with an obstruction: not closed, motor off),
-        never above the current limit."""
+        """Closed and cut off at the end of stroke, never above the current limit; with an obstruction:
+        the toe reached it, did not close, and the stall watchdog stopped the motor."""
         ev, s = self.sim.events, self.sim.summary()
         within = s["peak_current_A"] <= self.current_limit_A
         if self.scenario.expect_closure:
             return bool(ev.closed_at is not None and ev.off_reason == "end of stroke" and within)
-        return bool(ev.closed_at is None and ev.motor_off_at is not None and within)
+        return bool(ev.closed_at is None and ev.off_reason == "toe blocked" and self.reached_obstruction() and within)
 
 
 class _Watch:
@@ -160,7 +176,7 @@ class _Watch:
         """True once the measured toe has moved less than stall_distance in the last stall_time, before
         closure and after the inrush blanking: the toe is blocked (an obstruction)."""
         c = self.config
-        self.history.append((m.t, m.toe))
+        self.history.append((m.t, m.gap))
         while self.history and self.history[0][0] < m.t - c.stall_time_s - 1e-9:
             self.history.popleft()
         armed = m.t >= c.t_start + self.params.trip_blanking and self.supervisor.events.closed_at is None
@@ -242,7 +258,7 @@ def run_closed_loop(model, controller, scenario: Scenario, config: HarnessConfig
         while off is None and plant.t < config.t_end - 1e-9:
             t_next = min(config.t_start + (k + 1) * config.dt, config.t_end)
             y = plant.now(u_rest)
-            m = Measurement(plant.t, *config.sensors.read(rng, y["toe_a"], y["current"], y["motor_speed"]))
+            m = Measurement(plant.t, *config.sensors.read(rng, y["gap_a"], y["current"], y["motor_speed"]))
             if watch.check_stall(m):
                 off = (plant.t, "toe blocked")
                 break

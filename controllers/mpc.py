@@ -1,21 +1,30 @@
-"""Nonlinear MPC of the throw on the reduced model, with an EKF.
+"""Nonlinear MPC of the throw on the reduced model, with an EKF, as one CasADi Function per step.
 
 Prediction model: reduced.py (drive + quasi-static blades + contact, 3 states), discretised by
 explicit RK4 inside the NLP (SUNDIALS integrators cannot be code-generated, physics.md), with an
-unmodelled load force d that an extended Kalman filter estimates from the measured toe position,
-current and motor speed (offset-free MPC: friction and stiffness differ per scenario).
+unmodelled load force d that an extended Kalman filter estimates from the measured gap, motor
+speed and current (offset-free MPC: friction and stiffness differ per scenario).
 
 Each sample the NLP (direct multiple shooting over N steps of the control period) is
 
     min   sum_k  w_pos (toe_k - goal)^2 + w_stop omega_k^2 + w_dV (V_k - V_{k-1})^2 + w_s s_k
     s.t.  x_{k+1} = RK4(x_k, V_k, d),  |V_k| <= V_max,  |i_k| <= i_max,
+          |V_k - K_e omega_k| <= R i_max,  |V_k - K_e omega_{k+1}| <= R i_max,
           (r omega_k)^2 <= v_land^2 + 2 a (stroke - toe_k) + s_k,  s_k >= 0,
 
 the landing constraint being the braking envelope (a toe arriving no faster than v_land), soft so
-the NLP stays feasible whatever the estimate. Once the toe is measured on the rail the same NLP
-runs with w_pos = 0, w_stop > 0: bring the rotor to rest within the current limit. The NLP is
-solved by SQP (sqpmethod with qrqp QPs, at most 5 iterations; IPOPT optional), warm-started
-from the previous solution shifted by one step.
+the NLP stays feasible whatever the estimate. The voltage window keeps the current within i_max
+between the prediction points too: with the voltage held over a period (eq 1),
+L di/dt = V - R i - K_e omega, so while (V - K_e omega)/R <= i_max the current cannot rise
+through i_max; the window holds at both ends of the period, hence all through it wherever the
+motor speed is monotonic within the period (its mechanical time constant is ~50 periods). Once
+the toe is measured on the rail the same NLP runs with w_pos = 0, w_stop > 0: bring the rotor to
+rest within the current limit. The NLP is solved by SQP (sqpmethod with qrqp QPs, at most 5
+iterations; IPOPT optional), warm-started from the previous solution shifted by one step.
+
+The whole control step (EKF update, NLP solve, EKF predict, warm-start shift) is one CasADi
+Function of (measurement, memory) -> (voltage, memory): Python evaluates it, and the same
+Function is generated as C (export.py), so both compute the same thing.
 """
 
 from __future__ import annotations
@@ -63,36 +72,76 @@ class MPCSettings:
 class ExtendedKalmanFilter:
     """EKF on the reduced model augmented with a random-walk load force d (N).
 
-    States (nut m, omega rad/s, current A, d N); measurements (toe m, omega rad/s, current A), the toe
-    modelled as in a throw (friction forward, reduced.ReducedModel.toe).
+    States (nut m, omega rad/s, current A, d N); measurements (gap m, omega rad/s, current A), the
+    toe modelled as in a throw (friction forward, reduced.ReducedModel.toe). ``update_function``
+    (x, P, y) -> (x, P) and ``predict_function`` (x, P, V) -> (x, P) are CasADi Functions (SX);
+    ``update`` and ``predict`` apply them to the filter's own x and P.
     """
 
     def __init__(self, reduced: ReducedModel, dt: float, q=(1e-10, 4.0, 1.0, 400.0**2),
                  r=(1e-8, 1.0, 0.25)):
         step = reduced.rk4(dt)
-        xa, v = ca.SX.sym("xa", 4), ca.SX.sym("v")
+        xa, P, y, v = ca.SX.sym("x", 4), ca.SX.sym("P", 4, 4), ca.SX.sym("y", 3), ca.SX.sym("V")
         f = ca.vertcat(step(xa[:3], ca.vertcat(v, xa[3])), xa[3])
-        h = reduced.output_forward(xa[:3])
-        self._f = ca.Function("ekf_f", [xa, v], [f, ca.jacobian(f, xa)])
-        self._h = ca.Function("ekf_h", [xa], [h, ca.jacobian(h, xa)])
-        self.Q, self.R = np.diag(q), np.diag(r)
-        self.x, self.P = np.zeros(4), np.diag([1e-8, 1.0, 1.0, 1e4])
+        F = ca.jacobian(f, xa)
+        h = ca.vertcat(reduced.c.stroke - reduced.toe(xa[:3], 1.0), xa[1], xa[2])
+        H = ca.jacobian(h, xa)
+        S = H @ P @ H.T + np.diag(r)
+        K = ca.solve(S, H @ P).T
+        self.update_function = ca.Function("ekf_update", [xa, P, y], [xa + K @ (y - h), (ca.DM.eye(4) - K @ H) @ P],
+                                           ["x", "P", "y"], ["x_next", "P_next"])
+        self.predict_function = ca.Function("ekf_predict", [xa, P, v], [f, F @ P @ F.T + np.diag(q)],
+                                            ["x", "P", "V"], ["x_next", "P_next"])
+        self.x, self.P = self.initial_state()
+
+    @staticmethod
+    def initial_state() -> tuple[np.ndarray, np.ndarray]:
+        """At rest, with a wide prior on the speed, current and load."""
+        return np.zeros(4), np.diag([1e-8, 1.0, 1.0, 1e4])
 
     def update(self, y) -> np.ndarray:
-        h, H = (np.asarray(a) for a in self._h(self.x))
-        S = H @ self.P @ H.T + self.R
-        K = np.linalg.solve(S, H @ self.P).T
-        self.x = self.x + K @ (np.asarray(y) - h.ravel())
-        self.P = (np.eye(4) - K @ H) @ self.P
+        x, P = self.update_function(self.x, self.P, y)
+        self.x, self.P = np.asarray(x).ravel(), np.asarray(P)
         return self.x
 
     def predict(self, voltage: float) -> None:
-        f, F = (np.asarray(a) for a in self._f(self.x, voltage))
-        self.x, self.P = f.ravel(), F @ self.P @ F.T + self.Q
+        x, P = self.predict_function(self.x, self.P, voltage)
+        self.x, self.P = np.asarray(x).ravel(), np.asarray(P)
+
+
+class _Memory:
+    """The controller's memory as one vector (what the C code keeps between steps): EKF state and
+    covariance, the last voltage, the NLP's warm start (primal and dual)."""
+
+    def __init__(self, n_w: int, n_g: int):
+        sizes = {"x": 4, "P": 16, "v_prev": 1, "w": n_w, "lam_x": n_w, "lam_g": n_g}
+        self.slices, start = {}, 0
+        for name, n in sizes.items():
+            self.slices[name] = slice(start, start + n)
+            start += n
+        self.size = start
+
+    def pack(self, **parts) -> np.ndarray:
+        out = np.zeros(self.size)
+        for name, value in parts.items():
+            out[self.slices[name]] = np.ravel(np.asarray(value, dtype=float), order="F")
+        return out
+
+    def split(self, m):
+        """The parts of a symbolic memory vector (P as a 4 x 4 matrix)."""
+        parts = {name: m[s] for name, s in self.slices.items()}
+        parts["P"] = ca.reshape(parts["P"], 4, 4)
+        return parts
 
 
 class NonlinearMPC:
-    """Warm-started NMPC (SQP or IPOPT, RK4 multiple shooting) with an EKF; ``solve_times`` per step (s)."""
+    """Warm-started NMPC (SQP or IPOPT, RK4 multiple shooting) with an EKF; ``solve_times`` per step (s).
+
+    After reset(), ``step_function`` is the control step as a CasADi Function (y, memory) ->
+    (voltage, memory, infeasibility) with y = (gap, speed, current) and ``memory`` its state;
+    ``infeasibility`` is the largest violation of the plan's constraints (the NLP's verdict, which
+    code generation cannot carry as a status string).
+    """
 
     name = "MPC"
 
@@ -100,7 +149,7 @@ class NonlinearMPC:
         self.settings = settings or MPCSettings()
         self.solve_times: list[float] = []       # wall clock per step, s
         self.solve_cpu_times: list[float] = []   # CPU time of this thread per step, s (immune to preemption)
-        self.statuses: list[str] = []
+        self.infeasibility: list[float] = []     # largest constraint violation of each step's plan
 
     # ------------------------------------------------------------------ build
     def reset(self, context) -> None:
@@ -108,15 +157,19 @@ class NonlinearMPC:
         self.reduced = ReducedModel(context.model.params, context.model.n_elements)
         self.dt, self.v_max = context.dt, context.v_max
         self.i_max = min(s.i_max, context.current_limit_A)
-        self.solver, self.n_w = self._build()
+        self.solver, n_w, n_g = self._build_nlp()
         self.ekf = ExtendedKalmanFilter(self.reduced, self.dt)
-        self.w0 = np.zeros(self.n_w)
-        self.lam_g0, self.lam_x0 = None, None
-        self.v_prev = 0.0
-        self._solve(np.r_[np.zeros(4), 0.0, 1.0, 0.0])   # initialise the warm start before switch-on
-        self.solve_times, self.solve_cpu_times, self.statuses = [], [], []
+        self.memory_layout = _Memory(n_w, n_g)
+        self.step_function = self._build_step()
+        # the warm start before switch-on: the plan from rest, with the EKF's prior
+        x0, P0 = self.ekf.initial_state()
+        sol = self.solver(x0=np.zeros(n_w), p=np.r_[x0, 0.0, 1.0, 0.0], **self._bounds)
+        w = _shift(np.asarray(sol["x"]).ravel(), s.horizon)
+        self.memory0 = self.memory_layout.pack(x=x0, P=P0, v_prev=0.0, w=w, lam_x=sol["lam_x"], lam_g=sol["lam_g"])
+        self.memory = self.memory0.copy()
+        self.solve_times, self.solve_cpu_times, self.infeasibility = [], [], []
 
-    def _build(self):
+    def _build_nlp(self):
         s, c, N = self.settings, self.reduced.c, self.settings.horizon
         step = self.reduced.rk4(self.dt, s.substeps)
         U, X, S = ca.SX.sym("U", N), ca.SX.sym("X", 3, N), ca.SX.sym("S", N)
@@ -126,6 +179,8 @@ class NonlinearMPC:
         J, g, xk, vk = 0, [], x0, v_prev
         for k in range(N):
             g.append(step(xk, ca.vertcat(U[k], d)) - X[:, k])
+            if k == 0:   # the period that is applied: the voltage window at both ends
+                g.append((U[k] - c.K_e * ca.vertcat(xk[1], X[1, k])) / (c.R * self.i_max))
             xk = X[:, k]
             toe, speed = self.reduced.toe(xk, 1.0), c.r * xk[1]
             g.append((speed**2 - 2 * s.decel * (c.stroke - toe)) / s.v_land**2 - 1 - S[k])
@@ -146,38 +201,45 @@ class NonlinearMPC:
         inf = np.inf
         lbx = np.r_[np.full(N, -self.v_max), np.tile([-inf, -inf, -self.i_max], N), np.zeros(N)]
         ubx = np.r_[np.full(N, self.v_max), np.tile([inf, inf, self.i_max], N), np.full(N, inf)]
-        lbg = np.tile([0.0, 0.0, 0.0, -inf], N)
-        ubg = np.zeros(4 * N)
+        lbg = np.r_[0.0, 0.0, 0.0, -1.0, -1.0, -inf, np.tile([0.0, 0.0, 0.0, -inf], N - 1)]
+        ubg = np.r_[0.0, 0.0, 0.0, 1.0, 1.0, 0.0, np.tile([0.0, 0.0, 0.0, 0.0], N - 1)]
         self._bounds = {"lbx": lbx, "ubx": ubx, "lbg": lbg, "ubg": ubg}
-        return solver, w.numel()
+        self._constraints = ca.Function("mpc_constraints", [w, P], [nlp["g"]])
+        return solver, w.numel(), nlp["g"].numel()
+
+    def _build_step(self) -> ca.Function:
+        """EKF update, NLP solve, EKF predict and warm-start shift as one Function."""
+        N, layout = self.settings.horizon, self.memory_layout
+        y, mem = ca.MX.sym("y", 3), ca.MX.sym("memory", layout.size)
+        m = layout.split(mem)
+        xa, P = self.ekf.update_function(m["x"], m["P"], y)
+        closed = y[0] <= 0
+        p = ca.vertcat(xa, m["v_prev"], ca.if_else(closed, 0.0, 1.0), ca.if_else(closed, 1.0, 0.0))
+        sol = self.solver(x0=m["w"], p=p, lam_x0=m["lam_x"], lam_g0=m["lam_g"], **self._bounds)
+        volts = ca.fmin(ca.fmax(sol["x"][0], -self.v_max), self.v_max)
+        xa, P = self.ekf.predict_function(xa, P, volts)
+        g = self._constraints(sol["x"], p)
+        violation = ca.mmax(ca.vertcat(ca.fmax(g - self._bounds["ubg"], 0), ca.fmax(self._bounds["lbg"] - g, 0)))
+        w = sol["x"]
+        shifted = ca.vertcat(w[1:N], w[N - 1], w[N + 3:4 * N], w[4 * N - 3:4 * N], w[4 * N + 1:], w[-1])
+        new = ca.vertcat(xa, ca.vec(P), volts, shifted, sol["lam_x"], sol["lam_g"])
+        return ca.Function("mpc_step", [y, mem], [volts, new, violation], ["y", "memory"],
+                           ["voltage", "memory_next", "infeasibility"])
 
     # ------------------------------------------------------------------ run
     def step(self, m) -> float:
-        c = self.reduced.c
-        xa = self.ekf.update([m.toe, m.speed, m.current])
-        closed = m.toe >= c.stroke
-        p = np.r_[xa[:3], xa[3], self.v_prev, 0.0 if closed else 1.0, 1.0 if closed else 0.0]
-        volts = self._solve(p)
-        self.ekf.predict(volts)
-        self.v_prev = volts
-        return volts
-
-    def _solve(self, p) -> float:
-        """One warm-started NLP solve; the first voltage of the plan, the rest kept as the next guess."""
-        N = self.settings.horizon
-        args = dict(x0=self.w0, p=p, **self._bounds)
-        if self.lam_g0 is not None:
-            args.update(lam_g0=self.lam_g0, lam_x0=self.lam_x0)
         t0, c0 = time.perf_counter(), time.thread_time()
-        sol = self.solver(**args)
+        volts, memory, violation = self.step_function([m.gap, m.speed, m.current], self.memory)
         self.solve_times.append(time.perf_counter() - t0)
         self.solve_cpu_times.append(time.thread_time() - c0)
-        self.statuses.append(self.solver.stats()["return_status"])
-        w = np.asarray(sol["x"]).ravel()
-        volts = float(np.clip(w[0], -self.v_max, self.v_max))
-        self.w0 = _shift(w, N)
-        self.lam_g0, self.lam_x0 = np.asarray(sol["lam_g"]).ravel(), np.asarray(sol["lam_x"]).ravel()
-        return volts
+        self.memory = np.asarray(memory).ravel()
+        self.infeasibility.append(float(violation))
+        return float(volts)
+
+    @property
+    def ekf_state(self) -> np.ndarray:
+        """The EKF's estimate (nut m, omega rad/s, current A, load force N) after the last step."""
+        return self.memory[self.memory_layout.slices["x"]]
 
 
 def _shift(w: np.ndarray, N: int) -> np.ndarray:

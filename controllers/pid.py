@@ -142,10 +142,9 @@ class CascadePID:
         self.i_max_now = min(self.i_max, context.current_limit_A)
         self.integral = 0.0
 
-    def speed_reference(self, toe: float) -> float:
-        """Motor speed reference (rad/s) from the braking envelope at the measured toe position."""
+    def speed_reference(self, gap: float) -> float:
+        """Motor speed reference (rad/s) from the braking envelope at the measured gap."""
         c = self.reduced.c
-        gap = c.stroke - toe
         if gap <= 0:
             return 0.0
         cruise = c.no_load_speed(self.v_max)
@@ -153,7 +152,7 @@ class CascadePID:
 
     def step(self, m) -> float:
         c, d = self.reduced.c, self.design
-        ref = self.speed_reference(m.toe)
+        ref = self.speed_reference(m.gap)
         error = ref - m.speed
         lo = max(-self.v_max, c.K_e * m.speed - c.R * self.i_max_now)
         hi = min(self.v_max, c.K_e * m.speed + c.R * self.i_max_now)

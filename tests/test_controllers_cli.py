@@ -8,7 +8,8 @@ def test_control_json_layout(capsys):
     out = json.loads(capsys.readouterr().out)
     assert code == 0
     assert set(out) == {"rows", "mpc_solve_ms_median", "mpc_solve_ms_max"}
-    assert set(out["rows"][0]) == {"controller", "scenario", "success", "closed_at_s", "peak_current_A", "energy_J",
+    assert set(out["rows"][0]) == {"controller", "scenario", "success", "closed_at_s", "peak_current_A",
+                                   "peak_drive_current_A", "energy_J",
                                    "landing_speed_m_s", "peak_contact_force_N"}
     assert out["rows"][0]["success"] and out["mpc_solve_ms_median"] is None
 

@@ -1,5 +1,6 @@
 import numpy as np
 import pytest
+from closed_loop_checks import ZeroVolts, assert_soft_closure, assert_stopped_at_obstruction
 from switch_casadi_controllers.harness import HarnessConfig, Sensors, run_closed_loop
 from switch_casadi_controllers.openloop import OpenLoop
 from switch_casadi_controllers.scenarios import SCENARIOS
@@ -21,10 +22,18 @@ def test_open_loop_through_harness_matches_simulate(plant):
 def test_obstruction_stops_the_motor_without_closure(plant):
     model, integ = plant
     res = run_closed_loop(model, OpenLoop(), SCENARIOS["obstruction"], HarnessConfig(t_end=5.0), integ)
-    assert res.sim.events.closed_at is None
-    assert res.sim.events.off_reason == "toe blocked"
-    assert res.success()
+    assert_stopped_at_obstruction(res)
     assert np.max(res.sim["toe_a"]) < 0.1 - 0.004
+
+
+@pytest.mark.parametrize("name", list(SCENARIOS))
+def test_a_controller_that_does_nothing_fails(plant, name):
+    model, integ = plant
+    res = run_closed_loop(model, ZeroVolts(), SCENARIOS[name], HarnessConfig(t_end=3.0), integ)
+    assert not res.success()
+    check = assert_soft_closure if SCENARIOS[name].expect_closure else assert_stopped_at_obstruction
+    with pytest.raises(AssertionError):
+        check(res)
 
 
 def test_current_limit_trips(plant):

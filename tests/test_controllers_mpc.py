@@ -1,6 +1,7 @@
 import numpy as np
 import pytest
-from switch_casadi_controllers.harness import run_closed_loop
+from closed_loop_checks import assert_soft_closure, assert_stopped_at_obstruction
+from switch_casadi_controllers.harness import HarnessConfig, run_closed_loop
 from switch_casadi_controllers.mpc import ExtendedKalmanFilter, MPCSettings, NonlinearMPC
 from switch_casadi_controllers.reduced import ReducedModel
 from switch_casadi_controllers.scenarios import SCENARIOS
@@ -9,22 +10,19 @@ from switch_casadi.errors import ParameterError
 from switch_casadi.model import SwitchModel
 
 
-def test_nominal_soft_landing(plant):
+@pytest.mark.parametrize("name", list(SCENARIOS))
+def test_every_scenario_within_the_current_limit(plant, name):
     model, integ = plant
     mpc = NonlinearMPC()
-    res = run_closed_loop(model, mpc, SCENARIOS["nominal"], integrator=integ)
-    row = res.row()
-    assert row["success"]
-    assert row["landing_speed_m_s"] <= 0.010
-    assert row["peak_current_A"] <= 22.0          # i_max 20 A at the nodes, between them a little more
-    assert row["peak_contact_force_N"] < 5752 / 5  # open-loop baseline (harness, 20 elements)
+    # 0.2 ms samples: the peak between the controller's 10 ms samples is seen, not interpolated over
+    res = run_closed_loop(model, mpc, SCENARIOS[name], HarnessConfig(substeps=50), integ)
+    if SCENARIOS[name].expect_closure:
+        assert_soft_closure(res)
+    else:
+        assert_stopped_at_obstruction(res)
+    assert res.peak_drive_current() <= 20.0 * 1.01
+    assert res.peak_drive_current() >= 20.0 * 0.9    # the limit is used, not just respected
     assert len(mpc.solve_times) == len(res.command_t)
-
-
-def test_obstruction(plant):
-    model, integ = plant
-    row = run_closed_loop(model, NonlinearMPC(), SCENARIOS["obstruction"], integrator=integ).row()
-    assert row["success"] and row["closed_at_s"] is None
 
 
 def test_ekf_estimates_a_constant_load():
@@ -35,7 +33,8 @@ def test_ekf_estimates_a_constant_load():
     for _ in range(300):
         x = np.asarray(step(x, [60.0, 500.0])).ravel()
         ekf.predict(60.0)
-        ekf.update(np.asarray(red.output_forward(x)).ravel())
+        toe, omega, current = np.asarray(red.output_forward(x)).ravel()
+        ekf.update([red.c.stroke - toe, omega, current])
     assert ekf.x[3] == pytest.approx(500.0, rel=0.1)
 
 
@@ -51,6 +50,6 @@ def test_ipopt_variant_plans_within_limits():
     model = SwitchModel(n_elements=4)
     mpc = NonlinearMPC(MPCSettings(solver="ipopt", horizon=8))
     mpc.reset(ControlContext(model, 0.01, 90.0, 45.0, 1.0))
-    volts = mpc.step(Measurement(1.0, 0.0, 0.0, 0.0))
+    volts = mpc.step(Measurement(1.0, 0.1, 0.0, 0.0))
     assert 0 < volts <= 90.0                      # drives forward, within the scenario's supply
-    assert mpc.statuses[-1] == "Solve_Succeeded"
+    assert mpc.infeasibility[-1] < 1e-6           # the plan meets its constraints

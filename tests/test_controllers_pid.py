@@ -1,4 +1,5 @@
 import pytest
+from closed_loop_checks import assert_soft_closure, assert_stopped_at_obstruction
 from switch_casadi_controllers.harness import HarnessConfig, Sensors, run_closed_loop
 from switch_casadi_controllers.openloop import OpenLoop
 from switch_casadi_controllers.pid import CascadePID, envelope_loop_margins, full_model_margins, tune_speed_loop
@@ -20,24 +21,23 @@ def test_speed_loop_margins():
 def test_soft_landing_against_open_loop(plant):
     model, integ = plant
     base = run_closed_loop(model, OpenLoop(), SCENARIOS["nominal"], integrator=integ).row()
-    pid = run_closed_loop(model, CascadePID(), SCENARIOS["nominal"], integrator=integ).row()
-    assert pid["success"]
-    assert pid["landing_speed_m_s"] <= 0.010
-    assert pid["peak_contact_force_N"] * 5 <= base["peak_contact_force_N"]
+    res = run_closed_loop(model, CascadePID(), SCENARIOS["nominal"], HarnessConfig(substeps=50), integ)
+    assert_soft_closure(res, contact_max=base["peak_contact_force_N"] / 5)
+    pid = res.row()
     assert pid["closed_at_s"] - 1.0 <= 1.2 * (base["closed_at_s"] - 1.0)
-    assert pid["peak_current_A"] <= 21.0
+    assert 20.0 * 0.9 <= res.peak_drive_current() <= 20.0 * 1.01
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("name", ["friction_high", "supply_90V", "soft_blade", "obstruction"])
+@pytest.mark.parametrize("name", [n for n in SCENARIOS if n != "nominal"])
 def test_scenarios(plant, name):
     model, integ = plant
-    row = run_closed_loop(model, CascadePID(), SCENARIOS[name], integrator=integ).row()
-    assert row["success"]
+    res = run_closed_loop(model, CascadePID(), SCENARIOS[name], HarnessConfig(substeps=50), integ)
     if SCENARIOS[name].expect_closure:
-        assert row["landing_speed_m_s"] <= 0.010
+        assert_soft_closure(res)
     else:
-        assert row["closed_at_s"] is None and row["motor_off_at_s"] is not None
+        assert_stopped_at_obstruction(res)
+    assert res.peak_drive_current() <= 20.0 * 1.01
 
 
 def test_bad_input():
@@ -61,6 +61,4 @@ def test_noisy_quantised_sensors(plant):
     model, integ = plant
     cfg = HarnessConfig(sensors=Sensors(toe_noise_m=1e-4, current_noise_A=0.2, speed_noise_rad_s=2.0,
                                         toe_step_m=1e-5))
-    row = run_closed_loop(model, CascadePID(), SCENARIOS["nominal"], cfg, integ).row()
-    assert row["success"] and row["landing_speed_m_s"] <= 0.010
-    assert row["peak_contact_force_N"] < 5752 / 5
+    assert_soft_closure(run_closed_loop(model, CascadePID(), SCENARIOS["nominal"], cfg, integ))
