@@ -1,10 +1,11 @@
-"""MPC solve time per control step (median, max) on the nominal closed-loop throw at 100 Hz.
+"""MPC step time (EKF, SQP, warm start: the step Function) per control step (median, max) on the
+nominal closed-loop throw at 100 Hz, in Python (benchmarks/bench_controller_c.py: the same in C).
 
-Run: /work/venv/bin/python benchmarks/bench_mpc.py [--repeats 3]
+Run: .venv/bin/python benchmarks/bench_mpc.py [--repeats 3]
 Wall-clock times (what real time needs) and the solver thread's CPU time (what the solver costs when
 other processes preempt it on this shared machine) are both reported. Baseline in the same run: one
 step of the full plant (IDAS, 165 states) over the same period, the work the harness does per sample.
-The slowest steps' NLPs are re-solved to tell the algorithm's worst case from preemption spikes.
+The slowest steps are re-evaluated to tell the algorithm's worst case from preemption spikes.
 The target is median <= 5 ms and max <= 20 ms per step.
 """
 
@@ -15,6 +16,7 @@ import json
 import time
 
 import numpy as np
+from switch_casadi_controllers.base import measurement_vector
 from switch_casadi_controllers.harness import run_closed_loop
 from switch_casadi_controllers.mpc import NonlinearMPC
 from switch_casadi_controllers.scenarios import SCENARIOS
@@ -24,28 +26,27 @@ from switch_casadi.model import SwitchModel
 
 
 class RecordingMPC(NonlinearMPC):
-    """The MPC, keeping each step's NLP inputs (parameters, warm start, multipliers) for re-solving."""
+    """The MPC, keeping each step's inputs (measurement and memory) for re-solving."""
 
     def reset(self, context):
         self.saved = []
         super().reset(context)
 
-    def _solve(self, p):
-        self.saved.append(dict(x0=self.w0.copy(), p=np.array(p), **self._bounds,
-                               **({} if self.lam_g0 is None else {"lam_g0": self.lam_g0, "lam_x0": self.lam_x0})))
-        return super()._solve(p)
+    def step(self, m):
+        self.saved.append((measurement_vector(m), self.memory.copy()))
+        return super().step(m)
 
 
 def resolve_slowest(mpc, k: int = 5, repeats: int = 20) -> float:
-    """Largest median CPU time (ms) of re-solving the k slowest steps' NLPs: the algorithm's own worst
+    """Largest median CPU time (ms) of re-evaluating the k slowest steps: the algorithm's own worst
     case, separated from preemption by the other processes on this shared machine."""
     worst = 0.0
     for i in np.argsort(mpc.solve_cpu_times)[-k:]:
-        args = mpc.saved[i + 1]    # saved[0] is the warm-up solve in reset()
+        y, memory = mpc.saved[i]
         times = []
         for _ in range(repeats):
             c0 = time.thread_time()
-            mpc.solver(**args)
+            mpc.step_function(y, memory)
             times.append(time.thread_time() - c0)
         worst = max(worst, float(np.median(times)) * 1e3)
     return worst

@@ -117,7 +117,31 @@ def cmd_control(args) -> int:
     return 0 if all(r["success"] for r in out["rows"]) else 1
 
 
+def cmd_export_controller(args) -> int:
+    """Write the controller's C (sources, header, driver, Makefile); with --build compile the driver and library."""
+    from switch_casadi.cli import _load_params
+    from switch_casadi.model import SwitchModel
+
+    from .export import build, export_controller
+    from .harness import ControlContext, HarnessConfig
+    config = HarnessConfig(rate_hz=args.rate_hz, v_max=args.v_max, current_limit_A=args.current_limit)
+    model = SwitchModel(_load_params(args.params), n_elements=args.elements)
+    context = ControlContext(model, config.dt, config.v_max, config.current_limit_A, config.t_start)
+    exported = export_controller(make_controller(args.controller), context, args.out)
+    files = {role: str(path) for role, path in exported.files.items()}
+    if args.build:
+        files["driver_program"] = str(build(exported, "driver"))
+        files["library"] = str(build(exported, "library"))
+    if args.json:
+        print_json({"prefix": exported.prefix, "files": files})
+    else:
+        print("\n".join(f"{role:15s} {path}" for role, path in files.items()))
+    return 0
+
+
 def register(subparsers) -> None:
+    from switch_casadi.cli import positive_int
+
     from .scenarios import SCENARIOS
     par = subparsers.add_parser("control", help="compare throw controllers (open loop, PID, optimal, MPC)",
                                 description="Run each controller through the closed-loop harness on the full "
@@ -132,3 +156,21 @@ def register(subparsers) -> None:
                      help='print {"rows": [...], "mpc_solve_ms_median", "mpc_solve_ms_max"} as JSON')
     par.add_argument("--plot", metavar="DIR", help="write control_<scenario>.png (toe and current) here")
     par.set_defaults(func=cmd_control)
+
+    exp = subparsers.add_parser("export-controller", help="write a controller (mpc, pid) as self-contained C",
+                                description="Generate the controller's step (the MPC with its EKF and SQP solver, "
+                                            "or the PID) as C99 behind a small API (<prefix>_init, _reset, _step), "
+                                            "with a standalone driver and a Makefile; compiles with cc -std=c99 "
+                                            "-O2 and links only libm.")
+    exp.add_argument("controller", choices=("mpc", "pid"), help="the controller to export")
+    exp.add_argument("--out", metavar="DIR", required=True, help="directory for the sources (created if missing)")
+    exp.add_argument("--elements", type=positive_int, default=20,
+                     help="elements per blade of the design model (default 20)")
+    exp.add_argument("--params", metavar="FILE.toml", help="design parameters (default: the built-in defaults)")
+    exp.add_argument("--rate-hz", type=float, default=100.0, help="control rate, Hz (default 100)")
+    exp.add_argument("--v-max", type=float, default=120.0, help="supply limit, V (default 120)")
+    exp.add_argument("--current-limit", type=float, default=45.0,
+                     help="the drive's protective current limit, A (default 45; the controllers keep 20 A)")
+    exp.add_argument("--build", action="store_true", help="also compile the driver and the shared library")
+    exp.add_argument("--json", action="store_true", help='print {"prefix", "files": {role: path}} as JSON')
+    exp.set_defaults(func=cmd_export_controller)

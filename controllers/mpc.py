@@ -9,18 +9,21 @@ Each sample the NLP (direct multiple shooting over N steps of the control period
 
     min   sum_k  w_pos (toe_k - goal)^2 + w_stop omega_k^2 + w_dV (V_k - V_{k-1})^2 + w_s s_k
     s.t.  x_{k+1} = RK4(x_k, V_k, d),  |V_k| <= V_max,  |i_k| <= i_max,
-          |V_k - K_e omega_k| <= R i_max,  |V_k - K_e omega_{k+1}| <= R i_max,
+          |V_0 - K_e omega_0| <= R i_max,  |V_0 - K_e omega_1| <= R i_max,
           (r omega_k)^2 <= v_land^2 + 2 a (stroke - toe_k) + s_k,  s_k >= 0,
 
 the landing constraint being the braking envelope (a toe arriving no faster than v_land), soft so
-the NLP stays feasible whatever the estimate. The voltage window keeps the current within i_max
-between the prediction points too: with the voltage held over a period (eq 1),
+the NLP stays feasible whatever the estimate. The voltage window on the period that is applied
+keeps the current within i_max between the prediction points too: with the voltage held over a
+period (eq 1),
 L di/dt = V - R i - K_e omega, so while (V - K_e omega)/R <= i_max the current cannot rise
 through i_max; the window holds at both ends of the period, hence all through it wherever the
 motor speed is monotonic within the period (its mechanical time constant is ~50 periods). Once
 the toe is measured on the rail the same NLP runs with w_pos = 0, w_stop > 0: bring the rotor to
-rest within the current limit. The NLP is solved by SQP (sqpmethod with qrqp QPs, at most 5
-iterations; IPOPT optional), warm-started from the previous solution shifted by one step.
+rest within the current limit. The NLP is solved by SQP (sqpmethod with qrqp QPs, at most 3
+iterations of at most 15 QP iterations each: a bounded worst case; IPOPT optional), warm-started
+from the previous solution and multipliers shifted by one step; the applied voltage is projected
+on the window once more, so the current limit does not depend on the solver converging.
 
 The whole control step (EKF update, NLP solve, EKF predict, warm-start shift) is one CasADi
 Function of (measurement, memory) -> (voltage, memory): Python evaluates it, and the same
@@ -29,7 +32,6 @@ Function is generated as C (export.py), so both compute the same thing.
 
 from __future__ import annotations
 
-import time
 from dataclasses import dataclass
 
 import casadi as ca
@@ -37,15 +39,17 @@ import numpy as np
 
 from switch_casadi.errors import ParameterError
 
+from .base import StepFunctionController
 from .reduced import ReducedModel
 
 
 @dataclass(frozen=True)
 class MPCSettings:
     """Horizon (steps), RK4 substeps, landing speed (m/s), envelope deceleration (m/s^2), current limit
-    (A), goal beyond the rail (m) and the weights of the NLP."""
+    (A), goal beyond the rail (m), the weights of the NLP and the solver's iteration limits: SQP
+    iterations and QP (qrqp active-set) iterations per SQP iteration, which bound a step's work."""
 
-    horizon: int = 15
+    horizon: int = 10
     substeps: int = 2
     v_land: float = 5e-3
     decel: float = 0.06
@@ -56,7 +60,8 @@ class MPCSettings:
     w_dv: float = 1e-3
     w_slack: float = 1e2
     max_iter: int = 30
-    sqp_max_iter: int = 5
+    sqp_max_iter: int = 3
+    qp_max_iter: int = 15
     solver: str = "sqpmethod"
 
     def __post_init__(self):
@@ -65,6 +70,9 @@ class MPCSettings:
         for name in ("v_land", "decel", "i_max"):
             if not getattr(self, name) > 0:
                 raise ParameterError(f"{name} = {getattr(self, name)!r} must be > 0")
+        for name in ("max_iter", "sqp_max_iter", "qp_max_iter"):
+            if not (isinstance(getattr(self, name), int) and getattr(self, name) >= 1):
+                raise ParameterError(f"{name} = {getattr(self, name)!r} must be a whole number >= 1")
         if self.solver not in ("ipopt", "sqpmethod"):
             raise ParameterError(f"solver = {self.solver!r}; allowed: ipopt, sqpmethod")
 
@@ -134,11 +142,11 @@ class _Memory:
         return parts
 
 
-class NonlinearMPC:
+class NonlinearMPC(StepFunctionController):
     """Warm-started NMPC (SQP or IPOPT, RK4 multiple shooting) with an EKF; ``solve_times`` per step (s).
 
     After reset(), ``step_function`` is the control step as a CasADi Function (y, memory) ->
-    (voltage, memory, infeasibility) with y = (gap, speed, current) and ``memory`` its state;
+    (voltage, memory_next, infeasibility) with y = (gap, speed, current) (base.py);
     ``infeasibility`` is the largest violation of the plan's constraints (the NLP's verdict, which
     code generation cannot carry as a status string).
     """
@@ -146,13 +154,16 @@ class NonlinearMPC:
     name = "MPC"
 
     def __init__(self, settings: MPCSettings | None = None):
+        super().__init__()
         self.settings = settings or MPCSettings()
-        self.solve_times: list[float] = []       # wall clock per step, s
-        self.solve_cpu_times: list[float] = []   # CPU time of this thread per step, s (immune to preemption)
-        self.infeasibility: list[float] = []     # largest constraint violation of each step's plan
+
+    @property
+    def infeasibility(self) -> list[float]:
+        """Largest constraint violation of each step's plan."""
+        return self.diagnostics.get("infeasibility", [])
 
     # ------------------------------------------------------------------ build
-    def reset(self, context) -> None:
+    def build(self, context):
         s = self.settings
         self.reduced = ReducedModel(context.model.params, context.model.n_elements)
         self.dt, self.v_max = context.dt, context.v_max
@@ -160,52 +171,58 @@ class NonlinearMPC:
         self.solver, n_w, n_g = self._build_nlp()
         self.ekf = ExtendedKalmanFilter(self.reduced, self.dt)
         self.memory_layout = _Memory(n_w, n_g)
-        self.step_function = self._build_step()
         # the warm start before switch-on: the plan from rest, with the EKF's prior
         x0, P0 = self.ekf.initial_state()
         sol = self.solver(x0=np.zeros(n_w), p=np.r_[x0, 0.0, 1.0, 0.0], **self._bounds)
-        w = _shift(np.asarray(sol["x"]).ravel(), s.horizon)
-        self.memory0 = self.memory_layout.pack(x=x0, P=P0, v_prev=0.0, w=w, lam_x=sol["lam_x"], lam_g=sol["lam_g"])
-        self.memory = self.memory0.copy()
-        self.solve_times, self.solve_cpu_times, self.infeasibility = [], [], []
+        N = s.horizon
+        memory0 = self.memory_layout.pack(x=x0, P=P0, v_prev=0.0, w=_shift(np.asarray(sol["x"]).ravel(), N),
+                                          lam_x=_shift(np.asarray(sol["lam_x"]).ravel(), N),
+                                          lam_g=_shift_g(np.asarray(sol["lam_g"]).ravel(), N))
+        return self._build_step(), memory0
 
     def _build_nlp(self):
-        s, c, N = self.settings, self.reduced.c, self.settings.horizon
-        step = self.reduced.rk4(self.dt, s.substeps)
-        U, X, S = ca.SX.sym("U", N), ca.SX.sym("X", 3, N), ca.SX.sym("S", N)
-        P = ca.SX.sym("P", 7)   # x0 (3), d, V_prev, w_pos, w_stop
+        s, N = self.settings, self.settings.horizon
+        U, X, S = ca.MX.sym("U", N), ca.MX.sym("X", 3, N), ca.MX.sym("S", N)
+        P = ca.MX.sym("P", 7)   # x0 (3), d, V_prev, w_pos, w_stop
         x0, d, v_prev, w_pos, w_stop = P[:3], P[3], P[4], P[5], P[6]
-        goal = c.stroke + s.overtravel
-        J, g, xk, vk = 0, [], x0, v_prev
-        for k in range(N):
-            g.append(step(xk, ca.vertcat(U[k], d)) - X[:, k])
-            if k == 0:   # the period that is applied: the voltage window at both ends
-                g.append((U[k] - c.K_e * ca.vertcat(xk[1], X[1, k])) / (c.R * self.i_max))
-            xk = X[:, k]
-            toe, speed = self.reduced.toe(xk, 1.0), c.r * xk[1]
-            g.append((speed**2 - 2 * s.decel * (c.stroke - toe)) / s.v_land**2 - 1 - S[k])
-            J += (w_pos * s.w_pos * ((toe - goal) / 0.01) ** 2 + w_stop * s.w_stop * (xk[1] / 100) ** 2
-                  + s.w_dv * ((U[k] - vk) / 10) ** 2 + s.w_slack * S[k])
-            vk = U[k]
+        # one stage function, mapped over the horizon: its derivatives are generated once, not N times
+        G, cost = self._stage().map(N)(ca.horzcat(x0, X[:, :N - 1]), X, U.T, ca.horzcat(v_prev, U[:N - 1].T), S.T,
+                                       ca.repmat(ca.vertcat(d, w_pos, w_stop), 1, N))
+        c = self.reduced.c
+        window = (U[0] - c.K_e * ca.vertcat(x0[1], X[1, 0])) / (c.R * self.i_max)   # the applied period, both ends
         w = ca.vertcat(U, ca.vec(X), S)
-        nlp = {"x": w, "p": P, "f": J, "g": ca.vertcat(*g)}
+        nlp = {"x": w, "p": P, "f": ca.sum2(cost), "g": ca.vertcat(ca.vec(G), window)}
         if s.solver == "ipopt":
             opts = {"ipopt.print_level": 0, "print_time": False, "ipopt.max_iter": s.max_iter,
                     "ipopt.tol": 1e-6, "ipopt.acceptable_tol": 1e-4, "ipopt.warm_start_init_point": "yes",
                     "ipopt.mu_init": 1e-3, "ipopt.sb": "yes", "ipopt.max_cpu_time": 0.05}
         else:
-            quiet = {"print_iter": False, "print_header": False, "error_on_fail": False, "max_iter": 100}
+            quiet = {"print_iter": False, "print_header": False, "error_on_fail": False, "max_iter": s.qp_max_iter}
             opts = {"qpsol": "qrqp", "max_iter": s.sqp_max_iter, "print_time": False, "print_header": False,
                     "print_iteration": False, "print_status": False, "qpsol_options": quiet, "error_on_fail": False}
         solver = ca.nlpsol("throw_mpc", s.solver, nlp, opts)
         inf = np.inf
         lbx = np.r_[np.full(N, -self.v_max), np.tile([-inf, -inf, -self.i_max], N), np.zeros(N)]
         ubx = np.r_[np.full(N, self.v_max), np.tile([inf, inf, self.i_max], N), np.full(N, inf)]
-        lbg = np.r_[0.0, 0.0, 0.0, -1.0, -1.0, -inf, np.tile([0.0, 0.0, 0.0, -inf], N - 1)]
-        ubg = np.r_[0.0, 0.0, 0.0, 1.0, 1.0, 0.0, np.tile([0.0, 0.0, 0.0, 0.0], N - 1)]
+        lbg = np.r_[np.tile([0.0, 0.0, 0.0, -inf], N), -1.0, -1.0]
+        ubg = np.r_[np.tile([0.0, 0.0, 0.0, 0.0], N), 1.0, 1.0]
         self._bounds = {"lbx": lbx, "ubx": ubx, "lbg": lbg, "ubg": ubg}
         self._constraints = ca.Function("mpc_constraints", [w, P], [nlp["g"]])
         return solver, w.numel(), nlp["g"].numel()
+
+    def _stage(self) -> ca.Function:
+        """One step of the horizon: the shooting defect, the braking envelope and the stage cost."""
+        s, c = self.settings, self.reduced.c
+        step = self.reduced.rk4(self.dt, s.substeps)
+        x_prev, x, u, u_prev, slack = (ca.SX.sym(n, k) for n, k in
+                                       (("x_prev", 3), ("x", 3), ("u", 1), ("u_prev", 1), ("s", 1)))
+        q = ca.SX.sym("q", 3)   # d, w_pos, w_stop
+        toe, speed = self.reduced.toe(x, 1.0), c.r * x[1]
+        defect = step(x_prev, ca.vertcat(u, q[0])) - x
+        envelope = (speed**2 - 2 * s.decel * (c.stroke - toe)) / s.v_land**2 - 1 - slack
+        cost = (q[1] * s.w_pos * ((toe - (c.stroke + s.overtravel)) / 0.01) ** 2 + q[2] * s.w_stop * (x[1] / 100) ** 2
+                + s.w_dv * ((u - u_prev) / 10) ** 2 + s.w_slack * slack)
+        return ca.Function("mpc_stage", [x_prev, x, u, u_prev, slack, q], [ca.vertcat(defect, envelope), cost])
 
     def _build_step(self) -> ca.Function:
         """EKF update, NLP solve, EKF predict and warm-start shift as one Function."""
@@ -216,25 +233,22 @@ class NonlinearMPC:
         closed = y[0] <= 0
         p = ca.vertcat(xa, m["v_prev"], ca.if_else(closed, 0.0, 1.0), ca.if_else(closed, 1.0, 0.0))
         sol = self.solver(x0=m["w"], p=p, lam_x0=m["lam_x"], lam_g0=m["lam_g"], **self._bounds)
-        volts = ca.fmin(ca.fmax(sol["x"][0], -self.v_max), self.v_max)
+        volts = self._within_window(sol["x"][0], xa[1], sol["x"][N + 1])
         xa, P = self.ekf.predict_function(xa, P, volts)
         g = self._constraints(sol["x"], p)
         violation = ca.mmax(ca.vertcat(ca.fmax(g - self._bounds["ubg"], 0), ca.fmax(self._bounds["lbg"] - g, 0)))
-        w = sol["x"]
-        shifted = ca.vertcat(w[1:N], w[N - 1], w[N + 3:4 * N], w[4 * N - 3:4 * N], w[4 * N + 1:], w[-1])
-        new = ca.vertcat(xa, ca.vec(P), volts, shifted, sol["lam_x"], sol["lam_g"])
+        new = ca.vertcat(xa, ca.vec(P), volts, _shift(sol["x"], N), _shift(sol["lam_x"], N), _shift_g(sol["lam_g"], N))
         return ca.Function("mpc_step", [y, mem], [volts, new, violation], ["y", "memory"],
                            ["voltage", "memory_next", "infeasibility"])
 
-    # ------------------------------------------------------------------ run
-    def step(self, m) -> float:
-        t0, c0 = time.perf_counter(), time.thread_time()
-        volts, memory, violation = self.step_function([m.gap, m.speed, m.current], self.memory)
-        self.solve_times.append(time.perf_counter() - t0)
-        self.solve_cpu_times.append(time.thread_time() - c0)
-        self.memory = np.asarray(memory).ravel()
-        self.infeasibility.append(float(violation))
-        return float(volts)
+    def _within_window(self, volts, omega_now, omega_next):
+        """The plan's first voltage, projected on the supply range and on the voltage window at both
+        ends of the period: the current limit holds between samples even when the iteration limits
+        stop the SQP short of convergence."""
+        c, window = self.reduced.c, self.reduced.c.R * self.i_max
+        lo = ca.fmax(-self.v_max, c.K_e * ca.fmax(omega_now, omega_next) - window)
+        hi = ca.fmin(self.v_max, c.K_e * ca.fmin(omega_now, omega_next) + window)
+        return ca.fmin(ca.fmax(volts, lo), hi)
 
     @property
     def ekf_state(self) -> np.ndarray:
@@ -242,7 +256,17 @@ class NonlinearMPC:
         return self.memory[self.memory_layout.slices["x"]]
 
 
-def _shift(w: np.ndarray, N: int) -> np.ndarray:
-    """The previous solution one step on (last step repeated): the warm start."""
-    U, X, S = w[:N], w[N:4 * N].reshape(N, 3), w[4 * N:]
-    return np.r_[U[1:], U[-1], X[1:].ravel(), X[-1], S[1:], S[-1]]
+def _concat(parts):
+    return ca.vertcat(*parts) if isinstance(parts[0], ca.MX) else np.concatenate(parts)
+
+
+def _shift(w, N: int):
+    """The decision variables (U, X, S; or their multipliers) one step on, the last step repeated: the
+    warm start. Works on numbers and on CasADi symbols."""
+    return _concat([w[1:N], w[N - 1:N], w[N + 3:4 * N], w[4 * N - 3:4 * N], w[4 * N + 1:5 * N], w[5 * N - 1:5 * N]])
+
+
+def _shift_g(lam_g, N: int):
+    """The constraints' multipliers one step on: each stage's (defect, envelope) block moves up one
+    stage, the last repeated; the applied period's window stays."""
+    return _concat([lam_g[4:4 * N], lam_g[4 * N - 4:4 * N], lam_g[4 * N:]])

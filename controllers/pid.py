@@ -21,10 +21,12 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import casadi as ca
 import numpy as np
 
 from switch_casadi.errors import ParameterError
 
+from .base import StepFunctionController
 from .reduced import ReducedModel
 
 
@@ -117,47 +119,54 @@ def envelope_loop_margins(reduced: ReducedModel, design: SpeedLoopDesign, v_land
     return margins(decel / v_land / reduced.c.r * speed_closed * integrator, design.dt)
 
 
-class CascadePID:
+class CascadePID(StepFunctionController):
     """Braking-envelope position loop, PI speed loop with feedforward, current-limit window, anti-windup.
 
     v_land: toe speed aimed at on the rail (m/s); decel: the envelope's deceleration (m/s^2);
     i_max: the current the controller allows itself (A; below the supervisor's 30 A overload trip).
+    The step is a CasADi Function (base.py) with the speed integrator as its memory.
     """
 
     name = "PID"
 
     def __init__(self, v_land: float = 5e-3, decel: float = 0.06, i_max: float = 20.0,
                  crossover_rad_s: float = 40.0):
+        super().__init__()
         for label, value in (("v_land", v_land), ("decel", decel), ("i_max", i_max)):
             if not (isinstance(value, int | float) and value > 0):
                 raise ParameterError(f"{label} = {value!r} must be a positive number")
         self.v_land, self.decel, self.i_max, self.crossover = v_land, decel, i_max, crossover_rad_s
-        self.solve_times: list[float] = []
         self.design: SpeedLoopDesign | None = None
 
-    def reset(self, context) -> None:
+    def build(self, context):
         self.reduced = ReducedModel(context.model.params, context.model.n_elements)
         self.design = tune_speed_loop(self.reduced, context.dt, self.crossover)
         self.dt, self.v_max = context.dt, context.v_max
         self.i_max_now = min(self.i_max, context.current_limit_A)
-        self.integral = 0.0
+        y, integral = ca.SX.sym("y", 3), ca.SX.sym("integral")
+        volts, integral_next = self._law(y[0], y[1], integral)
+        f = ca.Function("pid_step", [y, integral], [volts, integral_next], ["y", "memory"], ["voltage", "memory_next"])
+        return f, np.zeros(1)
 
-    def speed_reference(self, gap: float) -> float:
-        """Motor speed reference (rad/s) from the braking envelope at the measured gap."""
+    def speed_reference(self, gap):
+        """Motor speed reference (rad/s) from the braking envelope at the measured gap (0 once closed)."""
         c = self.reduced.c
-        if gap <= 0:
-            return 0.0
         cruise = c.no_load_speed(self.v_max)
-        return min(cruise, np.sqrt(self.v_land**2 + 2 * self.decel * gap)) / c.r
+        envelope = ca.sqrt(self.v_land**2 + 2 * self.decel * ca.fmax(gap, 0))
+        return ca.if_else(gap <= 0, 0, ca.fmin(cruise, envelope) / c.r)
 
-    def step(self, m) -> float:
+    def _law(self, gap, speed, integral):
+        """The voltage and the next integrator value: PI with back-EMF feedforward, clipped to the
+        voltage window that keeps the steady current within i_max; the integrator runs only while the
+        output is inside the window or the error drives it back (conditional integration)."""
         c, d = self.reduced.c, self.design
-        ref = self.speed_reference(m.gap)
-        error = ref - m.speed
-        lo = max(-self.v_max, c.K_e * m.speed - c.R * self.i_max_now)
-        hi = min(self.v_max, c.K_e * m.speed + c.R * self.i_max_now)
-        command = c.K_e * ref + d.kp * error + self.integral + d.ki * d.dt * error
-        volts = float(np.clip(command, lo, hi))
-        if lo < command < hi or (command >= hi and error < 0) or (command <= lo and error > 0):
-            self.integral += d.ki * d.dt * error
-        return volts
+        ref = self.speed_reference(gap)
+        error = ref - speed
+        lo = ca.fmax(-self.v_max, c.K_e * speed - c.R * self.i_max_now)
+        hi = ca.fmin(self.v_max, c.K_e * speed + c.R * self.i_max_now)
+        command = c.K_e * ref + d.kp * error + integral + d.ki * d.dt * error
+        volts = ca.fmin(ca.fmax(command, lo), hi)
+        integrate = ca.logic_or(ca.logic_and(lo < command, command < hi),
+                                ca.logic_or(ca.logic_and(command >= hi, error < 0),
+                                            ca.logic_and(command <= lo, error > 0)))
+        return volts, integral + ca.if_else(integrate, d.ki * d.dt * error, 0)

@@ -1,0 +1,56 @@
+"""Controllers whose control step is one CasADi Function, so that Python and generated C compute
+the same thing.
+
+The step is ``step_function(y, memory) -> (voltage, memory_next, *diagnostics)`` with
+y = (gap m, motor speed rad/s, current A), the measurement order of the harness and of the C API
+(export.py); ``memory`` is everything the controller keeps between samples (an integrator, an
+estimator's state, a warm start), and ``memory0`` its value before switch-on. Python evaluates
+the Function in CasADi's virtual machine; export.py generates it as C.
+"""
+
+from __future__ import annotations
+
+import time
+
+import casadi as ca
+import numpy as np
+
+
+def measurement_vector(m) -> list[float]:
+    """The step Function's input y from a harness Measurement."""
+    return [m.gap, m.speed, m.current]
+
+
+class StepFunctionController:
+    """Base of the controllers built as a step Function: ``reset`` builds it (``build``), ``step``
+    evaluates it and keeps the memory; wall and CPU time per step in ``solve_times`` and
+    ``solve_cpu_times`` (s); each diagnostic output per step in ``diagnostics[name]``."""
+
+    name = "step function"
+
+    def __init__(self):
+        self.solve_times: list[float] = []
+        self.solve_cpu_times: list[float] = []
+        self.diagnostics: dict[str, list[float]] = {}
+        self.step_function: ca.Function | None = None
+
+    def build(self, context) -> tuple[ca.Function, np.ndarray]:
+        """The step Function and the memory before switch-on, for this context."""
+        raise NotImplementedError
+
+    def reset(self, context) -> None:
+        self.step_function, memory0 = self.build(context)
+        self.memory0 = np.asarray(memory0, dtype=float).ravel()
+        self.memory = self.memory0.copy()
+        self.solve_times, self.solve_cpu_times = [], []
+        self.diagnostics = {name: [] for name in self.step_function.name_out()[2:]}
+
+    def step(self, m) -> float:
+        t0, c0 = time.perf_counter(), time.thread_time()
+        out = self.step_function(measurement_vector(m), self.memory)
+        self.solve_times.append(time.perf_counter() - t0)
+        self.solve_cpu_times.append(time.thread_time() - c0)
+        self.memory = np.asarray(out[1]).ravel()
+        for name, value in zip(self.step_function.name_out()[2:], out[2:], strict=True):
+            self.diagnostics[name].append(float(value))
+        return float(out[0])

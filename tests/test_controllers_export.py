@@ -1,0 +1,103 @@
+import json
+import subprocess
+
+import numpy as np
+import pytest
+from switch_casadi_controllers.export import (
+    CompiledController,
+    MeasurementRecorder,
+    build,
+    compiler,
+    export_controller,
+    read_measurements,
+    write_measurements,
+)
+from switch_casadi_controllers.harness import ControlContext, run_closed_loop
+from switch_casadi_controllers.mpc import NonlinearMPC
+from switch_casadi_controllers.openloop import OpenLoop
+from switch_casadi_controllers.pid import CascadePID
+from switch_casadi_controllers.scenarios import SCENARIOS
+
+from switch_casadi.cli import main
+from switch_casadi.errors import ParameterError
+
+needs_cc = pytest.mark.skipif(compiler() is None, reason="no C compiler (cc, gcc or $CC): the generated C "
+                                                         "controllers are not compiled or compared")
+
+
+@pytest.fixture
+def cache(tmp_path, monkeypatch):
+    monkeypatch.setenv("SWITCH_CASADI_CACHE", str(tmp_path / "cache"))
+
+
+def context(model):
+    return ControlContext(model, 0.01, 120.0, 45.0, 1.0)
+
+
+def c_equals_python(plant, make):
+    model, integ = plant
+    python = run_closed_loop(model, make(), SCENARIOS["nominal"], integrator=integ)
+    compiled = run_closed_loop(model, CompiledController(make()), SCENARIOS["nominal"], integrator=integ)
+    assert python.row()["success"] and len(compiled.command_V) == len(python.command_V)
+    assert np.max(np.abs(compiled.command_V - python.command_V)) <= 1e-6
+    assert compiled.sim.events.closed_at == pytest.approx(python.sim.events.closed_at, abs=1e-9)
+
+
+@needs_cc
+def test_pid_in_c_gives_the_python_voltages(plant, cache):
+    c_equals_python(plant, CascadePID)
+
+
+@needs_cc
+@pytest.mark.slow
+def test_mpc_in_c_gives_the_python_voltages(plant, cache):
+    c_equals_python(plant, NonlinearMPC)
+
+
+@needs_cc
+def test_standalone_driver_replays_a_recorded_throw(plant, tmp_path):
+    model, integ = plant
+    recorder = MeasurementRecorder(CascadePID())
+    res = run_closed_loop(model, recorder, SCENARIOS["friction_high"], integrator=integ)
+    write_measurements(tmp_path / "y.txt", recorder.throws * 2)           # two throws: reset in between
+    assert [len(t) for t in read_measurements(tmp_path / "y.txt")] == [len(res.command_V)] * 2
+    exported = export_controller(CascadePID(), context(model), tmp_path / "src")
+    driver = build(exported, "driver")
+    out = subprocess.run([str(driver), str(tmp_path / "y.txt")], capture_output=True, text=True, check=True)
+    volts = np.array(out.stdout.split(), dtype=float)
+    assert np.max(np.abs(volts - np.r_[res.command_V, res.command_V])) <= 1e-6
+    timed = subprocess.run([str(driver), "--time", str(tmp_path / "y.txt"), "--out", str(tmp_path / "v.txt")],
+                           capture_output=True, text=True, check=True)
+    summary = json.loads(timed.stdout)
+    assert summary["steps"] == 2 * len(res.command_V) and summary["failed_steps"] == 0
+    assert summary["wall_us_median"] <= summary["wall_us_max"]
+    assert np.array_equal(np.loadtxt(tmp_path / "v.txt"), volts)
+
+
+def test_export_writes_the_documented_api(plant, tmp_path):
+    model, _ = plant
+    exported = export_controller(CascadePID(), context(model), tmp_path)
+    header = exported.files["api_header"].read_text()
+    for name in ("switch_pid_init(void)", "switch_pid_reset(void)", "switch_pid_step(const double y[",
+                 "switch_pid_status(void)", "gap to its stock rail, m", "motor speed, rad/s", "motor current, A"):
+        assert name in header
+    sources = "".join(p.read_text() for p in exported.sources())
+    assert "malloc" not in sources and "#include <math.h>" in sources
+    assert set(exported.files) == {"api_header", "api_source", "eval_source", "eval_header", "driver", "makefile"}
+
+
+def test_only_step_function_controllers_export(plant, tmp_path):
+    model, _ = plant
+    with pytest.raises(ParameterError, match="step Function"):
+        export_controller(OpenLoop(), context(model), tmp_path)
+    with pytest.raises(ParameterError, match="C identifier"):
+        export_controller(CascadePID(), context(model), tmp_path, prefix="2pid")
+
+
+def test_export_controller_command(tmp_path, capsys):
+    assert main(["export-controller", "pid", "--out", str(tmp_path), "--elements", "4", "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["prefix"] == "switch_pid"
+    assert all((tmp_path / p).exists() for p in out["files"].values())
+    assert main(["export-controller", "lqr", "--out", str(tmp_path)]) == 2
+    assert "lqr" in capsys.readouterr().err
