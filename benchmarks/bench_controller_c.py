@@ -1,7 +1,7 @@
 """The MPC step as generated C against the same step in Python, on >= 10 000 recorded steps.
 
-Run: .venv/bin/python benchmarks/bench_controller_c.py [--steps 10000] [--elements 10] [--realtime]
-     [--keep DIR] [--out FILE.json]
+Run: .venv/bin/python benchmarks/bench_controller_c.py [--steps 10000] [--elements 10] [--paced] [--realtime]
+     [--keep DIR] [--measurements FILE] [--out FILE.json]
 
 1. Records the measurements the Python MPC sees in closed-loop throws on the full plant (every
    scenario, then again with noisy sensors of other seeds) until there are --steps of them.
@@ -13,9 +13,12 @@ Run: .venv/bin/python benchmarks/bench_controller_c.py [--steps 10000] [--elemen
    virtual machine) in the same run, with the same clocks; checks that both give the same voltages.
 
 Where the maximum is missed, the summary says why: a step whose wall time far exceeds its CPU time
-was preempted (another process had the core), one whose CPU time is long did the work itself.
---realtime asks the driver for locked memory and SCHED_FIFO, the usual real-time setup, to show
-the difference. Times on a shared machine are noisy: run it on a quiet one for the figures.
+was preempted (another process had the core), one whose CPU time is long did the work itself or
+lost its virtual CPU to the hypervisor (the guest counts stolen time as the running thread's: the
+steal time /proc/stat reports over the C run is given). --paced releases the steps at 100 Hz, as
+the control loop does (the wall time is then the response time from the release), --realtime asks
+the driver for locked memory and SCHED_FIFO, the usual real-time setup. Times on a shared machine
+are noisy: run it on a quiet one for the figures.
 """
 
 from __future__ import annotations
@@ -30,7 +33,13 @@ import time
 from pathlib import Path
 
 import numpy as np
-from switch_casadi_controllers.export import MeasurementRecorder, build, export_controller, write_measurements
+from switch_casadi_controllers.export import (
+    MeasurementRecorder,
+    build,
+    export_controller,
+    read_measurements,
+    write_measurements,
+)
 from switch_casadi_controllers.harness import ControlContext, HarnessConfig, Sensors, run_closed_loop
 from switch_casadi_controllers.mpc import NonlinearMPC
 from switch_casadi_controllers.scenarios import SCENARIOS
@@ -82,27 +91,44 @@ def stats(wall: np.ndarray, cpu: np.ndarray) -> dict:
             "steps_over_2ms": int(np.sum(wall > TARGET_MAX_S))}
 
 
-def jitter_source(summary: dict) -> str:
-    """Why the maximum was missed, from the clocks: preemption or the step's own work."""
+def steal_seconds() -> float | None:
+    """Time the hypervisor took from this virtual machine's CPUs so far (Linux /proc/stat), or None."""
+    try:
+        fields = Path("/proc/stat").read_text().splitlines()[0].split()
+        return int(fields[8]) / os.sysconf("SC_CLK_TCK")
+    except (OSError, IndexError, ValueError):
+        return None
+
+
+def jitter_source(summary: dict, steal_s: float | None = None) -> str:
+    """Why the maximum was missed, from the clocks: preemption, the hypervisor, or the step's own work."""
     if summary["wall_us_max"] <= TARGET_MAX_S * 1e6:
         return "target met"
+    steal = "" if steal_s is None else f"; the hypervisor took {steal_s:.2f} s of this machine's CPUs during the run"
     if summary["cpu_us_max"] <= TARGET_MAX_S * 1e6:
-        return (f"preemption: the slowest step took {summary['wall_us_max']:.0f} us of wall time but no step "
-                f"used more than {summary['cpu_us_max']:.0f} us of CPU; the thread was waiting for a core "
-                f"(load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores)")
-    return f"the step's own work: up to {summary['cpu_us_max']:.0f} us of CPU in one step"
+        if summary.get("sched_fifo"):
+            return (f"the slowest step took {summary['wall_us_max']:.0f} us of wall time but no step used more than "
+                    f"{summary['cpu_us_max']:.0f} us of CPU, under SCHED_FIFO that no process of this machine "
+                    f"can preempt: the core went to the kernel or the hypervisor{steal}")
+        return (f"preemption: the slowest step took {summary['wall_us_max']:.0f} us of wall time but no step used "
+                f"more than {summary['cpu_us_max']:.0f} us of CPU; the thread was waiting for a core (load average "
+                f"{os.getloadavg()[0]:.1f} on {os.cpu_count()} cores){steal}")
+    return (f"up to {summary['cpu_us_max']:.0f} us of CPU in one step: the step's own work, or time stolen from the "
+            f"virtual CPU, which the guest counts as the running thread's{steal}")
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--steps", type=int, default=10000, help="recorded MPC steps to replay (default 10000)")
     ap.add_argument("--elements", type=int, default=10, help="elements per blade of the recording plant (default 10)")
+    ap.add_argument("--paced", action="store_true", help="driver releases the steps at 100 Hz (response times)")
     ap.add_argument("--realtime", action="store_true", help="driver with mlockall and SCHED_FIFO (if permitted)")
     ap.add_argument("--keep", metavar="DIR", help="keep the sources, driver and recording here")
+    ap.add_argument("--measurements", metavar="FILE", help="replay this recording (from --keep) instead of recording")
     ap.add_argument("--out", metavar="FILE.json", help="also write the summary here")
     args = ap.parse_args()
     model = SwitchModel(n_elements=args.elements)
-    throws = record(model, args.steps)
+    throws = read_measurements(args.measurements) if args.measurements else record(model, args.steps)
     workdir = Path(args.keep) if args.keep else Path(tempfile.mkdtemp(prefix="bench_controller_c_"))
     workdir.mkdir(parents=True, exist_ok=True)
     write_measurements(workdir / "measurements.txt", throws)
@@ -114,20 +140,22 @@ def main() -> None:
     driver = build(exported, "driver")
     build_s = time.perf_counter() - t0
     command = [str(driver), "--time", str(workdir / "measurements.txt"), "--out", str(workdir / "volts.txt")]
-    c = json.loads(subprocess.run(command + (["--realtime"] if args.realtime else []), capture_output=True,
-                                  text=True, check=True).stdout)
+    command += (["--paced"] if args.paced else []) + (["--realtime"] if args.realtime else [])
+    steal0 = steal_seconds()
+    c = json.loads(subprocess.run(command, capture_output=True, text=True, check=True).stdout)
+    steal = None if steal0 is None else steal_seconds() - steal0
     c_volts = np.loadtxt(workdir / "volts.txt")
     py = python_replay(mpc, throws)
     py_stats = stats(py["wall"], py["cpu"])
     summary = {"steps": c["steps"], "throws": len(throws), "export_and_compile_s": build_s,
                "c": {k: c[k] for k in ("wall_us_median", "wall_us_p99", "wall_us_max", "cpu_us_median",
                                        "cpu_us_max", "deadline_misses", "steps_over_2ms", "failed_steps",
-                                       "memory_locked", "sched_fifo")},
+                                       "paced", "memory_locked", "sched_fifo")}, "steal_s": steal,
                "python": py_stats,
-               "median_ratio_python_to_c": py_stats["wall_us_median"] / c["wall_us_median"],
+               "median_cpu_ratio_python_to_c": py_stats["cpu_us_median"] / c["cpu_us_median"],
                "max_voltage_difference_V": float(np.max(np.abs(c_volts - py["volts"]))),
                "c_meets_target": bool(c["wall_us_max"] <= TARGET_MAX_S * 1e6 and c["deadline_misses"] == 0),
-               "c_jitter": jitter_source(c), "python_jitter": jitter_source(py_stats),
+               "c_jitter": jitter_source(c, steal), "python_jitter": jitter_source(py_stats),
                "load_average": os.getloadavg()[0], "cores": os.cpu_count()}
     text = json.dumps(summary, indent=2)
     print(text)

@@ -3,13 +3,17 @@
  *   ${prefix}_driver [FILE]
  *       each line of FILE (or stdin) "gap speed current" is one sample: prints the voltage;
  *       a line "reset" starts a new throw.
- *   ${prefix}_driver --time FILE [--period S] [--out VOLTS] [--times TIMES] [--realtime]
+ *   ${prefix}_driver --time FILE [--period S] [--paced] [--out VOLTS] [--times TIMES] [--realtime]
  *       replays FILE (after one untimed pass over its first throw), timing every step with the
  *       monotonic clock and this thread's CPU clock; prints a JSON summary: steps, median, p99 and
  *       maximum wall and CPU time (us), deadline misses (steps longer than the period, default
  *       ${period_s} s) and steps over 2 ms. --out writes the voltages, one per line, --times each
- *       step's wall and CPU time (s). --realtime asks
- *       for locked memory and SCHED_FIFO (reported in the summary whether granted).
+ *       step's wall and CPU time (s). --paced releases each step at the start of its period
+ *       (absolute sleeps on the monotonic clock), as a control loop does, instead of back to back;
+ *       the wall time is then the response time from the release (wake-up latency included).
+ *       --realtime asks for locked memory and SCHED_FIFO (reported in the summary whether granted);
+ *       back to back, a SCHED_FIFO thread that never sleeps is throttled by the kernel (by default
+ *       50 ms in every second), so use it with --paced.
  *
  * Build: cc -std=c99 -O2 -o ${prefix}_driver ${prefix}_driver.c ${prefix}.c ${prefix}_eval.c -lm
  */
@@ -24,6 +28,13 @@
 #include "${prefix}.h"
 
 typedef struct { double y[3]; int reset; } sample;
+
+static void sleep_until(double t) {
+    struct timespec ts;
+    ts.tv_sec = (time_t)t;
+    ts.tv_nsec = (long)((t - (double)ts.tv_sec) * 1e9);
+    while (clock_nanosleep(CLOCK_MONOTONIC, TIMER_ABSTIME, &ts, NULL) != 0) {}
+}
 
 static double seconds(clockid_t clock) {
     struct timespec ts;
@@ -91,9 +102,10 @@ static int write_columns(const char *path, const double *a, const double *b, lon
     return 0;
 }
 
-static int run_timed(FILE *in, double period, const char *out_path, const char *times_path, int realtime) {
+static int run_timed(FILE *in, double period, const char *out_path, const char *times_path, int realtime,
+                     int paced) {
     long n, i, steps = 0, misses = 0, over_2ms = 0, failed = 0;
-    double *wall, *cpu, *volts, med, p99, mx, cmed, cp99, cmx;
+    double *wall, *cpu, *volts, med, p99, mx, cmed, cp99, cmx, release;
     int locked = 0, fifo = 0;
     sample *s = read_samples(in, &n);
     if (!s) return 1;
@@ -110,10 +122,16 @@ static int run_timed(FILE *in, double period, const char *out_path, const char *
     for (i = 0; i < n && !(s[i].reset && i > 0); ++i)   /* warm-up: the first throw, untimed */
         if (!s[i].reset) ${prefix}_step(s[i].y);
     ${prefix}_reset();
+    release = seconds(CLOCK_MONOTONIC) + period;
     for (i = 0; i < n; ++i) {
         double t0, c0, v;
         if (s[i].reset) { ${prefix}_reset(); continue; }
         t0 = seconds(CLOCK_MONOTONIC);
+        if (paced) {   /* the response time, from the scheduled release: wake-up latency included */
+            sleep_until(release);
+            t0 = release;
+            release += period;
+        }
         c0 = seconds(CLOCK_THREAD_CPUTIME_ID);
         v = ${prefix}_step(s[i].y);
         cpu[steps] = seconds(CLOCK_THREAD_CPUTIME_ID) - c0;
@@ -130,9 +148,10 @@ static int run_timed(FILE *in, double period, const char *out_path, const char *
     printf("{\"controller\": \"${prefix}\", \"steps\": %ld, \"failed_steps\": %ld, \"period_s\": %g, "
            "\"wall_us_median\": %.2f, \"wall_us_p99\": %.2f, \"wall_us_max\": %.2f, "
            "\"cpu_us_median\": %.2f, \"cpu_us_p99\": %.2f, \"cpu_us_max\": %.2f, "
-           "\"deadline_misses\": %ld, \"steps_over_2ms\": %ld, \"memory_locked\": %s, \"sched_fifo\": %s}\n",
+           "\"deadline_misses\": %ld, \"steps_over_2ms\": %ld, \"paced\": %s, \"memory_locked\": %s, "
+           "\"sched_fifo\": %s}\n",
            steps, failed, period, 1e6 * med, 1e6 * p99, 1e6 * mx, 1e6 * cmed, 1e6 * cp99, 1e6 * cmx,
-           misses, over_2ms, locked ? "true" : "false", fifo ? "true" : "false");
+           misses, over_2ms, paced ? "true" : "false", locked ? "true" : "false", fifo ? "true" : "false");
     free(s); free(wall); free(cpu); free(volts);
     return 0;
 }
@@ -140,22 +159,23 @@ static int run_timed(FILE *in, double period, const char *out_path, const char *
 int main(int argc, char **argv) {
     const char *path = NULL, *out_path = NULL, *times_path = NULL;
     double period = ${macro}_PERIOD_S;
-    int timed = 0, realtime = 0, i, code;
+    int timed = 0, realtime = 0, paced = 0, i, code;
     FILE *in = stdin;
     for (i = 1; i < argc; ++i) {
         if (strcmp(argv[i], "--time") == 0) timed = 1;
         else if (strcmp(argv[i], "--realtime") == 0) realtime = 1;
+        else if (strcmp(argv[i], "--paced") == 0) paced = 1;
         else if (strcmp(argv[i], "--period") == 0 && i + 1 < argc) period = atof(argv[++i]);
         else if (strcmp(argv[i], "--out") == 0 && i + 1 < argc) out_path = argv[++i];
         else if (strcmp(argv[i], "--times") == 0 && i + 1 < argc) times_path = argv[++i];
         else if (argv[i][0] == '-' && argv[i][1] == '-') {
-            fprintf(stderr, "usage: %s [--time [--period S] [--out VOLTS] [--times TIMES] [--realtime]] [FILE]\n", argv[0]);
+            fprintf(stderr, "usage: %s [--time [--period S] [--paced] [--out VOLTS] [--times TIMES] [--realtime]] [FILE]\n", argv[0]);
             return 2;
         } else path = argv[i];
     }
     if (path && !(in = fopen(path, "r"))) { fprintf(stderr, "cannot read %s\n", path); return 2; }
     if (${prefix}_init() != 0) { fprintf(stderr, "${prefix}_init failed\n"); return 3; }
-    code = timed ? run_timed(in, period, out_path, times_path, realtime) : run_plain(in);
+    code = timed ? run_timed(in, period, out_path, times_path, realtime, paced) : run_plain(in);
     if (in != stdin) fclose(in);
     return code;
 }
