@@ -51,8 +51,8 @@ PERIOD_S = 0.01
 TARGET_MAX_S = 2e-3
 
 
-def record(model, steps: int) -> list[np.ndarray]:
-    """Measurement sequences of closed-loop MPC throws until there are ``steps`` samples in all."""
+def record(model, steps: int) -> tuple[list, list[np.ndarray]]:
+    """Starts and measurement sequences of closed-loop MPC throws until there are ``steps`` samples."""
     integ = Integrator(model)
     recorder = MeasurementRecorder(NonlinearMPC())
     seed = 0
@@ -63,14 +63,14 @@ def record(model, steps: int) -> list[np.ndarray]:
             print(f"recorded {sum(len(t) for t in recorder.throws)} steps", file=sys.stderr, end="\r")
         seed += 1
     print(file=sys.stderr)
-    return [np.asarray(t) for t in recorder.throws]
+    return recorder.starts, [np.asarray(t) for t in recorder.throws]
 
 
-def python_replay(mpc: NonlinearMPC, throws) -> dict:
+def python_replay(mpc: NonlinearMPC, starts, throws) -> dict:
     """The recording through the Python step Function, timed like the driver (first throw untimed)."""
     wall, cpu, volts = [], [], []
-    for i, ys in enumerate([throws[0], *throws]):
-        memory = mpc.memory0.copy()
+    for i, (start, ys) in enumerate(zip([starts[0], *starts], [throws[0], *throws], strict=True)):
+        memory = np.asarray(mpc.start_function(*start)).ravel()
         for y in ys:
             t0, c0 = time.perf_counter(), time.thread_time()
             out = mpc.step_function(y, memory)
@@ -128,10 +128,10 @@ def main() -> None:
     ap.add_argument("--out", metavar="FILE.json", help="also write the summary here")
     args = ap.parse_args()
     model = SwitchModel(n_elements=args.elements)
-    throws = read_measurements(args.measurements) if args.measurements else record(model, args.steps)
+    starts, throws = read_measurements(args.measurements) if args.measurements else record(model, args.steps)
     workdir = Path(args.keep) if args.keep else Path(tempfile.mkdtemp(prefix="bench_controller_c_"))
     workdir.mkdir(parents=True, exist_ok=True)
-    write_measurements(workdir / "measurements.txt", throws)
+    write_measurements(workdir / "measurements.txt", starts, throws)
 
     mpc = NonlinearMPC()
     context = ControlContext(model, PERIOD_S, 120.0, 45.0, 1.0)
@@ -145,7 +145,7 @@ def main() -> None:
     c = json.loads(subprocess.run(command, capture_output=True, text=True, check=True).stdout)
     steal = None if steal0 is None else steal_seconds() - steal0
     c_volts = np.loadtxt(workdir / "volts.txt")
-    py = python_replay(mpc, throws)
+    py = python_replay(mpc, starts, throws)
     py_stats = stats(py["wall"], py["cpu"])
     summary = {"steps": c["steps"], "throws": len(throws), "export_and_compile_s": build_s,
                "c": {k: c[k] for k in ("wall_us_median", "wall_us_p99", "wall_us_max", "cpu_us_median",

@@ -3,9 +3,12 @@ the same thing.
 
 The step is ``step_function(y, memory) -> (voltage, memory_next, *diagnostics)`` with
 y = (gap m, motor speed rad/s, current A), the measurement order of the harness and of the C API
-(export.py); ``memory`` is everything the controller keeps between samples (an integrator, an
-estimator's state, a warm start), and ``memory0`` its value before switch-on. Python evaluates
-the Function in CasADi's virtual machine; export.py generates it as C.
+(export.py): the closing blade's gap, and speed and current in the throw's direction (as the
+supply sees them through the direction relay), and the voltage is the supply in that direction.
+``memory`` is everything the controller keeps between samples (an integrator, an estimator's
+state, a warm start); ``start_function(direction, nut) -> memory`` gives it before switch-on, for
+the throw's direction (+1 normal, -1 reverse) and the drive's nut position (m). Python evaluates
+both Functions in CasADi's virtual machine; export.py generates them as C.
 """
 
 from __future__ import annotations
@@ -34,13 +37,20 @@ class StepFunctionController:
         self.diagnostics: dict[str, list[float]] = {}
         self.step_function: ca.Function | None = None
 
-    def build(self, context) -> tuple[ca.Function, np.ndarray]:
-        """The step Function and the memory before switch-on, for this context."""
+    def build(self, context) -> tuple[ca.Function, ca.Function]:
+        """The step Function and the start Function for this context (its limits and period)."""
         raise NotImplementedError
 
+    def resting_nut(self, direction) -> float:
+        """The nut position (m) a throw in ``direction`` starts from when the context gives none."""
+        return self.reduced.resting_nut(direction)
+
     def reset(self, context) -> None:
-        self.step_function, memory0 = self.build(context)
-        self.memory0 = np.asarray(memory0, dtype=float).ravel()
+        self.step_function, self.start_function = self.build(context)
+        sign, _ = self.reduced.frame(context.direction)
+        nut = self.resting_nut(context.direction) if context.start_nut is None else context.start_nut
+        self.start = (sign, float(nut))
+        self.memory0 = np.asarray(self.start_function(sign, nut), dtype=float).ravel()
         self.memory = self.memory0.copy()
         self.solve_times, self.solve_cpu_times = [], []
         self.diagnostics = {name: [] for name in self.step_function.name_out()[2:]}

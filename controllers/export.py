@@ -3,10 +3,11 @@
 A controller built as a step Function (base.py: the MPC with its EKF and SQP solver, the PID)
 is exported for one context (design model, control period, supply and current limits) as
 
-    <prefix>.h          the API: <prefix>_init(), <prefix>_reset(), <prefix>_step(y) -> voltage,
-                        <prefix>_status(), <prefix>_diagnostics() (documented in the header)
-    <prefix>.c          the API around the generated code, with the memory before switch-on
-    <prefix>_eval.c/.h  the step Function as CasADi generates it (SQP, QP solver, EKF: all of it)
+    <prefix>.h          the API: <prefix>_init(), <prefix>_reset(direction, nut), <prefix>_step(y) ->
+                        voltage, <prefix>_status(), <prefix>_diagnostics() (documented in the header)
+    <prefix>.c          the API around the generated code
+    <prefix>_eval.c/.h  the step and start Functions as CasADi generates them (SQP, QP solver, EKF:
+                        all of it), as <prefix>_eval and <prefix>_start
     <prefix>_driver.c   a standalone driver: recorded measurements in, voltages (or timings) out
     Makefile
 
@@ -70,13 +71,11 @@ def export_controller(controller: StepFunctionController, context, directory, pr
     directory = Path(directory)
     directory.mkdir(parents=True, exist_ok=True)
     controller.reset(context)
-    f = controller.step_function
-    step = ca.Function(f"{prefix}_eval", f.mx_in() if f.is_a("MXFunction") else f.sx_in(),
-                       f.call(f.mx_in() if f.is_a("MXFunction") else f.sx_in()), f.name_in(), f.name_out())
     gen = ca.CodeGenerator(f"{prefix}_eval.c", {"with_header": True})
-    gen.add(step)
+    gen.add(_renamed(controller.step_function, f"{prefix}_eval"))
+    gen.add(_renamed(controller.start_function, f"{prefix}_start"))
     gen.generate(str(directory) + os.sep)
-    diagnostics = f.name_out()[2:]
+    diagnostics = controller.step_function.name_out()[2:]
     values = _template_values(controller, context, prefix, description, diagnostics)
     files = {"eval_source": directory / f"{prefix}_eval.c", "eval_header": directory / f"{prefix}_eval.h"}
     for template, name, role in (("controller.h", f"{prefix}.h", "api_header"),
@@ -88,9 +87,12 @@ def export_controller(controller: StepFunctionController, context, directory, pr
     return ExportedController(directory, prefix, files)
 
 
+def _renamed(f: ca.Function, name: str) -> ca.Function:
+    sym = f.mx_in() if f.is_a("MXFunction") else f.sx_in()
+    return ca.Function(name, sym, f.call(sym), f.name_in(), f.name_out())
+
+
 def _template_values(controller, context, prefix, description, diagnostics) -> dict:
-    memory0 = controller.memory0
-    lines = [", ".join(f"{v:.17g}" for v in memory0[i:i + 4]) for i in range(0, len(memory0), 4)]
     model = context.model
     try:
         version = metadata.version("switch-casadi")
@@ -104,9 +106,9 @@ def _template_values(controller, context, prefix, description, diagnostics) -> d
             "period_s": repr(float(context.dt)), "v_max": f"{context.v_max:g}",
             "n_diagnostics": str(len(diagnostics)), "n_diagnostics_stored": str(max(1, len(diagnostics))),
             "diagnostics_doc": "; ".join(DIAGNOSTICS_DOC.get(d, d) for d in diagnostics) or "none",
-            "memory_size": str(len(memory0)), "memory0": "    " + ",\n    ".join(lines),
-            "sz_arg": f"{prefix}_eval_SZ_ARG", "sz_res": f"{prefix}_eval_SZ_RES",
-            "sz_iw": f"{prefix}_eval_SZ_IW", "sz_w": f"{prefix}_eval_SZ_W"}
+            "memory_size": str(len(controller.memory0)),
+            "resting_nut_normal": repr(controller.resting_nut("normal")),
+            "resting_nut_reverse": repr(controller.resting_nut("reverse"))}
 
 
 def compiler() -> str | None:
@@ -176,6 +178,9 @@ class CompiledController:
         self._status = getattr(lib, f"{prefix}_status")
         if getattr(lib, f"{prefix}_init")() != 0:
             raise ParameterError(f"{prefix}_init failed")
+        reset = getattr(lib, f"{prefix}_reset")
+        reset.restype, reset.argtypes = None, [ctypes.c_double, ctypes.c_double]
+        reset(*self.controller.start)
         self._y = (ctypes.c_double * 3)()
         self.solve_times = []
 
@@ -190,12 +195,14 @@ class CompiledController:
 
 
 class MeasurementRecorder:
-    """A controller passed through unchanged, keeping the measurement vector y of every step
-    (``throws``: one list per reset), to replay them in the C driver."""
+    """A step-Function controller passed through unchanged, keeping each throw's start (direction,
+    nut) and the measurement vector y of every step (``starts``, ``throws``: one per reset), to
+    replay them in the C driver."""
 
-    def __init__(self, controller):
+    def __init__(self, controller: StepFunctionController):
         self.controller, self.name = controller, controller.name
         self.throws: list[list[list[float]]] = []
+        self.starts: list[tuple[float, float]] = []
 
     @property
     def solve_times(self):
@@ -203,6 +210,7 @@ class MeasurementRecorder:
 
     def reset(self, context) -> None:
         self.controller.reset(context)
+        self.starts.append(self.controller.start)
         self.throws.append([])
 
     def step(self, m) -> float:
@@ -210,26 +218,28 @@ class MeasurementRecorder:
         return self.controller.step(m)
 
 
-def read_measurements(path) -> list[np.ndarray]:
-    """A recorded measurement file (lines "gap speed current", "reset" between throws) as one
-    (n, 3) array per throw."""
-    throws, rows = [], []
+def read_measurements(path) -> tuple[list[tuple[float, float]], list[np.ndarray]]:
+    """A recorded measurement file (lines "gap speed current", "reset DIRECTION NUT" before each
+    throw) as the throws' starts and one (n, 3) array per throw."""
+    starts, throws = [], []
     for line in Path(path).read_text().splitlines():
         if line.startswith("reset"):
-            if rows:
-                throws.append(np.array(rows))
-            rows = []
+            values = [float(v) for v in line.split()[1:]]
+            starts.append((values + [1.0, 0.0][len(values):])[:2] if values else (1.0, 0.0))
+            throws.append([])
         elif line.strip():
-            rows.append([float(v) for v in line.split()])
-    if rows:
-        throws.append(np.array(rows))
-    return throws
+            if not throws:
+                starts.append((1.0, 0.0))
+                throws.append([])
+            throws[-1].append([float(v) for v in line.split()])
+    return [tuple(s) for s in starts], [np.array(t).reshape(-1, 3) for t in throws]
 
 
-def write_measurements(path, throws) -> None:
-    """Throws of measurements (each an (n, 3) array of gap, speed, current) as the driver reads them."""
+def write_measurements(path, starts, throws) -> None:
+    """Throws of measurements (each an (n, 3) array of gap, speed, current) and their starts
+    (direction, nut) as the driver reads them."""
     lines = []
-    for y in throws:
-        lines.append("reset")
+    for (direction, nut), y in zip(starts, throws, strict=True):
+        lines.append(f"reset {direction:+.0f} {nut:.17g}")
         lines.extend(" ".join(f"{v:.17g}" for v in row) for row in np.asarray(y))
     Path(path).write_text("\n".join(lines) + "\n")

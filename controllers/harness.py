@@ -101,13 +101,17 @@ class HarnessConfig:
 
 @dataclass(frozen=True)
 class ControlContext:
-    """What a controller is told before a throw: the nominal design model and the actuator limits."""
+    """What a controller is told before a throw: the nominal design model, the actuator limits, the
+    throw's direction ("normal", "reverse") and the drive's nut position at the start (m, the
+    model's act0.x_nut; None: the end position the throw leaves, the toe just on its rail)."""
 
     model: object
     dt: float
     v_max: float
     current_limit_A: float
     t_start: float
+    direction: object = "normal"
+    start_nut: float | None = None
 
 
 @dataclass

@@ -80,60 +80,59 @@ class MPCSettings:
 class ExtendedKalmanFilter:
     """EKF on the reduced model augmented with a random-walk load force d (N).
 
-    States (nut m, omega rad/s, current A, d N); measurements (gap m, omega rad/s, current A), the
-    toe modelled as in a throw (friction forward, reduced.ReducedModel.toe). ``update_function``
-    (x, P, y) -> (x, P) and ``predict_function`` (x, P, V) -> (x, P) are CasADi Functions (SX);
-    ``update`` and ``predict`` apply them to the filter's own x and P.
+    States (nut m, omega rad/s, current A, d N) and measurements (gap m, omega rad/s, current A) in
+    the throw's frame, the toe modelled as in a throw (friction forward, reduced.ReducedModel.toe).
+    ``update_function`` (x, P, y, rest_toe) -> (x, P) and ``predict_function`` (x, P, V, rest_toe) ->
+    (x, P) are CasADi Functions (SX); ``update`` and ``predict`` apply them to the filter's own x and
+    P, for the direction given at construction.
     """
 
     def __init__(self, reduced: ReducedModel, dt: float, q=(1e-10, 4.0, 1.0, 400.0**2),
-                 r=(1e-8, 1.0, 0.25)):
+                 r=(1e-8, 1.0, 0.25), direction="normal"):
         step = reduced.rk4(dt)
-        xa, P, y, v = ca.SX.sym("x", 4), ca.SX.sym("P", 4, 4), ca.SX.sym("y", 3), ca.SX.sym("V")
-        f = ca.vertcat(step(xa[:3], ca.vertcat(v, xa[3])), xa[3])
+        xa, P, y, v, rest = (ca.SX.sym("x", 4), ca.SX.sym("P", 4, 4), ca.SX.sym("y", 3), ca.SX.sym("V"),
+                             ca.SX.sym("rest_toe"))
+        f = ca.vertcat(step(xa[:3], ca.vertcat(v, xa[3], rest)), xa[3])
         F = ca.jacobian(f, xa)
-        h = ca.vertcat(reduced.c.stroke - reduced.toe(xa[:3], 1.0), xa[1], xa[2])
+        h = ca.vertcat(reduced.c.stroke - reduced.toe(xa[:3], 1.0, rest), xa[1], xa[2])
         H = ca.jacobian(h, xa)
         S = H @ P @ H.T + np.diag(r)
         K = ca.solve(S, H @ P).T
-        self.update_function = ca.Function("ekf_update", [xa, P, y], [xa + K @ (y - h), (ca.DM.eye(4) - K @ H) @ P],
-                                           ["x", "P", "y"], ["x_next", "P_next"])
-        self.predict_function = ca.Function("ekf_predict", [xa, P, v], [f, F @ P @ F.T + np.diag(q)],
-                                            ["x", "P", "V"], ["x_next", "P_next"])
-        self.x, self.P = self.initial_state()
+        self.update_function = ca.Function("ekf_update", [xa, P, y, rest],
+                                           [xa + K @ (y - h), (ca.DM.eye(4) - K @ H) @ P],
+                                           ["x", "P", "y", "rest_toe"], ["x_next", "P_next"])
+        self.predict_function = ca.Function("ekf_predict", [xa, P, v, rest], [f, F @ P @ F.T + np.diag(q)],
+                                            ["x", "P", "V", "rest_toe"], ["x_next", "P_next"])
+        start = reduced.start_state(direction)
+        _, self.rest_toe = reduced.frame(direction)
+        self.x, self.P = np.r_[start, 0.0], self.prior()
 
     @staticmethod
-    def initial_state() -> tuple[np.ndarray, np.ndarray]:
-        """At rest, with a wide prior on the speed, current and load."""
-        return np.zeros(4), np.diag([1e-8, 1.0, 1.0, 1e4])
+    def prior() -> np.ndarray:
+        """The covariance at the start: the nut known to 0.1 mm, a wide prior on speed, current and load."""
+        return np.diag([1e-8, 1.0, 1.0, 1e4])
 
     def update(self, y) -> np.ndarray:
-        x, P = self.update_function(self.x, self.P, y)
+        x, P = self.update_function(self.x, self.P, y, self.rest_toe)
         self.x, self.P = np.asarray(x).ravel(), np.asarray(P)
         return self.x
 
     def predict(self, voltage: float) -> None:
-        x, P = self.predict_function(self.x, self.P, voltage)
+        x, P = self.predict_function(self.x, self.P, voltage, self.rest_toe)
         self.x, self.P = np.asarray(x).ravel(), np.asarray(P)
 
 
 class _Memory:
     """The controller's memory as one vector (what the C code keeps between steps): EKF state and
-    covariance, the last voltage, the NLP's warm start (primal and dual)."""
+    covariance, the last voltage, the NLP's warm start (primal and dual), the throw's rest_toe."""
 
     def __init__(self, n_w: int, n_g: int):
-        sizes = {"x": 4, "P": 16, "v_prev": 1, "w": n_w, "lam_x": n_w, "lam_g": n_g}
+        sizes = {"x": 4, "P": 16, "v_prev": 1, "w": n_w, "lam_x": n_w, "lam_g": n_g, "rest_toe": 1}
         self.slices, start = {}, 0
         for name, n in sizes.items():
             self.slices[name] = slice(start, start + n)
             start += n
         self.size = start
-
-    def pack(self, **parts) -> np.ndarray:
-        out = np.zeros(self.size)
-        for name, value in parts.items():
-            out[self.slices[name]] = np.ravel(np.asarray(value, dtype=float), order="F")
-        return out
 
     def split(self, m):
         """The parts of a symbolic memory vector (P as a 4 x 4 matrix)."""
@@ -169,25 +168,30 @@ class NonlinearMPC(StepFunctionController):
         self.dt, self.v_max = context.dt, context.v_max
         self.i_max = min(s.i_max, context.current_limit_A)
         self.solver, n_w, n_g = self._build_nlp()
-        self.ekf = ExtendedKalmanFilter(self.reduced, self.dt)
+        self.ekf = ExtendedKalmanFilter(self.reduced, self.dt, direction=context.direction)
         self.memory_layout = _Memory(n_w, n_g)
-        # the warm start before switch-on: the plan from rest, with the EKF's prior
-        x0, P0 = self.ekf.initial_state()
-        sol = self.solver(x0=np.zeros(n_w), p=np.r_[x0, 0.0, 1.0, 0.0], **self._bounds)
-        N = s.horizon
-        memory0 = self.memory_layout.pack(x=x0, P=P0, v_prev=0.0, w=_shift(np.asarray(sol["x"]).ravel(), N),
-                                          lam_x=_shift(np.asarray(sol["lam_x"]).ravel(), N),
-                                          lam_g=_shift_g(np.asarray(sol["lam_g"]).ravel(), N))
-        return self._build_step(), memory0
+        return self._build_step(), self._build_start()
+
+    def _build_start(self) -> ca.Function:
+        """(direction, nut) -> the memory before switch-on: the EKF at rest at the start of the throw
+        with its prior, and the warm start from the plan made there (solved from zeros)."""
+        N, c = self.settings.horizon, self.reduced.c
+        sign, nut = ca.MX.sym("direction"), ca.MX.sym("nut")
+        rest = ca.if_else(sign > 0, 0.0, c.stroke)
+        x0 = ca.vertcat(rest + sign * nut, 0.0, 0.0, 0.0)
+        sol = self.solver(x0=0, p=ca.vertcat(x0, 0.0, 1.0, 0.0, rest), **self._bounds)
+        memory = ca.vertcat(x0, ca.vec(ca.DM(self.ekf.prior())), 0.0, _shift(sol["x"], N), _shift(sol["lam_x"], N),
+                            _shift_g(sol["lam_g"], N), rest)
+        return ca.Function("mpc_start", [sign, nut], [memory], ["direction", "nut"], ["memory"])
 
     def _build_nlp(self):
         s, N = self.settings, self.settings.horizon
         U, X, S = ca.MX.sym("U", N), ca.MX.sym("X", 3, N), ca.MX.sym("S", N)
-        P = ca.MX.sym("P", 7)   # x0 (3), d, V_prev, w_pos, w_stop
-        x0, d, v_prev, w_pos, w_stop = P[:3], P[3], P[4], P[5], P[6]
+        P = ca.MX.sym("P", 8)   # x0 (3), d, V_prev, w_pos, w_stop, rest_toe
+        x0, d, v_prev, w_pos, w_stop, rest = P[:3], P[3], P[4], P[5], P[6], P[7]
         # one stage function, mapped over the horizon: its derivatives are generated once, not N times
         G, cost = self._stage().map(N)(ca.horzcat(x0, X[:, :N - 1]), X, U.T, ca.horzcat(v_prev, U[:N - 1].T), S.T,
-                                       ca.repmat(ca.vertcat(d, w_pos, w_stop), 1, N))
+                                       ca.repmat(ca.vertcat(d, w_pos, w_stop, rest), 1, N))
         c = self.reduced.c
         window = (U[0] - c.K_e * ca.vertcat(x0[1], X[1, 0])) / (c.R * self.i_max)   # the applied period, both ends
         w = ca.vertcat(U, ca.vec(X), S)
@@ -216,9 +220,9 @@ class NonlinearMPC(StepFunctionController):
         step = self.reduced.rk4(self.dt, s.substeps)
         x_prev, x, u, u_prev, slack = (ca.SX.sym(n, k) for n, k in
                                        (("x_prev", 3), ("x", 3), ("u", 1), ("u_prev", 1), ("s", 1)))
-        q = ca.SX.sym("q", 3)   # d, w_pos, w_stop
-        toe, speed = self.reduced.toe(x, 1.0), c.r * x[1]
-        defect = step(x_prev, ca.vertcat(u, q[0])) - x
+        q = ca.SX.sym("q", 4)   # d, w_pos, w_stop, rest_toe
+        toe, speed = self.reduced.toe(x, 1.0, q[3]), c.r * x[1]
+        defect = step(x_prev, ca.vertcat(u, q[0], q[3])) - x
         envelope = (speed**2 - 2 * s.decel * (c.stroke - toe)) / s.v_land**2 - 1 - slack
         cost = (q[1] * s.w_pos * ((toe - (c.stroke + s.overtravel)) / 0.01) ** 2 + q[2] * s.w_stop * (x[1] / 100) ** 2
                 + s.w_dv * ((u - u_prev) / 10) ** 2 + s.w_slack * slack)
@@ -229,15 +233,16 @@ class NonlinearMPC(StepFunctionController):
         N, layout = self.settings.horizon, self.memory_layout
         y, mem = ca.MX.sym("y", 3), ca.MX.sym("memory", layout.size)
         m = layout.split(mem)
-        xa, P = self.ekf.update_function(m["x"], m["P"], y)
+        xa, P = self.ekf.update_function(m["x"], m["P"], y, m["rest_toe"])
         closed = y[0] <= 0
-        p = ca.vertcat(xa, m["v_prev"], ca.if_else(closed, 0.0, 1.0), ca.if_else(closed, 1.0, 0.0))
+        p = ca.vertcat(xa, m["v_prev"], ca.if_else(closed, 0.0, 1.0), ca.if_else(closed, 1.0, 0.0), m["rest_toe"])
         sol = self.solver(x0=m["w"], p=p, lam_x0=m["lam_x"], lam_g0=m["lam_g"], **self._bounds)
         volts = self._within_window(sol["x"][0], xa[1], sol["x"][N + 1])
-        xa, P = self.ekf.predict_function(xa, P, volts)
+        xa, P = self.ekf.predict_function(xa, P, volts, m["rest_toe"])
         g = self._constraints(sol["x"], p)
         violation = ca.mmax(ca.vertcat(ca.fmax(g - self._bounds["ubg"], 0), ca.fmax(self._bounds["lbg"] - g, 0)))
-        new = ca.vertcat(xa, ca.vec(P), volts, _shift(sol["x"], N), _shift(sol["lam_x"], N), _shift_g(sol["lam_g"], N))
+        new = ca.vertcat(xa, ca.vec(P), volts, _shift(sol["x"], N), _shift(sol["lam_x"], N), _shift_g(sol["lam_g"], N),
+                         m["rest_toe"])
         return ca.Function("mpc_step", [y, mem], [volts, new, violation], ["y", "memory"],
                            ["voltage", "memory_next", "infeasibility"])
 

@@ -6,7 +6,8 @@ exactly what a switch_casadi VoltageProfile replays; each interval is integrated
 ``substeps`` steps, and the path bounds hold at every RK4 step, not only at the knots (the
 inrush current peaks between knots). From rest at switch-on:
 
-    states   x = (nut, omega, current),  x(0) = 0,  V(0) = 0,  omega >= 0 (the screw does not back-drive)
+    states   x = (nut, omega, current) in the throw's frame (reduced.py: either direction),
+             x(0) = at rest at the start,  V(0) = 0,  omega >= 0 (the screw does not back-drive)
     bounds   |V| <= V_max,  |i| <= i_d,  toe <= stroke + delta before T
     landing  toe(T) = stroke + delta,  d toe/dt (T) <= v_d   (the nut's speed r omega less the
                                                            linkage's relaxation as the friction fades)
@@ -37,7 +38,7 @@ import numpy as np
 from switch_casadi.errors import ParameterError
 from switch_casadi.supervisor import VoltageProfile
 
-from .reduced import ReducedModel
+from .reduced import ReducedModel, throw_frame
 
 OBJECTIVES = ("energy", "peak_current", "time")
 
@@ -47,7 +48,9 @@ class ProfileRequest:
     """What to optimise. throw_time (s) is required for energy and peak_current, ignored for time.
 
     tolerance: the fraction by which the full model may exceed i_max and v_land; closure_tolerance_s:
-    how far (s) the full model's closure may lie from the planned one.
+    how far (s) the full model's closure may lie from the planned one. direction: "normal" or
+    "reverse"; start_nut: the drive's nut position at the start (m, the full model's act0.x_nut;
+    None: the end position the throw leaves, its toe just on the rail).
     """
 
     objective: str = "energy"
@@ -61,6 +64,8 @@ class ProfileRequest:
     max_cpu_time: float = 30.0
     tolerance: float = 0.01
     closure_tolerance_s: float = 2e-3
+    direction: str = "normal"
+    start_nut: float | None = None
 
     def __post_init__(self):
         if self.objective not in OBJECTIVES:
@@ -77,6 +82,7 @@ class ProfileRequest:
             raise ParameterError(f"intervals = {self.intervals!r} must be a whole number in 4..1000")
         if not (isinstance(self.substeps, int) and 1 <= self.substeps <= 100):
             raise ParameterError(f"substeps = {self.substeps!r} must be a whole number in 1..100")
+        throw_frame(self.direction, 1.0)   # checks the name
 
 
 @dataclass
@@ -105,14 +111,14 @@ class OptimalProfile:
         return VoltageProfile(times, np.r_[0.0, 0.0, self.V], f"optimal ({self.request.objective})")
 
 
-def _interval_function(reduced: ReducedModel, substeps: int) -> ca.Function:
+def _interval_function(reduced: ReducedModel, substeps: int, rest_toe: float) -> ca.Function:
     """One shooting interval: RK4 in ``substeps`` steps with the voltage linear from v0 to v1 over h
     (the VoltageProfile's interpolation) and the energy V i as a quadrature; returns the end state,
     the states after every RK4 step (where the path bounds are imposed) and the energy (J)."""
     x, v0, v1, h = ca.SX.sym("x", 3), ca.SX.sym("v0"), ca.SX.sym("v1"), ca.SX.sym("h")
 
     def rate(xe, v):
-        return ca.vertcat(reduced.f(xe[:3], ca.vertcat(v, 0.0)), v * xe[2])
+        return ca.vertcat(reduced.f(xe[:3], ca.vertcat(v, 0.0, rest_toe)), v * xe[2])
     hs, xe, steps = h / substeps, ca.vertcat(x, 0.0), []
     for j in range(substeps):
         va, vb = v0 + (v1 - v0) * j / substeps, v0 + (v1 - v0) * (j + 1) / substeps
@@ -139,13 +145,16 @@ class _ProfileNLP:
         self.i_max, self.v_land, self.offset = opti.parameter(), opti.parameter(), opti.parameter()
         self.T = opti.variable() if rq.objective == "time" else opti.parameter()
         X, V, T = self.X, self.V, self.T
-        x_end, steps, energy = _interval_function(reduced, rq.substeps).map(N)(
+        _, rest = reduced.frame(rq.direction)
+        x_end, steps, energy = _interval_function(reduced, rq.substeps, rest).map(N)(
             X[:, :N], V[:N].T, V[1:].T, ca.repmat(T / N, 1, N))
         xs, vs = ca.SX.sym("x", 3), ca.SX.sym("v")
-        toe = ca.Function("toe", [xs], [reduced.toe(xs)]).map(N * rq.substeps)(steps)
-        toe_rate = ca.Function("toe_rate", [xs, vs], [ca.jtimes(reduced.toe(xs), xs, reduced.f(xs, ca.vertcat(vs, 0)))])
+        toe_x = reduced.toe(xs, None, rest)
+        toe = ca.Function("toe", [xs], [toe_x]).map(N * rq.substeps)(steps)
+        toe_rate = ca.Function("toe_rate", [xs, vs], [ca.jtimes(toe_x, xs, reduced.f(xs, ca.vertcat(vs, 0.0, rest)))])
         self.landing = toe_rate(X[:, N], V[N])
-        opti.subject_to(X[:, 0] == 0)
+        self.x_start = reduced.start_state(rq.direction, rq.start_nut)
+        opti.subject_to(X[:, 0] == self.x_start)
         opti.subject_to(V[0] == 0)   # a ramp from 0 V: a step's inrush would exceed any current bound
         opti.subject_to(X[:, 1:] == x_end)
         opti.subject_to(opti.bounded(-rq.v_max, V, rq.v_max))
@@ -218,7 +227,7 @@ class _ProfileNLP:
         else:
             T = rq.throw_time if rq.objective != "time" else 3.5
             speed = c.stroke / T / c.r
-            opti.set_initial(self.X[0, :], np.linspace(0.0, c.stroke, N + 1))
+            opti.set_initial(self.X[0, :], np.linspace(self.x_start[0], c.stroke, N + 1))
             opti.set_initial(self.X[1, :], speed)
             opti.set_initial(self.X[2, :], 0.0)
             opti.set_initial(self.V, c.K_e * speed)

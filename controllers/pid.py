@@ -51,8 +51,8 @@ def speed_plant(reduced: ReducedModel, speed: float = 300.0):
     import control
     c = reduced.c
     x = np.array([0.05, speed, 0.0])
-    x[2] = float(np.asarray(reduced.f(x, [0.0, 0.0]))[1, 0]) * -c.J / c.K_t  # the current that holds the load
-    sys = reduced.linearise(x, [c.R * x[2] + c.K_e * speed, 0.0])
+    x[2] = float(np.asarray(reduced.f(x, [0.0, 0.0, 0.0]))[1, 0]) * -c.J / c.K_t  # the current that holds the load
+    sys = reduced.linearise(x, [c.R * x[2] + c.K_e * speed, 0.0, 0.0])
     return control.ss(sys.A[1:, 1:], sys.B[1:], [[1.0, 0.0]], [[0.0]], inputs=["voltage"], outputs=["omega"])
 
 
@@ -145,8 +145,11 @@ class CascadePID(StepFunctionController):
         self.i_max_now = min(self.i_max, context.current_limit_A)
         y, integral = ca.SX.sym("y", 3), ca.SX.sym("integral")
         volts, integral_next = self._law(y[0], y[1], integral)
-        f = ca.Function("pid_step", [y, integral], [volts, integral_next], ["y", "memory"], ["voltage", "memory_next"])
-        return f, np.zeros(1)
+        step = ca.Function("pid_step", [y, integral], [volts, integral_next], ["y", "memory"],
+                           ["voltage", "memory_next"])
+        sign, nut = ca.SX.sym("direction"), ca.SX.sym("nut")
+        start = ca.Function("pid_start", [sign, nut], [ca.densify(ca.SX(1, 1))], ["direction", "nut"], ["memory"])
+        return step, start
 
     def speed_reference(self, gap):
         """Motor speed reference (rad/s) from the braking envelope at the measured gap (0 once closed)."""

@@ -11,12 +11,20 @@ gearbox and linkage, loaded by the blades' quasi-static force:
     L di/dt     = V - R i - K_e omega                                   (eq 1)
     J dω/dt     = K_t i - D omega - r (F_blades + F_contact + d)         (eqs 2-7, rigid)
     ds/dt       = r omega                                                (nut position s)
-    y           = (K_b s - F_f)/(K_b + k_pair)                           (toe A, quasi-static eq 8)
-    F_blades    = k_pair y + F_f,  F_f = 2 mu m g v / sqrt(v^2 + eps^2)   (eq 24 by virtual work, Table 2)
-    F_contact   = contact_force(y - stroke) with K_r and K_b in series   (eq 9 corrected)
+    y           = (K_b s + k_pair y_0 - F_f)/(K_b + k_pair)              (toe, quasi-static eq 8)
+    F_blades    = k_pair (y - y_0) + F_f,  F_f = 2 mu m g v / sqrt(v^2 + eps^2)   (eq 24 by virtual work, Table 2)
+    F_contact   = contact_force(y - stroke) - contact_force(-y)          (eq 9 corrected, K_r and K_b in series)
 
 with J = J_m + J_g + J_b/n^2, D = D_m + D_g + D_b/n^2 (friction of motor, gearbox, screw), and
 d an unmodelled load force (N) that an estimator can track (scenarios change mu and E).
+
+The model is written in the throw's own frame, so one model serves both directions: y is the
+closing toe's travel towards its stock rail (y = stroke - gap: the rail ahead at y = stroke, the
+one the throw leaves behind at y = 0), s, omega, i and V are the nut travel, motor speed, current
+and supply in the throw direction (the direction relay reverses the armature), and y_0 is where
+the blades are unbent: 0 for a normal throw (they are straight in the reverse end position),
+stroke for a reverse one (they spring back as it starts). ``throw_frame`` gives the direction's
+sign and y_0.
 """
 
 from __future__ import annotations
@@ -29,11 +37,24 @@ import numpy as np
 
 from switch_casadi.blade import element_sections
 from switch_casadi.contact import contact_force, smooth_sign
+from switch_casadi.errors import ParameterError
 from switch_casadi.parameters import SwitchParameters
 from switch_casadi.static import blade_static, toe_stiffness
 
 STATES = ("nut", "omega", "current")
-INPUTS = ("voltage", "disturbance")
+INPUTS = ("voltage", "disturbance", "rest_toe")
+
+
+def throw_frame(direction, stroke: float) -> tuple[float, float]:
+    """(sign, y_0) of a throw direction ("normal", "reverse" or an object with ``sign``): the
+    sign that turns the plant's motor speed, current and nut travel into the throw's frame, and
+    the toe travel at which the blades are unbent in that frame."""
+    sign = getattr(direction, "sign", None)
+    if sign is None:
+        if direction not in ("normal", "reverse"):
+            raise ParameterError(f"direction = {direction!r}; allowed: normal, reverse")
+        sign = 1.0 if direction == "normal" else -1.0
+    return float(sign), (0.0 if sign > 0 else stroke)
 
 
 @dataclass(frozen=True)
@@ -86,35 +107,63 @@ def effective_friction(p: SwitchParameters, n_elements: int = 20) -> float:
 
 
 class ReducedModel:
-    """The reduced model as CasADi functions: f(x, u) -> xdot, an RK4 step, outputs, linearisation."""
+    """The reduced model as CasADi functions of x = (nut, omega, current) and u = (voltage,
+    disturbance, rest_toe), in the throw's frame: f(x, u) -> xdot, an RK4 step, outputs (toe,
+    omega, current) of (x, rest_toe), linearisation."""
 
     def __init__(self, params: SwitchParameters | None = None, n_elements: int = 20):
         self.switch_params = params if params is not None else SwitchParameters()
         self.c = ReducedParameters.from_switch(self.switch_params, n_elements)
-        x, u = ca.SX.sym("x", 3), ca.SX.sym("u", 2)
+        x, u, rest = ca.SX.sym("x", 3), ca.SX.sym("u", len(INPUTS)), ca.SX.sym("rest_toe")
         self.f = ca.Function("reduced_ode", [x, u], [self._rhs(x, u)], ["x", "u"], ["xdot"])
-        self.output = ca.Function("reduced_outputs", [x], [ca.vertcat(self.toe(x), x[1], x[2])], ["x"], ["y"])
-        self.output_forward = ca.Function("reduced_outputs_forward", [x], [ca.vertcat(self.toe(x, 1.0), x[1], x[2])],
-                                          ["x"], ["y"])
+        self.output = ca.Function("reduced_outputs", [x, rest], [ca.vertcat(self.toe(x, None, rest), x[1], x[2])],
+                                  ["x", "rest_toe"], ["y"])
+        self.output_forward = ca.Function("reduced_outputs_forward", [x, rest],
+                                          [ca.vertcat(self.toe(x, 1.0, rest), x[1], x[2])], ["x", "rest_toe"], ["y"])
 
-    def toe(self, x, friction_sign=None):
-        """Toe A position (m): the nut less the linkage's quasi-static compression (eq 8, ~0.4-1 mm).
+    def frame(self, direction) -> tuple[float, float]:
+        """(sign, rest_toe) of a direction in this model (throw_frame)."""
+        return throw_frame(direction, self.c.stroke)
+
+    def start_state(self, direction="normal", nut_travel: float | None = None) -> np.ndarray:
+        """The state at rest at the start of a throw, in the throw's frame.
+
+        nut_travel: the plant's nut position (m, the full model's ``act0.x_nut``); None for the end
+        position the throw leaves, held with the closing toe just on its rail: 0 at the reverse end
+        (blades unbent), stroke (1 + k_pair/K_b) at the normal end (the linkage compressed by the
+        bent blades' force).
+        """
+        sign, rest = self.frame(direction)
+        nut_travel = self.resting_nut(direction) if nut_travel is None else nut_travel
+        return np.array([rest + sign * nut_travel, 0.0, 0.0])
+
+    def resting_nut(self, direction="normal") -> float:
+        """The plant's nut position (m) at the end position a throw in ``direction`` leaves, held with
+        the toe just on its rail (see start_state)."""
+        sign, _ = self.frame(direction)
+        return 0.0 if sign > 0 else self.c.stroke * (1 + self.c.k_pair / self.c.k_b)
+
+    def toe(self, x, friction_sign=None, rest_toe=0.0):
+        """Toe travel (m): the nut less the linkage's quasi-static compression (eq 8, ~0.4-1 mm).
 
         friction_sign: None for the friction's smoothed sign at the current speed (the physics);
         1.0 for a toe moving forward (a throw). An optimiser must use 1.0: with the smoothed sign the
         toe seems to gain 0.4 mm when the motor reverses (the linkage unloads), a spurious local optimum.
+        rest_toe: y_0, where the blades are unbent (0 normal, stroke reverse).
         """
         c = self.c
         sign = smooth_sign(c.r * x[1], c.friction_smoothing) if friction_sign is None else friction_sign
-        return (c.k_b * x[0] - c.friction * sign) / (c.k_b + c.k_pair)
+        return (c.k_b * x[0] + c.k_pair * rest_toe - c.friction * sign) / (c.k_b + c.k_pair)
 
     def _rhs(self, x, u):
         c = self.c
         omega, current = x[1], x[2]
-        voltage, disturbance = u[0], u[1]
-        v, toe = c.r * omega, self.toe(x)
-        load = (c.k_pair * toe + c.friction * smooth_sign(v, c.friction_smoothing)
-                + contact_force(toe - c.stroke, v, c.k_contact, c.c_contact, c.contact_smoothing) + disturbance)
+        voltage, disturbance, rest = u[0], u[1], u[2]
+        v, toe = c.r * omega, self.toe(x, None, rest)
+        ahead = contact_force(toe - c.stroke, v, c.k_contact, c.c_contact, c.contact_smoothing)
+        behind = contact_force(-toe, -v, c.k_contact, c.c_contact, c.contact_smoothing)
+        load = (c.k_pair * (toe - rest) + c.friction * smooth_sign(v, c.friction_smoothing)
+                + ahead - behind + disturbance)
         di = (voltage - c.R * current - c.K_e * omega) / c.L
         domega = (c.K_t * current - c.D * omega - c.r * load) / c.J
         return ca.vertcat(v, domega, di)
@@ -125,7 +174,7 @@ class ReducedModel:
         The fastest pole is the electrical one, -R/L = -241 1/s; RK4 is stable for h*|lambda| < 2.78,
         so h = dt/substeps must stay below ~11 ms; the default 5 ms at 100 Hz keeps h*|lambda| = 1.2.
         """
-        x, u = ca.SX.sym("x", 3), ca.SX.sym("u", 2)
+        x, u = ca.SX.sym("x", 3), ca.SX.sym("u", len(INPUTS))
         h, xk = dt / substeps, x
         for _ in range(substeps):
             k1 = self.f(xk, u)
@@ -135,21 +184,25 @@ class ReducedModel:
             xk = xk + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
         return ca.Function("reduced_rk4", [x, u], [xk], ["x", "u"], ["x_next"])
 
-    def simulate(self, voltage, t: np.ndarray, disturbance: float = 0.0) -> np.ndarray:
-        """States on the grid t (from rest at t[0]) for voltage(t) held over each interval (CVODES)."""
-        x, u, h = ca.SX.sym("x", 3), ca.SX.sym("u", 2), ca.SX.sym("h")
+    def simulate(self, voltage, t: np.ndarray, disturbance: float = 0.0, direction="normal",
+                 x0=None) -> np.ndarray:
+        """States on the grid t (from x0, default rest at the start of the throw) for voltage(t) held
+        over each interval (CVODES)."""
+        x, u, h = ca.SX.sym("x", 3), ca.SX.sym("u", len(INPUTS)), ca.SX.sym("h")
         step = ca.integrator("reduced_sim", "cvodes", {"x": x, "p": ca.vertcat(u, h), "ode": h * self.f(x, u)},
                              0.0, 1.0, {"reltol": 1e-8, "abstol": 1e-10})
+        _, rest = self.frame(direction)
         X = np.zeros((len(t), 3))
+        X[0] = self.start_state(direction) if x0 is None else x0
         for k in range(len(t) - 1):
-            X[k + 1] = np.asarray(step(x0=X[k], p=[voltage(t[k]), disturbance, t[k + 1] - t[k]])["xf"]).ravel()
+            X[k + 1] = np.asarray(step(x0=X[k], p=[voltage(t[k]), disturbance, rest, t[k + 1] - t[k]])["xf"]).ravel()
         return X
 
     def linearise(self, x, u):
         """control.StateSpace from voltage to (toe, omega, current) about (x, u)."""
         import control
-        xs, us = ca.SX.sym("x", 3), ca.SX.sym("u", 2)
-        rhs, y = self.f(xs, us), self.output(xs)
+        xs, us = ca.SX.sym("x", 3), ca.SX.sym("u", len(INPUTS))
+        rhs, y = self.f(xs, us), self.output(xs, us[2])
         jac = ca.Function("reduced_jacobians", [xs, us],
                           [ca.jacobian(rhs, xs), ca.jacobian(rhs, us[0]), ca.jacobian(y, xs)])
         A, B, C = (np.asarray(m) for m in jac(x, u))
@@ -167,7 +220,7 @@ def validate(full_model, reduced: ReducedModel, voltage: float = 120.0, t_step: 
     from switch_casadi.simulate import simulate
     res = simulate(full_model, voltage=voltage, t_step=t_step, t_end=t_end, dt=dt, supervise=False)
     Xr = reduced.simulate(lambda t: voltage if t >= t_step - 1e-12 else 0.0, res.t)
-    toe = np.asarray(reduced.output(Xr.T))[0]
+    toe = np.asarray(reduced.output(Xr.T, 0.0))[0]
     stroke = reduced.c.stroke
     closed_full, closed_red = _crossing(res.t, res["toe_a"], stroke), _crossing(res.t, toe, stroke)
     before = res.t <= min(closed_full or t_end, closed_red or t_end)

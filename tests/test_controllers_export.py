@@ -59,8 +59,9 @@ def test_standalone_driver_replays_a_recorded_throw(plant, tmp_path):
     model, integ = plant
     recorder = MeasurementRecorder(CascadePID())
     res = run_closed_loop(model, recorder, SCENARIOS["friction_high"], integrator=integ)
-    write_measurements(tmp_path / "y.txt", recorder.throws * 2)           # two throws: reset in between
-    assert [len(t) for t in read_measurements(tmp_path / "y.txt")] == [len(res.command_V)] * 2
+    write_measurements(tmp_path / "y.txt", recorder.starts * 2, recorder.throws * 2)   # two throws, a reset each
+    starts, throws = read_measurements(tmp_path / "y.txt")
+    assert starts == [(1.0, 0.0)] * 2 and [len(t) for t in throws] == [len(res.command_V)] * 2
     exported = export_controller(CascadePID(), context(model), tmp_path / "src")
     driver = build(exported, "driver")
     out = subprocess.run([str(driver), str(tmp_path / "y.txt")], capture_output=True, text=True, check=True)
@@ -78,8 +79,10 @@ def test_export_writes_the_documented_api(plant, tmp_path):
     model, _ = plant
     exported = export_controller(CascadePID(), context(model), tmp_path)
     header = exported.files["api_header"].read_text()
-    for name in ("switch_pid_init(void)", "switch_pid_reset(void)", "switch_pid_step(const double y[",
-                 "switch_pid_status(void)", "gap to its stock rail, m", "motor speed, rad/s", "motor current, A"):
+    for name in ("switch_pid_init(void)", "switch_pid_reset(double direction, double nut)",
+                 "switch_pid_step(const double y[",
+                 "switch_pid_status(void)", "gap to its stock rail, m", "motor speed in the throw direction, rad/s",
+                 "motor current in the throw direction, A"):
         assert name in header
     sources = "".join(p.read_text() for p in exported.sources())
     assert "malloc" not in sources and "#include <math.h>" in sources

@@ -25,15 +25,16 @@ def test_every_scenario_within_the_current_limit(plant, name):
     assert len(mpc.solve_times) == len(res.command_t)
 
 
-def test_ekf_estimates_a_constant_load():
+@pytest.mark.parametrize("direction", ["normal", "reverse"])
+def test_ekf_estimates_a_constant_load(direction):
     red = ReducedModel()
-    ekf = ExtendedKalmanFilter(red, 0.01)
-    step = red.rk4(0.01)
-    x = np.zeros(3)
+    ekf = ExtendedKalmanFilter(red, 0.01, direction=direction)
+    step, (_, rest) = red.rk4(0.01), red.frame(direction)
+    x = red.start_state(direction)
     for _ in range(300):
-        x = np.asarray(step(x, [60.0, 500.0])).ravel()
+        x = np.asarray(step(x, [60.0, 500.0, rest])).ravel()
         ekf.predict(60.0)
-        toe, omega, current = np.asarray(red.output_forward(x)).ravel()
+        toe, omega, current = np.asarray(red.output_forward(x, rest)).ravel()
         ekf.update([red.c.stroke - toe, omega, current])
     assert ekf.x[3] == pytest.approx(500.0, rel=0.1)
 

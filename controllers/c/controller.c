@@ -1,4 +1,5 @@
-/* ${prefix}.c: the C API of ${prefix}.h around the generated step ${prefix}_eval (see there). */
+/* ${prefix}.c: the C API of ${prefix}.h around the generated functions ${prefix}_eval (the step)
+   and ${prefix}_start (the memory before switch-on), see ${prefix}_eval.c. */
 #include <string.h>
 
 #include "${prefix}.h"
@@ -6,41 +7,46 @@
 
 #define MEMORY_SIZE ${memory_size}
 #define N_DIAGNOSTICS_STORED ${n_diagnostics_stored}
-
-/* the controller's memory before switch-on */
-static const casadi_real memory0[MEMORY_SIZE] = {
-${memory0}
-};
+#define MAX(a, b) ((a) > (b) ? (a) : (b))
+#define SZ_ARG MAX(${prefix}_eval_SZ_ARG, ${prefix}_start_SZ_ARG)
+#define SZ_RES MAX(${prefix}_eval_SZ_RES, ${prefix}_start_SZ_RES)
+#define SZ_IW MAX(${prefix}_eval_SZ_IW, ${prefix}_start_SZ_IW)
+#define SZ_W MAX(${prefix}_eval_SZ_W, ${prefix}_start_SZ_W)
 
 static casadi_real memory[2][MEMORY_SIZE];   /* current and next, swapped after each step */
 static int current = 0;
 static casadi_real diagnostics[N_DIAGNOSTICS_STORED];
-static const casadi_real *arg[${sz_arg} + 1];   /* + 1: ISO C has no zero-size arrays */
-static casadi_real *res[${sz_res} + 1];
-static casadi_int iw[${sz_iw} + 1];
-static casadi_real w[${sz_w} + 1];
-static int mem = -1;
+static const casadi_real *arg[SZ_ARG + 1];   /* + 1: ISO C has no zero-size arrays */
+static casadi_real *res[SZ_RES + 1];
+static casadi_int iw[SZ_IW + 1];
+static casadi_real w[SZ_W + 1];
+static int mem = -1, mem_start = -1;
 static int status = 0;
 
 int ${prefix}_init(void) {
     if (mem < 0) {
         ${prefix}_eval_incref();
+        ${prefix}_start_incref();
         mem = ${prefix}_eval_checkout();
-        if (mem < 0) return -1;
+        mem_start = ${prefix}_start_checkout();
+        if (mem < 0 || mem_start < 0) return -1;
     }
-    ${prefix}_reset();
-    return 0;
+    ${prefix}_reset(1.0, ${macro}_RESTING_NUT_NORMAL);
+    return status;
 }
 
-void ${prefix}_reset(void) {
-    memcpy(memory[0], memory0, sizeof memory0);
+void ${prefix}_reset(double direction, double nut) {
+    arg[0] = &direction;
+    arg[1] = &nut;
+    res[0] = memory[0];
     current = 0;
-    status = 0;
+    status = ${prefix}_start(arg, res, iw, w, mem_start);
 }
 
 double ${prefix}_step(const double y[${macro}_N_MEASUREMENTS]) {
     casadi_real voltage = 0.0;
     int next = 1 - current, i;
+    if (status) return 0.0;   /* not (re)set correctly */
     arg[0] = y;
     arg[1] = memory[current];
     res[0] = &voltage;

@@ -6,13 +6,15 @@
  *
  * Use, once per control period of ${period_s} s:
  *     if (${prefix}_init() != 0) ...      once at start-up
- *     ${prefix}_reset();                  before each throw: the controller's state at rest
+ *     ${prefix}_reset(direction, nut);    before each throw: +1 normal, -1 reverse, and the drive's
+ *                                         nut position (m) at the start
  *     v = ${prefix}_step(y);              at every sample from switch-on; apply v until the next one
  *
+ * Everything is in the throw's direction, as the supply sees the motor through the direction relay:
  * y[0]  the closing blade's gap to its stock rail, m (<= 0 once closed)
- * y[1]  motor speed, rad/s
- * y[2]  motor current, A
- * The returned supply voltage lies within +-${v_max} V.
+ * y[1]  motor speed in the throw direction, rad/s
+ * y[2]  motor current in the throw direction, A
+ * The returned supply voltage (V, in the throw direction) lies within +-${v_max} V.
  *
  * The state is static: one controller per program, not re-entrant.
  */
@@ -23,14 +25,19 @@
 #define ${macro}_N_DIAGNOSTICS ${n_diagnostics}
 #define ${macro}_PERIOD_S ${period_s}
 
-/* Set up; 0 on success. Also resets. */
+/* The nut position (m) at the end position a throw leaves, toe just on its rail (no encoder at hand). */
+#define ${macro}_RESTING_NUT_NORMAL ${resting_nut_normal}
+#define ${macro}_RESTING_NUT_REVERSE ${resting_nut_reverse}
+
+/* Set up; 0 on success. Also resets for a normal throw from the reverse end. */
 int ${prefix}_init(void);
 
-/* Back to the state before switch-on (the start of a throw). */
-void ${prefix}_reset(void);
+/* The state before switch-on of a throw in ``direction`` (+1 normal, -1 reverse) with the drive's
+   nut at ``nut`` m (0 at the reverse end position; ${macro}_RESTING_NUT_* without an encoder). */
+void ${prefix}_reset(double direction, double nut);
 
-/* One control step: the measurement y -> the supply voltage (V). If the evaluation fails the
-   state is kept, 0 V is returned and ${prefix}_status() is non-zero. */
+/* One control step: the measurement y -> the supply voltage (V). If an evaluation fails, 0 V is
+   returned and ${prefix}_status() is non-zero until the next reset. */
 double ${prefix}_step(const double y[${macro}_N_MEASUREMENTS]);
 
 /* 0 if the last step evaluated correctly. */

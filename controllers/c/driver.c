@@ -2,7 +2,7 @@
  *
  *   ${prefix}_driver [FILE]
  *       each line of FILE (or stdin) "gap speed current" is one sample: prints the voltage;
- *       a line "reset" starts a new throw.
+ *       a line "reset DIRECTION NUT" (+1 normal, -1 reverse; the nut position, m) starts a throw.
  *   ${prefix}_driver --time FILE [--period S] [--paced] [--out VOLTS] [--times TIMES] [--realtime]
  *       replays FILE (after one untimed pass over its first throw), timing every step with the
  *       monotonic clock and this thread's CPU clock; prints a JSON summary: steps, median, p99 and
@@ -27,7 +27,7 @@
 
 #include "${prefix}.h"
 
-typedef struct { double y[3]; int reset; } sample;
+typedef struct { double y[3]; int reset; } sample;   /* a reset carries (direction, nut) in y */
 
 static void sleep_until(double t) {
     struct timespec ts;
@@ -61,6 +61,9 @@ static sample *read_samples(FILE *in, long *n) {
         }
         if (strncmp(line, "reset", 5) == 0) {
             s[*n].reset = 1;
+            s[*n].y[0] = 1.0;
+            s[*n].y[1] = 0.0;
+            sscanf(line + 5, "%lf %lf", &s[*n].y[0], &s[*n].y[1]);
         } else if (sscanf(line, "%lf %lf %lf", &s[*n].y[0], &s[*n].y[1], &s[*n].y[2]) == 3) {
             s[*n].reset = 0;
         } else {
@@ -83,7 +86,7 @@ static int run_plain(FILE *in) {
     sample *s = read_samples(in, &n);
     if (!s) return 1;
     for (i = 0; i < n; ++i) {
-        if (s[i].reset) { ${prefix}_reset(); continue; }
+        if (s[i].reset) { ${prefix}_reset(s[i].y[0], s[i].y[1]); continue; }
         printf("%.17g\n", ${prefix}_step(s[i].y));
     }
     free(s);
@@ -120,12 +123,13 @@ static int run_timed(FILE *in, double period, const char *out_path, const char *
         fifo = sched_setscheduler(0, SCHED_FIFO, &sp) == 0;
     }
     for (i = 0; i < n && !(s[i].reset && i > 0); ++i)   /* warm-up: the first throw, untimed */
-        if (!s[i].reset) ${prefix}_step(s[i].y);
-    ${prefix}_reset();
+        if (s[i].reset) ${prefix}_reset(s[i].y[0], s[i].y[1]);
+        else ${prefix}_step(s[i].y);
+    ${prefix}_reset(1.0, ${macro}_RESTING_NUT_NORMAL);   /* for a file that does not start with a reset */
     release = seconds(CLOCK_MONOTONIC) + period;
     for (i = 0; i < n; ++i) {
         double t0, c0, v;
-        if (s[i].reset) { ${prefix}_reset(); continue; }
+        if (s[i].reset) { ${prefix}_reset(s[i].y[0], s[i].y[1]); continue; }
         t0 = seconds(CLOCK_MONOTONIC);
         if (paced) {   /* the response time, from the scheduled release: wake-up latency included */
             sleep_until(release);
