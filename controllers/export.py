@@ -33,8 +33,8 @@ from string import Template
 import casadi as ca
 import numpy as np
 
+from switch_casadi.compiled import cache_dir
 from switch_casadi.errors import ParameterError
-from switch_casadi.integrate import cache_dir
 
 from .base import StepFunctionController, measurement_vector
 
