@@ -114,15 +114,18 @@ def cmd_simulate(args) -> int:
     check_mesh_for_tolerances(args.elements, args.rtol, args.atol)
     status(f"building the model ({args.elements} elements per blade)")
     model = SwitchModel(params, n_elements=args.elements)
-    integ = Integrator(model, args.solver, args.rtol, args.atol, compiled=args.compiled)
+    integ = Integrator(model, args.solver, args.rtol, args.atol, compiled=args.compiled, energy=args.energy)
     status(f"simulating {args.t_end:g} s")
-    res = simulate(model, voltage=voltage, t_step=args.t_step, t_end=args.t_end, dt=args.dt, integrator=integ)
+    res = simulate(model, voltage=voltage, t_step=args.t_step, t_end=args.t_end, dt=args.dt, integrator=integ,
+                   direction=args.direction)
     summary = res.summary()
     if args.json:
         print_json(summary)
     else:
         print(f"Throw: {res.metadata['voltage_profile']}, {args.elements} elements/blade, {args.solver}")
-        print(format_summary(summary))
+        print(format_summary({k: v for k, v in summary.items() if k != "energy_balance"}))
+        if summary["energy_balance"] is not None:
+            print(format_energy_balance(summary["energy_balance"], params))
         if args.compiled:
             print(f"  {'compiled code':24s} {integ.compile_status}")
     return write_outputs(*([(res.to_csv, args.out)] if args.out else []),
@@ -136,8 +139,8 @@ def _save_plot(res, path) -> None:
 
 
 # summary key suffix -> SI unit (the summary's keys end in their unit)
-_SUFFIX_UNITS = (("_m_s", "m/s"), ("_rad_s", "rad/s"), ("_m", "m"), ("_s", "s"), ("_A", "A"), ("_V", "V"),
-                 ("_J", "J"), ("_N", "N"), ("_W", "W"))
+_SUFFIX_UNITS = (("_mm", "mm"), ("_m_s", "m/s"), ("_rad_s", "rad/s"), ("_m", "m"), ("_s", "s"), ("_A", "A"),
+                 ("_V", "V"), ("_J", "J"), ("_N", "N"), ("_W", "W"))
 _UNITLESS = {"realtime_factor": "x"}
 _LABELS = {"detected_at": "detection made at", "energy": "energy supplied", "wall_time": "wall time",
            "realtime_factor": "real-time factor", "off_reason": "cut-off reason"}
@@ -168,17 +171,26 @@ def format_summary(summary: dict) -> str:
     return "\n".join(lines)
 
 
+def format_energy_balance(balance: dict, params) -> str:
+    """The two lines of the energy balance a reader checks first (--json has every term)."""
+    return (f"  {'conversion mismatch':24s} {balance['conversion_mismatch_J']:.6g} J "
+            f"((K_t - K_e) i omega: K_t = {params.K_t:g} N*m/A, K_e = {params.K_e:g} V*s/rad)\n"
+            f"  {'energy balance residual':24s} {balance['residual_J']:.3g} J "
+            f"({balance['relative_residual']:.2g} of the supply; --json for every term)")
+
+
 def cmd_validate(args) -> int:
-    from .validation import checks_as_dicts, format_table, save_figures, validation_checks
+    from .validation import checks_as_dicts, format_table, motor_statement, save_figures, validation_checks
     params = _load_params(args.params)
     bar = progress_bar(4, "validating", disable=args.json)
     checks, figures = validation_checks(params, args.elements, progress=lambda name: bar.update(1))
     bar.close()
     passed = all(c.passed for c in checks)
     if args.json:
-        print_json({"checks": checks_as_dicts(checks), "passed": passed})
+        print_json({"checks": checks_as_dicts(checks), "passed": passed, "motor": motor_statement(params)})
     else:
         print(format_table(checks))
+        print(motor_statement(params))
     written = write_outputs((save_figures, figures, args.out_dir)) if args.out_dir else 0
     if args.out_dir and not written and not args.json:
         print(f"figures written to {args.out_dir}/ (fig6a.png, fig6b.png, table2.png, fig7.png)")
@@ -249,9 +261,13 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
 
     sim = sub.add_parser("simulate", help="simulate a throw (default: the paper's Fig 7, 120 V at 1 s)",
-                         description="Simulate a throw from rest and print its summary.")
+                         description="Simulate a throw (normal: from rest; reverse: from the normal end) and "
+                                     "print its summary, with its energy balance.")
     sim.add_argument("--voltage", type=float, default=120.0,
-                     help="supply voltage step, V, from 0 to 1000 (default 120)")
+                     help="supply voltage step, V, in the throw direction, from 0 to 1000 (default 120)")
+    sim.add_argument("--direction", choices=("normal", "reverse"), default="normal",
+                     help="normal: blade A closes on its rail, from rest (default); reverse: blade B closes on "
+                          "its rail, from the normal end (the relay reverses the motor)")
     sim.add_argument("--t-step", type=float, default=1.0, help="time of the voltage step, s (default 1)")
     sim.add_argument("--t-end", type=float, default=6.0, help="end of the simulation, s (default 6)")
     sim.add_argument("--allow-no-step", action="store_true",
@@ -269,13 +285,19 @@ def build_parser() -> argparse.ArgumentParser:
                      help="run the DAE as generated C (idas; compiled once per model structure, cached in "
                           "~/.cache/switch_casadi or $SWITCH_CASADI_CACHE, a damaged library rebuilt; an unusable "
                           "cache compiles into a temporary folder; without a C compiler it runs as usual)")
-    sim.add_argument("--params", metavar="FILE.toml", help="parameter file (default: the built-in defaults)")
+    sim.add_argument("--energy", choices=("controlled", "uncontrolled", "off"), default="controlled",
+                     help="the energy terms of the balance: integrated within the error test (default), "
+                          "outside it (no extra steps, as the benchmark's fast configuration), or not at all")
+    sim.add_argument("--params", metavar="FILE.toml",
+                     help="parameter file (default: the built-in defaults; examples/power_consistent_motor.toml: "
+                          "a motor with K_t = K_e)")
     sim.add_argument("--out", metavar="FILE.csv", type=output_file_arg("--out"),
                      help="write the signals as CSV (header: name [unit]; first line: the run's metadata as JSON); "
                           "the folder must exist")
     sim.add_argument("--plot", metavar="FILE.png", type=plot_file_arg("--plot"),
                      help="write toe displacement, supply voltage and current vs time (png, pdf, svg, ...)")
-    sim.add_argument("--json", action="store_true", help="print the summary as one JSON object")
+    sim.add_argument("--json", action="store_true",
+                     help="print the summary as one JSON object (with the energy balance, every term)")
     sim.set_defaults(func=cmd_simulate)
 
     val = sub.add_parser("validate", help="reproduce Fig 6(a), Fig 6(b), Table 2 and Fig 7 of the paper",

@@ -46,8 +46,8 @@ from .spec import SweepSpec
 log = logging.getLogger(__name__)
 
 FLOAT_METRICS = ("closed_at_s", "detected_at_s", "motor_off_at_s", "throw_time_s", "peak_current_A", "energy_J",
-                 "peak_contact_force_N", "peak_penetration_m", "landing_speed_m_s", "final_toe_a_m",
-                 "final_toe_b_m", "wall_time_s")
+                 "peak_contact_force_N", "peak_penetration_mm", "landing_speed_m_s", "final_toe_a_mm",
+                 "final_toe_b_mm", "wall_time_s")
 FLUSH_SECONDS = 5.0
 PART_META = b"switch_casadi.sweep"   # Parquet schema metadata of every part: {"digest", "name"}
 
