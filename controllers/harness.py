@@ -1,19 +1,24 @@
 """Sampled-data closed loop around the full nonlinear switch model.
 
-Every controller runs through this one loop. At each sample t_k (default 100 Hz) the sensors
-read the toe position, motor current and motor speed (with optional noise and quantisation),
-the controller returns a supply voltage, the actuator saturates it to the supply (|V| <= 120 V,
-or the scenario's lower supply), and the full plant (SwitchModel, IDAS) is integrated with that
-voltage held constant until t_{k+1} (zero-order hold), on a fine sub-grid so that the
-supervisor sees the toe and the current at 1 ms resolution.
+Every controller runs through this one loop, for a throw in either direction. At each sample t_k
+(default 100 Hz) the sensors read the closing blade's gap, the motor current and the motor speed
+(with optional noise and quantisation; current and speed as the supply sees them through the
+direction relay, positive when driving the throw), the controller returns a supply voltage in
+the throw direction, the actuator saturates it to the supply (|V| <= 120 V, or the scenario's
+lower supply), and the full plant (SwitchModel, IDAS) is integrated with that voltage held
+constant until t_{k+1} (zero-order hold), with output samples on a sub-grid (substeps).
 
 Supervision is shared by all controllers and reuses switch_casadi.supervisor: closure (gap <= 0),
-detection, the cut-off ``cutoff_delay`` after closure, the overload trip and the throw timeout.
-The harness adds the two protections a controlled drive has: a protective current limit (the
-motor circuit opens the moment |I| exceeds it) and a stall watchdog (the measured toe moving less
-than ``stall_distance`` in ``stall_time`` before closure: the toe is blocked; the motor itself
-keeps turning for seconds against an obstruction, compressing the linkage spring K_b). After any cut-off the
-armature is shorted (dynamic braking) and the non-back-drivable screw holds, as in simulate().
+detection, the cut-off ``cutoff_delay`` after closure, the overload trip, the throw timeout and an
+obstruction's contact and release. The harness adds the two protections a controlled drive has:
+a protective current limit (the motor circuit opens the moment |I| exceeds it) and a stall
+watchdog (at a sample before closure, the measured gap has closed by less than
+``stall_distance`` over the last ``stall_time``: the toe is blocked; the motor itself keeps
+turning for seconds against an obstruction, compressing the linkage spring K_b). Events between
+samples are located on the integrator's solution (Integrator.locate steps to them), not
+interpolated on the sub-grid; the watchdog is part of the digital drive and decides at its
+samples. After any cut-off the armature is shorted (dynamic braking) and the non-back-drivable
+screw holds, as in simulate().
 """
 
 from __future__ import annotations
@@ -28,6 +33,7 @@ import numpy as np
 
 from switch_casadi.errors import ParameterError
 from switch_casadi.integrate import Integrator
+from switch_casadi.model import NORMAL, as_direction
 from switch_casadi.result import SimulationResult
 from switch_casadi.supervisor import Supervisor, step
 
@@ -120,6 +126,7 @@ class ClosedLoopResult:
 
     controller: str
     scenario: Scenario
+    direction: str
     sim: SimulationResult
     command_t: np.ndarray
     command_V: np.ndarray
@@ -130,7 +137,8 @@ class ClosedLoopResult:
     def row(self) -> dict:
         """The comparison row, JSON-ready."""
         s = self.sim.summary()
-        return {"controller": self.controller, "scenario": self.scenario.name, "success": self.success(),
+        return {"controller": self.controller, "scenario": self.scenario.name, "direction": self.direction,
+                "success": self.success(),
                 "closed_at_s": s["closed_at_s"], "peak_current_A": s["peak_current_A"],
                 "peak_drive_current_A": self.peak_drive_current(), "energy_J": s["energy_J"],
                 "landing_speed_m_s": s["landing_speed_m_s"], "peak_contact_force_N": s["peak_contact_force_N"],
@@ -146,9 +154,8 @@ class ClosedLoopResult:
         return float(np.max(np.abs(self.sim["current"][on])))
 
     def reached_obstruction(self) -> bool:
-        """True if the closing toe came to the obstruction's face (its gap down to obstruction_gap)."""
-        gap = self.sim.metadata["parameters"]["obstruction_gap"]
-        return bool(gap > 0 and np.min(self.sim["gap_a"]) <= gap)
+        """True if the closing toe came to the obstruction in its gap (the supervisor's contact event)."""
+        return self.sim.events.obstruction_contact_at is not None
 
     def success(self) -> bool:
         """Closed and cut off at the end of stroke, never above the current limit; with an obstruction:
@@ -163,22 +170,34 @@ class ClosedLoopResult:
 class _Watch:
     """The supervisor of switch_casadi plus the harness's current limit and stall watchdog."""
 
-    def __init__(self, params, config: HarnessConfig, v_max: float):
-        self.supervisor = Supervisor(params, step(v_max, config.t_start))
+    def __init__(self, params, config: HarnessConfig, v_max: float, direction):
+        self.supervisor = Supervisor(params, step(v_max, config.t_start), direction)
         self.config, self.params = config, params
         self.history: deque[tuple[float, float]] = deque()
 
-    def check_period(self, t, gap, current) -> tuple[float, str] | None:
-        """Cut-off within the samples of one period (first of the supervisor's and the current limit)."""
-        off = self.supervisor.observe(t, gap, current)
-        over = np.flatnonzero(np.abs(current) > self.config.current_limit_A)
-        trip = (float(t[over[0]]), "current limit") if len(over) else None
+    def check_period(self, t, signals: dict, locate) -> tuple[float, str] | None:
+        """Cut-off within the samples t of one period (the first of the supervisor's and the current
+        limit's); signals: the supervisor's watched outputs, the period's first sample included."""
+        sup = self.supervisor
+        others = {name: signals[name] for name in sup.watched[2:]}
+        off = sup.observe(t, signals[sup.gap], signals["current"], locate, others)
+        over = np.flatnonzero(np.abs(signals["current"]) > self.config.current_limit_A)
+        trip = None
+        if len(over):
+            k = int(over[0])
+            level = float(np.copysign(self.config.current_limit_A, signals["current"][k]))
+            trip = (float(t[0]) if k == 0 else locate(k, "current", level)[0], "current limit")
         hits = [c for c in (off, trip) if c is not None]
         return min(hits) if hits else None
 
+    def record(self, t, signals: dict, locate) -> None:
+        """Closure and obstacle contacts in samples t after the cut-off (the toe may still move)."""
+        sup = self.supervisor
+        sup.record(t, signals[sup.gap], locate=locate, others={name: signals[name] for name in sup.watched[2:]})
+
     def check_stall(self, m: Measurement) -> bool:
-        """True once the measured toe has moved less than stall_distance in the last stall_time, before
-        closure and after the inrush blanking: the toe is blocked (an obstruction)."""
+        """True once the measured gap has closed by less than stall_distance in the last stall_time,
+        before closure and after the inrush blanking: the toe is blocked (an obstruction)."""
         c = self.config
         self.history.append((m.t, m.gap))
         while self.history and self.history[0][0] < m.t - c.stall_time_s - 1e-9:
@@ -203,7 +222,7 @@ class _Plant:
         self.ts, self.X, self.Z, self.U = [0.0], [self.x], [model.consistent_algebraics(self.x, u, p)], [u]
         self.Q = [np.zeros(len(model.powers))]   # the energy terms (J) since the start, per sample
         self._advanced = self.Q[0][None]
-        self._y = {n: model.outputs.index(n) for n in ("toe_a", "current", "motor_speed", "gap_a")}
+        self._y = {n: model.outputs.index(n) for n in ("toe_a", "current", "motor_speed", "gap_a", "gap_b")}
 
     def advance(self, u, t1: float, n: int):
         """Integrate to t1 with inputs u over n samples; return (times, outputs (ny, n))."""
@@ -247,74 +266,113 @@ def _no_gc_pauses():
             gc.enable()
 
 
+def start_state(model, params, direction, start=None) -> np.ndarray:
+    """The plant's state at the start of a throw: ``start`` (a state, or a SimulationResult whose final
+    state is taken), else the end position the throw leaves: rest for a normal throw, the normal end
+    (model.end_state) for a reverse one."""
+    if start is None:
+        return model.rest_state() if as_direction(direction) is NORMAL else model.end_state("normal", params)
+    if isinstance(start, SimulationResult):
+        return start.final_state()
+    x = np.asarray(start, dtype=float)
+    if x.shape != (len(model.states),) or not np.all(np.isfinite(x)):
+        raise ParameterError(f"start: a state needs {len(model.states)} finite values (model.states), "
+                             f"got shape {x.shape}")
+    return x
+
+
 def run_closed_loop(model, controller, scenario: Scenario, config: HarnessConfig | None = None,
-                    integrator: Integrator | None = None) -> ClosedLoopResult:
+                    integrator: Integrator | None = None, direction="normal", start=None) -> ClosedLoopResult:
     """One throw of ``controller`` on the full plant in ``scenario``.
 
     controller: an object with ``name``, ``reset(ControlContext)``, ``step(Measurement) -> V``
-    and ``solve_times`` (list of seconds, may stay empty).
+    and ``solve_times`` (list of seconds, may stay empty). direction: "normal" (blade A closes on
+    its rail at toe_a = +stroke) or "reverse" (blade B on its rail at toe_b = 0); start: the
+    plant's state at the start (start_state).
     """
     config = config or HarnessConfig()
-    params = scenario.params(model.params)
+    d = as_direction(direction)
+    params = scenario.params(model.params, d)
     integ = integrator or Integrator(model)
-    plant = _Plant(model, integ, model.parameter_vector(params))
+    x0 = start_state(model, params, d, start)
+    plant = _Plant(model, integ, model.parameter_vector(params), x0)
     v_max = min(config.v_max, scenario.supply_V)
-    watch = _Watch(params, config, v_max)
+    watch = _Watch(params, config, v_max, d)
     rng = np.random.default_rng(config.sensors.seed)
-    controller.reset(ControlContext(model, config.dt, v_max, config.current_limit_A, config.t_start))
+    nut = float(x0[model.states.index("act0.x_nut")])
+    controller.reset(ControlContext(model, config.dt, v_max, config.current_limit_A, config.t_start, d.name, nut))
     wall = time.perf_counter()
 
-    u_rest = model.input_vector(0.0)
-    _hold(plant, u_rest, config.t_start, config.dt)
+    u_rest = model.input_vector(0.0, direction=d.opposite.sign)   # the relay as the last throw left it
+    _hold(plant, watch, u_rest, config.t_start, config.dt)
     off, cmd_t, cmd_v = None, [], []
     k = 0
     with _no_gc_pauses():
         while off is None and plant.t < config.t_end - 1e-9:
             t_next = min(config.t_start + (k + 1) * config.dt, config.t_end)
             y = plant.now(u_rest)
-            m = Measurement(plant.t, *config.sensors.read(rng, y["gap_a"], y["current"], y["motor_speed"]))
+            m = Measurement(plant.t, *config.sensors.read(rng, y[d.gap], d.sign * y["current"],
+                                                          d.sign * y["motor_speed"]))
             if watch.check_stall(m):
                 off = (plant.t, "toe blocked")
                 break
             volts = float(np.clip(controller.step(m), -v_max, v_max))
             cmd_t.append(plant.t)
             cmd_v.append(volts)
-            off = _on_period(plant, watch, model.input_vector(volts), t_next, config.substeps)
+            off = _on_period(plant, watch, model.input_vector(volts, direction=d.sign), t_next, config.substeps)
             k += 1
     if off is not None:
         watch.supervisor.events.motor_off_at, watch.supervisor.events.off_reason = off
-        _hold(plant, model.input_vector(0.0, 0.0, on=0.0), min(config.t_end, off[0] + config.settle_s), config.dt)
+        _hold(plant, watch, model.input_vector(0.0, 0.0, on=0.0, direction=d.sign),
+              min(config.t_end, off[0] + config.settle_s), config.dt)
+    watch.supervisor.events.ended_at = plant.t
     wall = time.perf_counter() - wall
 
     t = np.asarray(plant.ts)
     sim = SimulationResult.from_run(model, t, np.vstack(plant.X), np.vstack(plant.Z), np.vstack(plant.U), t,
                                     plant.p, params, watch.supervisor.events, integ, wall,
                                     f"closed loop: {controller.name}", quadratures=np.vstack(plant.Q))
-    return ClosedLoopResult(controller.name, scenario, sim, np.asarray(cmd_t), np.asarray(cmd_v),
+    return ClosedLoopResult(controller.name, scenario, d.name, sim, np.asarray(cmd_t), np.asarray(cmd_v),
                             np.asarray(getattr(controller, "solve_times", [])), config.current_limit_A, wall)
+
+
+def _period_signals(plant: _Plant, watch: _Watch, u, times, X, Z, Y):
+    """The supervisor's watched outputs over a period (its first sample, then the new ones) and a
+    locate(k, signal, level) that steps the integrator from sample k - 1 to the crossing."""
+    model, sup = plant.model, watch.supervisor
+    first = plant.now(u)
+    t = np.r_[plant.t, times]
+    signals = {name: np.r_[first[name], Y[model.outputs.index(name)]] for name in sup.watched}
+    x_first, z_first = plant.x, model.consistent_algebraics(plant.x, u, plant.p)
+
+    def locate(k: int, signal: str, level: float) -> tuple[float, float]:
+        x, z = (x_first, z_first) if k == 1 else (X[k - 2], Z[k - 2])
+        y = signals[signal]
+        estimate = t[k - 1] + (t[k] - t[k - 1]) * (level - y[k - 1]) / (y[k] - y[k - 1])
+        return plant.integ.locate(x, z, u, plant.p, t[k - 1], t[k], signal, level, estimate)
+    return t, signals, locate
 
 
 def _on_period(plant: _Plant, watch: _Watch, u, t_next: float, n: int):
     """One sample period with the motor on; stops at a cut-off inside it and returns (time, reason)."""
-    t_prev, y_prev = plant.t, plant.now(u)
     times, X, Z, Y = plant.advance(u, t_next, n)
-    off = watch.check_period(np.r_[t_prev, times], np.r_[y_prev["gap_a"], plant.output("gap_a", Y)],
-                             np.r_[y_prev["current"], plant.output("current", Y)])
+    off = watch.check_period(*_period_signals(plant, watch, u, times, X, Z, Y))
     if off is None:
         plant.commit(u, times, X, Z)
         return None
     keep = times < off[0] - 1e-12
     if keep.any():
         plant.commit(u, times[keep], X[keep], Z[keep])
-    if off[0] - plant.t > 1e-9:
+    if off[0] - plant.t > 1e-12:   # a sample at the cut-off itself
         times, X, Z, _ = plant.advance(u, off[0], 1)
         plant.commit(u, times, X, Z)
     return off
 
 
-def _hold(plant: _Plant, u, t1: float, dt: float):
-    """Constant inputs until t1, sampled every dt."""
+def _hold(plant: _Plant, watch: _Watch, u, t1: float, dt: float):
+    """Constant inputs until t1, sampled every dt, with closure and obstacle contacts recorded."""
     while plant.t < t1 - 1e-9:
         t_next = min(plant.t + dt, t1)
-        times, X, Z, _ = plant.advance(u, t_next, 1)
+        times, X, Z, Y = plant.advance(u, t_next, 1)
+        watch.record(*_period_signals(plant, watch, u, times, X, Z, Y))
         plant.commit(u, times, X, Z)

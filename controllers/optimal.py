@@ -36,9 +36,10 @@ import casadi as ca
 import numpy as np
 
 from switch_casadi.errors import ParameterError
+from switch_casadi.model import as_direction
 from switch_casadi.supervisor import VoltageProfile
 
-from .reduced import ReducedModel, throw_frame
+from .reduced import ReducedModel
 
 OBJECTIVES = ("energy", "peak_current", "time")
 
@@ -49,8 +50,7 @@ class ProfileRequest:
 
     tolerance: the fraction by which the full model may exceed i_max and v_land; closure_tolerance_s:
     how far (s) the full model's closure may lie from the planned one. direction: "normal" or
-    "reverse"; start_nut: the drive's nut position at the start (m, the full model's act0.x_nut;
-    None: the end position the throw leaves, its toe just on the rail).
+    "reverse", from the end position the throw leaves (held, its toe just on the rail).
     """
 
     objective: str = "energy"
@@ -65,7 +65,6 @@ class ProfileRequest:
     tolerance: float = 0.01
     closure_tolerance_s: float = 2e-3
     direction: str = "normal"
-    start_nut: float | None = None
 
     def __post_init__(self):
         if self.objective not in OBJECTIVES:
@@ -82,7 +81,7 @@ class ProfileRequest:
             raise ParameterError(f"intervals = {self.intervals!r} must be a whole number in 4..1000")
         if not (isinstance(self.substeps, int) and 1 <= self.substeps <= 100):
             raise ParameterError(f"substeps = {self.substeps!r} must be a whole number in 1..100")
-        throw_frame(self.direction, 1.0)   # checks the name
+        as_direction(self.direction)   # checks the name
 
 
 @dataclass
@@ -153,7 +152,7 @@ class _ProfileNLP:
         toe = ca.Function("toe", [xs], [toe_x]).map(N * rq.substeps)(steps)
         toe_rate = ca.Function("toe_rate", [xs, vs], [ca.jtimes(toe_x, xs, reduced.f(xs, ca.vertcat(vs, 0.0, rest)))])
         self.landing = toe_rate(X[:, N], V[N])
-        self.x_start = reduced.start_state(rq.direction, rq.start_nut)
+        self.x_start = reduced.start_state(rq.direction)
         opti.subject_to(X[:, 0] == self.x_start)
         opti.subject_to(V[0] == 0)   # a ramp from 0 V: a step's inrush would exceed any current bound
         opti.subject_to(X[:, 1:] == x_end)
@@ -333,14 +332,16 @@ def _message(ok: bool, status: str, rq: ProfileRequest, c) -> str:
             + (f" (requested {rq.throw_time:g} s)" if rq.objective != "time" else ""))
 
 
-def replay(model, profile: OptimalProfile, t_start: float = 1.0, params=None, integrator=None) -> dict:
-    """Run the profile open-loop on the full model (supervised) and check the request's bounds there
-    (plant_checks: the request's tolerance on current and landing speed, closure_tolerance_s on the
-    closure) and that the supply stays within v_max."""
+def replay(model, profile: OptimalProfile, t_start: float = 1.0, params=None, integrator=None, start=None) -> dict:
+    """Run the profile open-loop on the full model (supervised, in the request's direction, from
+    ``start`` as simulate() takes it: default the end position the throw leaves) and check the
+    request's bounds there (plant_checks: the request's tolerance on current and landing speed,
+    closure_tolerance_s on the closure) and that the supply stays within v_max."""
     from switch_casadi.simulate import simulate
     rq = profile.request
     res = simulate(model, profile.voltage_profile(t_start), t_step=t_start,
-                   t_end=t_start + profile.throw_time + 1.5, params=params, integrator=integrator)
+                   t_end=t_start + profile.throw_time + 1.5, params=params, integrator=integrator,
+                   direction=rq.direction, start=start)
     s = res.summary()
     figures = PlantFigures(s["peak_current_A"], s["landing_speed_m_s"], s["throw_time_s"])
     checks = {**plant_checks(rq, profile, figures),
@@ -360,20 +361,32 @@ def design_on_plant(request: ProfileRequest, model, reduced: ReducedModel | None
 class ProfilePlayer:
     """An optimal profile as a 'controller' for the harness: open loop, the profile's voltage at each sample.
 
-    Unless a profile is given, it is designed at reset against the nominal plant as the harness
-    drives it (the voltage held over each control period), so that its bounds hold there.
+    For each throw direction the profile is designed once, at the first reset in that direction,
+    against the nominal plant as the harness drives it (the voltage held over each control period),
+    so that its bounds hold there; a profile given is used for its own direction.
     """
 
     name = "optimal"
 
     def __init__(self, request: ProfileRequest | None = None, profile: OptimalProfile | None = None):
         self.request = request or ProfileRequest("energy")
-        self.profile = profile
+        self.profiles = {} if profile is None else {profile.request.direction: profile}
         self.solve_times: list[float] = []
 
+    @property
+    def profile(self) -> OptimalProfile | None:
+        """The profile of the last reset's direction (before any reset: the request's)."""
+        return self.profiles.get(getattr(self, "direction", self.request.direction))
+
+    @profile.setter
+    def profile(self, profile: OptimalProfile) -> None:
+        """Use ``profile`` for throws in its own direction."""
+        self.profiles[profile.request.direction] = profile
+
     def reset(self, context) -> None:
-        if self.profile is None:
-            self.profile = self._design(context)
+        self.direction = as_direction(context.direction).name
+        if self.direction not in self.profiles:
+            self.profiles[self.direction] = self._design(context)
             if not self.profile.success:
                 raise ParameterError(self.profile.message)
         self.voltage = self.profile.voltage_profile(context.t_start)
@@ -385,14 +398,14 @@ class ProfilePlayer:
         from .scenarios import SCENARIOS
         model = context.model
         integ = Integrator(model)
-        request = replace(self.request, v_max=min(self.request.v_max, context.v_max))
+        request = replace(self.request, v_max=min(self.request.v_max, context.v_max), direction=self.direction)
         config = HarnessConfig(rate_hz=1.0 / context.dt, t_start=context.t_start,
                                t_end=context.t_start + 2 * (request.throw_time or 4.0) + 1.0,
                                current_limit_A=context.current_limit_A)
 
         def measure(profile):
             player = ProfilePlayer(request, profile)
-            s = run_closed_loop(model, player, SCENARIOS["nominal"], config, integ).sim.summary()
+            s = run_closed_loop(model, player, SCENARIOS["nominal"], config, integ, request.direction).sim.summary()
             return PlantFigures(s["peak_current_A"], s["landing_speed_m_s"], s["throw_time_s"])
         return back_off(request, measure, ReducedModel(model.params, model.n_elements))
 

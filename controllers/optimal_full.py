@@ -43,6 +43,7 @@ import numpy as np
 
 from switch_casadi.errors import ParameterError
 from switch_casadi.integrate import Integrator, _row_scales
+from switch_casadi.model import as_direction
 
 from .optimal import OptimalProfile, ProfilePlayer, ProfileRequest, _message, optimise, replay
 from .reduced import ReducedModel
@@ -378,6 +379,9 @@ class FullProfilePlayer(ProfilePlayer):
         self.options = options
 
     def reset(self, context) -> None:
+        if as_direction(context.direction).name != self.request.direction:
+            raise ParameterError(f"{self.name} plans {self.request.direction} throws on the full model, "
+                                 f"not {as_direction(context.direction).name} ones")
         if self.profile is None:
             self.profile = optimise_full(self.request, context.model, options=self.options)
             if not self.profile.success:

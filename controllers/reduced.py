@@ -37,7 +37,7 @@ import numpy as np
 
 from switch_casadi.blade import element_sections
 from switch_casadi.contact import contact_force, smooth_sign
-from switch_casadi.errors import ParameterError
+from switch_casadi.model import as_direction
 from switch_casadi.parameters import SwitchParameters
 from switch_casadi.static import blade_static, toe_stiffness
 
@@ -46,14 +46,10 @@ INPUTS = ("voltage", "disturbance", "rest_toe")
 
 
 def throw_frame(direction, stroke: float) -> tuple[float, float]:
-    """(sign, y_0) of a throw direction ("normal", "reverse" or an object with ``sign``): the
-    sign that turns the plant's motor speed, current and nut travel into the throw's frame, and
-    the toe travel at which the blades are unbent in that frame."""
-    sign = getattr(direction, "sign", None)
-    if sign is None:
-        if direction not in ("normal", "reverse"):
-            raise ParameterError(f"direction = {direction!r}; allowed: normal, reverse")
-        sign = 1.0 if direction == "normal" else -1.0
+    """(sign, y_0) of a throw direction (a model Direction or its name): the sign that turns the
+    plant's motor speed, current and nut travel into the throw's frame, and the toe travel at
+    which the blades are unbent in that frame."""
+    sign = as_direction(direction).sign
     return float(sign), (0.0 if sign > 0 else stroke)
 
 
@@ -210,26 +206,31 @@ class ReducedModel:
 
 
 def validate(full_model, reduced: ReducedModel, voltage: float = 120.0, t_step: float = 1.0,
-             t_end: float = 4.5, dt: float = 1e-3) -> dict:
-    """Compare the reduced model with the full one on the paper's throw (120 V step at 1 s).
+             t_end: float = 4.5, dt: float = 1e-3, direction="normal") -> dict:
+    """Compare the reduced model with the full one on the paper's throw (120 V step at 1 s), in
+    ``direction`` from the end position it leaves.
 
     The full run is unsupervised up to the closure so that both see the same input. Returns the
-    closure times (s), their difference, the largest toe error before closure (m) and the peak
-    currents (A): the figures the reduced model is trusted on.
+    closure times (s), their difference, the largest error of the closing toe's travel before
+    closure (m), of the motor speed (rad/s) and the peak currents (A): the figures the reduced
+    model is trusted on.
     """
     from switch_casadi.simulate import simulate
-    res = simulate(full_model, voltage=voltage, t_step=t_step, t_end=t_end, dt=dt, supervise=False)
-    Xr = reduced.simulate(lambda t: voltage if t >= t_step - 1e-12 else 0.0, res.t)
-    toe = np.asarray(reduced.output(Xr.T, 0.0))[0]
+    d = as_direction(direction)
+    sign, rest = reduced.frame(d)
+    res = simulate(full_model, voltage=voltage, t_step=t_step, t_end=t_end, dt=dt, supervise=False, direction=d.name)
+    Xr = reduced.simulate(lambda t: voltage if t >= t_step - 1e-12 else 0.0, res.t, direction=d)
+    toe = np.asarray(reduced.output(Xr.T, rest))[0]
     stroke = reduced.c.stroke
-    closed_full, closed_red = _crossing(res.t, res["toe_a"], stroke), _crossing(res.t, toe, stroke)
+    travel = stroke - res[d.gap]
+    closed_full, closed_red = _crossing(res.t, travel, stroke), _crossing(res.t, toe, stroke)
     before = res.t <= min(closed_full or t_end, closed_red or t_end)
     return {"closed_at_full_s": closed_full, "closed_at_reduced_s": closed_red,
             "closure_error_s": None if closed_full is None or closed_red is None else closed_red - closed_full,
-            "max_toe_error_m": float(np.max(np.abs(res["toe_a"][before] - toe[before]))),
+            "max_toe_error_m": float(np.max(np.abs(travel[before] - toe[before]))),
             "peak_current_full_A": float(np.max(np.abs(res["current"]))),
             "peak_current_reduced_A": float(np.max(np.abs(Xr[:, 2]))),
-            "max_speed_error_rad_s": float(np.max(np.abs(res["motor_speed"][before] - Xr[before, 1])))}
+            "max_speed_error_rad_s": float(np.max(np.abs(sign * res["motor_speed"][before] - Xr[before, 1])))}
 
 
 def _crossing(t, x, level):

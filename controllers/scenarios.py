@@ -10,6 +10,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 from switch_casadi.errors import ParameterError
+from switch_casadi.model import as_direction
 from switch_casadi.parameters import SwitchParameters
 
 
@@ -18,6 +19,8 @@ class Scenario:
     """A named plant variation: parameter scale factors / values and the supply limit (V).
 
     scale: {parameter: factor} applied to the nominal value; set: {parameter: value};
+    obstruction_gap: an obstacle this far (m) before the closing blade's stock rail, in the throw's
+    direction (obstruction_gap for a normal throw, obstruction_gap_b for a reverse one); 0: none;
     expect_closure: False where the switch must not close (an obstruction).
     """
 
@@ -26,12 +29,15 @@ class Scenario:
     scale: dict = field(default_factory=dict)
     set: dict = field(default_factory=dict)
     supply_V: float = 120.0
+    obstruction_gap: float = 0.0
     expect_closure: bool = True
 
-    def params(self, nominal: SwitchParameters) -> SwitchParameters:
-        """The plant's parameters in this scenario."""
+    def params(self, nominal: SwitchParameters, direction="normal") -> SwitchParameters:
+        """The plant's parameters in this scenario, for a throw in ``direction``."""
         changes = {name: getattr(nominal, name) * f for name, f in self.scale.items()}
         changes.update(self.set)
+        if self.obstruction_gap:
+            changes[as_direction(direction).obstruction] = self.obstruction_gap
         return nominal.replace(**changes)
 
 
@@ -43,7 +49,7 @@ SCENARIOS = {s.name: s for s in (
     Scenario("stiff_blade", "blade stiffness +20 % (E x1.2)", scale={"E": 1.2}),
     Scenario("soft_blade", "blade stiffness -20 % (E x0.8)", scale={"E": 0.8}),
     Scenario("obstruction", "a stiff object 5 mm before the stock rail at the closing toe",
-             set={"obstruction_gap": 0.005}, expect_closure=False),
+             obstruction_gap=0.005, expect_closure=False),
 )}
 
 

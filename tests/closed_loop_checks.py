@@ -2,6 +2,9 @@
 that each check fails without control (a 0 V controller must fail every controller test)."""
 
 import numpy as np
+import pytest
+
+from switch_casadi.model import as_direction
 
 OPEN_LOOP_CONTACT_N = 5752   # harness, open loop, nominal, 20 elements (README table): the baseline
 
@@ -31,15 +34,16 @@ def assert_soft_closure(res, landing_max=0.010, contact_max=OPEN_LOOP_CONTACT_N 
 
 
 def assert_stopped_at_obstruction(res):
-    """The toe went to the obstruction, pressed on it without closing, and the stall watchdog stopped
-    the motor after the toe got there."""
-    ev = res.sim.events
-    obstruction_gap = res.sim.metadata["parameters"]["obstruction_gap"]
+    """The closing toe went to the obstruction in its gap, pressed on it without closing, and the
+    stall watchdog stopped the motor after the toe got there."""
+    ev, d = res.sim.events, as_direction(res.direction)
+    obstruction_gap = res.sim.metadata["parameters"][d.obstruction]
     assert obstruction_gap > 0
-    gap = res.sim["gap_a"]
+    gap = res.sim[d.gap]
     assert np.min(gap) <= obstruction_gap, np.min(gap)               # reached the obstruction's face
     assert np.max(res.sim["obstruction_force"]) > 100.0              # and pushed on it
     assert ev.closed_at is None and ev.off_reason == "toe blocked", ev
     arrived = res.sim.t[np.argmax(gap <= obstruction_gap)]
+    assert ev.obstruction_contact_at == pytest.approx(arrived, abs=2e-3)   # within a sample before it
     assert ev.motor_off_at > arrived, (ev.motor_off_at, arrived)
     assert res.success()

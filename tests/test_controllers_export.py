@@ -34,24 +34,27 @@ def context(model):
     return ControlContext(model, 0.01, 120.0, 45.0, 1.0)
 
 
-def c_equals_python(plant, make):
+def c_equals_python(plant, make, direction="normal"):
     model, integ = plant
-    python = run_closed_loop(model, make(), SCENARIOS["nominal"], integrator=integ)
-    compiled = run_closed_loop(model, CompiledController(make()), SCENARIOS["nominal"], integrator=integ)
+    python = run_closed_loop(model, make(), SCENARIOS["nominal"], integrator=integ, direction=direction)
+    compiled = run_closed_loop(model, CompiledController(make()), SCENARIOS["nominal"], integrator=integ,
+                               direction=direction)
     assert python.row()["success"] and len(compiled.command_V) == len(python.command_V)
     assert np.max(np.abs(compiled.command_V - python.command_V)) <= 1e-6
     assert compiled.sim.events.closed_at == pytest.approx(python.sim.events.closed_at, abs=1e-9)
 
 
 @needs_cc
-def test_pid_in_c_gives_the_python_voltages(plant, cache):
-    c_equals_python(plant, CascadePID)
+@pytest.mark.parametrize("direction", ["normal", "reverse"])
+def test_pid_in_c_gives_the_python_voltages(plant, cache, direction):
+    c_equals_python(plant, CascadePID, direction)
 
 
 @needs_cc
 @pytest.mark.slow
 def test_mpc_in_c_gives_the_python_voltages(plant, cache):
-    c_equals_python(plant, NonlinearMPC)
+    for direction in ("normal", "reverse"):   # one library: the direction is set at reset
+        c_equals_python(plant, NonlinearMPC, direction)
 
 
 @needs_cc

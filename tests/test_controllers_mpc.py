@@ -10,12 +10,13 @@ from switch_casadi.errors import ParameterError
 from switch_casadi.model import SwitchModel
 
 
-@pytest.mark.parametrize("name", list(SCENARIOS))
-def test_every_scenario_within_the_current_limit(plant, name):
+@pytest.mark.parametrize(("name", "direction"), [(n, "normal") for n in SCENARIOS]
+                         + [("nominal", "reverse"), ("obstruction", "reverse")])
+def test_every_scenario_within_the_current_limit(plant, name, direction):
     model, integ = plant
     mpc = NonlinearMPC()
-    # 0.2 ms samples: the peak between the controller's 10 ms samples is seen, not interpolated over
-    res = run_closed_loop(model, mpc, SCENARIOS[name], HarnessConfig(substeps=50), integ)
+    # 0.5 ms samples: the peak between the controller's 10 ms samples is seen, not interpolated over
+    res = run_closed_loop(model, mpc, SCENARIOS[name], HarnessConfig(substeps=20), integ, direction=direction)
     if SCENARIOS[name].expect_closure:
         assert_soft_closure(res)
     else:

@@ -15,12 +15,14 @@ from switch_casadi_controllers.reduced import ReducedModel
 from switch_casadi_controllers.scenarios import SCENARIOS
 
 from switch_casadi.errors import ParameterError
+from switch_casadi.model import NORMAL, as_direction
 from switch_casadi.simulate import simulate
 
 OPEN_LOOP_INRUSH_A = 42.3   # simulate(SwitchModel()) peak current, 120 V step (README)
-REQUESTS = {"energy": ProfileRequest("energy", throw_time=3.4),
-            "peak_current": ProfileRequest("peak_current", throw_time=3.4),
-            "time": ProfileRequest("time", throw_time=None)}
+REQUESTS = {"energy": ProfileRequest("energy", throw_time=3.4, intervals=30),
+            "peak_current": ProfileRequest("peak_current", throw_time=3.4, intervals=30),
+            "time": ProfileRequest("time", throw_time=None, intervals=30),
+            "energy_reverse": ProfileRequest("energy", throw_time=3.4, intervals=30, direction="reverse")}
 
 
 @pytest.fixture(scope="module")
@@ -36,17 +38,20 @@ def designed(plant):
 
 
 def independent_replay(model, profile: OptimalProfile, t_start: float = 1.0) -> PlantFigures:
-    """The profile on the full model at 1e-9 (replay: 1e-6) on a 0.1 ms grid, unsupervised: closure,
+    """The profile on the full model at 1e-9 (reverse: 2e-7; replay: 1e-6) on a 0.1 ms grid, unsupervised: closure,
     landing speed and peak current up to the cut-off found here from the samples, sharing nothing
     with replay() and the supervisor but the model (CVODES at 1e-9 agrees to 1e-8 relative)."""
     t_end = t_start + profile.throw_time + 0.06
-    res = simulate(model, profile.voltage_profile(t_start), t_step=t_start, t_end=t_end, dt=1e-4, rtol=1e-9, atol=1e-9,
-                   supervise=False)
-    gap, k = res["gap_a"], int(np.argmax(res["gap_a"] <= 0))
+    d = as_direction(profile.request.direction)
+    tol = 1e-9 if d is NORMAL else 2e-7   # IDAS at 1e-7 and below fails at t = 0 on a reverse throw
+    res = simulate(model, profile.voltage_profile(t_start), t_step=t_start, t_end=t_end, dt=1e-4, rtol=tol,
+                   atol=tol, supervise=False, direction=d.name)
+    gap = res[d.gap]
+    k = int(np.argmax(gap <= 0))
     assert gap[k] <= 0 < gap[k - 1]
     w = gap[k - 1] / (gap[k - 1] - gap[k])                     # linear between the two samples
     closed = res.t[k - 1] + w * (res.t[k] - res.t[k - 1])
-    speed = res["toe_a_velocity"]
+    speed = d.sign * res[f"toe_{d.closing.lower()}_velocity"]   # towards the closing blade's rail
     landing = speed[k - 1] + w * (speed[k] - speed[k - 1])
     driven = res.t <= closed + model.params.cutoff_delay
     return PlantFigures(float(np.max(np.abs(res["current"][driven]))), float(landing), closed - t_start)
@@ -91,7 +96,7 @@ def test_min_peak_current_is_well_below_the_inrush(designed):
 def test_reduced_design_keeps_its_bounds_between_knots(reduced):
     # the bound holds at every RK4 step of the transcription: the reduced model itself, integrated
     # exactly (CVODES at 1e-8) on the profile, stays within it between the knots
-    prof = optimise(REQUESTS["time"], reduced)
+    prof = optimise(ProfileRequest("time", throw_time=None), reduced)   # 60 intervals, RK4 steps of 5.3 ms
     assert prof.success
     vp = prof.voltage_profile(0.0)
     t = np.linspace(0.0, prof.throw_time, 4001)

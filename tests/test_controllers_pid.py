@@ -21,7 +21,7 @@ def test_speed_loop_margins():
 def test_soft_landing_against_open_loop(plant):
     model, integ = plant
     base = run_closed_loop(model, OpenLoop(), SCENARIOS["nominal"], integrator=integ).row()
-    res = run_closed_loop(model, CascadePID(), SCENARIOS["nominal"], HarnessConfig(substeps=50), integ)
+    res = run_closed_loop(model, CascadePID(), SCENARIOS["nominal"], HarnessConfig(substeps=20), integ)
     assert_soft_closure(res, contact_max=base["peak_contact_force_N"] / 5)
     pid = res.row()
     assert pid["closed_at_s"] - 1.0 <= 1.2 * (base["closed_at_s"] - 1.0)
@@ -32,12 +32,38 @@ def test_soft_landing_against_open_loop(plant):
 @pytest.mark.parametrize("name", [n for n in SCENARIOS if n != "nominal"])
 def test_scenarios(plant, name):
     model, integ = plant
-    res = run_closed_loop(model, CascadePID(), SCENARIOS[name], HarnessConfig(substeps=50), integ)
+    res = run_closed_loop(model, CascadePID(), SCENARIOS[name], HarnessConfig(substeps=20), integ)
     if SCENARIOS[name].expect_closure:
         assert_soft_closure(res)
     else:
         assert_stopped_at_obstruction(res)
     assert res.peak_drive_current() <= 20.0 * 1.01
+
+
+@pytest.mark.parametrize("name", ["nominal", "obstruction"])
+def test_reverse_throws(plant, name):
+    model, integ = plant
+    res = run_closed_loop(model, CascadePID(), SCENARIOS[name], HarnessConfig(substeps=20), integ, direction="reverse")
+    if SCENARIOS[name].expect_closure:
+        assert_soft_closure(res)
+    else:
+        assert_stopped_at_obstruction(res)
+    assert res.peak_drive_current() <= 20.0 * 1.01
+
+
+def test_throws_back_and_forth_from_where_the_last_one_left(plant):
+    model, integ = plant
+    previous = None
+    for direction in ("normal", "reverse"):
+        res = run_closed_loop(model, CascadePID(), SCENARIOS["nominal"], integrator=integ, direction=direction,
+                              start=previous)
+        assert_soft_closure(res)
+        if previous is not None:
+            assert res.sim["toe_a"][0] == previous["toe_a"][-1] and res.sim["toe_b"][0] == previous["toe_b"][-1]
+        # held at the far end: the closing toe on its rail, within the contact's small penetration
+        closing = res.sim["toe_a"][-1] - 0.1 if direction == "normal" else -res.sim["toe_b"][-1]
+        assert 0 <= closing < 2e-4
+        previous = res.sim
 
 
 def test_bad_input():

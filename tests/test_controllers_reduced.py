@@ -16,9 +16,26 @@ def test_effective_friction_is_a_fraction_of_mu_m_g():
     assert 0.3 < ratio < 0.5       # uniform cantilever 3/8; the taper moves mass toward the heel
 
 
-def test_reduced_model_matches_the_full_throw():
+@pytest.mark.parametrize("direction", ["normal", "reverse"])
+def test_reduced_model_matches_the_full_throw(direction):
     model = SwitchModel(n_elements=10)
-    v = validate(model, ReducedModel(model.params, 10))
+    v = validate(model, ReducedModel(model.params, 10), direction=direction)
     assert abs(v["closure_error_s"]) < 0.03
     assert v["max_toe_error_m"] < 1e-3
     assert v["peak_current_reduced_A"] == pytest.approx(v["peak_current_full_A"], rel=0.02)
+
+
+def test_start_states_are_the_end_positions():
+    red = ReducedModel()
+    c = red.c
+    assert red.start_state("normal").tolist() == [0.0, 0.0, 0.0]
+    # at the normal end the linkage carries the bent pair's force: K_b (nut - stroke) = k_pair stroke
+    assert red.resting_nut("reverse") == pytest.approx(c.stroke + c.k_pair * c.stroke / c.k_b)
+    _, rest = red.frame("reverse")
+    assert float(red.toe(red.start_state("reverse"), 0.0, rest)) == pytest.approx(0.0, abs=1e-12)
+
+
+def test_unknown_direction():
+    from switch_casadi.errors import ParameterError
+    with pytest.raises(ParameterError, match="direction"):
+        ReducedModel().frame("sideways")

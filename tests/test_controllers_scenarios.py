@@ -13,6 +13,8 @@ def test_scenarios_change_the_named_parameters():
     ratios = (stiff.E / p.E, soft.E / p.E)
     assert ratios == pytest.approx((1.2, 0.8))
     assert SCENARIOS["obstruction"].params(p).obstruction_gap == 0.005
+    reverse = SCENARIOS["obstruction"].params(p, "reverse")   # in the closing blade's (B's) gap
+    assert (reverse.obstruction_gap, reverse.obstruction_gap_b) == (0.0, 0.005)
     assert SCENARIOS["supply_90V"].supply_V == 90.0
     assert not SCENARIOS["obstruction"].expect_closure
 
