@@ -15,8 +15,9 @@ SUCCESS = ("success: the switch closed and was cut off at the end of stroke with
            "did not close, and the stall watchdog stopped the motor, within the limit; drive I: the peak current "
            "before cut-off (the controllers keep 20 A), peak I includes the dynamic braking after it")
 OPTIONAL = ("optimal-full",)   # not run by default: designs on the full model (about a minute at 20 elements)
-ROW_KEYS = ("controller", "scenario", "success", "closed_at_s", "peak_current_A", "peak_drive_current_A", "energy_J",
-            "landing_speed_m_s", "peak_contact_force_N")
+ROW_KEYS = ("controller", "scenario", "direction", "success", "closed_at_s", "peak_current_A", "peak_drive_current_A",
+            "energy_J", "landing_speed_m_s", "peak_contact_force_N")
+DIRECTIONS = {"normal": ("normal",), "reverse": ("reverse",), "both": ("normal", "reverse")}
 
 
 def make_controller(name: str):
@@ -33,8 +34,10 @@ def make_controller(name: str):
     return makers[name]()
 
 
-def compare(controllers=CONTROLLERS, scenarios=None, n_elements: int = 20, progress=None) -> dict:
-    """Every controller through the harness in every scenario: {"rows", "results", MPC solve times}."""
+def compare(controllers=CONTROLLERS, scenarios=None, n_elements: int = 20, progress=None,
+            directions=("normal",)) -> dict:
+    """Every controller through the harness in every scenario and direction: {"rows", "results", MPC
+    solve times}. A throw in each direction starts from the end position the other leaves."""
     from switch_casadi.integrate import Integrator
     from switch_casadi.model import SwitchModel
 
@@ -46,13 +49,14 @@ def compare(controllers=CONTROLLERS, scenarios=None, n_elements: int = 20, progr
     made = [make_controller(name) for name in controllers]
     results, solve = [], []
     for controller in made:
-        for scenario in chosen:
-            res = run_closed_loop(model, controller, scenario, integrator=integ)
-            results.append(res)
-            if controller.name == "MPC":
-                solve.extend(res.solve_times_s)
-            if progress:
-                progress()
+        for direction in directions:
+            for scenario in chosen:
+                res = run_closed_loop(model, controller, scenario, integrator=integ, direction=direction)
+                results.append(res)
+                if controller.name == "MPC":
+                    solve.extend(res.solve_times_s)
+                if progress:
+                    progress()
     ms = np.asarray(solve) * 1e3
     return {"rows": [{k: r.row()[k] for k in ROW_KEYS} for r in results], "results": results,
             "mpc_solve_ms_median": float(np.median(ms)) if len(ms) else None,
@@ -60,13 +64,14 @@ def compare(controllers=CONTROLLERS, scenarios=None, n_elements: int = 20, progr
 
 
 def format_table(out: dict) -> str:
-    head = (f"{'controller':10s} {'scenario':14s} {'success':7s} {'closed at s':>11s} {'peak I A':>9s} "
-            f"{'drive I A':>9s} {'energy J':>9s} {'landing mm/s':>12s} {'contact N':>10s}")
+    head = (f"{'controller':10s} {'scenario':14s} {'direction':9s} {'success':7s} {'closed at s':>11s} "
+            f"{'peak I A':>9s} {'drive I A':>9s} {'energy J':>9s} {'landing mm/s':>12s} {'contact N':>10s}")
     lines = [head, "-" * len(head)]
     for r in out["rows"]:
         def f(v, fmt):
             return format("-", ">" + fmt.split(".")[0]) if v is None else format(v, fmt)
-        lines.append(f"{r['controller']:10s} {r['scenario']:14s} {'yes' if r['success'] else 'NO':7s} "
+        ok = "yes" if r["success"] else "NO"
+        lines.append(f"{r['controller']:10s} {r['scenario']:14s} {r['direction']:9s} {ok:7s} "
                      f"{f(r['closed_at_s'], '11.3f')} {r['peak_current_A']:9.1f} {r['peak_drive_current_A']:9.1f} "
                      f"{r['energy_J']:9.0f} "
                      f"{f(None if r['landing_speed_m_s'] is None else r['landing_speed_m_s'] * 1e3, '12.1f')} "
@@ -80,32 +85,35 @@ def format_table(out: dict) -> str:
 
 
 def scenario_figure(results, name: str):
-    """Toe A with the stock rail (and obstruction), the controller's voltage (as the motor gets it: 0 V
-    before switch-on and after the cut-off) and the motor current of every controller in one scenario."""
+    """The closing toe's travel with the stock rail (and obstruction), the controller's voltage (as the
+    motor gets it: 0 V before switch-on and after the cut-off) and the motor current of every
+    controller in one scenario and direction (voltage and current in the throw direction)."""
     import matplotlib.pyplot as plt
+
+    from switch_casadi.model import as_direction
     fig, (ax_toe, ax_v, ax_i) = plt.subplots(3, 1, sharex=True, figsize=(7.5, 7.5),
                                              gridspec_kw={"height_ratios": (3, 2, 2)})
-    params = None
+    params, d = None, as_direction(results[0].direction if results else "normal")
     for k, r in enumerate(results):
         colour = f"C{k % 10}"
-        ax_toe.plot(r.sim.t, r.sim["toe_a"] * 1e3, color=colour, label=r.controller)
-        ax_v.plot(r.sim.t, r.sim["supply_voltage"], color=colour, lw=1)   # the command while the motor is on
-        ax_i.plot(r.sim.t, r.sim["current"], color=colour, lw=1)
         params = r.sim.metadata.get("parameters", {})
+        ax_toe.plot(r.sim.t, (params["stroke"] - r.sim[d.gap]) * 1e3, color=colour, label=r.controller)
+        ax_v.plot(r.sim.t, d.sign * r.sim["supply_voltage"], color=colour, lw=1)   # the command while on
+        ax_i.plot(r.sim.t, d.sign * r.sim["current"], color=colour, lw=1)
     if params:
         ax_toe.axhline(1e3 * params["stroke"], color="0.3", ls=":", lw=1, label="stock rail")
-        if params.get("obstruction_gap", 0) > 0:
-            ax_toe.axhline(1e3 * (params["stroke"] - params["obstruction_gap"]), color="C3", ls="--", lw=1,
+        if params.get(d.obstruction, 0) > 0:
+            ax_toe.axhline(1e3 * (params["stroke"] - params[d.obstruction]), color="C3", ls="--", lw=1,
                            label="obstruction")
     limit = results[0].current_limit_A if results else None
     if limit:
         ax_i.axhline(limit, color="0.3", ls=":", lw=1, label=f"current limit {limit:g} A")
         ax_i.legend(fontsize=8, loc="upper right")
-    ax_toe.set_ylabel("toe A [mm]")
+    ax_toe.set_ylabel(f"toe {d.closing} travel [mm]")
     ax_v.set_ylabel("controller voltage [V]")
     ax_i.set_ylabel("motor current [A]")
     ax_i.set_xlabel("time [s]")
-    ax_toe.set_title(f"throw control: {name} ({results[0].scenario.description})" if results else name,
+    ax_toe.set_title(f"{d.name} throw control: {name} ({results[0].scenario.description})" if results else name,
                      fontsize=10)
     ax_toe.legend(fontsize=8, loc="lower right")
     for ax in (ax_toe, ax_v, ax_i):
@@ -115,16 +123,18 @@ def scenario_figure(results, name: str):
 
 
 def plot(out: dict, directory) -> list:
-    """One figure per scenario (control_<scenario>.png in directory, created with its parents)."""
+    """One figure per scenario and direction (control_<scenario>.png, control_<scenario>_reverse.png in
+    directory, created with its parents)."""
     import matplotlib.pyplot as plt
 
     from switch_casadi.io import output_dir
     from switch_casadi.plotting import save_figure
     directory = output_dir(directory, what="--plot folder")
     paths = []
-    for name in dict.fromkeys(r.scenario.name for r in out["results"]):
-        fig = scenario_figure([r for r in out["results"] if r.scenario.name == name], name)
-        path = directory / f"control_{name}.png"
+    for name, direction in dict.fromkeys((r.scenario.name, r.direction) for r in out["results"]):
+        fig = scenario_figure([r for r in out["results"] if (r.scenario.name, r.direction) == (name, direction)],
+                              name)
+        path = directory / f"control_{name}{'' if direction == 'normal' else '_' + direction}.png"
         save_figure(fig, path)
         plt.close(fig)
         paths.append(path)
@@ -135,9 +145,11 @@ def cmd_control(args) -> int:
     from tqdm import tqdm
 
     from . import scenarios as scenario_mod
-    n = len(args.controllers) * len(scenario_mod.get(args.scenarios))
+    directions = DIRECTIONS[args.direction]
+    n = len(args.controllers) * len(scenario_mod.get(args.scenarios)) * len(directions)
     bar = tqdm(total=n, desc="closed-loop throws", disable=args.json, file=sys.stderr, leave=False)
-    out = compare(args.controllers, args.scenarios, args.elements, progress=lambda: bar.update(1))
+    out = compare(args.controllers, args.scenarios, args.elements, progress=lambda: bar.update(1),
+                  directions=directions)
     bar.close()
     passed = all(r["success"] for r in out["rows"])
     if args.json:
@@ -186,6 +198,9 @@ def register(subparsers) -> None:
                      help="scenarios (default: all)")
     par.add_argument("--elements", type=positive_int, default=20,
                      help="elements per blade of the plant (default 20)")
+    par.add_argument("--direction", choices=tuple(DIRECTIONS), default="normal",
+                     help="throw normal (blade A closes), reverse (blade B closes, from the normal end) or both "
+                          "(default normal)")
     par.add_argument("--strict", action="store_true", help="exit status 1 if any throw did not succeed")
     par.add_argument("--json", action="store_true",
                      help='print {"rows": [...], "mpc_solve_ms_median", "mpc_solve_ms_max", "all_succeeded"} as JSON')

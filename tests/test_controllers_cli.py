@@ -17,7 +17,7 @@ def test_control_json_layout(capsys):
     out = json.loads(capsys.readouterr().out)
     assert code == 0
     assert set(out) == {"rows", "mpc_solve_ms_median", "mpc_solve_ms_max", "all_succeeded"}
-    assert set(out["rows"][0]) == {"controller", "scenario", "success", "closed_at_s", "peak_current_A",
+    assert set(out["rows"][0]) == {"controller", "scenario", "direction", "success", "closed_at_s", "peak_current_A",
                                    "peak_drive_current_A", "energy_J",
                                    "landing_speed_m_s", "peak_contact_force_N"}
     assert out["rows"][0]["success"] and out["all_succeeded"] and out["mpc_solve_ms_median"] is None
@@ -43,9 +43,18 @@ def test_scenario_figure_shows_voltage_rail_obstruction(nominal_open_loop):
     results = [r for r in nominal_open_loop["results"] if r.scenario.name == "obstruction"]
     fig = control_cli.scenario_figure(results, "obstruction")
     toe, volts, _ = fig.axes
-    assert [ax.get_ylabel() for ax in fig.axes] == ["toe A [mm]", "controller voltage [V]", "motor current [A]"]
+    assert [ax.get_ylabel() for ax in fig.axes] == ["toe A travel [mm]", "controller voltage [V]",
+                                                    "motor current [A]"]
     levels = {line.get_label(): line.get_ydata()[0] for line in toe.lines[1:]}
     assert levels == {"stock rail": pytest.approx(100.0), "obstruction": pytest.approx(95.0)}
     assert max(volts.lines[0].get_ydata()) == 120.0
     assert all(ax.xaxis.get_gridlines()[0].get_visible() for ax in fig.axes)
     plt.close(fig)
+
+
+def test_control_both_directions(capsys):
+    code = main(["control", "--controllers", "open-loop", "--scenarios", "obstruction", "--elements", "8",
+                 "--direction", "both", "--json"])
+    rows = json.loads(capsys.readouterr().out)["rows"]
+    assert code == 0 and [r["direction"] for r in rows] == ["normal", "reverse"]
+    assert all(r["success"] and r["closed_at_s"] is None for r in rows)   # stopped at the obstruction both ways
