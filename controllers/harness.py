@@ -66,7 +66,8 @@ class Sensors:
 @dataclass(frozen=True)
 class Measurement:
     """What a controller sees at a sample: time (s), the closing blade's gap to its stock rail (m,
-    <= 0 once closed), motor current (A), motor speed (rad/s)."""
+    <= 0 once closed), motor current (A) and motor speed (rad/s), both in the throw direction (as
+    the supply sees them through the direction relay)."""
 
     t: float
     gap: float
@@ -116,7 +117,7 @@ class ControlContext:
     v_max: float
     current_limit_A: float
     t_start: float
-    direction: object = "normal"
+    direction: str = "normal"
     start_nut: float | None = None
 
 
