@@ -305,7 +305,7 @@ def run_closed_loop(model, controller, scenario: Scenario, config: HarnessConfig
     wall = time.perf_counter()
 
     u_rest = model.input_vector(0.0, direction=d.opposite.sign)   # the relay as the last throw left it
-    _hold(plant, watch, u_rest, config.t_start, config.dt)
+    _hold(plant, watch, u_rest, config.t_start)
     off, cmd_t, cmd_v = None, [], []
     k = 0
     with _no_gc_pauses():
@@ -325,7 +325,7 @@ def run_closed_loop(model, controller, scenario: Scenario, config: HarnessConfig
     if off is not None:
         watch.supervisor.events.motor_off_at, watch.supervisor.events.off_reason = off
         _hold(plant, watch, model.input_vector(0.0, 0.0, on=0.0, direction=d.sign),
-              min(config.t_end, off[0] + config.settle_s), config.dt)
+              min(config.t_end, off[0] + config.settle_s))
     watch.supervisor.events.ended_at = plant.t
     wall = time.perf_counter() - wall
 
@@ -370,10 +370,14 @@ def _on_period(plant: _Plant, watch: _Watch, u, t_next: float, n: int):
     return off
 
 
-def _hold(plant: _Plant, watch: _Watch, u, t1: float, dt: float):
-    """Constant inputs until t1, sampled every dt, with closure and obstacle contacts recorded."""
-    while plant.t < t1 - 1e-9:
-        t_next = min(plant.t + dt, t1)
-        times, X, Z, Y = plant.advance(u, t_next, 1)
+HOLD_SAMPLE_S = 1e-3   # IDAS sizes its first step by the first output: from a held end position at 20
+                       # elements a first output 10 ms away fails (IDA_ERR_FAIL at t = 0), 1 ms does not
+
+
+def _hold(plant: _Plant, watch: _Watch, u, t1: float):
+    """Constant inputs until t1 in one integrator call sampled every HOLD_SAMPLE_S, with closure and
+    obstacle contacts recorded."""
+    if plant.t < t1 - 1e-9:
+        times, X, Z, Y = plant.advance(u, t1, max(2, round((t1 - plant.t) / HOLD_SAMPLE_S)))
         watch.record(*_period_signals(plant, watch, u, times, X, Z, Y))
         plant.commit(u, times, X, Z)
