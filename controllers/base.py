@@ -27,14 +27,15 @@ def measurement_vector(m) -> list[float]:
 class StepFunctionController:
     """Base of the controllers built as a step Function: ``reset`` builds it (``build``), ``step``
     evaluates it and keeps the memory; wall and CPU time per step in ``solve_times`` and
-    ``solve_cpu_times`` (s); each diagnostic output per step in ``diagnostics[name]``."""
+    ``solve_cpu_times`` (s); each diagnostic output per step in ``diagnostics[name]`` (a number, or
+    an array for a vector output)."""
 
     name = "step function"
 
     def __init__(self):
         self.solve_times: list[float] = []
         self.solve_cpu_times: list[float] = []
-        self.diagnostics: dict[str, list[float]] = {}
+        self.diagnostics: dict[str, list] = {}
         self.step_function: ca.Function | None = None
 
     def build(self, context) -> tuple[ca.Function, ca.Function]:
@@ -62,5 +63,6 @@ class StepFunctionController:
         self.solve_cpu_times.append(time.thread_time() - c0)
         self.memory = np.asarray(out[1]).ravel()
         for name, value in zip(self.step_function.name_out()[2:], out[2:], strict=True):
-            self.diagnostics[name].append(float(value))
+            value = np.asarray(value).ravel()
+            self.diagnostics[name].append(float(value[0]) if value.size == 1 else value)
         return float(out[0])

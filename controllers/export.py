@@ -40,7 +40,9 @@ from .base import StepFunctionController, measurement_vector
 
 TEMPLATES = Path(__file__).parent / "c"
 C_FLAGS = ("-std=c99", "-O2")
-DIAGNOSTICS_DOC = {"infeasibility": "[0]: the largest constraint violation of the step's plan"}
+DIAGNOSTICS_DOC = {"infeasibility": "the largest constraint violation of the step's plan",
+                   "estimate": "the EKF's estimate in the throw's frame: nut (m), motor speed (rad/s), current (A), "
+                               "unmodelled load force (N)"}
 
 
 @dataclass(frozen=True)
@@ -75,7 +77,8 @@ def export_controller(controller: StepFunctionController, context, directory, pr
     gen.add(_renamed(controller.step_function, f"{prefix}_eval"))
     gen.add(_renamed(controller.start_function, f"{prefix}_start"))
     gen.generate(str(directory) + os.sep)
-    diagnostics = controller.step_function.name_out()[2:]
+    f = controller.step_function
+    diagnostics = [(name, f.nnz_out(name)) for name in f.name_out()[2:]]
     values = _template_values(controller, context, prefix, description, diagnostics)
     files = {"eval_source": directory / f"{prefix}_eval.c", "eval_header": directory / f"{prefix}_eval.h"}
     for template, name, role in (("controller.h", f"{prefix}.h", "api_header"),
@@ -104,11 +107,24 @@ def _template_values(controller, context, prefix, description, diagnostics) -> d
             "context": (f"a {model.n_elements}-element design model, {context.dt:g} s period, "
                         f"|V| <= {context.v_max:g} V, current limit {context.current_limit_A:g} A"),
             "period_s": repr(float(context.dt)), "v_max": f"{context.v_max:g}",
-            "n_diagnostics": str(len(diagnostics)), "n_diagnostics_stored": str(max(1, len(diagnostics))),
-            "diagnostics_doc": "; ".join(DIAGNOSTICS_DOC.get(d, d) for d in diagnostics) or "none",
+            "n_diagnostics": str(sum(n for _, n in diagnostics)),
+            "n_diagnostics_stored": str(max(1, sum(n for _, n in diagnostics))),
+            "diagnostics_doc": _diagnostics_doc(diagnostics),
+            "diagnostic_outputs": "".join(f"    res[{2 + i}] = diagnostics + {offset};\n" for i, offset
+                                          in enumerate(np.cumsum([0] + [n for _, n in diagnostics])[:-1])),
             "memory_size": str(len(controller.memory0)),
             "resting_nut_normal": repr(controller.resting_nut("normal")),
             "resting_nut_reverse": repr(controller.resting_nut("reverse"))}
+
+
+def _diagnostics_doc(diagnostics) -> str:
+    """Where each diagnostic output sits in <prefix>_diagnostics()."""
+    parts, start = [], 0
+    for name, n in diagnostics:
+        where = f"[{start}]" if n == 1 else f"[{start}..{start + n - 1}]"
+        parts.append(f"{where} {name}: {DIAGNOSTICS_DOC.get(name, name)}")
+        start += n
+    return "; ".join(parts) or "none"
 
 
 def compiler() -> str | None:
@@ -157,8 +173,8 @@ class CompiledController:
     """A step-Function controller run through its generated C library (ctypes), for the harness.
 
     At reset the Python controller is reset for the context, exported, compiled (or taken from the
-    cache) and loaded; each step calls <prefix>_step. The library's state is static: one
-    CompiledController of a given library at a time.
+    cache) and loaded; each step calls <prefix>_step and keeps <prefix>_diagnostics() in
+    ``diagnostics``. The library's state is static: one CompiledController of a given library at a time.
     """
 
     def __init__(self, controller: StepFunctionController, flags: tuple[str, ...] = C_FLAGS):
@@ -176,13 +192,17 @@ class CompiledController:
         self._step = getattr(lib, f"{prefix}_step")
         self._step.restype, self._step.argtypes = ctypes.c_double, [ctypes.POINTER(ctypes.c_double)]
         self._status = getattr(lib, f"{prefix}_status")
+        self._diagnostics = getattr(lib, f"{prefix}_diagnostics")
+        self._diagnostics.restype = ctypes.POINTER(ctypes.c_double)
+        f = self.controller.step_function
+        self._n_diagnostics = sum(f.nnz_out(name) for name in f.name_out()[2:])
         if getattr(lib, f"{prefix}_init")() != 0:
             raise ParameterError(f"{prefix}_init failed")
         reset = getattr(lib, f"{prefix}_reset")
         reset.restype, reset.argtypes = None, [ctypes.c_double, ctypes.c_double]
         reset(*self.controller.start)
         self._y = (ctypes.c_double * 3)()
-        self.solve_times = []
+        self.solve_times, self.diagnostics = [], []
 
     def step(self, m) -> float:
         self._y[:] = measurement_vector(m)
@@ -191,6 +211,8 @@ class CompiledController:
         self.solve_times.append(time.perf_counter() - t0)
         if self._status() != 0:
             raise ParameterError(f"{self.name}: the step failed (status {self._status()})")
+        if self._n_diagnostics:
+            self.diagnostics.append(np.ctypeslib.as_array(self._diagnostics(), (self._n_diagnostics,)).copy())
         return float(volts)
 
 

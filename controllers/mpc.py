@@ -145,9 +145,10 @@ class NonlinearMPC(StepFunctionController):
     """Warm-started NMPC (SQP or IPOPT, RK4 multiple shooting) with an EKF; ``solve_times`` per step (s).
 
     After reset(), ``step_function`` is the control step as a CasADi Function (y, memory) ->
-    (voltage, memory_next, infeasibility) with y = (gap, speed, current) (base.py);
+    (voltage, memory_next, infeasibility, estimate) with y = (gap, speed, current) (base.py);
     ``infeasibility`` is the largest violation of the plan's constraints (the NLP's verdict, which
-    code generation cannot carry as a status string).
+    code generation cannot carry as a status string), ``estimate`` the EKF's state at the sample,
+    the measurement taken in (nut m, omega rad/s, current A, load force N).
     """
 
     name = "MPC"
@@ -238,13 +239,14 @@ class NonlinearMPC(StepFunctionController):
         p = ca.vertcat(xa, m["v_prev"], ca.if_else(closed, 0.0, 1.0), ca.if_else(closed, 1.0, 0.0), m["rest_toe"])
         sol = self.solver(x0=m["w"], p=p, lam_x0=m["lam_x"], lam_g0=m["lam_g"], **self._bounds)
         volts = self._within_window(sol["x"][0], xa[1], sol["x"][N + 1])
+        estimate = xa
         xa, P = self.ekf.predict_function(xa, P, volts, m["rest_toe"])
         g = self._constraints(sol["x"], p)
         violation = ca.mmax(ca.vertcat(ca.fmax(g - self._bounds["ubg"], 0), ca.fmax(self._bounds["lbg"] - g, 0)))
         new = ca.vertcat(xa, ca.vec(P), volts, _shift(sol["x"], N), _shift(sol["lam_x"], N), _shift_g(sol["lam_g"], N),
                          m["rest_toe"])
-        return ca.Function("mpc_step", [y, mem], [volts, new, violation], ["y", "memory"],
-                           ["voltage", "memory_next", "infeasibility"])
+        return ca.Function("mpc_step", [y, mem], [volts, new, violation, estimate], ["y", "memory"],
+                           ["voltage", "memory_next", "infeasibility", "estimate"])
 
     def _within_window(self, volts, omega_now, omega_next):
         """The plan's first voltage, projected on the supply range and on the voltage window at both
@@ -254,11 +256,6 @@ class NonlinearMPC(StepFunctionController):
         lo = ca.fmax(-self.v_max, c.K_e * ca.fmax(omega_now, omega_next) - window)
         hi = ca.fmin(self.v_max, c.K_e * ca.fmin(omega_now, omega_next) + window)
         return ca.fmin(ca.fmax(volts, lo), hi)
-
-    @property
-    def ekf_state(self) -> np.ndarray:
-        """The EKF's estimate (nut m, omega rad/s, current A, load force N) after the last step."""
-        return self.memory[self.memory_layout.slices["x"]]
 
 
 def _concat(parts):

@@ -36,9 +36,13 @@ def context(model):
 
 def c_equals_python(plant, make, direction="normal"):
     model, integ = plant
-    python = run_closed_loop(model, make(), SCENARIOS["nominal"], integrator=integ, direction=direction)
-    compiled = run_closed_loop(model, CompiledController(make()), SCENARIOS["nominal"], integrator=integ,
-                               direction=direction)
+    py_controller, c_controller = make(), CompiledController(make())
+    python = run_closed_loop(model, py_controller, SCENARIOS["nominal"], integrator=integ, direction=direction)
+    compiled = run_closed_loop(model, c_controller, SCENARIOS["nominal"], integrator=integ, direction=direction)
+    if "estimate" in py_controller.diagnostics:   # the MPC's EKF, through the C API's diagnostics
+        estimates = np.array([d[1:] for d in c_controller.diagnostics])
+        assert np.max(np.abs(estimates - np.array(py_controller.diagnostics["estimate"])), axis=0) \
+            == pytest.approx(0.0, abs=1e-9)
     assert python.row()["success"] and len(compiled.command_V) == len(python.command_V)
     assert np.max(np.abs(compiled.command_V - python.command_V)) <= 1e-6
     assert compiled.sim.events.closed_at == pytest.approx(python.sim.events.closed_at, abs=1e-9)

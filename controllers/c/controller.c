@@ -45,14 +45,13 @@ void ${prefix}_reset(double direction, double nut) {
 
 double ${prefix}_step(const double y[${macro}_N_MEASUREMENTS]) {
     casadi_real voltage = 0.0;
-    int next = 1 - current, i;
+    int next = 1 - current;
     if (status) return 0.0;   /* not (re)set correctly */
     arg[0] = y;
     arg[1] = memory[current];
     res[0] = &voltage;
     res[1] = memory[next];
-    for (i = 0; i < ${n_diagnostics}; ++i) res[2 + i] = diagnostics + i;
-    status = ${prefix}_eval(arg, res, iw, w, mem);
+${diagnostic_outputs}    status = ${prefix}_eval(arg, res, iw, w, mem);
     if (status) return 0.0;
     current = next;
     return voltage;
