@@ -1,8 +1,10 @@
+import math
+
 import casadi as ca
 import numpy as np
 import pytest
 
-from switch_casadi.blade import BladeMesh, element_sections
+from switch_casadi.blade import BladeMesh, element_sections, hermite_shape
 from switch_casadi.contact import contact_force, friction_loads, smooth_sign
 
 K, C, W = 1e7, 1e4, 2e-5
@@ -46,3 +48,87 @@ def test_friction_totals_mu_m_g_opposing_motion(params):
     m0 = float(element_sections(params, 20, True)[0][2])
     lateral = sum(float(loads[i]) for i in w_dofs)
     assert lateral == pytest.approx(-params.mu * params.g * (params.mass - m0 / 2), rel=1e-6)
+
+
+# --- the C1 law at interior points, the smoothstep fade, the friction's nodal loads ---------------------------
+
+
+def _slopes(d, rate):
+    """Exact (CasADi) partial derivatives of the contact force in the penetration and its rate."""
+    ds, rs = ca.SX.sym("d"), ca.SX.sym("r")
+    force = contact_force(ds, rs, K, C, W)
+    slope = ca.Function("slope", [ds, rs], [ca.jacobian(force, ds), ca.jacobian(force, rs)])
+    return tuple(float(v) for v in slope(d, rate))
+
+
+@pytest.mark.parametrize("s", [0.1, 0.25, 0.5, 0.8, 0.999])
+def test_onset_slopes_at_interior_points_are_the_closed_form(s):
+    """For 0 < d < w: F = K d^2/(2w) + C r (3 s^2 - 2 s^3), s = d/w, so
+    dF/dd = K s + C r 6 s (1 - s) / w and dF/dr = C (3 s^2 - 2 s^3)."""
+    d, rate = s * W, 0.02
+    dfd, dfr = _slopes(d, rate)
+    assert dfd == pytest.approx(K * s + C * rate * 6 * s * (1 - s) / W, rel=1e-12)
+    assert dfr == pytest.approx(C * (3 * s**2 - 2 * s**3), rel=1e-12)
+
+
+@pytest.mark.parametrize("d", [1.0001 * W, 3 * W, 1e-3])
+def test_full_contact_slopes_are_the_rail_stiffness_and_damper(d):
+    assert _slopes(d, 0.02) == pytest.approx((K, C), rel=1e-12)
+
+
+@pytest.mark.parametrize("joint", [0.0, W])
+def test_slopes_are_continuous_across_both_joints(joint):
+    """C1: the exact one-sided slopes meet at d = 0 and d = w (where the pieces are switched)."""
+    for rate in (0.0, 0.02, -0.05):
+        below, above = _slopes(joint - 1e-13, rate), _slopes(joint + 1e-13, rate)
+        assert below[0] == pytest.approx(above[0], abs=1e-6 * K)
+        assert below[1] == pytest.approx(above[1], abs=1e-6 * C)
+
+
+def test_damper_fade_is_the_smoothstep_not_a_ramp():
+    """At a quarter of the onset width the damper carries 3/16 - 2/64 = 5/32 of C r (a ramp would give 1/4)."""
+    assert f(W / 4, rate=0.1) - f(W / 4) == pytest.approx(C * 0.1 * 5 / 32, rel=1e-12)
+    assert f(W / 4) == pytest.approx(K * (W / 4) ** 2 / (2 * W), rel=1e-12)
+
+
+def test_smooth_sign_at_its_width():
+    assert float(smooth_sign(1e-3, 1e-3)) == pytest.approx(1 / math.sqrt(2), rel=1e-12)
+    assert float(smooth_sign(-2e-3, 1e-3)) == pytest.approx(-2 / math.sqrt(5), rel=1e-12)
+
+
+def _uniform_load_weights(le):
+    """Consistent nodal loads of a unit uniform load on an element: int N_i dz by Gauss quadrature."""
+    xg, wg = np.polynomial.legendre.leggauss(4)
+    return le * sum(w / 2 * hermite_shape((x + 1) / 2, le) for x, w in zip(xg, wg, strict=True))
+
+
+@pytest.mark.parametrize("tapered", [True, False])
+def test_friction_loads_for_a_bending_velocity_field(params, tapered):
+    """A slow velocity field v(z) = c (z/L)^2 (1 - z/L) (a cubic, so each element's midpoint velocity is
+    v(z_mid) exactly): element e carries f_e = mu m_e g v_mid / sqrt(v_mid^2 + eps^2) against it, spread
+    uniformly; its nodal loads are -f_e/le times the integrals of the shape functions."""
+    n, L, c = 6, params.length, 4e-3
+    mesh = BladeMesh(n, ("A",), (), tapered=tapered)
+    le = L / n
+
+    def v(z):
+        return c * (z / L) ** 2 * (1 - z / L)
+
+    def dv(z):
+        return c * (2 * z / L**2 - 3 * z**2 / L**3)
+
+    velocity = np.zeros(mesh.n_dofs)
+    for k in range(1, n + 1):
+        velocity[mesh.dof("A", k)], velocity[mesh.dof("A", k, "phi")] = v(k * le), dv(k * le)
+    loads = friction_loads(params, mesh, "A", ca.DM(velocity))
+    expected = np.zeros(mesh.n_dofs)
+    masses = [params.mass / n] * n if not tapered else [float(s[2]) for s in element_sections(params, n, True)]
+    eps = params.friction_smoothing
+    for e in range(n):
+        v_mid = v((e + 0.5) * le)
+        f_e = params.mu * masses[e] * params.g * v_mid / math.sqrt(v_mid**2 + eps**2)
+        for i, weight in zip(mesh.element_dofs("A", e), _uniform_load_weights(le), strict=True):
+            if i is not None:
+                expected[i] -= f_e / le * weight
+    got = np.array([float(loads.get(i, 0.0)) for i in range(mesh.n_dofs)])
+    assert got == pytest.approx(expected, rel=1e-10, abs=1e-12 * np.abs(expected).max())
