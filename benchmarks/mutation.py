@@ -13,9 +13,12 @@ This script applies each of those to a scratch copy of the project and runs the 
 there in a fresh interpreter.
 
 Surviving mutants are either killed by a test or listed, with the reason they cannot change
-behaviour, in benchmarks/mutation_equivalents.toml. They are matched by their changed lines,
-not by mutmut's running number, so the list survives edits elsewhere in the file. The score of a
-module is killed / (all - equivalent); timeouts count as killed.
+behaviour, in benchmarks/mutation_equivalents.toml ([[equivalent]]). They are matched by their
+changed lines, not by mutmut's running number, so the list survives edits elsewhere in the file.
+The same file lists ([[fresh_process]]) mutants that a test kills only in a subprocess mutmut's
+worker cannot steer (an ASCII-locale interpreter cannot read mutmut's non-ASCII mutant names):
+those are checked in a scratch copy too. The score of a module is killed / (all - equivalent);
+timeouts count as killed.
 """
 
 from __future__ import annotations
@@ -91,12 +94,13 @@ def function_of(name: str) -> str:
     return tail[2:] if tail.startswith("x_") else ".".join(part for part in tail[1:].split("ǁ") if part)
 
 
-def load_equivalents() -> list[dict]:
-    return tomllib.loads(EQUIVALENTS.read_text(encoding="utf-8")).get("equivalent", [])
+def load_equivalents() -> tuple[list[dict], list[dict]]:
+    listed = tomllib.loads(EQUIVALENTS.read_text(encoding="utf-8"))
+    return listed.get("equivalent", []), listed.get("fresh_process", [])
 
 
-def match_equivalent(module: str, name: str, lines: tuple[str, str], equivalents: list[dict]) -> dict | None:
-    for entry in equivalents:
+def match_entry(module: str, name: str, lines: tuple[str, str], entries: list[dict]) -> dict | None:
+    for entry in entries:
         if (entry["module"] == module and entry["function"] == function_of(name)
                 and " ".join(entry["original"].split()) == lines[0] and " ".join(entry["mutated"].split()) == lines[1]):
             return entry
@@ -119,7 +123,8 @@ def check_in_fresh_process(name: str, tests: list[str]) -> str:
 
 
 def score(modules: list[str], fresh_process: bool) -> dict:
-    found, equivalents = statuses(), load_equivalents()
+    found = statuses()
+    equivalents, fresh = load_equivalents()
     report = {"date": datetime.date.today().isoformat(), "tool": f"mutmut {_mutmut_version()}", "modules": {}}
     used = set()
     for module in modules:
@@ -138,7 +143,13 @@ def score(modules: list[str], fresh_process: bool) -> dict:
                 rows["not_checked"].append(name)
                 continue
             lines = changed_lines(name)
-            entry = match_equivalent(module, name, lines, equivalents)
+            if fresh_process and status == "survived" and match_entry(module, name, lines, fresh):
+                status = check_in_fresh_process(name, tests)
+                print(f"  fresh process {name}: {status}", file=sys.stderr, flush=True)
+                if status in KILLED:
+                    rows["killed"] += 1
+                    continue
+            entry = match_entry(module, name, lines, equivalents)
             record = {"name": name, "function": function_of(name), "original": lines[0], "mutated": lines[1],
                       "status": status}
             if entry is None:

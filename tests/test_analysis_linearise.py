@@ -203,3 +203,20 @@ def test_bad_option_messages_name_the_option(model, held):
         linearise(model, held, friction_amplitude=0.0)
     with pytest.raises(ParameterError, match=r"^unknown output 'toe_c'; use a model output \(toe_a, toe_b, "):
         linearise(model, held, outputs=("toe_c",))
+
+
+def test_feedthrough_of_the_supply_and_the_power(model, held):
+    """D by hand: supply = on * V, so d(supply)/dV = 1; power = supply * I, so d(power)/dV = I at the point."""
+    sys = linearise(model, held, outputs=("supply_voltage", "power", "toe_a"))
+    current = held.outputs(model)["current"]
+    assert current > 0.01                                 # the stalled motor holds the bent blades
+    assert np.asarray(sys.D).ravel() == pytest.approx([1.0, current, 0.0], rel=1e-12, abs=1e-15)
+    assert sys.name == "switch_held"
+
+
+@pytest.mark.parametrize("amplitude", [1e-6, 1.0])
+def test_friction_amplitude_range_is_closed(model, held, amplitude):
+    sys = linearise(model, held, friction="viscous", friction_amplitude=amplitude)
+    assert np.all(np.isfinite(sys.A))
+    with pytest.raises(ParameterError, match="friction_amplitude"):
+        linearise(model, held, friction="viscous", friction_amplitude=amplitude * (1.5 if amplitude == 1.0 else 0.5))
