@@ -130,11 +130,13 @@ def score(modules: list[str], fresh_process: bool) -> dict:
     for module in modules:
         prefix, tests = MODULES[module]
         names = sorted((n for n in found if n.startswith(prefix + ".x")), key=_natural)
-        rows = {"total": len(names), "killed": 0, "equivalent": [], "survived": [], "not_checked": []}
+        rows = {"total": len(names), "killed": 0, "fresh_process": 0, "equivalent": [], "survived": [],
+                "not_checked": []}
         for name in names:
             status = found[name]
             if status == "no tests" and fresh_process:
                 status = check_in_fresh_process(name, tests)
+                rows["fresh_process"] += 1
                 print(f"  import-time {name}: {status}", file=sys.stderr, flush=True)
             if status in KILLED:
                 rows["killed"] += 1
@@ -145,6 +147,7 @@ def score(modules: list[str], fresh_process: bool) -> dict:
             lines = changed_lines(name)
             if fresh_process and status == "survived" and match_entry(module, name, lines, fresh):
                 status = check_in_fresh_process(name, tests)
+                rows["fresh_process"] += 1
                 print(f"  fresh process {name}: {status}", file=sys.stderr, flush=True)
                 if status in KILLED:
                     rows["killed"] += 1
@@ -186,6 +189,10 @@ def table(report: dict) -> str:
 def docs_section(report: dict) -> str:
     out = [BEGIN, f"Measured {report['date']} with {report['tool']} (`python benchmarks/mutation.py`).", "",
            table(report), ""]
+    fresh = {m: r["fresh_process"] for m, r in report["modules"].items() if r["fresh_process"]}
+    if fresh:
+        out += ["Checked in a scratch copy by a fresh interpreter (import-time code, subprocess-only kills): "
+                + ", ".join(f"{n} in `{m}`" for m, n in fresh.items()) + ".", ""]
     for module, rows in report["modules"].items():
         if rows["survived"]:
             out += [f"Surviving in `{module}` (not yet killed, not equivalent):", ""]

@@ -54,10 +54,18 @@ def test_dofs_interleave_node_by_node():
 
 
 def test_spring_bar_couples_lateral_dofs(params):
-    mesh = BladeMesh(4, bars=(StretcherBar(2),))
-    _, K, C = numeric_matrices(mesh, params)
+    """A spring-damper bar between the two lateral DOFs of a node (eqs 27-28): its force k (w_A - w_B) +
+    b (v_A - v_B) on A and the opposite on B, so the bar adds k [[1, -1], [-1, 1]] (and b likewise)."""
+    mesh, bare = BladeMesh(4, bars=(StretcherBar(2),)), BladeMesh(4)
+    (_, K, C), (_, K0, C0) = numeric_matrices(mesh, params), numeric_matrices(bare, params)
     a, b = mesh.dof("A", 2), mesh.dof("B", 2)
-    assert K[a, b] == pytest.approx(-params.k_bar) and C[a, b] == pytest.approx(-params.b_bar)
+    coupling = np.array([[1.0, -1.0], [-1.0, 1.0]])
+    dK, dC = K - K0, C - C0
+    assert dK[np.ix_([a, b], [a, b])] == pytest.approx(params.k_bar * coupling)
+    assert dC[np.ix_([a, b], [a, b])] == pytest.approx(params.b_bar * coupling)
+    dK[np.ix_([a, b], [a, b])] = 0
+    dC[np.ix_([a, b], [a, b])] = 0
+    assert not dK.any() and not dC.any()
 
 
 @pytest.mark.parametrize("kwargs,match", [
