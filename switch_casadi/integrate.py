@@ -7,13 +7,14 @@ parameter: x' = h f(h tau, ...). Any stretch of a uniform grid is then covered b
 few sizes (call_size: powers of two up to CALL_STEP, then multiples of CALL_STEP up to
 MAX_CHUNK), each integrator built once, and inputs stay constant within each call.
 
-What keeps a throw cheap (benchmarks/bench_throw.py measures it):
+What keeps a throw cheap (benchmarks/bench_throw.py measures each of these; the README's
+performance section has the numbers):
 
-* IDAS calls compiled code directly (compiled=True): the library holds the residual and the
-  Jacobian blocks under the names CasADi looks up ("daeF", "jacF"), so no MX wrapper runs
-  per Newton matrix (a Jacobian cost 19 us through the wrapper, 3 us direct);
+* IDAS calls compiled code directly (compiled=True, compiled.py): the library holds the
+  residual and the Jacobian blocks under the names CasADi looks up ("daeF", "jacF"), so no
+  MX wrapper runs per Newton matrix;
 * calls as long as the consumer needs: every call restarts IDAS at order 1 with a tiny step
-  (about 14 steps, most with a new Jacobian and LU), so a consumer that knows when it will
+  (many early steps with a new Jacobian and LU), so a consumer that knows when it will
   decide next (the supervisor's predicted cut-off, ``horizon``) gets one call up to just
   past it; a stretch that runs to the end is done in one call past the end, the samples
   beyond it dropped; one-sample calls (to an event time) start with a tenth of their length;
@@ -21,65 +22,103 @@ What keeps a throw cheap (benchmarks/bench_throw.py measures it):
   samples straight into the caller's arrays (``out``, ``space``): no stacking, no copies;
 * the algebraic equations 0 = M a + C v + K q - F are divided row by row by their largest
   coefficient, so the sparse LU's partial pivoting keeps the diagonal pivots of the banded
-  iteration matrix instead of picking the stiffness entries (which grow as N^3 and filled
-  the factors in: a solve cost ten times more at 160 elements than at 80 before this);
-  in the natural order (interleaved blade DOFs keep the stretcher bars inside the band) such
-  an LU holds 1797 entries in L + U for the matrix's 1675 at 2 x 20 elements, 14425 for
-  13491 at 2 x 160 (SuperLU on the throw's Newton matrix): 7 % fill, linear in N;
+  iteration matrix instead of picking the stiffness entries (which grow as N^3 and fill the
+  factors in); in the natural order (interleaved blade DOFs keep the stretcher bars inside
+  the band) the factors then stay close to the matrix's own size, linear in N;
 * a steady state of time-invariant inputs (the switch at rest before the voltage step) is
   returned as it is, without starting SUNDIALS: the exact solution is constant;
 * outputs affine in the state (a toe gap, node deflections) are evaluated in numpy
   (AffineEvaluator), the others block by block through one mapped CasADi function.
+
+What SUNDIALS prints during a call (in normalised time) is collected and turned into real
+time: into the SimulationError of a failed call, or a warning of the ``switch_casadi.integrate``
+logger otherwise.
+
+The energy terms of the balance (model.powers) ride along as SUNDIALS quadratures: integrated
+with the states on the solver's own steps (not a trapezoid over the output grid), written on the
+output grid like the states. By default (energy="controlled") they are in IDAS's error test,
+with rtol and an absolute tolerance of atol * ENERGY_NOMINAL: the BDF formulas do not conserve
+quadratic energies, so without that test the terms carry errors several times the states' own
+(over 1e-4 of the supply at rtol = 1e-6 in some throws); energy="uncontrolled" integrates them
+without the test (no extra steps; at rtol = 1e-3 the balance is then about 2 % out) and
+energy="off" not at all.
+
+Absolute tolerances are per variable: ``atol`` times each state's nominal size. The
+accelerations are excluded from IDAS's error test (suppress_algebraic), but their weights still
+decide when a Newton iteration has converged; each of them is computed from its equation of
+motion, whose terms (K q, up to K_ij q_j ~ 1e8 N at 160 elements) cancel to a net force, so it
+carries a rounding error of about eps * sum_j |K_ij| q_j / M_ii. Below that no Newton iteration
+can converge (IDA_CONV_FAIL at the voltage step, or a step size that collapses until
+IDA_TOO_MUCH_WORK), so an acceleration's absolute tolerance is never below ten times the
+rounding error of its own equation (``absolute_tolerances``). This loosens nothing the
+solution's accuracy depends on: the differential states keep atol times their nominal sizes.
 """
 
 from __future__ import annotations
 
-import hashlib
-import os
+import logging
+import math
 import re
-import shutil
-import subprocess
-import tempfile
+import sys
+import threading
 import time
 import weakref
-from pathlib import Path
+from contextlib import contextmanager
 
 import casadi as ca
 import numpy as np
 
+from . import compiled as compiled_code
 from .errors import ParameterError, SimulationError
+
+log = logging.getLogger(__name__)
 
 SOLVERS = ("idas", "cvodes")
 MAX_CHUNK = 4096
 CALL_STEP = 128
-SHORT_CALL_FIRST_STEP = 0.1   # of a one-sample call's length
-SAMPLE_BLOCK = 64   # samples per mapped evaluation: 6 ms to build for the outputs (256: 23 ms), 0.4 ms slower per throw
+SHORT_CALL_FIRST_STEP = 0.1   # of a one-sample call's length at rtol = 1e-3 (a restart: often in stiff contact)
+EVENT_FIRST_STEP = 1.0   # the same for a step to an event (from a sample on a smooth stretch: one step)
+SAMPLE_BLOCK = 64   # samples per mapped evaluation: larger blocks take longer to build and gain little
+ROUNDING_MARGIN = 10.0   # an acceleration's absolute tolerance is at least this many times its rounding error
+EVENT_ITERATIONS = 8     # steps to an event time (locate) before giving up
+ENERGY_NOMINAL = 10.0    # J: the energy terms' absolute tolerance is atol times this
+ENERGY_MODES = ("controlled", "uncontrolled", "off")
+EVENT_ACCEPT = 2e-5      # s: a correction this small from the step's own state is final (see locate)
 # CasADi's cumulative timers of an integrator -> names in Integrator.stats (per-call shares summed)
 _TIMERS = {"n_call_daeF": "residual_evals", "t_wall_daeF": "residual_s",
            "n_call_jacF": "jacobian_evals", "t_wall_jacF": "jacobian_s"}
 _EVALUATORS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
-_COMPILE_FLAGS = ("-O1", "-fPIC", "-shared")   # -O1: most of -O2's speed for a fraction of its compile time
-_LIBRARY_VERSION = "daeF-jacF-points-1"   # bump when compiled_dae changes what it generates
+_LIBRARY_VERSION = "daeF-jacF-quadF-points-3"   # bump when compiled_dae changes what it generates
 
 
 class Integrator:
     """Integrates a model over stretches of time with constant inputs (idas or cvodes).
 
+    rtol, atol: relative and absolute tolerances (atol relative to each variable's nominal
+    size); options: CasADi integrator options on top; compiled: the DAE as generated C (idas);
+    energy: how the energy terms are integrated ("controlled", "uncontrolled", "off": module doc).
     Not thread-safe: each call reuses the same input and output buffers (use one Integrator
     per thread or process).
     """
 
     def __init__(self, model, solver: str = "idas", rtol: float = 1e-6, atol: float = 1e-6,
-                 options: dict | None = None, compiled: bool = False):
+                 options: dict | None = None, compiled: bool = False, energy: str = "controlled"):
         if solver not in SOLVERS:
             raise ParameterError(f"solver = {solver!r} is not available; allowed: {', '.join(SOLVERS)}")
         for name, value in (("rtol", rtol), ("atol", atol)):
             if not (isinstance(value, int | float) and 0 < value < 1):
                 raise ParameterError(f"{name} = {value!r} must be a number in (0, 1)")
+        if options is not None and not (isinstance(options, dict) and all(isinstance(k, str) for k in options)):
+            raise ParameterError(f"options = {options!r} must be a dict of CasADi {solver} options by name")
         self.model, self.solver, self.rtol, self.atol = model, solver, rtol, atol
         self.options = dict(options or {})
+        if energy not in ENERGY_MODES:
+            raise ParameterError(f"energy = {energy!r} is not allowed; use one of: {', '.join(ENERGY_MODES)}")
+        self.energy_mode = energy
+        self.energy = energy != "off"   # the energy terms (model.powers) are integrated as quadratures
         self._cache: dict[int, _Call] = {}
         self._scaled = self._scaled_dae()
+        self._scratch = np.zeros((0, len(model.powers)))
         # compiled: the DAE as generated C (idas only), built once per model structure and cached
         # on disk; without a C compiler it falls back to CasADi's virtual machine (compile_status says)
         self.compiled, self.compile_status, self.compile_s = False, "not asked", 0.0
@@ -92,53 +131,82 @@ class Integrator:
             library, self.compile_status = compiled_dae(self._scaled, points)
             self.compile_s = time.perf_counter() - start
             if library is not None:
+                self._cache.clear()   # integrators built on the virtual machine's DAE
                 self._scaled, self.compiled = library["switch_dae"], True
                 residual, accelerations = library["point_residual"], library["point_accelerations"]
         self._residual = PointEvaluator(residual)
         self._accelerations = PointEvaluator(accelerations)
+        self._events = PointEvaluator(model.event_function)
         # calls, steps, build_s; time inside SUNDIALS (solver_s) and in the residual and
         # Jacobian evaluations it made (residual_s, jacobian_s, with their counts)
         self.stats = {"calls": 0, "steps": 0, "build_s": 0.0, "solver_s": 0.0}
+        if self.options:
+            self._check_options()
+
+    def _check_options(self) -> None:
+        """Options CasADi does not know, or of the wrong type, are bad input now rather than a
+        solver failure at the first throw: building the one-sample integrator (which events
+        need anyway) makes CasADi check them."""
+        try:
+            self._call(1)
+        except RuntimeError as exc:
+            raise ParameterError(_option_error(str(exc), self.solver, self.options)) from None
 
     def _scaled_dae(self) -> dict:
         m = self.model
         tau, h = ca.SX.sym("tau"), ca.SX.sym("h")
         if self.solver == "idas":
             ode, alg = m.dae_function(h * tau, m.x, m.z, m.u, m.p)
-            return {"t": tau, "x": m.x, "z": m.z, "u": m.u, "p": ca.vertcat(m.p, h), "ode": h * ode,
-                    "alg": alg * ca.DM(_row_scales(m))}
-        d = m.ode()
+            out = {"t": tau, "x": m.x, "z": m.z, "u": m.u, "p": ca.vertcat(m.p, h), "ode": h * ode,
+                   "alg": alg * ca.DM(_row_scales(m))}
+            if self.energy:
+                out["quad"] = h * m.power_function(h * tau, m.x, m.z, m.u, m.p)
+            return out
+        d = m.ode(quadratures=self.energy)
         hm, taum = ca.MX.sym("h"), ca.MX.sym("tau")
-        ode = ca.substitute(d["ode"], d["t"], hm * taum)
-        return {"t": taum, "x": d["x"], "u": d["u"], "p": ca.vertcat(d["p"], hm), "ode": hm * ode}
+        out = {"t": taum, "x": d["x"], "u": d["u"], "p": ca.vertcat(d["p"], hm)}
+        for key in ("ode", "quad"):
+            if key in d:
+                out[key] = hm * ca.substitute(d[key], d["t"], hm * taum)
+        return out
 
-    def _call(self, n: int) -> _Call:
-        if n not in self._cache:
+    def absolute_tolerances(self) -> np.ndarray:
+        """Per-variable absolute tolerances of (x, z): atol times each nominal size, and for each
+        acceleration at least ROUNDING_MARGIN times the rounding error of its equation (module doc)."""
+        x_nom, z_nom = self.model.nominal_magnitudes()
+        return np.r_[self.atol * x_nom, np.maximum(self.atol * z_nom, ROUNDING_MARGIN * _rounding_errors(self.model))]
+
+    def _call(self, n: int, first_step: float = SHORT_CALL_FIRST_STEP) -> _Call:
+        """The integrator for n output intervals (built on first use, then cached); first_step: a
+        one-sample call's first step as a fraction of its length at rtol = 1e-3 (rule below)."""
+        key = n if first_step == SHORT_CALL_FIRST_STEP else (n, first_step)
+        if key not in self._cache:
             t0 = time.perf_counter()
-            x_nom, z_nom = self.model.nominal_magnitudes()
             opts = {"reltol": self.rtol, "max_num_steps": 200000, "linear_solver": "csparse"}
             if self.solver == "idas":
                 # z0 is always consistent (inputs enter only the differential equations), and
                 # IDACalcIC is what fails first at fine meshes, so it is not called
-                opts.update(calc_ic=False, suppress_algebraic=True, abstolv=list(self.atol * np.r_[x_nom, z_nom]))
+                opts.update(calc_ic=False, suppress_algebraic=True, abstolv=list(self.absolute_tolerances()))
+                if self.energy_mode == "controlled":
+                    opts.update(quad_err_con=True, abstol=self.atol * ENERGY_NOMINAL)   # abstol: the quadratures'
             else:  # cvodes takes one absolute tolerance: that of a 0.01-sized variable
-                opts.update(abstol=self.atol * 1e-2)
+                opts.update(abstol=self.atol * 1e-2, quad_err_con=self.energy_mode == "controlled")
             if n == 1 and self.rtol > 1e-5:
                 # the short calls at events: IDAS's first step, 1/1000 of the call, then needs ~10
                 # doublings, each with a new Jacobian and LU. CasADi starts IDAS with x' = 0, so the
                 # first step's error estimate is about h |x'|: the step that passes scales with the
                 # tolerance, and below rtol = 1e-5 IDAS's own choice is the safer one
-                opts["step0"] = min(SHORT_CALL_FIRST_STEP, 100 * self.rtol)
+                opts["step0"] = first_step * min(1.0, self.rtol / 1e-3)
             opts.update(self.options)
             grid = np.arange(1, n + 1) / n
             F = ca.integrator(f"switch_{self.solver}_{n}", self.solver, self._scaled, 0.0, grid, opts)
-            self._cache[n] = _Call(F, n)
+            self._cache[key] = _Call(F, n)
             self.stats["build_s"] += time.perf_counter() - t0
-        return self._cache[n]
+        return self._cache[key]
 
     def consistent_algebraics(self, x, u, p, t: float = 0.0) -> np.ndarray:
-        """model.consistent_algebraics through a buffer, compiled with the DAE where it is (10 us, against
-        30 us in CasADi's virtual machine and 77 us as a DM call)."""
+        """model.consistent_algebraics through a buffer, compiled with the DAE where it is (restarts
+        call it, so it avoids a DM call's conversions)."""
         return self._accelerations(t, x, u, p)[0].copy()
 
     def function(self, n: int) -> ca.Function:
@@ -151,28 +219,39 @@ class Integrator:
         rows scaled), for code that builds its own integrator on the same equations."""
         return self._scaled
 
-    def run(self, x0, z0, u, p, t0: float, t1: float, n: int, out=None):
+    def run(self, x0, z0, u, p, t0: float, t1: float, n: int, out=None, q0=None):
         """States at the n equally spaced times in (t0, t1], inputs constant; local time starts at 0.
 
         z0 must be consistent with x0 and u (model.consistent_algebraics); atol is relative to
-        each variable's nominal magnitude (model.nominal_magnitudes). out: (X, Z) arrays of n
-        rows to write the result into (C-contiguous), e.g. views of a caller's larger buffer.
+        each variable's nominal magnitude (model.nominal_magnitudes). out: (X, Z) or (X, Z, Q)
+        arrays of n rows to write the result into (C-contiguous), e.g. views of a caller's larger
+        buffer; Q receives the energy terms (model.powers, J) integrated from t0, plus q0.
 
         Returns (X, Z): arrays of shape (n, nx) and (n, nz).
         """
-        X, Z = out if out is not None else (np.empty((n, len(self.model.states))),
-                                            np.empty((n, len(self.model.algebraics))))
-        if self._at_steady_state(x0, z0, u, p):
+        if self._at_steady_state(x0, z0, u, p):   # every power is zero too (at rest): nothing to build
+            X, Z, Q = self._out(n, out)
             self.stats["calls"] += 1
-            X[:], Z[:] = x0, z0
+            X[:], Z[:], Q[:] = x0, z0, 0.0 if q0 is None else q0
             return X, Z
+        return self._integrate(self._call(n), x0, z0, u, p, t0, t1, out, q0)
+
+    def _integrate(self, call: _Call, x0, z0, u, p, t0: float, t1: float, out=None, q0=None):
+        """run() with the given integrator, from a state not at rest."""
+        n = call.n
+        X, Z, Q = self._out(n, out)
         try:
-            stats = self._call(n)(x0, z0, u, p, t1 - t0, X, Z)
+            with solver_output(self.solver, t0, t1 - t0) as printed:
+                stats = call(x0, z0, u, p, t1 - t0, X, Z, Q)
         except RuntimeError as exc:
-            raise SimulationError(_time_reached(str(exc), t0, t1 - t0), self.solver, _solver_message(str(exc))) \
-                from None
+            raise SimulationError(_time_reached(printed.text, t0, t1 - t0), self.solver,
+                                  _solver_message(str(exc), printed.text, t0, t1 - t0)) from None
         if self.solver != "idas":   # cvodes has no algebraic variables: zeros stand in (no output needs them)
             Z[:] = 0.0
+        if not self.energy:
+            Q[:] = np.nan
+        elif q0 is not None and np.any(q0):
+            Q += q0
         self.stats["calls"] += 1
         for key, value in stats.items():
             self.stats[key] = self.stats.get(key, 0) + value
@@ -182,6 +261,50 @@ class Integrator:
             raise SimulationError(t0 + (t1 - t0) * bad / n, self.solver, "the solution became NaN or infinite")
         return X, Z
 
+    def _out(self, n: int, out):
+        """(X, Z, Q) to write a call of n samples into: the caller's, or new arrays (Q: scratch if not asked)."""
+        m = self.model
+        if out is None:
+            out = (np.empty((n, len(m.states))), np.empty((n, len(m.algebraics))))
+        if len(out) == 3:
+            return out
+        if len(self._scratch) < n:
+            self._scratch = np.empty((max(n, 2 * len(self._scratch)), len(m.powers)))
+        return (*out, self._scratch[:n])
+
+    def locate(self, x0, z0, u, p, t0: float, t1: float, signal: str, level: float,
+               estimate: float | None = None) -> tuple[float, float]:
+        """When event signal ``signal`` (model.event_signals) crosses ``level`` in (t0, t1], and its
+        rate there: from the integrator's solution at the event, not from interpolation.
+
+        Starts from the state (x0, z0) at t0 (inputs u hold from t0, local time 0 there) and steps
+        to an estimate of the time (default: halfway); from the state there, the signal's value,
+        rate and curvature (exact: position, velocity and acceleration are states and algebraic
+        variables, see model.event_function) give the correction delta to the crossing by a
+        second-order Taylor step. A correction below EVENT_ACCEPT is final (the Taylor error is
+        then far below a microsecond, and below 1e-4 of the rate); a larger one moves the estimate
+        and the step is repeated from (x0, z0), bisecting the bracket where a Taylor step would
+        leave it.
+        """
+        row = self.model.event_signals.index(signal)
+        call = self._call(1, EVENT_FIRST_STEP)
+        lo, hi, side, rate = t0, t1, 0.0, 0.0
+        t_est = 0.5 * (t0 + t1) if estimate is None else min(max(float(estimate), t0), t1)
+        for _ in range(EVENT_ITERATIONS):
+            if t_est > t0:
+                X, Z = self._integrate(call, x0, z0, u, p, t0, t_est)
+                x, z = X[0], Z[0]
+            else:
+                x, z = x0, z0
+            y, rate, curvature = (float(v[row]) for v in self._events(t_est - t0, x, z, u, p))
+            delta = _taylor_root(y - level, rate, curvature)
+            if abs(delta) <= EVENT_ACCEPT:
+                return t_est + delta, rate + curvature * delta
+            side = side or math.copysign(1.0, float(self._events(0.0, x0, z0, u, p)[0][row]) - level)
+            lo, hi = (t_est, hi) if (y - level) * side > 0 else (lo, t_est)   # the side before the crossing
+            t_est = t_est + delta if lo < t_est + delta < hi else 0.5 * (lo + hi)
+        return t_est, rate
+
     def _at_steady_state(self, x0, z0, u, p) -> bool:
         """True if the inputs do not change with time and every DAE residual is exactly zero."""
         if not self.model.is_time_invariant(u):
@@ -190,20 +313,21 @@ class Integrator:
         # alg too for cvodes: the zeros it is handed as accelerations are right only at rest
         return not (np.any(ode) or np.any(alg))
 
-    def chunks(self, x0, z0, u, p, t0: float, t1: float, dt: float, space=None, horizon=None):
-        """Integrate [t0, t1] with outputs on the global grid k*dt and at t1; yields (t, X, Z) chunks.
+    def chunks(self, x0, z0, u, p, t0: float, t1: float, dt: float, space=None, horizon=None, q0=None):
+        """Integrate [t0, t1] with outputs on the global grid k*dt and at t1; yields (t, X, Z, Q) chunks.
 
         u holds at t0 (a voltage ramp continues across chunks). space(n): where the next n rows
-        of states and algebraics go, as (X, Z) arrays (default: new ones). horizon(): the time
-        up to which the consumer wants the next chunk (its next decision, e.g. a predicted
-        cut-off), or None for as far as one call goes.
+        of states, algebraics and energy terms go, as (X, Z, Q) arrays (default: new ones); the
+        energy terms run on from q0 (J at t0, default 0). horizon(): the time up to which the
+        consumer wants the next chunk (its next decision, e.g. a predicted cut-off), or None for
+        as far as one call goes.
 
         A consumer may stop early (an event): nothing past the chunk it has is computed.
         """
         first = np.floor(t0 / dt + 1e-9) + 1
         grid = np.arange(first, np.ceil(t1 / dt - 1e-9)) * dt
         cuts = np.concatenate([[t0], grid, [t1]])
-        k, x, z = 0, x0, z0
+        k, x, z, q = 0, x0, z0, q0
         while k < len(cuts) - 1:
             spacing = np.diff(cuts[k:k + MAX_CHUNK + 1])
             uniform = int(np.argmax(np.abs(spacing - spacing[0]) > 1e-9 * dt)) or len(spacing)
@@ -215,14 +339,14 @@ class Integrator:
                 # the interpolated Z[-1] is consistent only to the tolerance, which a tight-tolerance
                 # restart (tiny first steps) cannot always repair: restart from exact accelerations
                 z = self.consistent_algebraics(x, u_k, p)
-            X, Z = self._stretch(x, z, u_k, p, cuts[k], spacing[0], uniform, wanted,
-                                 k + uniform == len(cuts) - 1, space)
+            X, Z, Q = self._stretch(x, z, u_k, p, cuts[k], spacing[0], uniform, wanted,
+                                    k + uniform == len(cuts) - 1, space, q)
             n = len(X)
-            yield cuts[k + 1:k + n + 1], X, Z
-            x, z = X[-1], Z[-1]
+            yield cuts[k + 1:k + n + 1], X, Z, Q
+            x, z, q = X[-1], Z[-1], Q[-1]
             k += n
 
-    def _stretch(self, x, z, u, p, t0: float, h: float, uniform: int, wanted: int, to_end: bool, space):
+    def _stretch(self, x, z, u, p, t0: float, h: float, uniform: int, wanted: int, to_end: bool, space, q0):
         """At least ``wanted`` of the first samples of a uniform stretch t0 + h*(1..uniform), in one call.
 
         Calls come in a few sizes (call_size), each integrator built once. If the size that covers
@@ -230,17 +354,21 @@ class Integrator:
         integration (past the end the inputs simply hold and those samples are dropped; should
         the solver fail there, the largest size within the stretch is used instead).
         """
-        space = space or (lambda rows: (np.empty((rows, len(x))), np.empty((rows, len(z)))))
+        nq = len(self.model.powers)
+        space = space or (lambda rows: (np.empty((rows, len(x))), np.empty((rows, len(z))), np.empty((rows, nq))))
         n = call_size(wanted)
         if n > uniform and to_end:
             try:
-                X, Z = self.run(x, z, u, p, t0, t0 + n * h, n, out=space(n))
-                return X[:uniform], Z[:uniform]
+                X, Z, Q = out = space(n)
+                self.run(x, z, u, p, t0, t0 + n * h, n, out=out, q0=q0)
+                return X[:uniform], Z[:uniform], Q[:uniform]
             except SimulationError:
                 pass
         if n > uniform:
             n = call_size(uniform, below=True)
-        return self.run(x, z, u, p, t0, t0 + n * h, n, out=space(n))
+        out = space(n)
+        self.run(x, z, u, p, t0, t0 + n * h, n, out=out, q0=q0)
+        return out
 
 
 def call_size(n: int, below: bool = False) -> int:
@@ -267,20 +395,23 @@ class _Call:
         for name, a in self.args.items():
             if a.size:
                 self.buf.set_arg(F.index_in(name), memoryview(a))
-        # the outputs written: (index, number of values) of the states and, for idas, the algebraics
-        self.outputs = [(F.index_out(name), F.nnz_out(name)) for name in ("xf", "zf") if F.nnz_out(name)]
+        # the outputs written: (index, number of values, which of X, Z, Q) of the states and, where
+        # the integrator has them, the algebraics (idas) and the quadratures (energy terms)
+        self.outputs = [(F.index_out(name), F.nnz_out(name), k) for k, name in enumerate(("xf", "zf", "qf"))
+                        if F.nnz_out(name)]
         self._totals = dict.fromkeys(_TIMERS, 0.0)
 
-    def __call__(self, x0, z0, u, p, h: float, X, Z) -> dict:
-        """Integrate over an interval of length h, writing the states into X (n, nx) and the
-        algebraics into Z; the call's stats. u is held over all n intervals.
+    def __call__(self, x0, z0, u, p, h: float, X, Z, Q) -> dict:
+        """Integrate over an interval of length h, writing the states into X (n, nx), the
+        algebraics into Z and the quadratures into Q; the call's stats. u is held over all n intervals.
         """
         a = self.args
         a["x0"][:] = x0
         a["z0"][:] = np.ravel(z0)[:a["z0"].size]
         a["p"][:-1], a["p"][-1] = p, h
         a["u"].reshape(self.n, -1)[:] = u
-        for (index, size), r in zip(self.outputs, (X, Z), strict=False):
+        for index, size, k in self.outputs:
+            r = (X, Z, Q)[k]
             if r.size != size or not r.flags.c_contiguous:
                 raise ValueError(f"out: needs C-contiguous arrays of {self.n} rows")
             self.buf.set_res(index, memoryview(r.reshape(-1)))
@@ -334,7 +465,7 @@ class SampleEvaluator:
         block = block if any(per_sample) else 1
         g = f.map(f"{f.name()}_block", "serial", block, shared, []) if block > 1 else f
         if block > 1 and f.is_a("SXFunction"):
-            g = g.expand()   # one flat SX function: no per-sample call overhead (2.5x faster)
+            g = g.expand()   # one flat SX function: no per-sample call overhead
         self.block, self.per_sample = block, per_sample
         self.rows_in = [f.nnz_in(i) for i in range(f.n_in())]
         self.rows_out = [f.nnz_out(i) for i in range(f.n_out())]
@@ -435,63 +566,60 @@ def sample_evaluator(model, function: str, per_sample: tuple[bool, ...],
     return cache[key]
 
 
-def cache_dir() -> Path:
-    """Where compiled DAEs are kept: $SWITCH_CASADI_CACHE, else ~/.cache/switch_casadi."""
-    return Path(os.environ.get("SWITCH_CASADI_CACHE") or Path.home() / ".cache" / "switch_casadi")
-
-
 def compiled_dae(dae: dict, point_functions: tuple[ca.Function, ...] = ()) -> tuple[dict | None, str]:
     """The DAE and the functions IDAS calls, compiled into one CasADi external library, as
     {name: Function} ("switch_dae" and each of point_functions by name), or (None, why not).
 
-    IDAS evaluates CasADi's "daeF" (residuals) and "jacF" (the x and z blocks of the Jacobian
-    that make its Newton matrix). CasADi looks these up by name in an external's library
-    before deriving them itself, so the library holds exactly those, generated from the SX
-    functions CasADi would build: the solver then calls flat C, with no MX wrapper around it
-    (which cost 19 us per Jacobian against 3 us). point_functions are evaluated between calls
-    (accelerations at restarts, the steady-state test): compiled, a third of their cost. A
-    compiled integrator gives no parameter sensitivities.
+    IDAS evaluates CasADi's "daeF" (residuals), "jacF" (the x and z blocks of the Jacobian
+    that make its Newton matrix) and, where the DAE has quadratures, "quadF" (the energy
+    terms). CasADi looks these up by name in an external's library before deriving them
+    itself, so the library holds exactly those, generated from the SX functions CasADi would
+    build: the solver then calls flat C, with no MX wrapper around it. point_functions are
+    evaluated between calls (accelerations at restarts, the steady-state test), compiled too.
+    A compiled integrator gives no parameter sensitivities.
 
-    The library is named by a hash of the serialised functions (their whole structure;
-    parameters are inputs, not constants), the CasADi version and this code's version, so a
-    second process, or another Integrator of the same model structure, loads it instead of
+    The library is keyed by the serialised functions (their whole structure; parameters are
+    inputs, not constants) and this code's version, so a second process, or another
+    Integrator of the same model structure, loads it from the cache (compiled.py) instead of
     generating and compiling C again.
     """
     oracle = ca.Function("switch_dae", [dae[k] for k in ca.dyn_in()],
                          [dae.get(k, ca.SX(0, 1)) for k in ca.dyn_out()], ca.dyn_in(), ca.dyn_out())
-    key = f"{ca.__version__} {_COMPILE_FLAGS} {_LIBRARY_VERSION} ".encode()
-    key += b"".join(f.serialize().encode() for f in (oracle, *point_functions))
-    library = cache_dir() / f"switch_dae_{hashlib.sha256(key).hexdigest()[:20]}.so"
-    names = [oracle.name(), *(f.name() for f in point_functions)]
-    if library.exists():
-        return {n: ca.external(n, str(library)) for n in names}, f"loaded {library}"
-    compiler = os.environ.get("CC") or shutil.which("cc") or shutil.which("gcc")
-    if compiler is None:
-        return None, "no C compiler found (set CC): CasADi's virtual machine is used"
-    probe = ca.integrator("switch_dae_probe", "idas", dae, 0.0, [1.0], {"calc_ic": False})
-    with tempfile.TemporaryDirectory() as tmp:
-        gen = ca.CodeGenerator("switch_dae.c")
-        for f in (oracle, probe.get_function("daeF"), probe.get_function("jacF"), *point_functions):
-            gen.add(f)
-        gen.generate(tmp + os.sep)
-        library.parent.mkdir(parents=True, exist_ok=True)
-        partial = library.with_suffix(f".{os.getpid()}.tmp")
-        try:
-            done = subprocess.run([compiler, *_COMPILE_FLAGS, str(Path(tmp, "switch_dae.c")), "-o", str(partial)],
-                                  capture_output=True, text=True)
-        except OSError as exc:
-            return None, f"compiler {compiler!r} could not run ({exc}): CasADi's virtual machine is used"
-        if done.returncode != 0:
-            return None, (f"compilation failed ({compiler}: {done.stderr.strip()[:200]}): "
-                          "CasADi's virtual machine is used")
-        os.replace(partial, library)   # atomic: a concurrent process sees all of it or nothing
-    return {n: ca.external(n, str(library)) for n in names}, f"compiled {library}"
+    key = f"{_LIBRARY_VERSION} ".encode() + b"".join(f.serialize().encode() for f in (oracle, *point_functions))
+
+    def functions():
+        probe = ca.integrator("switch_dae_probe", "idas", dae, 0.0, [1.0], {"calc_ic": False})
+        quad = (probe.get_function("quadF"),) if dae.get("quad") is not None else ()   # the energy terms
+        return (oracle, probe.get_function("daeF"), probe.get_function("jacF"), *quad, *point_functions)
+
+    return compiled_code.library("switch_dae", key, functions, [oracle.name(), *(f.name() for f in point_functions)])
 
 
 def _renamed(f: ca.Function, name: str) -> ca.Function:
     """f under another name (the model's functions share names with the DAE's)."""
     sym = f.mx_in() if f.is_a("MXFunction") else f.sx_in()
     return ca.Function(name, sym, f.call(sym), f.name_in(), f.name_out())
+
+
+def _taylor_root(g: float, rate: float, curvature: float) -> float:
+    """The root nearest 0 of g + rate d + curvature d^2 / 2 (the linear one if the quadratic has none)."""
+    if rate == 0:
+        return math.inf
+    disc = rate**2 - 2 * g * curvature
+    if disc < 0:
+        return -g / rate
+    return -2 * g / (rate + math.copysign(math.sqrt(disc), rate))
+
+
+def _rounding_errors(model) -> np.ndarray:
+    """The rounding error of each acceleration computed from its equation of motion at the nominal
+    state sizes: eps * sum_j |g_x|_ij x_nom_j / |g_z|_ii (default parameters, at rest)."""
+    _, alg = model.dae_function(model.t, model.x, model.z, model.u, model.p)
+    jac = ca.Function("alg_jac", [model.x, model.z, model.p], [ca.jacobian(alg, model.x), ca.jacobian(alg, model.z)])
+    Jx, Jz = (np.abs(np.array(J)) for J in jac(model.rest_state(), np.zeros(len(model.algebraics)),
+                                              model.parameter_vector()))
+    x_nom, _ = model.nominal_magnitudes()
+    return np.finfo(float).eps * (Jx @ x_nom) / np.diag(Jz)
 
 
 def _row_scales(model) -> np.ndarray:
@@ -507,22 +635,108 @@ def _row_scales(model) -> np.ndarray:
     return np.where(biggest > 0, 1.0 / np.where(biggest > 0, biggest, 1.0), 1.0)
 
 
-def _solver_message(text: str) -> str:
-    """The SUNDIALS line of a CasADi error (e.g. 'IDASolve returned "IDA_ERR_FAIL"')."""
-    lines = [ln.strip() for ln in text.splitlines() if ln.strip()]
-    for ln in lines:
-        match = re.search(r"(\w+ returned .*?)(\. Consult.*)?$", ln)
-        if match:
-            return match.group(1)
-    return lines[-1] if lines else text
+_OPTION_TYPES = {"OT_INT": "a whole number", "OT_DOUBLE": "a number", "OT_BOOL": "true or false",
+                 "OT_STRING": "a string", "OT_DOUBLEVECTOR": "a list of numbers", "OT_INTVECTOR": "a list of whole "
+                 "numbers", "OT_DICT": "a dict", "OT_STRINGVECTOR": "a list of strings"}
 
 
-def _time_reached(text: str, t0: float, h: float) -> float:
-    """The absolute time the solver reached: its normalised time tau maps to t0 + h*tau."""
-    match = re.search(r"t\s*=\s*([0-9.eE+-]+)", text)
-    if match:
-        try:
-            return t0 + h * float(match.group(1))
-        except ValueError:
-            pass
-    return t0
+def _option_error(error: str, solver: str, options: dict) -> str:
+    """CasADi's complaint about an integrator option, as one line naming the option and what is allowed."""
+    where = f"see casadi.doc_integrator({solver!r}) for the allowed options"
+    unknown = re.search(r"Unknown option: (\S+)", error)
+    if unknown:
+        close = re.findall(r'^> "(\w+)"', error, re.M)
+        hint = f" (close: {', '.join(close)})" if close else ""
+        return f"options: {unknown.group(1)!r} is not an option of {solver}{hint}; {where}"
+    illegal = re.search(r"Illegal type for (\w+): (\w+) cannot be cast to (\w+)", error)
+    if illegal:
+        name, _, wanted = illegal.groups()
+        return (f"options[{name!r}] = {options.get(name)!r}: {solver} needs "
+                f"{_OPTION_TYPES.get(wanted, wanted)} there; {where}")
+    lines = [ln.strip() for ln in error.splitlines() if ln.strip()]
+    return f"options {options!r} are not accepted by {solver}: {lines[-1] if lines else error}"
+
+
+class _SolverOutput:
+    """What SUNDIALS prints during the calls of one thread: CasADi writes it to Python's
+    sys.stderr, which a router stands in for while any thread is inside a call."""
+
+    lock = threading.Lock()
+    router = None
+
+    def __init__(self):
+        self.parts: list[str] = []
+
+    @property
+    def text(self) -> str:
+        return "".join(self.parts)
+
+
+class _StderrRouter:
+    """sys.stderr while solver calls run: a thread's writes go to its _SolverOutput if it has one."""
+
+    def __init__(self, target):
+        self.target, self.outputs = target, {}
+
+    def write(self, text: str) -> int:
+        output = self.outputs.get(threading.get_ident())
+        if output is None:
+            return self.target.write(text) if self.target is not None else len(text)
+        output.parts.append(text)
+        return len(text)
+
+    def __getattr__(self, name):
+        return getattr(self.target, name)
+
+
+@contextmanager
+def solver_output(solver: str, t0: float, h: float):
+    """Collect what the solver prints in this thread during the block; a message printed by
+    a call that then succeeded is logged as a warning, in real time (t0 + h tau)."""
+    output, me = _SolverOutput(), threading.get_ident()
+    with _SolverOutput.lock:
+        if _SolverOutput.router is None:
+            _SolverOutput.router = sys.stderr = _StderrRouter(sys.stderr)
+        _SolverOutput.router.outputs[me] = output
+    failed = True
+    try:
+        yield output
+        failed = False
+    finally:
+        with _SolverOutput.lock:
+            router = _SolverOutput.router
+            del router.outputs[me]
+            if not router.outputs:
+                if sys.stderr is router:
+                    sys.stderr = router.target
+                _SolverOutput.router = None
+        if output.parts and not failed:
+            log.warning("%s: %s", solver, _in_real_time(output.text, t0, h))
+
+
+def _solver_message(error: str, printed: str, t0: float, h: float) -> str:
+    """One message: the SUNDIALS return flag of a CasADi error (e.g. 'IDASolve returned
+    "IDA_ERR_FAIL"') and what SUNDIALS printed about it, its times in seconds."""
+    lines = [ln.strip() for ln in error.splitlines() if ln.strip()]
+    flag = next((m.group(1) for ln in lines if (m := re.search(r"(\w+ returned .*?)(\. Consult.*)?$", ln))),
+                lines[-1] if lines else error)
+    said = [ln.strip() for ln in printed.splitlines() if ln.strip()]
+    return f"{flag}: {_in_real_time(said[-1], t0, h)}" if said else flag
+
+
+def _in_real_time(text: str, t0: float, h: float) -> str:
+    """SUNDIALS' message with its normalised time tau and step read as seconds (t0 + h tau, h dtau)."""
+    text = _NUMBER_AFTER["t"].sub(lambda m: f"t = {t0 + h * float(m.group(1)):.6g} s", text.strip())
+    text = _NUMBER_AFTER["h"].sub(lambda m: f"h = {h * float(m.group(1)):.3g} s", text)
+    text = re.sub(r",(\s*,)+", ",", text).rstrip(".").replace("mxstep", "max_num_steps")
+    return text[:1].lower() + text[1:]
+
+
+def _time_reached(printed: str, t0: float, h: float) -> float:
+    """The absolute time the solver reached, from its last 'At t = tau' (t0 + h tau), else t0."""
+    found = list(_NUMBER_AFTER["t"].finditer(printed))
+    return t0 + h * float(found[-1].group(1)) if found else t0
+
+
+# "t = 2.97e-06", "h = 1.2e-12" in SUNDIALS' messages (a float literal after the name)
+_NUMBER_AFTER = {name: re.compile(rf"\b{name}\s*=\s*([-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?)") for name in "th"}

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import numbers
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -17,6 +18,15 @@ from .errors import ParameterError
 from .io import write_text_atomic
 
 GROUPS = ("motor", "drive", "blade", "friction", "stretcher", "contact", "supervisor")
+
+# Named parameter sets: changes to the defaults (Table 1, corrected), each with why it exists.
+PRESETS = {
+    "paper": ({}, "Table 1 as printed (with the errata of physics.md): K_t = 0.75 N*m/A and K_e = 0.2865 V*s/rad, "
+                  "so the motor delivers (K_t - K_e) i omega of mechanical power its back EMF does not draw"),
+    "power_consistent": ({"K_t": 0.2865}, "a physical DC motor: K_t = K_e = 0.2865 (SI units), the back EMF "
+                                          "constant kept, so the no-load speed V/K_e, the throw speed the paper "
+                                          "reports, stays"),
+}
 
 
 def _p(default, unit, lo, hi, group, source, *, lo_open=True):
@@ -33,7 +43,8 @@ class SwitchParameters:
     R_m: float = _p(2.6, "ohm", 1e-3, 1e3, "motor", "Table 1")
     L_m: float = _p(0.0108, "H", 1e-6, 10.0, "motor", "Table 1 (printed as 'area moment of inertia'; unit H)")
     K_e: float = _p(0.2865, "V*s/rad", 1e-3, 100.0, "motor", "Table 1 (K_t != K_e kept as printed)")
-    K_t: float = _p(0.75, "N*m/A", 1e-3, 100.0, "motor", "Table 1")
+    K_t: float = _p(0.75, "N*m/A", 1e-3, 100.0, "motor",
+                    "Table 1; not power-consistent with K_e (preset 'power_consistent': K_t = K_e)")
     J_m: float = _p(7.5e-3, "kg*m^2", 1e-7, 10.0, "motor", "Table 1")
     D_m: float = _p(4.01e-4, "N*m*s/rad", 0.0, 100.0, "motor", "Table 1 (unit corrected)", lo_open=False)
     R_brake: float = _p(0.0, "ohm", 0.0, 1e6, "motor",
@@ -86,6 +97,9 @@ class SwitchParameters:
     obstruction_gap: float = _p(0.0, "m", 0.0, 0.5, "contact",
                                 "fault scenarios: a stiff obstacle (ballast stone) this far before blade A's "
                                 "stock rail; 0 = no obstruction", lo_open=False)
+    obstruction_gap_b: float = _p(0.0, "m", 0.0, 0.5, "contact",
+                                  "fault scenarios: an obstacle this far before blade B's stock rail (in the gap "
+                                  "a reverse throw closes); 0 = no obstruction", lo_open=False)
     K_obstruction: float = _p(1e9, "N/m", 1e3, 1e12, "contact",
                               "assumed: a ballast stone jammed between blade and rail is far stiffer than the "
                               "rail's lateral support; the drive stalls on it rather than crushing it")
@@ -109,14 +123,15 @@ class SwitchParameters:
 
     def __post_init__(self):
         for f in dataclasses.fields(self):
-            _check_value(f, getattr(self, f.name))
+            object.__setattr__(self, f.name, _check_value(f, getattr(self, f.name)))   # numpy scalars -> float
         if self.planed_length > self.length:
             raise ParameterError(
                 f"planed_length = {self.planed_length} m is longer than the blade (length = {self.length} m); "
                 f"allowed: 0 <= planed_length <= length")
-        if self.obstruction_gap >= self.stroke:
-            raise ParameterError(f"obstruction_gap = {self.obstruction_gap} m must be smaller than the stroke "
-                                 f"({self.stroke} m); 0 means no obstruction")
+        for name in ("obstruction_gap", "obstruction_gap_b"):
+            if getattr(self, name) >= self.stroke:
+                raise ParameterError(f"{name} = {getattr(self, name)} m must be smaller than the stroke "
+                                     f"({self.stroke} m); 0 means no obstruction")
         for name in ("z_p1", "z_p2", "z_p3"):
             if getattr(self, name) > self.length:
                 raise ParameterError(f"{name} = {getattr(self, name)} m lies beyond the blade "
@@ -132,6 +147,18 @@ class SwitchParameters:
     def screw_ratio(self) -> float:
         """Nut travel per radian of the gearbox input shaft: lead / (2 pi n), m/rad."""
         return self.lead / (2.0 * math.pi * self.n_gear)
+
+    @classmethod
+    def preset(cls, name: str, **changes) -> SwitchParameters:
+        """A named parameter set (PRESETS: "paper", "power_consistent"), with further changes."""
+        if name not in PRESETS:
+            raise ParameterError(f"preset = {name!r} is unknown; known: {', '.join(PRESETS)}")
+        return cls().replace(**{**PRESETS[name][0], **changes})
+
+    @property
+    def motor_is_power_consistent(self) -> bool:
+        """True if K_t = K_e (SI): the motor converts exactly the power its back EMF draws."""
+        return math.isclose(self.K_t, self.K_e, rel_tol=1e-12)
 
     def replace(self, **changes) -> SwitchParameters:
         """A copy with some values changed (validated like any other)."""
@@ -154,7 +181,7 @@ class SwitchParameters:
         return "\n".join(lines) + "\n"
 
     def save(self, path: str | Path) -> None:
-        write_text_atomic(Path(path), self.to_toml())
+        write_text_atomic(Path(path), self.to_toml(), make_parents=False)
 
     @classmethod
     def from_toml(cls, text: str, *, origin: str = "<string>") -> SwitchParameters:
@@ -162,6 +189,9 @@ class SwitchParameters:
             data = tomllib.loads(text)
         except tomllib.TOMLDecodeError as exc:
             raise ParameterError(f"{origin} is not valid TOML: {exc}") from None
+        if not data:
+            raise ParameterError(f"{origin} holds no parameters (empty, or comments only); write a complete file "
+                                 "with 'switch-casadi params --out FILE.toml'")
         values = {}
         for group, table in data.items():
             if group not in GROUPS or not isinstance(table, dict):
@@ -171,7 +201,7 @@ class SwitchParameters:
                 if key not in allowed:
                     raise ParameterError(f"{origin}: unknown key {key!r} in [{group}]; "
                                          f"allowed: {', '.join(sorted(allowed))}")
-                if isinstance(value, bool) or not isinstance(value, int | float):
+                if real_scalar(value) is None:
                     raise ParameterError(f"{origin}: {key} = {value!r} is not a number")
                 values[key] = float(value)
         return cls(**values)
@@ -179,21 +209,45 @@ class SwitchParameters:
     @classmethod
     def load(cls, path: str | Path) -> SwitchParameters:
         path = Path(path)
-        if not path.is_file():
+        if not path.exists():
             raise ParameterError(f"parameter file {str(path)!r} does not exist")
-        return cls.from_toml(path.read_text(encoding="utf-8"), origin=str(path))
+        if not path.is_file():
+            raise ParameterError(f"parameter file {str(path)!r} is not a file (a folder?); give a .toml file")
+        try:
+            text = path.read_text(encoding="utf-8")
+        except (OSError, UnicodeDecodeError) as exc:
+            raise ParameterError(f"cannot read parameter file {str(path)!r}: {getattr(exc, 'strerror', None) or exc}"
+                                 ) from None
+        return cls.from_toml(text, origin=str(path))
 
 
-def _check_value(f: dataclasses.Field, value) -> None:
+def real_scalar(value) -> float | None:
+    """``value`` as a float if it is one real number (int, float, numpy scalar, 0-d array), else None.
+
+    Booleans are not numbers here (True is not 1 ohm)."""
+    kind = getattr(getattr(value, "dtype", None), "kind", "f")
+    if isinstance(value, bool | complex) or kind in "bcOUSV":
+        return None
+    if getattr(value, "shape", None) == ():
+        value = value[()]
+    if isinstance(value, numbers.Real) and not isinstance(value, bool):
+        return float(value)
+    return None
+
+
+def _check_value(f: dataclasses.Field, value) -> float:
     meta = f.metadata
-    if isinstance(value, bool) or not isinstance(value, int | float):
-        raise ParameterError(f"{f.name} = {value!r} is not a number [{meta['unit']}]")
+    unit = "" if meta["unit"] == "-" else f" {meta['unit']}"
+    number = real_scalar(value)
+    if number is None:
+        raise ParameterError(f"{f.name} = {value!r} is not a number" + (f" (unit{unit})" if unit else ""))
     lo, hi = meta["lo"], meta["hi"]
-    below = value <= lo if meta["lo_open"] else value < lo
-    if not math.isfinite(value) or below or value > hi:
+    below = number <= lo if meta["lo_open"] else number < lo
+    if not math.isfinite(number) or below or number > hi:
         bracket = "(" if meta["lo_open"] else "["
-        raise ParameterError(f"{f.name} = {value!r} {meta['unit']} is outside the allowed range "
-                             f"{bracket}{lo:g}, {hi:g}]")
+        raise ParameterError(f"{f.name} = {number!r}{unit} is outside the allowed range "
+                             f"{bracket}{lo:g}, {hi:g}]{unit}")
+    return number
 
 
 def _fields_of(group: str) -> list[dataclasses.Field]:

@@ -90,6 +90,17 @@ def table2(params: SwitchParameters, n_elements: int = 20):
     return checks, rows
 
 
+def motor_statement(params: SwitchParameters) -> str:
+    """Which motor constants the throw figures used, said plainly."""
+    constants = f"K_t = {params.K_t:g} N*m/A, K_e = {params.K_e:g} V*s/rad"
+    if params.motor_is_power_consistent:
+        return f"Fig 7 motor: {constants}: power-consistent (no conversion mismatch in the energy balance)"
+    return (f"Fig 7 motor: {constants}{' (Table 1 as printed)' if (params.K_t, params.K_e) == (0.75, 0.2865) else ''}: "
+            f"not power-consistent, the motor delivers K_t/K_e = {params.K_t / params.K_e:.3g} times the mechanical "
+            "power its back EMF draws (the energy balance's conversion mismatch); "
+            "--params examples/power_consistent_motor.toml for K_t = K_e")
+
+
 def fig7(params: SwitchParameters, n_elements: int = 20):
     """Fig 7: the 120 V throw; closure, cut-off, hold, IDAS vs CVODES, mesh convergence."""
     model = SwitchModel(params, n_elements)
@@ -98,7 +109,8 @@ def fig7(params: SwitchParameters, n_elements: int = 20):
     closed = ev.closed_at if ev.closed_at is not None else float("nan")
     off = ev.motor_off_at if ev.motor_off_at is not None else float("nan")
     checks = [Check("fig7_closure_time", closed, 3.7, closed - 3.7, "3.4 s .. 4.1 s", 3.4 <= closed <= 4.1, "s",
-                    "paper: about 3.7 s; the table's motor and gearing give 2.8-3.0 s of travel after 1 s"),
+                    "paper: about 3.7 s; the table's motor and gearing give 2.8-3.0 s of travel after 1 s. "
+                    + motor_statement(params)),
               Check("fig7_motor_off_after_closure", off - closed, 0.0, off - closed, "< 0.2 s",
                     0 <= off - closed < 0.2, "s", f"cut-off reason: {ev.off_reason}")]
     hold = (res.t >= off) & (res.t <= off + 2.0)
@@ -125,7 +137,14 @@ def fig7(params: SwitchParameters, n_elements: int = 20):
 def run_validation(params: SwitchParameters | None = None, out_dir: str | Path | None = None,
                    n_elements: int = 20, progress=None) -> list[Check]:
     """All checks; with out_dir, the figures fig6a.png, fig6b.png, table2.png, fig7.png."""
-    from . import plotting
+    checks, figures = validation_checks(params, n_elements, progress)
+    if out_dir is not None:
+        save_figures(figures, out_dir)
+    return checks
+
+
+def validation_checks(params: SwitchParameters | None = None, n_elements: int = 20, progress=None):
+    """(checks, figures): every check, and the data of each figure by name (for save_figures)."""
     params = params or SwitchParameters()
     steps = [("fig6a", fig6a), ("fig6b", fig6b), ("table2", table2), ("fig7", fig7)]
     checks, figures = [], {}
@@ -135,14 +154,23 @@ def run_validation(params: SwitchParameters | None = None, out_dir: str | Path |
         figures[name] = data
         if progress:
             progress(name)
-    if out_dir is not None:
-        out = Path(out_dir)
-        plotting.save_figure(plotting.deflection_figure(figures["fig6a"], "Fig 6(a): load at P3"), out / "fig6a.png")
-        plotting.save_figure(plotting.deflection_figure(figures["fig6b"], "Fig 6(b): 500 N at P1/P2/P3"),
-                             out / "fig6b.png")
-        plotting.save_figure(plotting.table2_figure(figures["table2"]), out / "table2.png")
-        figures["fig7"].plot(out / "fig7.png")
-    return checks
+    return checks, figures
+
+
+def save_figures(figures: dict, out_dir) -> None:
+    """fig6a.png, fig6b.png, table2.png and fig7.png in out_dir (created with its parents)."""
+    import matplotlib.pyplot as plt
+
+    from . import plotting
+    from .io import output_dir
+    out = output_dir(out_dir, what="figure folder")
+    made = {"fig6a": plotting.deflection_figure(figures["fig6a"], "Fig 6(a): 0-1000 N at P3 (the toe)"),
+            "fig6b": plotting.deflection_figure(figures["fig6b"], "Fig 6(b): 500 N at P1, P2, P3 and their sums"),
+            "table2": plotting.table2_figure(figures["table2"]),
+            "fig7": figures["fig7"].plot()}
+    for name, fig in made.items():
+        plotting.save_figure(fig, out / f"{name}.png")
+        plt.close(fig)
 
 
 def checks_as_dicts(checks: list[Check]) -> list[dict]:
@@ -150,11 +178,23 @@ def checks_as_dicts(checks: list[Check]) -> list[dict]:
 
 
 def format_table(checks: list[Check]) -> str:
-    lines = [f"{'check':44s} {'value':>12s} {'reference':>12s} {'error':>10s}  {'limit':18s} pass"]
+    """The checks as a table; lengths in mm (the JSON keeps SI), errors in % where the limit is."""
+    from .recording import display_unit
+    head = f"{'check':44s} {'value':>11s} {'reference':>11s} {'error':>11s}  {'unit':9s} {'limit':18s} pass"
+    lines = [head]
     for c in checks:
-        ref = "" if c.reference is None else f"{c.reference:12.5g}"
-        err = "" if c.error is None else f"{c.error:10.3g}"
-        lines.append(f"{c.name:44s} {c.value:12.5g} {ref:>12s} {err:>10s}  {c.limit:18s} {'yes' if c.passed else 'NO'}")
+        base, _, note = c.unit.partition(" ")
+        unit, factor = display_unit(base)
+        ref = "" if c.reference is None else f"{c.reference * factor:11.5g}"
+        if c.error is None:
+            err = ""
+        elif "%" in c.limit:
+            err = f"{c.error:9.3g} %"
+        else:
+            err = f"{c.error * factor:11.5g}"
+        shown = f"{unit} {note}".strip()
+        lines.append(f"{c.name:44s} {c.value * factor:11.5g} {ref:>11s} {err:>11s}  {shown:9s} {c.limit:18s} "
+                     f"{'yes' if c.passed else 'NO'}")
     n_pass = sum(c.passed for c in checks)
     lines.append(f"{n_pass} of {len(checks)} checks passed")
     return "\n".join(lines)

@@ -99,11 +99,11 @@ def test_closed_edges_are_allowed(name, value):
 
 def test_range_messages_show_the_interval_with_its_brackets():
     with pytest.raises(ParameterError, match=r"^E = 5000000000000\.0 Pa is outside the allowed range "
-                                             r"\(1e\+09, 1e\+12\]$"):
+                                             r"\(1e\+09, 1e\+12\] Pa$"):
         SwitchParameters(E=5e12)
-    with pytest.raises(ParameterError, match=r"^mu = -0\.1 - is outside the allowed range \[0, 0\.6\]$"):
+    with pytest.raises(ParameterError, match=r"^mu = -0\.1 is outside the allowed range \[0, 0\.6\]$"):
         SwitchParameters(mu=-0.1)
-    with pytest.raises(ParameterError, match=r"^lead = '8 mm' is not a number \[m\]$"):
+    with pytest.raises(ParameterError, match=r"^lead = '8 mm' is not a number \(unit m\)$"):
         SwitchParameters(lead="8 mm")
     with pytest.raises(ParameterError, match="is not a number"):
         SwitchParameters(mu=True)
@@ -133,7 +133,7 @@ def test_unknown_names_list_what_is_known():
 def test_file_errors_name_the_file(tmp_path):
     path = tmp_path / "p.toml"
     path.write_text("[friction]\nmu = 0.9\n", encoding="utf-8")
-    with pytest.raises(ParameterError, match=r"^mu = 0\.9 - is outside"):
+    with pytest.raises(ParameterError, match=r"^mu = 0\.9 is outside"):
         SwitchParameters.load(path)
     path.write_text("[friction]\nmuu = 0.3\n", encoding="utf-8")
     with pytest.raises(ParameterError, match=rf"^{re.escape(str(path))}: unknown key 'muu'"):

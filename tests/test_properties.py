@@ -16,10 +16,12 @@ from hypothesis import strategies as st
 from switch_casadi import ParameterError, SwitchParameters
 from switch_casadi.parameters import GROUPS, describe
 from switch_casadi.studies.spec import THROW_KEYS, parse_spec
-from switch_casadi.supervisor import VoltageProfile, as_profile
+from switch_casadi.supervisor import ThrowEvents, VoltageProfile, as_profile
 
 FAST = settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 FIELDS = {f.name: f for f in dataclasses.fields(SwitchParameters)}
+# parameters whose allowed values depend on others (parameters.py's cross-checks)
+CROSS_CHECKED = ("length", "planed_length", "z_p1", "z_p2", "z_p3", "stroke", "obstruction_gap", "obstruction_gap_b")
 
 
 # ----------------------------------------------------------------------------------------- parameters
@@ -37,7 +39,8 @@ def parameter_sets(draw):
     values = {name: draw(_in_range(name)) for name in FIELDS}
     for name in ("planed_length", "z_p1", "z_p2", "z_p3"):
         values[name] = draw(st.floats(0.0, values["length"]))
-    values["obstruction_gap"] = draw(st.floats(0.0, values["stroke"], exclude_max=True))
+    for name in ("obstruction_gap", "obstruction_gap_b"):
+        values[name] = draw(st.floats(0.0, values["stroke"], exclude_max=True))
     return SwitchParameters(**values)
 
 
@@ -50,8 +53,7 @@ def test_any_valid_parameter_set_survives_a_toml_round_trip(p):
 @FAST
 @given(st.data())
 def test_a_partial_file_sets_its_keys_and_leaves_the_defaults(data):
-    rows = [r for r in describe() if r["name"] not in ("planed_length", "length", "z_p1", "z_p2", "z_p3",
-                                                       "obstruction_gap", "stroke")]
+    rows = [r for r in describe() if r["name"] not in CROSS_CHECKED]
     chosen = data.draw(st.lists(st.sampled_from(rows), min_size=1, max_size=6, unique_by=lambda r: r["name"]))
     values = {r["name"]: data.draw(_in_range(r["name"])) for r in chosen}
     tables = {group: {n: v for n, v in values.items() if FIELDS[n].metadata["group"] == group} for group in GROUPS}
@@ -156,7 +158,7 @@ def test_the_supply_is_off_before_switch_on(knots):
 
 
 @FAST
-@given(st.floats(-1000.0, 1000.0), st.floats(0.0, 5.0), st.floats(6.0, 10.0))
+@given(st.floats(0.0, 1000.0), st.floats(0.0, 5.0), st.floats(6.0, 10.0))
 def test_a_number_is_a_step_at_t_step(voltage, t_step, t_end):
     profile = as_profile(voltage, t_step, t_end, 1e-3)
     assert profile.value_right(t_step) == voltage
@@ -185,8 +187,8 @@ def test_a_function_is_sampled_every_dt(omega, phase, dt):
         assert v == supply(t)
 
 
-@pytest.mark.parametrize("bad", [math.nan, math.inf, "120 V", [(0.0, 1.0), (1.0,)], [(1.0, 0.0), (0.5, 1.0)],
-                                 True, [], {"t": 1.0}])
+@pytest.mark.parametrize("bad", [math.nan, math.inf, -1.0, 1000.5, "120 V", [(0.0, 1.0), (1.0,)],
+                                 [(1.0, 0.0), (0.5, 1.0)], True, [], {"t": 1.0}])
 def test_bad_voltages_are_refused(bad):
     with pytest.raises(ParameterError, match="voltage"):
         as_profile(bad, 1.0, 6.0, 1e-3)
@@ -209,8 +211,7 @@ def _toml(tables):
                    for name, body in tables.items())
 
 
-SWEEPABLE = [r for r in describe() if r["name"] not in ("length", "planed_length", "stroke", "obstruction_gap",
-                                                         "z_p1", "z_p2", "z_p3")]
+SWEEPABLE = [r for r in describe() if r["name"] not in CROSS_CHECKED]
 
 
 @st.composite
@@ -252,6 +253,10 @@ def test_any_valid_spec_is_read_as_written(tables):
         body = written[r.name]
         assert (r.low, r.high, r.num, r.log) == (body["low"], body["high"], body.get("num"), body.get("log", False))
     assert spec.digest == parse_spec(text).digest and spec.text == text
+    renamed = {**tables, "sweep": {**sweep, "name": sweep["name"] + "x", "flush_every": 3}}
+    reseeded = {**tables, "sweep": {**sweep, "seed": sweep["seed"] + 1}}
+    assert parse_spec(_toml(renamed)).digest == spec.digest          # labels and part sizes are not identity
+    assert parse_spec(_toml(reseeded)).digest != spec.digest
 
 
 @settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
@@ -301,3 +306,61 @@ def test_csv_holds_every_sample_to_ten_digits(tmp_path_factory, case):
     assert data.shape == (len(times), 1 + len(kept))
     expected = np.column_stack([times] + [signals[n] for n in kept])
     assert data == pytest.approx(expected, rel=5e-10, abs=0)
+
+
+@st.composite
+def recorded_throws(draw):
+    """A run on a strictly increasing time grid, some signals, and the supervisor's events."""
+    n = draw(st.integers(2, 40))
+    gaps = draw(st.lists(st.floats(1e-4, 0.5), min_size=n - 1, max_size=n - 1))
+    t = np.concatenate([[draw(st.floats(0.0, 2.0))], np.zeros(n - 1)])
+    t[1:] = t[0] + np.cumsum(gaps)
+    names = draw(st.lists(st.sampled_from(["toe_a", "current", "power", "gap_a", "act0.omega_m"]), min_size=1,
+                          max_size=5, unique=True))
+    signals = {name: np.array(draw(st.lists(finite, min_size=n, max_size=n))) for name in names}
+    maybe_time = st.one_of(st.none(), st.floats(0.0, 30.0))
+    events = ThrowEvents(switched_on_at=draw(st.floats(0.0, 5.0)), closed_at=draw(maybe_time),
+                         detected_at=draw(maybe_time), motor_off_at=draw(maybe_time),
+                         off_reason=draw(st.sampled_from([None, "closed", "overload", "timeout"])))
+    return t, signals, events
+
+
+UNITS = {"toe_a": "m", "current": "A", "power": "W", "gap_a": "m", "act0.omega_m": "rad/s"}
+
+
+@FAST
+@given(recorded_throws())
+def test_csv_with_metadata_comes_back_from_csv(tmp_path_factory, run):
+    """to_csv(metadata=True) then from_csv: the time grid and every signal to ten digits, the units, and the
+    supervisor's events exactly (they travel as JSON)."""
+    from switch_casadi.result import SimulationResult
+    t, signals, events = run
+    path = tmp_path_factory.mktemp("csv") / "r.csv"
+    SimulationResult(t, signals, UNITS, None, None, None, events, {"solver": "idas"}, {}).to_csv(path, metadata=True)
+    back = SimulationResult.from_csv(path)
+    assert back.t == pytest.approx(t, rel=5e-10, abs=0)
+    for name, values in signals.items():
+        assert back[name] == pytest.approx(values, rel=5e-10, abs=0)
+        assert back.units[name] == UNITS[name]
+    assert back.events == events
+
+
+@FAST
+@given(st.integers(3, 30), st.floats(0.1, 0.9), st.floats(1e-3, 0.1), st.floats(10.0, 200.0))
+def test_events_from_a_csv_without_metadata(tmp_path_factory, n, closing, dt, voltage):
+    """Without the events line, from_csv finds switch-on from the supply (the sample before the first
+    non-zero one) and closure where gap_a, linear in time here, reaches zero: t0 + closing * (t_end - t0)."""
+    from switch_casadi.result import SimulationResult
+    t = np.arange(n) * dt
+    k_on = n // 3
+    supply = np.where(np.arange(n) >= k_on, voltage, 0.0)
+    t_close = closing * t[-1]
+    gap = 0.1 * (t_close - t) / t[-1]
+    path = tmp_path_factory.mktemp("csv") / "r.csv"
+    units = {"supply_voltage": "V", "gap_a": "m"}
+    SimulationResult(t, {"supply_voltage": supply, "gap_a": gap}, units, None, None, None,
+                     ThrowEvents(switched_on_at=0.0), {}, {}).to_csv(path)
+    events = SimulationResult.from_csv(path).events
+    assert events.switched_on_at == pytest.approx(t[k_on - 1], rel=5e-10, abs=1e-300)   # ten digits in the file
+    assert events.motor_off_at is None                               # the supply is still on at the end
+    assert events.closed_at == pytest.approx(t_close, rel=1e-8)
