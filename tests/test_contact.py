@@ -114,7 +114,8 @@ def _uniform_load_weights(le):
 def test_friction_loads_for_a_bending_velocity_field(params, tapered):
     """A slow velocity field v(z) = c (z/L)^2 (1 - z/L) (a cubic, so each element's midpoint velocity is
     v(z_mid) exactly): element e carries f_e = mu m_e g v_mid / sqrt(v_mid^2 + eps^2) against it, spread
-    uniformly; its nodal loads are -f_e/le times the integrals of the shape functions."""
+    uniformly; its nodal loads are -f_e/le times the integrals of the shape functions, and the power it
+    dissipates is f_e times the mean of v over the element (the cubic integrated exactly)."""
     n, L, c = 6, params.length, 4e-3
     mesh = BladeMesh(n, ("A",), (), tapered=tapered)
     le = L / n
@@ -140,6 +141,16 @@ def test_friction_loads_for_a_bending_velocity_field(params, tapered):
                 expected[i] -= f_e / le * weight
     got = np.array([float(loads.get(i, 0.0)) for i in range(mesh.n_dofs)])
     assert got == pytest.approx(expected, rel=1e-10, abs=1e-12 * np.abs(expected).max())
+
+    def v_integral(z):   # the antiderivative of v
+        return c * (z**3 / (3 * L**2) - z**4 / (4 * L**3))
+
+    power = 0.0
+    for e in range(n):
+        v_mid = v((e + 0.5) * le)
+        f_e = params.mu * masses[e] * params.g * v_mid / math.sqrt(v_mid**2 + eps**2)
+        power += f_e * (v_integral((e + 1) * le) - v_integral(e * le)) / le
+    assert float(friction_power(params, mesh, "A", ca.DM(velocity))) == pytest.approx(power, rel=1e-10)
 
 
 @pytest.mark.parametrize("d", [-1e-4, 0.0, 0.3 * W, W, 1.7 * W, 1e-3])

@@ -4,10 +4,11 @@ import re
 import subprocess
 import sys
 
+import numpy as np
 import pytest
 
 from switch_casadi import ParameterError, SwitchParameters
-from switch_casadi.parameters import describe, names
+from switch_casadi.parameters import describe, names, real_scalar
 
 
 def test_defaults_are_table1_corrected(params):
@@ -179,3 +180,62 @@ def test_files_are_read_as_utf8_whatever_the_locale(tmp_path):
                           encoding="utf-8", check=False)
     assert done.returncode == 0, done.stderr[-500:]
     assert done.stdout.split() == ["ANSI_X3.4-1968", "0.25"]
+
+
+def test_presets():
+    """'paper' is Table 1 (corrected) as it stands; 'power_consistent' sets K_t = K_e and keeps the rest."""
+    assert SwitchParameters.preset("paper") == SwitchParameters()
+    consistent = SwitchParameters.preset("power_consistent")
+    assert consistent.K_t == consistent.K_e == 0.2865 and consistent.replace(K_t=0.75) == SwitchParameters()
+    assert consistent.motor_is_power_consistent and not SwitchParameters().motor_is_power_consistent
+    assert SwitchParameters.preset("power_consistent", mu=0.3).mu == 0.3
+    assert SwitchParameters.preset("paper", K_t=0.2865) == consistent
+    with pytest.raises(ParameterError, match=r"^preset = 'fast' is unknown; known: paper, power_consistent$"):
+        SwitchParameters.preset("fast")
+
+
+def test_numbers_of_every_kind_and_what_is_not_one():
+    """numpy scalars and 0-d arrays are numbers; booleans, complex, strings and object arrays are not."""
+    assert real_scalar(np.float32(2.5)) == 2.5 and real_scalar(np.int64(3)) == 3.0
+    assert real_scalar(np.array(2.5)) == 2.5 and isinstance(real_scalar(np.array(7)), float)
+    for value in (True, np.bool_(True), 1j, np.complex128(1), "2.5", np.array("2.5"), np.array(2.5, dtype=object),
+                  np.array([2.5]), None):
+        assert real_scalar(value) is None, value
+    assert SwitchParameters(mu=np.float64(0.3)).mu == 0.3 and type(SwitchParameters(mu=np.float64(0.3)).mu) is float
+
+
+def test_not_a_number_messages_name_the_unit_unless_dimensionless():
+    with pytest.raises(ParameterError, match=r"^mu = 'a lot' is not a number$"):
+        SwitchParameters(mu="a lot")
+    with pytest.raises(ParameterError, match=r"^K_r = array\(\[1\., 2\.\]\) is not a number \(unit N/m\)$"):
+        SwitchParameters(K_r=np.array([1.0, 2.0]))
+
+
+def test_files_that_cannot_be_parameters(tmp_path, monkeypatch):
+    with pytest.raises(ParameterError, match=r"^<string> holds no parameters \(empty, or comments only\); write a "
+                                             r"complete file with 'switch-casadi params --out FILE\.toml'$"):
+        SwitchParameters.from_toml("# nothing here\n")
+    with pytest.raises(ParameterError, match=rf"^parameter file '{re.escape(str(tmp_path))}' is not a file "
+                                             r"\(a folder\?\); give a \.toml file$"):
+        SwitchParameters.load(tmp_path)
+    latin1 = tmp_path / "latin1.toml"
+    latin1.write_bytes("# Köln\n[friction]\nmu = 0.3\n".encode("latin-1"))
+    with pytest.raises(ParameterError, match=rf"^cannot read parameter file '{re.escape(str(latin1))}': 'utf-8' "
+                                             r"codec can't decode byte 0xf6"):
+        SwitchParameters.load(latin1)
+
+    def denied(self, *args, **kwargs):
+        raise PermissionError(13, "Permission denied")
+
+    monkeypatch.setattr(type(latin1), "read_text", denied)
+    with pytest.raises(ParameterError, match=rf"^cannot read parameter file '{re.escape(str(latin1))}': "
+                                             r"Permission denied$"):
+        SwitchParameters.load(latin1)
+
+
+def test_save_refuses_a_missing_folder(tmp_path):
+    """A mistyped folder is an error, not a new folder."""
+    from switch_casadi.errors import OutputError
+    with pytest.raises(OutputError, match=r"folder '.*no_such_folder' does not exist$"):
+        SwitchParameters().save(tmp_path / "no_such_folder" / "p.toml")
+    assert not (tmp_path / "no_such_folder").exists()
