@@ -77,6 +77,8 @@ SOLVERS = ("idas", "cvodes")
 MAX_CHUNK = 4096
 CALL_STEP = 128
 SHORT_CALL_FIRST_STEP = 0.1   # of a one-sample call's length at rtol = 1e-3 (a restart: often in stiff contact)
+RETRY_FIRST_STEP = 1e-6       # of a call's length: the first step of a call retried after a failed start
+RETRIED_FAILURES = ("IDA_CONV_FAIL", "IDA_ERR_FAIL", "CV_CONV_FAILURE", "CV_ERR_FAILURE")
 EVENT_FIRST_STEP = 1.0   # the same for a step to an event (from a sample on a smooth stretch: one step)
 SAMPLE_BLOCK = 64   # samples per mapped evaluation: larger blocks take longer to build and gain little
 ROUNDING_MARGIN = 10.0   # an acceleration's absolute tolerance is at least this many times its rounding error
@@ -178,7 +180,8 @@ class Integrator:
 
     def _call(self, n: int, first_step: float = SHORT_CALL_FIRST_STEP) -> _Call:
         """The integrator for n output intervals (built on first use, then cached); first_step: a
-        one-sample call's first step as a fraction of its length at rtol = 1e-3 (rule below)."""
+        one-sample call's first step as a fraction of its length at rtol = 1e-3 (rule below), or
+        any other value: the first step of every call at any tolerance (a retry)."""
         key = n if first_step == SHORT_CALL_FIRST_STEP else (n, first_step)
         if key not in self._cache:
             t0 = time.perf_counter()
@@ -191,7 +194,9 @@ class Integrator:
                     opts.update(quad_err_con=True, abstol=self.atol * ENERGY_NOMINAL)   # abstol: the quadratures'
             else:  # cvodes takes one absolute tolerance: that of a 0.01-sized variable
                 opts.update(abstol=self.atol * 1e-2, quad_err_con=self.energy_mode == "controlled")
-            if n == 1 and self.rtol > 1e-5:
+            if key != n:   # a retry: this first step, not IDAS's own choice
+                opts["step0"] = first_step
+            elif n == 1 and self.rtol > 1e-5:
                 # the short calls at events: IDAS's first step, 1/1000 of the call, then needs ~10
                 # doublings, each with a new Jacobian and LU. CasADi starts IDAS with x' = 0, so the
                 # first step's error estimate is about h |x'|: the step that passes scales with the
@@ -234,7 +239,18 @@ class Integrator:
             self.stats["calls"] += 1
             X[:], Z[:], Q[:] = x0, z0, 0.0 if q0 is None else q0
             return X, Z
-        return self._integrate(self._call(n), x0, z0, u, p, t0, t1, out, q0)
+        try:
+            return self._integrate(self._call(n), x0, z0, u, p, t0, t1, out, q0)
+        except SimulationError as failed:
+            # IDAS starts every call from x' = 0 and picks its own first step; at tight tolerances in
+            # stiff contact that first step can fail the corrector down to hmin in a call that a
+            # smaller first step integrates: one retry, then the first failure is what is reported
+            if not any(name in failed.solver_message for name in RETRIED_FAILURES):
+                raise
+            try:
+                return self._integrate(self._call(n, RETRY_FIRST_STEP), x0, z0, u, p, t0, t1, out, q0)
+            except SimulationError:
+                raise failed from None
 
     def _integrate(self, call: _Call, x0, z0, u, p, t0: float, t1: float, out=None, q0=None):
         """run() with the given integrator, from a state not at rest."""

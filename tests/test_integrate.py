@@ -179,6 +179,20 @@ def test_tight_tolerances_complete_on_fine_meshes(n):
     assert res.summary()["closed_at_s"] == pytest.approx(4.0092457, abs=2e-6)
 
 
+def test_a_call_whose_first_step_fails_is_retried_with_a_smaller_one(model):
+    """A motor with R_m x1.2, K_e x0.85, L_m x1.4, K_t x1.15 at 1e-8: the one-sample call that starts at the
+    sample before the cut-off (3.160 s, the blade pressed on its rail with 2.1 kN) failed the corrector down
+    to hmin (IDA_CONV_FAIL at t = 3.16 s) from IDAS's own first step. Retried from a first step of 1e-6 of
+    the call, the throw closes where a 1e-9 run closes (which integrates without a retry)."""
+    scale = {"R_m": 1.2, "K_e": 0.85, "L_m": 1.4, "K_t": 1.15}
+    params = model.params.replace(**{name: getattr(model.params, name) * f for name, f in scale.items()})
+    throw = {"voltage": 120.0, "t_step": 0.5, "t_end": 3.5, "params": params}
+    retried = simulate(model, rtol=1e-8, atol=1e-8, **throw)
+    tighter = simulate(model, rtol=1e-9, atol=1e-9, **throw)
+    assert retried.events.motor_off_at == pytest.approx(3.1609184, abs=1e-6)
+    assert retried.events.closed_at == pytest.approx(tighter.events.closed_at, abs=1e-7)
+
+
 def test_absolute_tolerances_have_a_rounding_floor(model):
     """Differential states get atol x their nominal size; an acceleration never less than ten times the
     rounding error of its equation, eps * sum_j |d alg_i / d x_j| x_nom_j / |d alg_i / d a_i| (computed here
