@@ -292,8 +292,8 @@ def build_parser() -> argparse.ArgumentParser:
                      help="parameter file (default: the built-in defaults; examples/power_consistent_motor.toml: "
                           "a motor with K_t = K_e)")
     sim.add_argument("--out", metavar="FILE.csv", type=output_file_arg("--out"),
-                     help="write the signals as CSV (header: name [unit]; first line: the run's metadata as JSON); "
-                          "the folder must exist")
+                     help="write the signals as CSV (header: name [unit], one row per sample; any CSV reader takes "
+                          "it, SimulationResult.from_csv reads it back); the folder must exist")
     sim.add_argument("--plot", metavar="FILE.png", type=plot_file_arg("--plot"),
                      help="write toe displacement, supply voltage and current vs time (png, pdf, svg, ...)")
     sim.add_argument("--json", action="store_true",

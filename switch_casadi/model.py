@@ -142,7 +142,7 @@ def check_mesh_for_tolerances(n_elements: int, rtol: float, atol: float) -> None
     """Refuse, before any work, a simulation on a mesh finer than its tolerances integrate."""
     limit = max_elements(rtol, atol)
     if n_elements > limit:
-        looser = [f"{limit_} at tolerances >= {bound:g}" for bound, limit_ in MESH_LIMITS if limit_ >= n_elements]
+        looser = [f"{limit_} at rtol = atol = {bound:g}" for bound, limit_ in MESH_LIMITS if limit_ >= n_elements]
         hint = f"; up to {looser[-1]}" if looser else ""
         raise ParameterError(f"n_elements = {n_elements} is finer than a throw integrates at rtol = {rtol:g}, "
                              f"atol = {atol:g}: at most {limit} elements per blade there{hint}. 20-40 elements "

@@ -170,18 +170,20 @@ class SwitchParameters:
     def as_dict(self) -> dict[str, float]:
         return {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
 
-    def to_toml(self) -> str:
-        """TOML text, one table per group, each value with its unit and source as a comment."""
+    def to_toml(self, sources: dict[str, str] | None = None) -> str:
+        """TOML text, one table per group, each value with its unit and source as a comment;
+        sources: {name: text} in place of the table's source (e.g. where a value was fitted)."""
+        sources = sources or {}
         lines = ["# switch-casadi parameters (SI units). Defaults: Li et al. 2023, Table 1, corrected."]
         for group in GROUPS:
             lines += ["", f"[{group}]"]
             for f in _fields_of(group):
                 lines.append(f"{f.name} = {float(getattr(self, f.name))!r}  "
-                             f"# [{f.metadata['unit']}] {f.metadata['source']}")
+                             f"# [{f.metadata['unit']}] {sources.get(f.name, f.metadata['source'])}")
         return "\n".join(lines) + "\n"
 
-    def save(self, path: str | Path) -> None:
-        write_text_atomic(Path(path), self.to_toml(), make_parents=False)
+    def save(self, path: str | Path, sources: dict[str, str] | None = None) -> None:
+        write_text_atomic(Path(path), self.to_toml(sources), make_parents=False)
 
     @classmethod
     def from_toml(cls, text: str, *, origin: str = "<string>") -> SwitchParameters:

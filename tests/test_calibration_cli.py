@@ -50,6 +50,11 @@ def test_calibrate_writes_a_parameter_file_and_figures(recordings, tmp_path, cap
     assert result["rmse"]["toe_a"] == pytest.approx(1e-4, rel=0.05)      # read in mm, fitted in m
     fitted = SwitchParameters.load(out)                                    # a file every --params accepts
     assert fitted.R_m == pytest.approx(result["estimates"]["R_m"])
+    lines = {line.split(" = ")[0]: line for line in out.read_text().splitlines() if " = " in line}
+    lo, hi = result["ci95"]["R_m"]
+    assert f"# [ohm] fitted to {recordings[0]}, {recordings[1]} by switch-casadi calibrate (95 % [{lo:.6g}, " \
+           f"{hi:.6g}])" in lines["R_m"]
+    assert "fitted" not in lines["L_m"] and "fitted" in lines["K_e"]       # what was not fitted keeps its source
     assert plot.exists() and (tmp_path / "fit_correlation.png").exists()
 
 

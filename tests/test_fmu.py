@@ -482,6 +482,10 @@ def test_cli_export_and_its_errors(tmp_path, capsys, monkeypatch):
     assert "argument --start: invalid choice: 'sideways'" in capsys.readouterr().err
     assert main(["export-fmu", "--out", str(out), "--params", str(tmp_path / "missing.toml")]) == 2
     assert "missing.toml" in capsys.readouterr().err
+    assert main(["export-fmu", "--out", str(tmp_path / "no" / "such" / "switch.fmu")]) == 2   # as every --out
+    assert "--out" in capsys.readouterr().err and not (tmp_path / "no").exists()
+    assert main(["export-fmu", "--out", str(tmp_path / "switch.zip")]) == 2
+    assert ".fmu" in capsys.readouterr().err
     monkeypatch.setattr("switch_casadi.fmu.build.resources.files", _no_fmpy)
     assert main(["export-fmu", "--out", str(out), "--elements", "4"]) == 2
     err = capsys.readouterr().err.strip().splitlines()

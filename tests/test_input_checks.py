@@ -103,7 +103,7 @@ def test_mesh_finer_than_its_tolerances_is_refused_up_front(capsys):
     assert (max_elements(1e-8, 1e-6), max_elements(1e-9, 1e-9), max_elements(1e-10, 1e-10)) == (200, 160, 80)
     assert max_elements(1e-12, 1e-3) == 20
     check_mesh_for_tolerances(1000, 1e-6, 1e-6)
-    refused = r"n_elements = 1200 .* at most 1000 .*; up to 1500 at tolerances >= 0.001"
+    refused = r"n_elements = 1200 .* at most 1000 .*; up to 1500 at rtol = atol = 0.001"
     with pytest.raises(ParameterError, match=refused):
         check_mesh_for_tolerances(1200, 1e-6, 1e-6)
     assert main(["simulate", "--elements", "1200"]) == 2          # refused before the model is built

@@ -69,6 +69,17 @@ def _static(spec):
     return table2_experiment() if spec == "table2" else read_static(spec)
 
 
+def _fitted_sources(result, args) -> dict[str, str]:
+    """The comment of each fitted value in the written file: fitted to what, and how well."""
+    data = ", ".join([*args.data, *([args.static] if args.static else [])])
+    out = {}
+    for name in result.names:
+        lo, hi = result.ci95[name]
+        known = "unidentifiable from these data" if name in result.unidentifiable else f"95 % [{lo:.6g}, {hi:.6g}]"
+        out[name] = f"fitted to {data} by switch-casadi calibrate ({known})"
+    return out
+
+
 def cmd_calibrate(args) -> int:
     from ..model import SwitchModel
     from .estimate import ConvergenceError, Settings, calibrate, profile_likelihood
@@ -91,7 +102,7 @@ def cmd_calibrate(args) -> int:
             result.profiles[name] = profile_likelihood(model, throws, result, name, start, static,
                                                        settings=settings)
     if args.out:
-        result.params.save(args.out)
+        result.params.save(args.out, _fitted_sources(result, args))
     if args.plot:
         _plots(result, throws, static, args.plot)
     if args.json:
@@ -195,7 +206,7 @@ def _common(p) -> None:
                    help="when the motor was cut, s, for a recording without supply_voltage (default: found in the "
                         "current, where it falls fastest after the inrush)")
     p.add_argument("--supply-tolerance", type=_positive, metavar="V",
-                   help="how far the replayed supply may be from the measured one, V (default: 4 times the "
+                   help="how far the replayed supply may be from the measured one, V (default: 3 times the "
                         "voltage's noise and at least 0.1 %% of its peak)")
     p.add_argument("--rtol", type=_positive, default=1e-6,
                    help="tolerance of the replays' integration (rtol = atol, nominal-scaled; default 1e-6)")

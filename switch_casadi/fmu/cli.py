@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import sys
 
-from ..cli import _load_params, positive_int, print_json
+from ..cli import _load_params, output_file_arg, positive_int, print_json
 
 
 def cmd_export_fmu(args) -> int:
@@ -40,7 +40,8 @@ def register(subparsers) -> None:
                     "balance's terms and the supervisor's events out, every parameter tunable with its unit. Needs "
                     "FMPy for the FMI headers (pip install 'switch-casadi[fmu]') and a C compiler ($CC, cc or gcc) "
                     "for the binary.")
-    e.add_argument("--out", metavar="FILE.fmu", required=True, help="the FMU to write")
+    e.add_argument("--out", metavar="FILE.fmu", required=True, type=output_file_arg("--out", ("fmu",)),
+                   help="the FMU to write (the folder must exist)")
     e.add_argument("--elements", type=positive_int, default=20, help="elements per blade (default 20)")
     e.add_argument("--params", metavar="FILE.toml", help="parameter file: the FMU parameters' start values "
                                                          "(default: the built-in defaults)")
