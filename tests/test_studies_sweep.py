@@ -52,8 +52,11 @@ dt = 0.01
 [parameters.mu]
 values = [0.1, 0.3]
 
-[parameters.L_m]
-values = [0.0108, 2e-6]     # 2 uH: IDAS fails its error test at the voltage step
+[parameters.length]
+values = [6.0]
+
+[parameters.planed_length]
+values = [5.037, 7.0]       # each valid alone; 7 m planed on a 6 m blade is not: the case fails
 """
 
 
@@ -76,7 +79,7 @@ def test_cases_cover_every_scenario_and_point_in_a_fixed_order():
     cases = expand(parse_spec(SMALL))
     assert [c["case"] for c in cases] == list(range(8))
     assert [c["scenario"] for c in cases] == ["healthy"] * 4 + ["drive_failed"] * 4
-    assert cases[1]["settings"] == {"mu": 0.1, "L_m": 2e-6}
+    assert cases[1]["settings"] == {"mu": 0.1, "length": 6.0, "planed_length": 7.0}
     assert parse_spec(SMALL.replace('"drive_failed"', '"dry_chairs:1"'))  # scenario settings are overridden
     assert expand(parse_spec(SMALL.replace('"drive_failed"', '"dry_chairs:1"')))[4]["settings"]["mu"] == 0.1
 
@@ -92,13 +95,14 @@ def test_small_sweep_records_results_traces_and_failures(tmp_path, cluster, caps
     df = read_results(out)
     assert df["case"].tolist() == list(range(8))
     failed = df[df["status"] == "failed"]
-    assert (failed["L_m"] == 2e-6).all() and failed["error"].str.contains("IDA_ERR_FAIL").all()
+    assert (failed["planed_length"] == 7.0).all()
+    assert failed["error"].str.startswith("ParameterError: planed_length = 7.0 m is longer than the blade").all()
     done = df[df["status"] == "done"]
-    assert done["error"].isna().all() and (done["L_m"] == 0.0108).all()
+    assert done["error"].isna().all() and (done["planed_length"] == 5.037).all()
     # each case is the simulate() call it describes (a local, independent run)
     row = done[(done["scenario"] == "drive_failed") & (done["mu"] == 0.3)].iloc[0]
     local = simulate(FAULTS["drive_failed"].structure.build(), t_step=0.2, t_end=1.5, dt=0.01,
-                     params=SwitchParameters(mu=0.3)).summary()
+                     params=SwitchParameters(mu=0.3, length=6.0)).summary()
     assert row["final_toe_a_mm"] == pytest.approx(local["final_toe_a_mm"], rel=1e-9)
     assert row["energy_J"] == pytest.approx(local["energy_J"], rel=1e-9)
     traces = read_traces(out)
@@ -180,7 +184,7 @@ def test_orphan_traces_are_dropped_and_temporary_files_ignored(tmp_path):
 
 
 def test_a_folder_belongs_to_one_spec(tmp_path, client):
-    spec = parse_spec(SMALL.replace("values = [0.1, 0.3]", "values = [0.1]").replace("2e-6]", "0.02]"))
+    spec = parse_spec(SMALL.replace("values = [0.1, 0.3]", "values = [0.1]").replace("5.037, 7.0]", "5.037, 5.5]"))
     run_sweep(spec, tmp_path, client=client, progress=False)
     with pytest.raises(ParameterError, match="holds another sweep"):
         run_sweep(parse_spec(SMALL), tmp_path, client=client, progress=False)
