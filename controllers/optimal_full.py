@@ -7,20 +7,31 @@ discretisation, which a replay with IDAS at tight tolerance checks. The same Pro
 same piecewise-linear profile through N+1 knots, the same OptimalProfile come out:
 
     variables   x(t) all states, a(t) the accelerations, V_0..V_N the knots, T (objective "time")
-    dynamics    x' = f(x, a, u(V)),  0 = g(x, a, u(V))             (model.dae_function)
+    dynamics    x' = f(x, a, u(V, s)),  0 = g(x, a, u(V, s))       (model.dae_function)
                 Radau IIA collocation of degree d on each knot interval (L-stable and stiffly
                 accurate: the blades' fast poles, down to about -2e9 1/s, are damped, not resolved)
-    start       x(0) = rest state,  V_0 = 0
-    path        |V_k| <= V_max,  |i| <= (1 - margin) i_max,  omega_g >= 0,  toe_a <= stroke
-                at every collocation point (omega_g >= 0: the screw does not back-drive)
-    closure     toe_a(T) = stroke,  0 <= toe_a'(T) <= (1 - margin) v_land,
+    start       x(0) = the end position the throw leaves,  V_0 = 0
+    path        |V_k| <= V_max,  |i| <= (1 - margin) i_max,  s omega_g >= 0,
+                0 <= toe_b,  toe_a <= stroke   at every collocation point
+                (s omega_g >= 0: the screw does not back-drive; no toe goes into its stock rail)
+    closure     the closing toe on its rail at T (normal: toe_a(T) = stroke; reverse: toe_b(T) = 0),
+                its speed towards the rail within [0, (1 - margin) v_land],
                 |V_N| / R_m <= (1 - margin) i_max
     objective   "energy": int V i dt (Radau quadrature), "peak_current": max |i|, "time": T
 
+Both directions (s = +1 normal, -1 reverse: the drives' relay, model.input_vector) are one NLP:
+the direction, the start state and the bounds are solve-time values. V is the supply in the throw
+direction, as simulate() and the harness take it. The start is the plant's state at switch-on
+(switch_on_state): the end position the throw leaves (rest before a normal throw, the normal end
+position before a reverse one) held until switch-on at t_start, as replay() and the harness hold
+it. Rest is an equilibrium; the normal end position is not quite one (its bent blades load the
+stretcher bars, whose dampers yield at the rate b_bar sets, so blade B's toe creeps towards its
+rail while held), and planning from the unheld state would close early on the plant.
+
 Contact and friction are the model's own (C1 contact that is exactly zero out of contact, friction
 v/sqrt(v^2 + eps^2) with the model's eps): nothing is smoothed further, because the plan is the
-plant. With toe_a <= stroke the stock-rail contact of blade A is never engaged before closure;
-blade B leaves its rail at once. The plan ends at closure, as the reduced design does; the profile
+plant. With the toe bounds the closing blade's stock-rail contact is never engaged before closure;
+the opening blade leaves its rail at once. The plan ends at closure, as the reduced design does; the profile
 then holds V_N until the supervisor cuts the motor off (cutoff_delay later), while the rotor stops
 on the rail and the current tends to V_N / R_m: the last closure constraint keeps that stall
 current inside the bound too. ``margin`` covers what the collocation points do not see (the
@@ -45,6 +56,7 @@ from switch_casadi.errors import ParameterError
 from switch_casadi.integrate import Integrator, _row_scales
 from switch_casadi.model import as_direction
 
+from .harness import start_state
 from .optimal import OptimalProfile, ProfilePlayer, ProfileRequest, _message, optimise, replay
 from .reduced import ReducedModel
 
@@ -90,13 +102,32 @@ class CollocationOptions:
 @dataclass
 class FullProfile(OptimalProfile):
     """An OptimalProfile designed on the full model, with the planned trajectory at the collocation
-    points (t_points from switch-on, X states, Z accelerations) and IPOPT's figures."""
+    points (t_points from switch-on, X states, Z accelerations), the state at switch-on it starts
+    from (start, after the end position was held for t_start s) and IPOPT's figures."""
 
+    t_start: float = 1.0
+    start: np.ndarray = field(default_factory=lambda: np.zeros(0))
     t_points: np.ndarray = field(default_factory=lambda: np.zeros(0))
     X: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
     Z: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
     solver_stats: dict = field(default_factory=dict)
     warm_start: OptimalProfile | None = None
+
+
+def switch_on_state(model, direction, t_start: float = 1.0, params=None) -> np.ndarray:
+    """The plant's state at switch-on of a throw in ``direction``: the end position the throw leaves
+    (harness.start_state) held for t_start s with the motor's supply at 0 V and the relay as the last
+    throw left it, as simulate(), replay() and the harness hold it before switch-on."""
+    from switch_casadi.simulate import simulate
+    if not (isinstance(t_start, int | float) and np.isfinite(t_start) and t_start >= 0):
+        raise ParameterError(f"t_start = {t_start!r} s must be a number >= 0")
+    d = as_direction(direction)
+    x0 = start_state(model, params, d)
+    if t_start == 0:
+        return x0
+    held = simulate(model, 0.0, t_step=t_start, t_end=t_start, dt=t_start, params=params, supervise=False,
+                    direction=d.name, start=x0)
+    return held.final_state()
 
 
 def radau_coefficients(degree: int):
@@ -116,7 +147,7 @@ def radau_coefficients(degree: int):
 
 class FullDesigner:
     """The collocation NLP of one model, mesh and objective, built once and solved for any request
-    of that shape (bounds, throw time, parameters are solve-time values)."""
+    of that shape (bounds, throw time, direction, parameters are solve-time values)."""
 
     def __init__(self, model, request: ProfileRequest, options: CollocationOptions = CollocationOptions()):
         self.model, self.options = model, options
@@ -126,7 +157,7 @@ class FullDesigner:
         x_nom, _ = model.nominal_magnitudes()
         self.x_nom = x_nom
         self.nx = len(x_nom)
-        self._outputs = [model.outputs.index(n) for n in ("current", "toe_a", "toe_a_velocity", "power")]
+        self._outputs = [model.outputs.index(n) for n in ("current", "toe_a_velocity", "toe_b_velocity", "power")]
         self._toe_a, self._toe_b = model.output_states["toe_a"], model.output_states["toe_b"]
         drives = range(len(model.actuators))
         self._omega_g = [model.states.index(f"act{j}.omega_g") for j in drives]
@@ -140,7 +171,8 @@ class FullDesigner:
 
     # ------------------------------------------------------------------ the NLP
     def _interval(self) -> ca.Function:
-        """Residuals, outputs, accelerations and energy of one knot interval (SX, scaled states).
+        """Residuals, outputs (current, both toes' speeds), accelerations and energy of one knot
+        interval (SX, scaled states) with the relay at s (+1 normal, -1 reverse).
 
         The accelerations are the derivatives of the velocities' collocation polynomials
         (a = v' holds exactly), so the DAE's 0 = M a + C v + K q - F is collocated as the implicit
@@ -149,9 +181,12 @@ class FullDesigner:
         """
         m, d, nx = self.model, self.options.degree, self.nx
         xs, Xc = ca.SX.sym("xs", nx), ca.SX.sym("Xc", nx, d)
-        v0, v1, h, p = ca.SX.sym("v0"), ca.SX.sym("v1"), ca.SX.sym("h"), ca.SX.sym("p", m.p.numel())
-        u_off = ca.DM(m.input_vector(0.0, 0.0, on=1.0))
-        u_sel = ca.DM(m.input_vector(1.0, 0.0, on=1.0)) - u_off
+        v0, v1, h, s = ca.SX.sym("v0"), ca.SX.sym("v1"), ca.SX.sym("h"), ca.SX.sym("s")
+        p = ca.SX.sym("p", m.p.numel())
+        u_normal = ca.DM(m.input_vector(0.0, 0.0, on=1.0, direction=1.0))
+        u_relay = (u_normal - ca.DM(m.input_vector(0.0, 0.0, on=1.0, direction=-1.0))) / 2   # the relay entries
+        u_off = u_normal + (s - 1) * u_relay                                                   # relay at s
+        u_sel = ca.DM(m.input_vector(1.0, 0.0, on=1.0)) - u_normal
         sx, rows = ca.DM(self.x_nom), ca.DM(_row_scales(m))
         points = [xs] + [Xc[:, r] for r in range(d)]
         residuals, outputs, accelerations, energy = [], [], [], 0
@@ -166,9 +201,9 @@ class FullDesigner:
             outputs.append(y[:3])
             accelerations.append(z)
             energy += h * self.B[r] * y[3]
-        return ca.Function("collocation_interval", [xs, Xc, v0, v1, h, p],
+        return ca.Function("collocation_interval", [xs, Xc, v0, v1, h, s, p],
                            [ca.vertcat(*residuals), ca.horzcat(*outputs), ca.horzcat(*accelerations), energy],
-                           ["xs", "Xc", "v0", "v1", "h", "p"], ["residual", "outputs", "accelerations", "energy"])
+                           ["xs", "Xc", "v0", "v1", "h", "s", "p"], ["residual", "outputs", "accelerations", "energy"])
 
     def _split_states(self):
         """Indices of the velocities whose derivatives are the algebraic accelerations (v' = a in the
@@ -186,22 +221,21 @@ class FullDesigner:
     def _build(self):
         m, d, N, nx = self.model, self.options.degree, self.N, self.nx
         X, V = ca.MX.sym("X", nx, d * N), ca.MX.sym("V", N + 1)
-        p = ca.MX.sym("p", m.p.numel())
+        p, s, x0 = ca.MX.sym("p", m.p.numel()), ca.MX.sym("s"), ca.MX.sym("x0", nx)   # x0 scaled
         timed = self.objective == "time"
         T = ca.MX.sym("T") if timed else ca.MX.sym("T_given")
         peak = ca.MX.sym("peak") if self.objective == "peak_current" else None
-        x0 = ca.DM(m.rest_state() / self.x_nom)
         starts = ca.horzcat(x0, X[:, [d * k + d - 1 for k in range(N - 1)]])
         h = ca.repmat(T / N, 1, N)
-        res, out, acc, energy = self._interval().map(N, "serial")(starts, X, V[:N].T, V[1:].T, h, p)
-        current, toe_speed = out[0, :].T, out[2, -1]
-        g = [ca.vec(res), current, toe_speed, V[N] / p[self._R_m]]
+        res, out, acc, energy = self._interval().map(N, "serial")(starts, X, V[:N].T, V[1:].T, h, s, p)
+        current = out[0, :].T
+        g = [ca.vec(res), current, out[1:, -1], V[N] / p[self._R_m]]   # out[1:, -1]: both toes' speeds at T
         if peak is not None:
             g += [current - peak, current + peak]
-        self.evaluate = ca.Function("evaluate", [X, V, T, p], [acc, ca.sum2(energy)])
+        self.evaluate = ca.Function("evaluate", [X, V, T, s, x0, p], [acc, ca.sum2(energy)])
         objective = {"energy": ca.sum2(energy) / 100, "peak_current": peak, "time": T}[self.objective]
         w = [ca.vec(X), V] + ([T] if timed else []) + ([peak] if peak is not None else [])
-        params = ca.vertcat(p, T) if not timed else p
+        params = ca.vertcat(p, s, x0, *([] if timed else [T]))
         self.n_res, self.n_pts = res.numel(), d * N
         nlp = {"x": ca.vertcat(*w), "p": params, "f": objective, "g": ca.vertcat(*g)}
         o = self.options
@@ -215,13 +249,16 @@ class FullDesigner:
     # ------------------------------------------------------------------ bounds and solve
     def _bounds(self, rq: ProfileRequest, p: np.ndarray):
         N, nx, npts = self.N, self.nx, self.n_pts
-        lim = 1 - self.options.margin
+        lim, d = 1 - self.options.margin, as_direction(rq.direction)
         lbX, ubX = np.full((nx, npts), -np.inf), np.full((nx, npts), np.inf)
         stroke = p[self._stroke]
-        lbX[self._omega_g] = 0.0
-        lbX[self._toe_b] = 0.0                    # blade B leaves its stock rail and stays off it
-        ubX[self._toe_a] = stroke                 # blade A reaches its rail at T, not before
-        lbX[self._toe_a, -1] = stroke
+        (lbX if d.sign > 0 else ubX)[self._omega_g] = 0.0   # the screw turns in the throw direction only
+        lbX[self._toe_b] = 0.0                    # no toe into its stock rail: the opening blade leaves
+        ubX[self._toe_a] = stroke                 # its rail, the closing one reaches its rail at T, not before
+        if d.sign > 0:
+            lbX[self._toe_a, -1] = stroke
+        else:
+            ubX[self._toe_b, -1] = 0.0
         lbX, ubX = lbX / self.x_nom[:, None], ubX / self.x_nom[:, None]
         lbV, ubV = np.full(N + 1, -rq.v_max), np.full(N + 1, rq.v_max)
         lbV[0] = ubV[0] = 0.0
@@ -230,8 +267,11 @@ class FullDesigner:
             lbx.append([0.1]), ubx.append([60.0])
         if self.objective == "peak_current":
             lbx.append([0.0]), ubx.append([rq.i_max])
-        lbg = [np.zeros(self.n_res), np.full(npts, -lim * rq.i_max), [0.0], [-lim * rq.i_max]]
-        ubg = [np.zeros(self.n_res), np.full(npts, lim * rq.i_max), [lim * rq.v_land], [lim * rq.i_max]]
+        free, landing = [-np.inf, np.inf], [0.0, lim * rq.v_land]        # toe speeds at T: (toe_a', toe_b')
+        speeds = np.array([landing, free] if d.sign > 0 else [free, [-lim * rq.v_land, 0.0]])
+        speed_lb, speed_ub = speeds[:, 0], speeds[:, 1]
+        lbg = [np.zeros(self.n_res), np.full(npts, -lim * rq.i_max), speed_lb, [-lim * rq.i_max]]
+        ubg = [np.zeros(self.n_res), np.full(npts, lim * rq.i_max), speed_ub, [lim * rq.i_max]]
         if self.objective == "peak_current":
             lbg += [np.full(npts, -np.inf), np.zeros(npts)]
             ubg += [np.zeros(npts), np.full(npts, np.inf)]
@@ -243,33 +283,41 @@ class FullDesigner:
         return (knots[:-1, None] + (T / self.N) * self.tau[None, 1:]).ravel()
 
     def solve(self, rq: ProfileRequest, params=None, warm: OptimalProfile | None = None,
-              guess: tuple | None = None) -> FullProfile:
-        """Solve for request rq (its objective and interval count must be this designer's); guess:
-        (T, V knots, X states at the collocation points), else made from warm by a full-model simulation."""
+              guess: tuple | None = None, t_start: float = 1.0) -> FullProfile:
+        """Solve for request rq (its objective and interval count must be this designer's) in its
+        direction, from the state at switch-on after the end position the throw leaves was held for
+        t_start s (switch_on_state); guess: (T, V knots, X states at the collocation points), else
+        made from warm (a profile in the same direction) by a full-model simulation."""
         if rq.objective != self.objective or rq.intervals != self.N:
             raise ParameterError(f"this designer solves objective {self.objective!r} on {self.N} intervals, "
                                  f"not {rq.objective!r} on {rq.intervals}")
-        p = self.model.parameter_vector(params)
-        T0, V0, X0 = guess if guess is not None else self.initial_guess(warm, params)
+        if guess is None and warm is not None and warm.request.direction != rq.direction:
+            raise ParameterError(f"warm start: a {warm.request.direction} profile cannot start a "
+                                 f"{rq.direction} design")
+        d, p = as_direction(rq.direction), self.model.parameter_vector(params)
+        start = switch_on_state(self.model, d, t_start, params)
+        T0, V0, X0 = guess if guess is not None else self.initial_guess(warm, start, params)
         w0 = [(X0 / self.x_nom).ravel(), V0]   # X0 is (points, states): its rows are vec's columns
         if self.objective == "time":
             w0.append([T0])
         if self.objective == "peak_current":
             w0.append([np.max(np.abs(X0[:, self._currents].sum(axis=1)))])
         lbx, ubx, lbg, ubg = self._bounds(rq, p)
-        start = time.perf_counter()
-        sol = self.solver(x0=np.concatenate(w0), p=p if self.objective == "time" else np.r_[p, rq.throw_time],
-                          lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg)
-        wall = time.perf_counter() - start
-        return self._profile(rq, sol, p, wall, warm)
+        clock = time.perf_counter()
+        given = np.r_[p, d.sign, start / self.x_nom, [] if self.objective == "time" else [rq.throw_time]]
+        sol = self.solver(x0=np.concatenate(w0), p=given, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg)
+        wall = time.perf_counter() - clock
+        profile = self._profile(rq, sol, p, start, wall, warm)
+        profile.t_start = float(t_start)
+        return profile
 
-    def _profile(self, rq, sol, p, wall, warm) -> FullProfile:
-        m, N, nx, npts = self.model, self.N, self.nx, self.n_pts
+    def _profile(self, rq, sol, p, start, wall, warm) -> FullProfile:
+        m, N, nx, npts, d = self.model, self.N, self.nx, self.n_pts, as_direction(rq.direction)
         stats = self.solver.stats()
         w = np.asarray(sol["x"]).ravel()
         Xs, V = w[:nx * npts].reshape(npts, nx), w[nx * npts:nx * npts + N + 1]
         T = float(w[nx * npts + N + 1]) if self.objective == "time" else float(rq.throw_time)
-        acc, energy = self.evaluate(Xs.T, V, T, p)
+        acc, energy = self.evaluate(Xs.T, V, T, d.sign, start / self.x_nom, p)
         X, Z, V = Xs * self.x_nom, np.asarray(acc).T, np.clip(V, -rq.v_max, rq.v_max)   # IPOPT relaxes bounds by 1e-8
         Y = np.asarray(m.output_function(0, X.T, Z.T, np.zeros((len(m.inputs), 1)), p))
         ok, status = bool(stats["success"]), stats["return_status"]
@@ -280,59 +328,60 @@ class FullDesigner:
                         "variables": int(w.size), "constraints": int(np.asarray(sol["g"]).size)}
         predicted = {"peak_current_A": float(np.max(np.abs(Y[m.outputs.index("current")]))),
                      "energy_J": float(energy), "throw_time_s": T,
-                     "landing_speed_m_s": float(Y[m.outputs.index("toe_a_velocity"), -1])}
+                     "landing_speed_m_s": d.sign * float(Y[m.outputs.index(f"toe_{d.closing.lower()}_velocity"), -1])}
         message = (f"IPOPT on the full model: {status}" if ok
                    else f"no profile found on the full model (IPOPT: {status})")
         return FullProfile(rq, ok, status, message, T, np.linspace(0.0, T, N + 1), V, predicted, wall,
-                           t_points=self.collocation_times(T), X=X, Z=Z, solver_stats=solver_stats, warm_start=warm)
+                           start=start, t_points=self.collocation_times(T), X=X, Z=Z, solver_stats=solver_stats,
+                           warm_start=warm)
 
-    def initial_guess(self, warm: OptimalProfile, params=None):
+    def initial_guess(self, warm: OptimalProfile, start: np.ndarray, params=None):
         """(T, V, X): the warm profile's knots on this mesh and this discretisation's own response to
-        them: interval by interval, the collocation equations solved by Newton's method from the full
-        model's IDAS response (sampled at the collocation points). The start then satisfies the
-        discretised DAE exactly, where the samples would not (the shaft's 109 Hz mode, which the
-        collocation damps, rings in them)."""
+        them, in the warm profile's direction from state ``start`` at switch-on: interval by interval,
+        the collocation equations solved by Newton's method from the full model's IDAS response
+        (sampled at the collocation points). The start then satisfies the discretised DAE exactly,
+        where the samples would not (the shaft's 109 Hz mode, which the collocation damps, rings in
+        them; a reverse throw's first microseconds, where the bars' dampers take up the blades' load)."""
         from switch_casadi.simulate import simulate
         T, d, p = warm.throw_time, self.options.degree, self.model.parameter_vector(params)
+        direction = as_direction(warm.request.direction)
         knots = np.linspace(0.0, T, self.N + 1)
         V = np.interp(knots, warm.t, warm.V)
         V[0] = 0.0
         res = simulate(self.model, list(zip(knots, V, strict=True)), t_step=0.0, t_end=T, dt=min(1e-3, T / 1000),
-                       params=params, supervise=False)
+                       params=params, supervise=False, direction=direction.name, start=start)
         tc = self.collocation_times(T)
         X = np.column_stack([np.interp(tc, res.t, col) for col in res.X.T]) / self.x_nom
         step = self._step_solver()
-        xs = self.model.rest_state() / self.x_nom
+        xs = start / self.x_nom
         for k in range(self.N):
             rows = slice(d * k, d * (k + 1))
-            sol = np.asarray(step(X[rows].T, xs, V[k], V[k + 1], T / self.N, p))
+            sol = np.asarray(step(X[rows].ravel(), np.r_[xs, V[k], V[k + 1], T / self.N, direction.sign, p]))
             if np.all(np.isfinite(sol)):
-                X[rows] = sol.T
+                X[rows] = sol.reshape(d, self.nx)
             xs = X[d * k + d - 1]
         return T, V, X * self.x_nom
 
     def _step_solver(self) -> ca.Function:
-        """Xc = step(guess, xs, v0, v1, h, p): one interval's collocation equations solved for its points."""
+        """vec(Xc) = step(vec(guess), [xs, v0, v1, h, s, p]): one interval's collocation equations solved
+        for its points (vec: the points' states one after another)."""
         nx, d = self.nx, self.options.degree
-        Xc, xs, v0, v1, h, p = (ca.SX.sym("Xc", nx, d), ca.SX.sym("xs", nx), ca.SX.sym("v0"), ca.SX.sym("v1"),
-                                ca.SX.sym("h"), ca.SX.sym("p", self.model.p.numel()))
-        residual = self._interval()(xs, Xc, v0, v1, h, p)[0]
-        root = ca.rootfinder("collocation_step", "newton", {"x": ca.vec(Xc), "p": ca.vertcat(xs, v0, v1, h, p),
+        Xc, xs, v0, v1, h, s, p = (ca.SX.sym("Xc", nx, d), ca.SX.sym("xs", nx), ca.SX.sym("v0"), ca.SX.sym("v1"),
+                                   ca.SX.sym("h"), ca.SX.sym("s"), ca.SX.sym("p", self.model.p.numel()))
+        residual = self._interval()(xs, Xc, v0, v1, h, s, p)[0]
+        return ca.rootfinder("collocation_step", "newton", {"x": ca.vec(Xc), "p": ca.vertcat(xs, v0, v1, h, s, p),
                                                             "g": residual},
                              {"linear_solver": "csparse", "error_on_fail": False, "max_iter": 50})
-        g0 = ca.MX.sym("g0", nx, d)
-        xm, v0m, v1m, hm, pm = ca.MX.sym("xs", nx), ca.MX.sym("v0"), ca.MX.sym("v1"), ca.MX.sym("h"), \
-            ca.MX.sym("p", self.model.p.numel())
-        out = ca.reshape(root(ca.vec(g0), ca.vertcat(xm, v0m, v1m, hm, pm)), nx, d)
-        return ca.Function("step", [g0, xm, v0m, v1m, hm, pm], [out])
 
 
 WARM_INTERVALS = 60   # the reduced design's own resolution: its RK4 stays stable and accurate there
 
 
 def optimise_full(request: ProfileRequest, model, params=None, options: CollocationOptions = CollocationOptions(),
-                  warm: OptimalProfile | None = None, designer: FullDesigner | None = None) -> FullProfile:
-    """Solve the request on the full model, warm-started from the reduced design (computed here
+                  warm: OptimalProfile | None = None, designer: FullDesigner | None = None,
+                  t_start: float = 1.0) -> FullProfile:
+    """Solve the request on the full model in its direction, for a switch-on at t_start (the end
+    position held until then: switch_on_state), warm-started from the reduced design (computed here
     unless given). A request the reduced design finds infeasible is returned at once, unsuccessful,
     with the reduced design's reason (a throw faster than the no-load speed allows fails on any model)."""
     start = time.perf_counter()
@@ -342,9 +391,9 @@ def optimise_full(request: ProfileRequest, model, params=None, options: Collocat
     if not warm.success:
         return FullProfile(request, False, warm.status, f"warm start on the reduced model failed: {warm.message}",
                            warm.throw_time, warm.t, warm.V, dict(warm.predicted), time.perf_counter() - start,
-                           warm_start=warm)
+                           t_start=t_start, warm_start=warm)
     designer = designer or FullDesigner(model, request, options)
-    profile = designer.solve(request, params, warm)
+    profile = designer.solve(request, params, warm, t_start=t_start)
     profile.solve_s = time.perf_counter() - start
     if not profile.success and profile.status in LIMIT_STATUSES:
         profile.message = (f"no profile found on the full model: IPOPT stopped at a limit ({profile.status}, "
@@ -354,11 +403,22 @@ def optimise_full(request: ProfileRequest, model, params=None, options: Collocat
     return profile
 
 
-def verify(model, profile: OptimalProfile, t_start: float = 1.0, params=None, rtol: float = 1e-8) -> dict:
-    """Replay a profile on the full model with IDAS at tolerance rtol (optimal.replay) and check the
-    request's bounds as they are, with no allowance: {"bounds": {name: held}, "excess": {...}, ...}."""
+VERIFY_SOLVERS = {"normal": "idas", "reverse": "cvodes"}   # the replay integrator by direction (verify)
+
+
+def verify(model, profile: OptimalProfile, t_start: float | None = None, params=None, rtol: float = 1e-8,
+           solver: str | None = None) -> dict:
+    """Replay a profile on the full model at tolerance rtol (optimal.replay, in the request's direction
+    from the end position it leaves, switched on at t_start: default the profile's own, else 1 s) and
+    check the request's bounds as they are, with no allowance: {"bounds": {name: held}, "excess":
+    {...}, "solver": ..., ...}. solver: default IDAS for a normal throw, CVODES for a reverse one
+    (from the normal end position, where the bars' dampers take up the bent blades' load, IDAS's
+    first step fails its error test at such tolerances on the finer meshes)."""
     rq = profile.request
-    rep = replay(model, profile, t_start, params, Integrator(model, "idas", rtol, rtol))
+    t_start = getattr(profile, "t_start", 1.0) if t_start is None else t_start
+    solver = solver or VERIFY_SOLVERS[rq.direction]
+    rep = replay(model, profile, t_start, params, Integrator(model, solver, rtol, rtol))
+    rep["solver"] = solver
     s, res = rep["summary"], rep["result"]
     landing, peak_v = s["landing_speed_m_s"], float(np.max(np.abs(res["supply_voltage"])))
     rep["bounds"] = {"closed": s["closed"], "voltage": peak_v <= rq.v_max, "current": s["peak_current_A"] <= rq.i_max,
@@ -369,21 +429,19 @@ def verify(model, profile: OptimalProfile, t_start: float = 1.0, params=None, rt
 
 
 class FullProfilePlayer(ProfilePlayer):
-    """ProfilePlayer whose profile is designed on the harness's full design model at reset."""
+    """ProfilePlayer whose profile for each direction is designed on the harness's full design model
+    at the first reset in that direction (one NLP, built once, serves both directions)."""
 
     name = "optimal-full"
 
     def __init__(self, request: ProfileRequest | None = None, profile: OptimalProfile | None = None,
                  options: CollocationOptions = CollocationOptions()):
         super().__init__(request or PLAYER_REQUEST, profile)
-        self.options = options
+        self.options, self.designer = options, None
 
-    def reset(self, context) -> None:
-        if as_direction(context.direction).name != self.request.direction:
-            raise ParameterError(f"{self.name} plans {self.request.direction} throws on the full model, "
-                                 f"not {as_direction(context.direction).name} ones")
-        if self.profile is None:
-            self.profile = optimise_full(self.request, context.model, options=self.options)
-            if not self.profile.success:
-                raise ParameterError(self.profile.message)
-        super().reset(context)
+    def _design(self, context) -> FullProfile:
+        request = replace(self.request, v_max=min(self.request.v_max, context.v_max), direction=self.direction)
+        if self.designer is None or self.designer.model is not context.model:
+            self.designer = FullDesigner(context.model, request, self.options)
+        return optimise_full(request, context.model, options=self.options, designer=self.designer,
+                             t_start=context.t_start)
