@@ -229,7 +229,8 @@ class FullDesigner:
         h = ca.repmat(T / N, 1, N)
         res, out, acc, energy = self._interval().map(N, "serial")(starts, X, V[:N].T, V[1:].T, h, s, p)
         current = out[0, :].T
-        g = [ca.vec(res), current, out[1:, -1], V[N] / p[self._R_m]]   # out[1:, -1]: both toes' speeds at T
+        landing = ((1 + s) * out[1, -1] - (1 - s) * out[2, -1]) / 2   # the closing toe's speed towards its rail
+        g = [ca.vec(res), current, landing, V[N] / p[self._R_m]]
         if peak is not None:
             g += [current - peak, current + peak]
         self.evaluate = ca.Function("evaluate", [X, V, T, s, x0, p], [acc, ca.sum2(energy)])
@@ -267,11 +268,8 @@ class FullDesigner:
             lbx.append([0.1]), ubx.append([60.0])
         if self.objective == "peak_current":
             lbx.append([0.0]), ubx.append([rq.i_max])
-        free, landing = [-np.inf, np.inf], [0.0, lim * rq.v_land]        # toe speeds at T: (toe_a', toe_b')
-        speeds = np.array([landing, free] if d.sign > 0 else [free, [-lim * rq.v_land, 0.0]])
-        speed_lb, speed_ub = speeds[:, 0], speeds[:, 1]
-        lbg = [np.zeros(self.n_res), np.full(npts, -lim * rq.i_max), speed_lb, [-lim * rq.i_max]]
-        ubg = [np.zeros(self.n_res), np.full(npts, lim * rq.i_max), speed_ub, [lim * rq.i_max]]
+        lbg = [np.zeros(self.n_res), np.full(npts, -lim * rq.i_max), [0.0], [-lim * rq.i_max]]
+        ubg = [np.zeros(self.n_res), np.full(npts, lim * rq.i_max), [lim * rq.v_land], [lim * rq.i_max]]
         if self.objective == "peak_current":
             lbg += [np.full(npts, -np.inf), np.zeros(npts)]
             ubg += [np.zeros(npts), np.full(npts, np.inf)]
@@ -445,3 +443,13 @@ class FullProfilePlayer(ProfilePlayer):
             self.designer = FullDesigner(context.model, request, self.options)
         return optimise_full(request, context.model, options=self.options, designer=self.designer,
                              t_start=context.t_start)
+
+    def reset(self, context) -> None:
+        super().reset(context)
+        self.period = context.dt
+
+    def step(self, m) -> float:
+        """The profile's mean over the control period ahead, which the harness then holds: every period
+        gets the plan's volt-seconds (the profile's value at the period's start lags it by half a period)."""
+        pieces = self.voltage.pieces(m.t, m.t + self.period)
+        return sum((b - a) * (v + slope * (b - a) / 2) for a, b, v, slope in pieces) / self.period
