@@ -3,14 +3,14 @@
 optimal.py plans on the 3-state reduced model (fast, a few seconds); this module plans on the
 SwitchModel's own semi-explicit DAE (eq 25 with eqs 1-8: every blade node, the stretcher bars, the
 shaft, the lock), so the bounds it imposes are bounds on the plant to the accuracy of the
-discretisation, which a replay with IDAS at tight tolerance checks. The same ProfileRequest, the
+discretisation, which a replay at tight tolerance checks (verify). The same ProfileRequest, the
 same piecewise-linear profile through N+1 knots, the same OptimalProfile come out:
 
     variables   x(t) all states, a(t) the accelerations, V_0..V_N the knots, T (objective "time")
     dynamics    x' = f(x, a, u(V, s)),  0 = g(x, a, u(V, s))       (model.dae_function)
                 Radau IIA collocation of degree d on each knot interval (L-stable and stiffly
                 accurate: the blades' fast poles, down to about -2e9 1/s, are damped, not resolved)
-    start       x(0) = the end position the throw leaves,  V_0 = 0
+    start       x(0) = the state at switch-on (switch_on_state),  V_0 = 0
     path        |V_k| <= V_max,  |i| <= (1 - margin) i_max,  s omega_g >= 0,
                 0 <= toe_b,  toe_a <= stroke   at every collocation point
                 (s omega_g >= 0: the screw does not back-drive; no toe goes into its stock rail)
@@ -339,7 +339,7 @@ class FullDesigner:
         the collocation equations solved by Newton's method from the full model's IDAS response
         (sampled at the collocation points). The start then satisfies the discretised DAE exactly,
         where the samples would not (the shaft's 109 Hz mode, which the collocation damps, rings in
-        them; a reverse throw's first microseconds, where the bars' dampers take up the blades' load)."""
+        them)."""
         from switch_casadi.simulate import simulate
         T, d, p = warm.throw_time, self.options.degree, self.model.parameter_vector(params)
         direction = as_direction(warm.request.direction)
@@ -409,9 +409,10 @@ def verify(model, profile: OptimalProfile, t_start: float | None = None, params=
     """Replay a profile on the full model at tolerance rtol (optimal.replay, in the request's direction
     from the end position it leaves, switched on at t_start: default the profile's own, else 1 s) and
     check the request's bounds as they are, with no allowance: {"bounds": {name: held}, "excess":
-    {...}, "solver": ..., ...}. solver: default IDAS for a normal throw, CVODES for a reverse one
-    (from the normal end position, where the bars' dampers take up the bent blades' load, IDAS's
-    first step fails its error test at such tolerances on the finer meshes)."""
+    {...}, "solver": ..., ...}. solver: default IDAS for a normal throw, CVODES for a reverse one:
+    the normal end position is not an equilibrium of the DAE (its toes' rotations start with large
+    accelerations while the bars' dampers take up the bent blades' load), and IDAS's first step
+    from it fails its error test at such tolerances on the finer meshes."""
     rq = profile.request
     t_start = getattr(profile, "t_start", 1.0) if t_start is None else t_start
     solver = solver or VERIFY_SOLVERS[rq.direction]
