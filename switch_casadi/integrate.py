@@ -77,7 +77,9 @@ SOLVERS = ("idas", "cvodes")
 MAX_CHUNK = 4096
 CALL_STEP = 128
 SHORT_CALL_FIRST_STEP = 0.1   # of a one-sample call's length at rtol = 1e-3 (a restart: often in stiff contact)
-RETRY_FIRST_STEP = 1e-6       # of a call's length: the first step of a call retried after a failed start
+# of a call's length: the first steps of a call retried after a failed start, in turn (1e-12: a start far from
+# equilibrium, e.g. a reverse throw from the normal end position, whose blades accelerate at once)
+RETRY_FIRST_STEPS = (1e-6, 1e-12)
 RETRIED_FAILURES = ("IDA_CONV_FAIL", "IDA_ERR_FAIL", "CV_CONV_FAILURE", "CV_ERR_FAILURE")
 EVENT_FIRST_STEP = 1.0   # the same for a step to an event (from a sample on a smooth stretch: one step)
 SAMPLE_BLOCK = 64   # samples per mapped evaluation: larger blocks take longer to build and gain little
@@ -245,14 +247,17 @@ class Integrator:
             return self._integrate(self._call(n), x0, z0, u, p, t0, t1, out, q0)
         except SimulationError as failed:
             # IDAS starts every call from x' = 0 and picks its own first step; at tight tolerances in
-            # stiff contact that first step can fail the corrector down to hmin in a call that a
-            # smaller first step integrates: one retry, then the first failure is what is reported
+            # stiff contact, or from a state far from equilibrium, that first step can fail down to
+            # hmin in a call that a smaller first step integrates: retried, and if every retry fails
+            # the first failure is what is reported
             if not any(name in failed.solver_message for name in RETRIED_FAILURES):
                 raise
-            try:
-                return self._integrate(self._call(n, RETRY_FIRST_STEP, retry=True), x0, z0, u, p, t0, t1, out, q0)
-            except SimulationError:
-                raise failed from None
+            for first_step in RETRY_FIRST_STEPS:
+                try:
+                    return self._integrate(self._call(n, first_step, retry=True), x0, z0, u, p, t0, t1, out, q0)
+                except SimulationError:
+                    continue
+            raise failed from None
 
     def _integrate(self, call: _Call, x0, z0, u, p, t0: float, t1: float, out=None, q0=None):
         """run() with the given integrator, from a state not at rest."""

@@ -193,6 +193,17 @@ def test_a_call_whose_first_step_fails_is_retried_with_a_smaller_one(model):
     assert retried.events.closed_at == pytest.approx(tighter.events.closed_at, abs=1e-7)
 
 
+def test_a_reverse_throw_from_the_normal_end_integrates_at_tight_tolerances(model):
+    """From end_state("normal") the blades accelerate at once (the bars' dampers carry no force at rest):
+    IDAS's own first step, and a first step of 1e-6 of the call, failed the error test down to hmin at t = 0
+    at 1e-7 and tighter (IDA_ERR_FAIL). From 1e-12 of the call the throw integrates, and its closure converges
+    with the tolerance: 1e-8 within 1 ns of 1e-10."""
+    tight = simulate(model, direction="reverse", rtol=1e-8, atol=1e-8, t_end=4.5)
+    tighter = simulate(model, direction="reverse", rtol=1e-10, atol=1e-10, t_end=4.5)
+    assert tight.events.closed_at == pytest.approx(tighter.events.closed_at, abs=1e-9)
+    assert tighter.events.closed_at == pytest.approx(4.0024228, abs=1e-6)     # the 1e-6 default run: 4.0024229
+
+
 def test_absolute_tolerances_have_a_rounding_floor(model):
     """Differential states get atol x their nominal size; an acceleration never less than ten times the
     rounding error of its equation, eps * sum_j |d alg_i / d x_j| x_nom_j / |d alg_i / d a_i| (computed here
