@@ -6,7 +6,7 @@ Run: .venv/bin/python benchmarks/bench_optimal_full.py [--elements 20] [--interv
 For each direction and objective (3.4 s throw for energy and peak current): the reduced design
 (optimal.optimise, the baseline, timed in the same run, on at least its own 60 intervals) and the
 full-model design (optimal_full.optimise_full, warm started from it), each replayed at rtol = atol =
-1e-8 under the supervisor (optimal_full.verify: IDAS for a normal throw, CVODES for a reverse one,
+1e-8 under the supervisor (optimal_full.verify: IDAS,
 from the end position the throw leaves, switched on at 1 s) and checked against the request's
 bounds with no allowance. Reported: solve wall and CPU time (median over repeats; the full time
 includes the reduced warm start, the NLP build, the hold to switch-on and the warm start's IDAS

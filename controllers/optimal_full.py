@@ -401,21 +401,16 @@ def optimise_full(request: ProfileRequest, model, params=None, options: Collocat
     return profile
 
 
-VERIFY_SOLVERS = {"normal": "idas", "reverse": "cvodes"}   # the replay integrator by direction (verify)
 
 
 def verify(model, profile: OptimalProfile, t_start: float | None = None, params=None, rtol: float = 1e-8,
-           solver: str | None = None) -> dict:
+           solver: str = "idas") -> dict:
     """Replay a profile on the full model at tolerance rtol (optimal.replay, in the request's direction
     from the end position it leaves, switched on at t_start: default the profile's own, else 1 s) and
     check the request's bounds as they are, with no allowance: {"bounds": {name: held}, "excess":
-    {...}, "solver": ..., ...}. solver: default IDAS for a normal throw, CVODES for a reverse one:
-    the normal end position is not an equilibrium of the DAE (its toes' rotations start with large
-    accelerations while the bars' dampers take up the bent blades' load), and IDAS's first step
-    from it fails its error test at such tolerances on the finer meshes."""
+    {...}, "solver": ..., ...}."""
     rq = profile.request
     t_start = getattr(profile, "t_start", 1.0) if t_start is None else t_start
-    solver = solver or VERIFY_SOLVERS[rq.direction]
     rep = replay(model, profile, t_start, params, Integrator(model, solver, rtol, rtol))
     rep["solver"] = solver
     s, res = rep["summary"], rep["result"]

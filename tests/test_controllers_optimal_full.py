@@ -64,13 +64,11 @@ def test_converges_to_a_kkt_point(solved, objective):
 def test_plan_satisfies_the_dae_independently_integrated(model, solved, objective):
     """An integrator at 1e-10 from the planned start (rest; reverse: the normal end position held
     for 1 s) with the planned voltage reproduces the planned states at every collocation point
-    (scaled by each state's nominal size) and the planned closure of the closing toe. IDAS for a
-    normal throw; CVODES (the ODE form) for a reverse one, whose first IDAS step at 1e-10 fails."""
+    (scaled by each state's nominal size) and the planned closure of the closing toe."""
     prof = solved[objective]
     d = as_direction(prof.request.direction)
-    solver = "idas" if d.sign > 0 else "cvodes"
     res = simulate(model, list(zip(prof.t, prof.V, strict=True)), t_step=0.0, t_end=prof.throw_time, dt=1e-4,
-                   supervise=False, integrator=Integrator(model, solver, rtol=1e-10, atol=1e-10), direction=d.name,
+                   supervise=False, integrator=Integrator(model, "idas", rtol=1e-10, atol=1e-10), direction=d.name,
                    start=prof.start)
     X = np.column_stack([np.interp(prof.t_points, res.t, column) for column in res.X.T])
     x_nom, _ = model.nominal_magnitudes()
@@ -109,7 +107,7 @@ def test_reverse_throw_is_planned_as_blade_b_closing(model, solved):
     assert np.all(x["act0.omega_g"] <= 1e-9) and np.min(x["act0.current"]) < -10.0
     assert np.all(toe_a <= p.stroke + 1e-9) and np.all(toe_b >= -1e-9) and toe_b[-1] == pytest.approx(0.0, abs=1e-9)
     rep = verify(model, prof)
-    assert rep["solver"] == "cvodes"
+    assert rep["solver"] == "idas"
     assert rep["summary"]["closed"] and rep["result"].events.closed_at is not None
     assert abs(rep["closure_delay_s"]) <= prof.request.closure_tolerance_s
     res, closed = rep["result"], rep["summary"]["closed_at_s"]
