@@ -33,8 +33,9 @@ import numpy as np
 
 from switch_casadi.errors import ParameterError
 from switch_casadi.integrate import Integrator
-from switch_casadi.model import NORMAL, as_direction
+from switch_casadi.model import as_direction
 from switch_casadi.result import SimulationResult
+from switch_casadi.simulate import start_state
 from switch_casadi.supervisor import Supervisor, step
 
 from .scenarios import Scenario
@@ -265,21 +266,6 @@ def _no_gc_pauses():
     finally:
         if enabled:
             gc.enable()
-
-
-def start_state(model, params, direction, start=None) -> np.ndarray:
-    """The plant's state at the start of a throw: ``start`` (a state, or a SimulationResult whose final
-    state is taken), else the end position the throw leaves: rest for a normal throw, the normal end
-    (model.end_state) for a reverse one."""
-    if start is None:
-        return model.rest_state() if as_direction(direction) is NORMAL else model.end_state("normal", params)
-    if isinstance(start, SimulationResult):
-        return start.final_state()
-    x = np.asarray(start, dtype=float)
-    if x.shape != (len(model.states),) or not np.all(np.isfinite(x)):
-        raise ParameterError(f"start: a state needs {len(model.states)} finite values (model.states), "
-                             f"got shape {x.shape}")
-    return x
 
 
 def run_closed_loop(model, controller, scenario: Scenario, config: HarnessConfig | None = None,

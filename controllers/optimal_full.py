@@ -55,8 +55,8 @@ import numpy as np
 from switch_casadi.errors import ParameterError
 from switch_casadi.integrate import Integrator, _row_scales
 from switch_casadi.model import as_direction
+from switch_casadi.simulate import start_state
 
-from .harness import start_state
 from .optimal import OptimalProfile, ProfilePlayer, ProfileRequest, _message, optimise, replay
 from .reduced import ReducedModel
 
@@ -116,7 +116,7 @@ class FullProfile(OptimalProfile):
 
 def switch_on_state(model, direction, t_start: float = 1.0, params=None) -> np.ndarray:
     """The plant's state at switch-on of a throw in ``direction``: the end position the throw leaves
-    (harness.start_state) held for t_start s with the motor's supply at 0 V and the relay as the last
+    (simulate.start_state) held for t_start s with the motor's supply at 0 V and the relay as the last
     throw left it, as simulate(), replay() and the harness hold it before switch-on."""
     from switch_casadi.simulate import simulate
     if not (isinstance(t_start, int | float) and np.isfinite(t_start) and t_start >= 0):

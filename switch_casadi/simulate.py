@@ -138,7 +138,7 @@ def throw_sequence(model, throws, dt: float = 1e-3, solver: str = "idas", params
         raise ParameterError("integrator was built for another model")
     check_mesh_for_tolerances(model.n_elements, integ.rtol, integ.atol)
     profiles = [as_profile(spec.voltage, spec.t_step, spec.duration, dt) for spec in throws]
-    x0 = _start_state(model, params, as_direction(throws[0].direction), start)
+    x0 = start_state(model, params, throws[0].direction, start)
     p = model.parameter_vector(params)
 
     wall = time.perf_counter()
@@ -181,10 +181,12 @@ def _as_throw(spec) -> Throw:
     raise ParameterError(f"throw = {spec!r}: give a Throw, a dict of its fields or a direction name")
 
 
-def _start_state(model, params, direction, start) -> np.ndarray:
-    """The state a throw starts from: given, a result's final state, or the end the throw leaves."""
+def start_state(model, params, direction, start=None) -> np.ndarray:
+    """The state a throw in ``direction`` starts from: ``start`` (a state, or a SimulationResult whose
+    final state is taken), else the end position the throw leaves: rest for a normal throw, the
+    normal end (model.end_state) for a reverse one."""
     if start is None:
-        return model.rest_state() if direction.name == "normal" else model.end_state("normal", params)
+        return model.rest_state() if as_direction(direction).name == "normal" else model.end_state("normal", params)
     if isinstance(start, SimulationResult):
         return start.final_state()
     x = np.asarray(start, dtype=float)

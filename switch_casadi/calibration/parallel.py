@@ -13,18 +13,46 @@ import multiprocessing
 from ..errors import SimulationError
 
 
+def _reply(conn, work, *args) -> None:
+    """Send work(*args)'s results, or its failure (a SimulationError whole; anything else by its
+    message, reported in the parent rather than lost in the worker)."""
+    try:
+        conn.send(("ok", work(*args)))
+    except SimulationError as exc:
+        conn.send(("simulation", (exc.t_reached, exc.solver, exc.solver_message)))
+    except Exception as exc:
+        conn.send(("error", f"{type(exc).__name__}: {exc}"))
+
+
+def _gather(replies, n: int, what: str) -> list:
+    """Results of n items from (reply, indices) pairs, in item order; the first failure raised."""
+    out: list = [None] * n
+    failure = None
+    for (status, payload), indices in replies:
+        if status == "ok":
+            for i, result in zip(indices, payload, strict=True):
+                out[i] = result
+        else:
+            failure = failure or (status, payload)
+    if failure is not None:
+        status, payload = failure
+        if status == "simulation":
+            raise SimulationError(*payload)
+        raise RuntimeError(f"{what} failed: {payload}")
+    return out
+
+
+def _evaluate(replays, p, seeds) -> list:
+    return [r.evaluate(p, seeds) for r in replays]
+
+
 def _serve(conn, replays) -> None:
     while True:
         task = conn.recv()
         if task is None:
             return
         p, seeds = task
-        try:
-            conn.send(("ok", [r.evaluate(p, seeds) for r in replays]))
-        except SimulationError as exc:
-            conn.send(("simulation", (exc.t_reached, exc.solver, exc.solver_message)))
-        except Exception as exc:   # anything else: reported in the parent, not lost in the worker
-            conn.send(("error", f"{type(exc).__name__}: {exc}"))
+        _reply(conn, _evaluate, replays, p, seeds)
 
 
 class ReplayPool:
@@ -45,21 +73,7 @@ class ReplayPool:
     def evaluate(self, p, seeds) -> list:
         for conn, _, _ in self._workers:
             conn.send((p, seeds))
-        out: list = [None] * self.n
-        failure = None
-        for conn, _, mine in self._workers:
-            status, payload = conn.recv()
-            if status == "ok":
-                for i, result in zip(mine, payload, strict=True):
-                    out[i] = result
-            else:
-                failure = failure or (status, payload)
-        if failure is not None:
-            status, payload = failure
-            if status == "simulation":
-                raise SimulationError(*payload)
-            raise RuntimeError(f"a replay worker failed: {payload}")
-        return out
+        return _gather([(conn.recv(), mine) for conn, _, mine in self._workers], self.n, "a replay worker")
 
     def close(self) -> None:
         for conn, process, _ in self._workers:
@@ -72,12 +86,7 @@ class ReplayPool:
 
 
 def _run_group(conn, function, items) -> None:
-    try:
-        conn.send(("ok", [function(item) for item in items]))
-    except SimulationError as exc:
-        conn.send(("simulation", (exc.t_reached, exc.solver, exc.solver_message)))
-    except Exception as exc:
-        conn.send(("error", f"{type(exc).__name__}: {exc}"))
+    _reply(conn, lambda: [function(item) for item in items])
     conn.close()
 
 
@@ -103,19 +112,8 @@ def fork_map(function, items, workers: int, key=None) -> list:
         process.start()
         child.close()
         running.append((parent, process, share))
-    out: list = [None] * len(items)
-    failure = None
+    replies = []
     for conn, process, share in running:
-        status, payload = conn.recv()
+        replies.append((conn.recv(), share))
         process.join()
-        if status == "ok":
-            for i, result in zip(share, payload, strict=True):
-                out[i] = result
-        else:
-            failure = failure or (status, payload)
-    if failure is not None:
-        status, payload = failure
-        if status == "simulation":
-            raise SimulationError(*payload)
-        raise RuntimeError(f"a worker failed: {payload}")
-    return out
+    return _gather(replies, len(items), "a worker")

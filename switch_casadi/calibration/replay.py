@@ -16,6 +16,7 @@ state, zero supply); a missing sample (NaN) is left out of the fit, a gap is int
 
 from __future__ import annotations
 
+import functools
 import itertools
 from dataclasses import dataclass, field
 
@@ -29,6 +30,7 @@ from ..forward_sensitivity import (
     balanced_seeds,
     sensitivity_size,
 )
+from ..supervisor import VoltageProfile
 
 SUPPLY = "supply_voltage"
 NOT_FITTED = (SUPPLY, "power")      # the input itself, and a product of it with the current
@@ -86,21 +88,16 @@ class SupplyProfile:
             out.append((a, b, va, (vb - va) / (b - a), on))
         return out
 
+    @functools.cached_property
+    def line(self) -> VoltageProfile:
+        """The knots as the simulation reads a supply (value_left, value_right at a jump)."""
+        return VoltageProfile(self.times, self.values)
+
     def value_right(self, t: float) -> float:
-        k = np.searchsorted(self.times, t, side="right")
-        return self._between(t, k)
+        return self.line.value_right(t)
 
     def value_left(self, t: float) -> float:
-        k = np.searchsorted(self.times, t, side="left")
-        return self._between(t, k)
-
-    def _between(self, t: float, k: int) -> float:
-        if k == 0:
-            return float(self.values[0])
-        if k >= len(self.times):
-            return float(self.values[-1])
-        t0, t1, v0, v1 = self.times[k - 1], self.times[k], self.values[k - 1], self.values[k]
-        return float(v0 + (v1 - v0) * (t - t0) / (t1 - t0)) if t1 > t0 else float(v1)
+        return self.line.value_left(t)
 
     def sampled(self, t: np.ndarray) -> np.ndarray:
         """The replayed voltage at sample times (a sample at a jump shows the level before it)."""
