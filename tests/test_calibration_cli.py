@@ -1,6 +1,7 @@
 """The calibrate and diagnose commands: results, files, and every bad input's exit status."""
 
 import json
+import re
 
 import numpy as np
 import pytest
@@ -70,10 +71,14 @@ def test_calibrate_table2_text_report(capsys):
     ("unknown", "unknown parameter 'nu'"),
     ("no_influence", "'cutoff_delay' has no influence"),
     ("nothing", "give recordings"),
+    ("out_folder", "--out .*folder .* does not exist"),
+    ("plot_format", "--plot 'fit.xyz' has extension '.xyz'"),
 ])
 def test_bad_input_exits_2_with_one_line(recordings, tmp_path, capsys, case, match):
     args = {"no_current": None, "backwards": None, "unknown": [recordings[0], "--fit", "nu"],
-            "no_influence": [recordings[0], "--fit", "cutoff_delay"], "nothing": ["--fit", "R_m"]}[case]
+            "no_influence": [recordings[0], "--fit", "cutoff_delay"], "nothing": ["--fit", "R_m"],
+            "out_folder": [recordings[0], "--fit", "R_m", "--out", str(tmp_path / "no" / "fitted.toml")],
+            "plot_format": [recordings[0], "--fit", "R_m", "--plot", "fit.xyz"]}[case]
     if case == "no_current":
         bad = tmp_path / "no_current.csv"
         bad.write_text("t [s],supply_voltage [V]\n0,0\n0.001,120\n0.002,120\n")
@@ -83,8 +88,8 @@ def test_bad_input_exits_2_with_one_line(recordings, tmp_path, capsys, case, mat
         bad.write_text("t [s],supply_voltage [V],current [A]\n0,0,0\n0.002,120,1\n0.001,120,2\n")
         args = [str(bad), "--fit", "R_m"]
     assert main(["calibrate", *args, "--elements", "4"]) == 2
-    err = capsys.readouterr().err.strip()
-    assert match in err and len(err.splitlines()) == 1
+    out, err = capsys.readouterr()
+    assert re.search(match, err.strip()) and len(err.strip().splitlines()) == 1 and out == ""   # before any fit
 
 
 def test_a_fit_that_does_not_converge_exits_3_and_writes_nothing(recordings, tmp_path, capsys):

@@ -12,7 +12,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from ..cli import positive_int, print_json
+from ..cli import output_file_arg, plot_file_arg, positive_int, print_json
 from ..errors import ParameterError
 
 
@@ -196,23 +196,17 @@ def cmd_diagnose(args) -> int:
     return 0
 
 
-def _common(p) -> None:
-    p.add_argument("--params", metavar="FILE.toml", help="parameter file: starting values (calibrate) or the "
-                                                          "healthy machine (diagnose); default the built-in values")
+def _replay_options(p, params_help: str) -> None:
+    """The options of both commands that say how a recording is replayed."""
+    p.add_argument("--params", metavar="FILE.toml", help=params_help)
     p.add_argument("--elements", type=positive_int, default=20, help="elements per blade (default 20)")
     p.add_argument("--voltage", type=float, help="supply step, V, for a recording without supply_voltage")
     p.add_argument("--t-step", type=float, help="time of that step, s (default: the first sample)")
     p.add_argument("--t-off", type=float,
                    help="when the motor was cut, s, for a recording without supply_voltage (default: found in the "
                         "current, where it falls fastest after the inrush)")
-    p.add_argument("--supply-tolerance", type=_positive, metavar="V",
-                   help="how far the replayed supply may be from the measured one, V (default: 3 times the "
-                        "voltage's noise and at least 0.1 %% of its peak)")
     p.add_argument("--rtol", type=_positive, default=1e-6,
                    help="tolerance of the replays' integration (rtol = atol, nominal-scaled; default 1e-6)")
-    p.add_argument("--workers", type=positive_int, default=1,
-                   help="processes: recordings (calibrate) or fault classes (diagnose) in parallel (default 1)")
-    p.add_argument("--json", action="store_true", help="print the result as one JSON object")
 
 
 def register(subparsers) -> None:
@@ -235,15 +229,21 @@ def register(subparsers) -> None:
     cal.add_argument("--noise", type=_noise, metavar="S=STD,...",
                      help="noise standard deviations in SI units, e.g. current=0.1,toe_a=1e-4 (default: estimated "
                           "from the data, then from the residuals)")
-    cal.add_argument("--out", metavar="FITTED.toml", help="write the fitted parameters (a file --params accepts)")
-    cal.add_argument("--plot", metavar="F.png", help="write measured vs fitted with residuals (F.png), the "
-                                                      "correlation heat map (F_correlation.png) and, with "
-                                                      "--profile, the profiles (F_profile.png)")
+    cal.add_argument("--out", metavar="FITTED.toml", type=output_file_arg("--out", ("toml",)),
+                     help="write the fitted parameters (a file --params accepts)")
+    cal.add_argument("--plot", metavar="F.png", type=plot_file_arg("--plot"),
+                     help="write measured vs fitted with residuals (F.png), the correlation heat map "
+                          "(F_correlation.png) and, with --profile, the profiles (F_profile.png)")
     cal.add_argument("--profile", action="store_true",
                      help="profile likelihood of the two most correlated parameters")
     cal.add_argument("--max-iterations", type=positive_int, default=40,
                      help="iterations of the search before it counts as not converged (default 40)")
-    _common(cal)
+    _replay_options(cal, "parameter file: the starting values (default the built-in values)")
+    cal.add_argument("--supply-tolerance", type=_positive, metavar="V",
+                     help="how far the replayed supply may be from the measured one, V (default: 3 times the "
+                          "voltage's noise and at least 0.1 %% of its peak)")
+    cal.add_argument("--workers", type=positive_int, default=1, help="processes: recordings in parallel (default 1)")
+    cal.add_argument("--json", action="store_true", help="print the result as one JSON object")
     cal.set_defaults(func=cmd_calibrate)
 
     dia = subparsers.add_parser(
@@ -261,19 +261,7 @@ def register(subparsers) -> None:
     dia.add_argument("--rated-voltage", type=_positive, default=120.0, help="the supply's rating, V (default 120)")
     dia.add_argument("--regulation", type=_positive, default=0.03,
                      help="standard deviation of a healthy supply about its rating, a fraction (default 0.03)")
-    _common_diagnose(dia)
+    _replay_options(dia, "the healthy machine's parameters (default the built-in values)")
+    dia.add_argument("--workers", type=positive_int, default=1, help="processes for the fault classes (default 1)")
+    dia.add_argument("--json", action="store_true", help='print {"most_likely", "ambiguous", "ranking", ...} as JSON')
     dia.set_defaults(func=cmd_diagnose)
-
-
-def _common_diagnose(p) -> None:
-    p.add_argument("--params", metavar="FILE.toml", help="the healthy machine's parameters (default built-in)")
-    p.add_argument("--elements", type=positive_int, default=20, help="elements per blade (default 20)")
-    p.add_argument("--voltage", type=float, help="supply step, V, for a recording without supply_voltage")
-    p.add_argument("--t-step", type=float, help="time of that step, s (default: the first sample)")
-    p.add_argument("--t-off", type=float,
-                   help="when the motor was cut, s, for a recording without supply_voltage (default: found in the "
-                        "current, where it falls fastest after the inrush)")
-    p.add_argument("--rtol", type=_positive, default=1e-6,
-                   help="tolerance of the replays' integration (rtol = atol, nominal-scaled; default 1e-6)")
-    p.add_argument("--workers", type=positive_int, default=1, help="processes for the fault classes (default 1)")
-    p.add_argument("--json", action="store_true", help='print {"most_likely", "ambiguous", "ranking", ...} as JSON')
