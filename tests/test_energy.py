@@ -5,18 +5,15 @@ model.SwitchModel); the residual (energy in - lost - stored change) is zero for 
 measures the integration: it must stay within 1e-4 of the supply energy in every throw.
 """
 
-import math
 
-import numpy as np
 import pytest
+from steady_state import mid_stroke
 from switch_casadi_controllers.harness import HarnessConfig, run_closed_loop
 from switch_casadi_controllers.openloop import OpenLoop
 from switch_casadi_controllers.pid import CascadePID
 from switch_casadi_controllers.scenarios import SCENARIOS
 
 from switch_casadi import Integrator, ParameterError, SwitchParameters, simulate
-from switch_casadi.blade import element_sections
-from switch_casadi.static import blade_static, toe_stiffness
 from switch_casadi.studies.faults import FAULTS, THROW_SETTINGS
 
 LIMIT = 1e-4
@@ -74,25 +71,15 @@ def test_mid_throw_powers_match_the_hand_derived_steady_state(model, throw, para
     """Over 40 ms around mid-stroke the drive runs at its steady state (test_simulate derives it by virtual
     work): the quadratures' supply, copper and conversion-mismatch energies there are the hand-derived
     powers V i, R i^2, (K_t - K_e) i omega times the interval, within 0.2 %."""
-    k = int(np.argmin(np.abs(throw["toe_a"] - 0.05)))
-    a, b = k - 20, k + 20
-    v_toe = throw["toe_a_velocity"][k]
-    shape = blade_static(params, [(params.length, 1.0)], 20, True)
-    shape = shape / shape[-1]
-    mid = (shape[:-1] + shape[1:]) / 2
-    m_e = np.array([float(s[2]) for s in element_sections(params, 20, True)])
-    k_pair = toe_stiffness(params)
-    force = (2 * params.mu * params.g * m_e @ mid + k_pair * 0.05 + params.a1 * k_pair * v_toe
-             + params.a0 * 2 * (m_e @ mid**2) * v_toe)
-    ratio = params.lead / (2 * math.pi * params.n_gear)
-    damping = params.D_m + params.D_g + params.D_b / params.n_gear**2
-    omega = (120 - params.R_m * force * ratio / params.K_t) / (params.K_e + params.R_m * damping / params.K_t)
+    ref = mid_stroke(throw, params)
+    a, b = ref.sample - 20, ref.sample + 20
+    ratio, damping, omega = ref.ratio, ref.damping, ref.omega
     # quasi-steady: the bending load grows at k_pair v_toe, so the motor slows at d omega/dt = -(that r)/(K_t K_e
     # / R_m + damping) and its rotors give back J d omega/dt; the current from the torque balance (120 - K_e
     # omega would be a small difference of large numbers)
-    d_omega = -k_pair * v_toe * ratio / (params.K_t * params.K_e / params.R_m + damping)
+    d_omega = -ref.k_pair * ref.toe_speed * ratio / (params.K_t * params.K_e / params.R_m + damping)
     inertia = params.J_m + params.J_g + params.J_b / params.n_gear**2
-    current = (force * ratio + damping * omega + inertia * d_omega) / params.K_t
+    current = (ref.force * ratio + damping * omega + inertia * d_omega) / params.K_t
     span = throw.t[b] - throw.t[a]
     dq = throw.quadratures[b] - throw.quadratures[a]
     for name, power in (("supply", 120 * current), ("copper_R_m", params.R_m * current**2),

@@ -1,13 +1,11 @@
-import math
 
 import numpy as np
 import pytest
+from steady_state import mid_stroke
 
 from switch_casadi import Integrator, ParameterError, SimulationError, StretcherBar, SwitchModel, simulate
-from switch_casadi.blade import element_sections
 from switch_casadi.cli import main
 from switch_casadi.simulate import Throw, _Trace, throw_sequence
-from switch_casadi.static import blade_static, toe_stiffness
 from switch_casadi.supervisor import VoltageProfile
 
 
@@ -30,20 +28,9 @@ def test_inrush_is_bounded_by_stall_current(throw, params):
 def test_mid_throw_speed_matches_hand_derived_steady_state(throw, params):
     """Steady motor equations with the load found by virtual work: friction weighted by the blade's
     deflection shape (the heel clamp reacts the rest), bending k*x and the Rayleigh force a1*k*v."""
-    k = int(np.argmin(np.abs(throw["toe_a"] - 0.05)))
-    v_toe = throw["toe_a_velocity"][k]
-    shape = blade_static(params, [(params.length, 1.0)], 20, True)
-    shape = shape / shape[-1]
-    mid = (shape[:-1] + shape[1:]) / 2
-    m_e = np.array([float(s[2]) for s in element_sections(params, 20, True)])
-    k_pair = toe_stiffness(params)
-    force = (2 * params.mu * params.g * m_e @ mid + k_pair * 0.05 + params.a1 * k_pair * v_toe
-             + params.a0 * 2 * (m_e @ mid**2) * v_toe)
-    assert throw["actuator_force"][k] == pytest.approx(force, rel=0.01)
-    ratio = params.lead / (2 * math.pi * params.n_gear)
-    damping = params.D_m + params.D_g + params.D_b / params.n_gear**2
-    omega = (120 - params.R_m * force * ratio / params.K_t) / (params.K_e + params.R_m * damping / params.K_t)
-    assert throw["act0.omega_g"][k] * ratio == pytest.approx(omega * ratio, rel=2e-3)
+    ref = mid_stroke(throw, params)
+    assert throw["actuator_force"][ref.sample] == pytest.approx(ref.force, rel=0.01)
+    assert throw["act0.omega_g"][ref.sample] == pytest.approx(ref.omega, rel=2e-3)
 
 
 def test_energy_is_the_supply_quadrature(throw):
