@@ -109,3 +109,55 @@ def test_conversion_mismatch_is_the_table_constants(params):
     consistent = type(params).preset("power_consistent")
     assert float(drive_equations(consistent, x, ca.DM([120.0, 0, 1, 1]), 0.0, 0.0, 0.0)
                  .powers["conversion_mismatch"]) == 0.0
+
+
+@pytest.mark.parametrize("direction", [1.0, -1.0])
+def test_braking_resistor_acts_only_after_cut_off(params, direction):
+    """R_brake > 0 (the defaults have 0): with the supply on it is out of the circuit, eq 1 as printed; at
+    cut-off (on = 0) the supply is disconnected and the armature is shorted through R_m + R_brake, either
+    relay direction. The quasi-steady braking current -K_e omega / (R_m + R_brake) is then an equilibrium of
+    eq 1, its torque K_t i decelerates the rotor (eq 2 by hand), and the copper loss splits R_m : R_brake."""
+    p = SimpleNamespace(**params.replace(R_brake=2.0).as_dict())
+    i, omega = 12.0, 300.0
+    x = [i, omega, omega, 0.0, 0.0]
+    on, _, supply_on = rates(p, x, [120.0, 0.0, 1.0, direction])
+    assert supply_on == 120.0 * direction
+    assert on[0] == pytest.approx((120.0 * direction - p.R_m * i - p.K_e * omega) / p.L_m, rel=1e-12)
+    off, _, supply_off = rates(p, x, [120.0, 0.0, 0.0, direction])
+    assert supply_off == 0.0
+    assert off[0] == pytest.approx((-(p.R_m + 2.0) * i - p.K_e * omega) / p.L_m, rel=1e-12)
+    braking = -p.K_e * omega / (p.R_m + 2.0)
+    d, _, _ = rates(p, [braking, omega, omega, 0.0, 0.0], [120.0, 0.0, 0.0, direction])
+    assert d[0] == pytest.approx(0.0, abs=1e-9)
+    assert d[1] == pytest.approx((p.K_t * braking - p.D_m * omega) / p.J_m, rel=1e-12)
+    drive = drive_equations(p, ca.DM([braking, omega, omega, 0.0, 0.0]), ca.DM([120.0, 0.0, 0.0, direction]),
+                            0.0, 0.0, omega * p.lead / (2 * math.pi * p.n_gear))
+    assert float(drive.powers["copper_R_m"]) == pytest.approx(p.R_m * braking**2, rel=1e-12)
+    assert float(drive.powers["copper_R_brake"]) == pytest.approx(2.0 * braking**2, rel=1e-12)
+    assert float(drive.powers["supply"]) == 0.0
+    drive_on = drive_equations(p, ca.DM(x), ca.DM([120.0, 0.0, 1.0, direction]), 0.0, 0.0, 0.0)
+    assert float(drive_on.powers["copper_R_brake"]) == 0.0
+    assert float(drive_on.powers["supply"]) == pytest.approx(120.0 * direction * i, rel=1e-12)
+
+
+def test_negative_current_powers_and_stores(params):
+    """A negative current (reverse relay, or braking) with every state non-zero: each power term and store
+    against its formula by hand (drive_equations' docstring), the lock on the screw speed omega_g / n."""
+    p = SimpleNamespace(**params.replace(R_brake=0.8).as_dict())
+    i, w_m, w_g, twist, x_nut, toe, toe_v = -9.0, -350.0, -340.0, -2e-4, 0.04, 0.041, -0.02
+    drive = drive_equations(p, ca.DM([i, w_m, w_g, twist, x_nut]), ca.DM([100.0, 10.0, 1.0, -1.0]), 0.5, toe, toe_v)
+    v_nut = w_g * p.lead / (2 * math.pi * p.n_gear)
+    w_b = w_g / p.n_gear
+    lock = p.c_lock * w_b * (1 - math.tanh(-w_b / p.lock_smoothing)) / 2   # against the reverse relay: none
+    expected = {"supply": -105.0 * i, "copper_R_m": p.R_m * i**2, "copper_R_brake": 0.0,
+                "conversion_mismatch": (p.K_t - p.K_e) * i * w_m, "motor_viscous": p.D_m * w_m**2,
+                "gear_viscous": p.D_g * w_g**2, "screw_viscous": p.D_b * w_b**2,
+                "shaft_damper": p.C_s * (w_m - w_g)**2, "linkage_damper": p.C_b * (v_nut - toe_v)**2,
+                "lock": lock * w_b}
+    assert {k: float(v) for k, v in drive.powers.items()} == pytest.approx(expected, rel=1e-12, abs=1e-12)
+    inertia = p.J_g + p.J_b / p.n_gear**2
+    stored = {"magnetic": p.L_m * i**2 / 2, "kinetic_drive": (p.J_m * w_m**2 + inertia * w_g**2) / 2,
+              "elastic_drive": (p.K_s * twist**2 + p.K_b * (x_nut - toe)**2) / 2}
+    assert {k: float(v) for k, v in drive.stored.items()} == pytest.approx(stored, rel=1e-12)
+    assert float(drive.force) == pytest.approx(p.C_b * (v_nut - toe_v) + p.K_b * (x_nut - toe), rel=1e-12)
+    assert float(drive.supply) == -105.0

@@ -3,7 +3,15 @@ import numpy as np
 import pytest
 
 from switch_casadi import Actuator, ParameterError, StretcherBar, SwitchModel, SwitchParameters
-from switch_casadi.model import NORMAL, REVERSE, as_direction
+from switch_casadi.model import (
+    NORMAL,
+    REVERSE,
+    Names,
+    as_direction,
+    check_mesh_for_tolerances,
+    default_bars,
+    max_elements,
+)
 from switch_casadi.result import ENERGY_IN
 from switch_casadi.static import pair_toe_force
 
@@ -177,3 +185,325 @@ def test_event_function_rates_are_states_and_accelerations(model, throw):
     ode, _ = model.dae_function(throw.t[k] - 1.0, x, z, u, p)
     c = model.event_signals.index("current")
     assert rate[c] == pytest.approx(float(ode[model.states.index("act0.current")]), rel=1e-12)
+
+
+# ------------------------------------------------------------------ named interface
+def test_functions_have_the_documented_signatures(model):
+    """The CasADi Functions are called by name too (``model.dae_function(t=..., x=...)``, generated code's
+    symbols): their names and argument names are the documented (t, x, z, u, p) interface."""
+    txzup = ["t", "x", "z", "u", "p"]
+    signatures = {
+        "dae_function": ("switch_dae", txzup, ["ode", "alg"]),
+        "output_function": ("switch_outputs", txzup, ["y"]),
+        "power_function": ("switch_powers", txzup, ["powers"]),
+        "stored_energy_function": ("switch_stored", ["x", "p"], ["stored"]),
+        "event_function": ("switch_events", txzup, ["y", "rate", "curvature"]),
+        "deflection_function": ("deflection", ["x"], ["A", "B"]),
+        "acceleration_function": ("accelerations", ["t", "x", "u", "p"], ["a"]),
+        "ode_function": ("switch_ode", ["t", "x", "u", "p"], ["ode"]),
+    }
+    for attribute, (name, inputs, outputs) in signatures.items():
+        f = getattr(model, attribute)
+        assert (f.name(), f.name_in(), f.name_out()) == (name, inputs, outputs), attribute
+    x, p = model.end_state("normal"), model.parameter_vector()
+    u = model.input_vector(0.0)
+    by_name = model.dae_function(t=0.0, x=x, z=np.zeros(len(model.algebraics)), u=u, p=p)
+    assert np.array_equal(np.asarray(by_name["alg"]), np.asarray(model.dae_function(0.0, x, 0.0, u, p)[1]))
+    dae, ode = model.dae(), model.ode(quadratures=True)
+    assert set(dae) == {"t", "x", "z", "u", "p", "ode", "alg"} and set(ode) == {"t", "x", "u", "p", "ode", "quad"}
+    assert "quad" in model.dae(quadratures=True) and "quad" not in model.ode()
+    assert dae["x"].numel() == len(model.states) and dae["z"].numel() == len(model.algebraics)
+    assert dae["u"].numel() == len(model.inputs) and dae["p"].numel() == len(model.parameters)
+
+
+def test_units_of_every_signal(model, params):
+    units = model.outputs.units
+    assert units == {"toe_a": "m", "toe_b": "m", "toe_a_velocity": "m/s", "toe_b_velocity": "m/s", "gap_a": "m",
+                     "gap_b": "m", "current": "A", "supply_voltage": "V", "motor_speed": "rad/s",
+                     "actuator_force": "N", "power": "W", "contact_force_a": "N", "contact_force_b": "N",
+                     "obstruction_force": "N", "penetration_a": "m", "penetration_b": "m"}
+    s, z = model.states.units, model.algebraics.units
+    assert (s["A.w20"], s["A.phi20"], s["B.w3_dot"], s["B.phi3_dot"]) == ("m", "rad", "m/s", "rad/s")
+    assert (z["A.w20_ddot"], z["B.phi1_ddot"]) == ("m/s^2", "rad/s^2")
+    assert [s[f"act0.{n}"] for n in ("current", "omega_m", "omega_g", "shaft_twist", "x_nut")] == \
+        ["A", "rad/s", "rad/s", "rad", "m"]
+    assert [model.inputs.units[n] for n in model.inputs] == ["V", "V/s", "-", "-"]
+    assert (model.parameters.units["R_m"], model.parameters.units["K_r"], model.parameters.units["stroke"]) == \
+        ("ohm", "N/m", "m")
+    assert model.powers.units == dict.fromkeys(model.powers.names, "W")
+    assert model.stored.units == dict.fromkeys(model.stored.names, "J")
+    assert model.event_signals.names == ["gap_a", "gap_b", "current"]
+    assert model.event_signals.units == {"gap_a": "m", "gap_b": "m", "current": "A"}
+    assert model.parameter_vector()[model.parameters.index("K_r")] == params.K_r
+    assert model.parameter_vector(params.replace(K_r=3e6))[model.parameters.index("K_r")] == 3e6
+
+
+def test_names():
+    names = Names([f"s{k}" for k in range(14)], ["m"] * 14)
+    assert len(names) == 14 and list(names) == names.names and "s3" in names and "s14" not in names
+    with pytest.raises(ParameterError) as err:
+        names.index("s14")
+    assert str(err.value) == ("unknown signal 's14'; known: s0, s1, s2, s3, s4, s5, s6, s7, s8, s9, s10, s11, ...")
+    short = Names(["a", "b"], ["m", "s"])
+    with pytest.raises(ParameterError) as err:
+        short.index("c")
+    assert str(err.value) == "unknown signal 'c'; known: a, b"
+    assert short.vector({"b": 2.0}).tolist() == [0.0, 2.0]
+    assert short.vector({"b": 2.0}, default=[5.0, 1.0]).tolist() == [5.0, 2.0]
+    with pytest.raises(ValueError, match="duplicate signal names"):
+        Names(["a", "a"], ["m", "m"])
+    with pytest.raises(ValueError):
+        Names(["a", "b"], ["m"])
+
+
+def test_outputs_of_a_single_and_of_two_drives(params):
+    """One drive: no per-drive forces; two: act0.force and act1.force, summed into actuator_force, the
+    current the sum of the two armature currents, the supply voltage that of drive 0, the power both supplies'."""
+    one = SwitchModel(params, 4)
+    assert one.outputs.names == ["toe_a", "toe_b", "toe_a_velocity", "toe_b_velocity", "gap_a", "gap_b", "current",
+                                 "supply_voltage", "motor_speed", "actuator_force", "power", "contact_force_a",
+                                 "contact_force_b", "obstruction_force", "penetration_a", "penetration_b"]
+    two = SwitchModel(params, 4, actuators=(Actuator("A"), Actuator("B", 2)))
+    assert two.outputs.names[-2:] == ["act0.force", "act1.force"]
+    x = two.rest_state()
+    x[two.states.index("act0.current")], x[two.states.index("act1.current")] = 3.0, 4.0
+    x[two.states.index("act0.x_nut")], x[two.states.index("act1.x_nut")] = 1e-3, -2e-3
+    x[two.states.index("act0.omega_m")] = 50.0
+    u = two.input_vector(60.0)
+    u[two.inputs.index("act1.voltage")] = 30.0
+    y = dict(zip(two.outputs.names, np.asarray(two.output_function(0.0, x, np.zeros(len(two.algebraics)), u,
+                                                                      two.parameter_vector())).ravel(), strict=True))
+    assert y["current"] == 7.0 and y["supply_voltage"] == 60.0 and y["motor_speed"] == 50.0
+    k_b = params.K_b
+    assert y["act0.force"] == pytest.approx(k_b * 1e-3) and y["act1.force"] == pytest.approx(-2 * k_b * 1e-3)
+    assert y["actuator_force"] == pytest.approx(-k_b * 1e-3) and y["power"] == pytest.approx(60.0 * 3.0 + 30.0 * 4.0)
+
+
+def test_inputs_of_two_drives_and_load_points(params):
+    m = SwitchModel(params, 4, actuators=(Actuator("A"), Actuator("B", 2)), load_points=(("A", 2), ("B", 4)))
+    assert m.inputs.names == ["act0.voltage", "act0.voltage_rate", "act0.on", "act0.direction", "act1.voltage",
+                              "act1.voltage_rate", "act1.on", "act1.direction", "F_A2", "F_B4"]
+    u = m.input_vector(100.0, 20.0, on=0.0, loads={"F_B4": -5.0}, direction=REVERSE)
+    assert u.tolist() == [100.0, 20.0, 0.0, -1.0, 100.0, 20.0, 0.0, -1.0, 0.0, -5.0]
+    assert m.input_vector(1.0, direction="normal")[3] == 1.0 and m.input_vector(1.0, direction=-1)[7] == -1.0
+    shifted = m.shift_inputs(u, 0.5)
+    assert shifted.tolist() == [110.0, 20.0, 0.0, -1.0, 110.0, 20.0, 0.0, -1.0, 0.0, -5.0] and u[0] == 100.0
+    assert not m.is_time_invariant(u) and m.is_time_invariant(m.input_vector(100.0, loads={"F_A2": 3.0}))
+    assert m.dof_index("B", 4) == m.mesh.dof("B", 4) and m.dof_index("A", 2, "phi") == m.mesh.dof("A", 2, "phi")
+    assert m.actuators == (Actuator("A", 4), Actuator("B", 2)) and m.load_points == (("A", 2), ("B", 4))
+
+
+def test_load_points_and_drives_act_where_they_are_put(params):
+    """Each force enters the residual M a + C v + K q - F at its own DOF, with its sign: at rest, a load F at
+    a node is -F in that DOF's residual and nowhere else, a drive's linkage K_b x_nut at its node; the
+    external power is F v at the loaded node."""
+    m = SwitchModel(params.replace(mu=0.0), 4, actuators=(Actuator("A"), Actuator("B", 2)),
+                    load_points=(("A", 2), ("B", 3)))
+    x, p, z = m.rest_state(), m.parameter_vector(), np.zeros(len(m.algebraics))
+    x[m.states.index("act1.x_nut")] = 1e-3
+    u = m.input_vector(0.0, loads={"F_A2": 40.0, "F_B3": -70.0})
+    expected = np.zeros(m.mesh.n_dofs)
+    expected[m.dof_index("A", 2)] = -40.0
+    expected[m.dof_index("B", 3)] = 70.0
+    expected[m.dof_index("B", 2)] = -params.K_b * 1e-3
+    assert np.asarray(m.dae_function(0.0, x, z, u, p)[1]).ravel() == pytest.approx(expected, rel=1e-12, abs=1e-9)
+    x[m.states.index("B.w3_dot")], x[m.states.index("A.w2_dot")] = 0.02, -0.01
+    powers = dict(zip(m.powers.names, np.asarray(m.power_function(0.0, x, z, u, p)).ravel(), strict=True))
+    assert powers["external_work"] == pytest.approx(-70.0 * 0.02 + 40.0 * -0.01)
+
+
+def test_toes_on_their_rails_and_obstacles(params):
+    """Eq 9 corrected, at each toe: pressed 1 mm into its rail (full contact, d > w) and moving into it, the
+    contact force is K_r (d - w/2) + C_r v_in, pushing the toe out (blade A's back, B's forward); an obstacle
+    sits obstruction_gap before the rail and adds its own K_obstruction spring; with no obstacle (0) none."""
+    w, K, C = params.contact_smoothing, params.K_r, params.C_r
+    d, v = 1e-3, 0.01
+    for blocked in (False, True):
+        p = params.replace(obstruction_gap=0.004 if blocked else 0.0, obstruction_gap_b=0.006 if blocked else 0.0)
+        m = SwitchModel(p, 2, bars=())
+        x = m.rest_state()
+        n = m.mesh.n_dofs
+        toe_a, toe_b = m.dof_index("A", 2), m.dof_index("B", 2)
+        x[toe_a], x[n + toe_a] = p.stroke + d, v            # A past its rail, moving on
+        x[toe_b], x[n + toe_b] = -d, -v                     # B past its rail (at 0), moving on
+        z, u, pv = np.zeros(n), m.input_vector(0.0), m.parameter_vector()
+        y = dict(zip(m.outputs.names, np.asarray(m.output_function(0.0, x, z, u, pv)).ravel(), strict=True))
+        assert y["penetration_a"] == pytest.approx(d) and y["penetration_b"] == pytest.approx(d)
+        assert y["contact_force_a"] == pytest.approx(K * (d - w / 2) + C * v, rel=1e-12)
+        assert y["contact_force_b"] == pytest.approx(K * (d - w / 2) + C * v, rel=1e-12)
+        obstacle_a = p.K_obstruction * (0.004 + d - w / 2) + C * v if blocked else 0.0
+        obstacle_b = p.K_obstruction * (0.006 + d - w / 2) + C * v if blocked else 0.0
+        assert y["obstruction_force"] == pytest.approx(obstacle_a + obstacle_b, rel=1e-12)
+        # the residual M a + C v + K q - F: the rail's force is -F at A's toe (pushing back), +F at B's
+        free = SwitchModel(params, 2, bars=())
+        alg = np.asarray(m.dae_function(0.0, x, z, u, pv)[1]).ravel()
+        alg_free = np.asarray(free.dae_function(0.0, x, z, u, free.parameter_vector())[1]).ravel()
+        assert alg[toe_a] - alg_free[toe_a] == pytest.approx(0.0 if not blocked else obstacle_a, rel=1e-9)
+        assert alg[toe_b] - alg_free[toe_b] == pytest.approx(0.0 if not blocked else -obstacle_b, rel=1e-9)
+        powers = dict(zip(m.powers.names, np.asarray(m.power_function(0.0, x, z, u, pv)).ravel(), strict=True))
+        assert powers["contact_damping"] == pytest.approx(2 * C * v**2, rel=1e-12)
+        assert powers["obstruction_damping"] == pytest.approx(2 * C * v**2 if blocked else 0.0, rel=1e-12)
+        stored = dict(zip(m.stored.names, np.asarray(m.stored_energy_function(x, pv)).ravel(), strict=True))
+        spring = K * (d**2 / 2 - w * d / 2 + w**2 / 6)
+        obstacles = (p.K_obstruction * ((0.004 + d)**2 / 2 - w * (0.004 + d) / 2 + w**2 / 6)
+                     + p.K_obstruction * ((0.006 + d)**2 / 2 - w * (0.006 + d) / 2 + w**2 / 6)) if blocked else 0.0
+        assert stored["contact_springs"] == pytest.approx(2 * spring + obstacles, rel=1e-9)
+
+
+def test_defaults_of_a_model(params):
+    m = SwitchModel()
+    assert m.params == params and m.n_elements == 20 and m.mesh.tapered is True
+    assert m.actuators == (Actuator("A", 20),) and m.mesh.bars == (StretcherBar(20), StretcherBar(15))
+    assert SwitchModel(params, 6, bars=(StretcherBar(4, rigid=True),)).mesh.bars == (StretcherBar(4, rigid=True),)
+    assert SwitchModel(params, 4, load_points=(("B", np.int64(3)),)).load_points == (("B", 3),)
+    assert SwitchModel(params, 4, bars=[StretcherBar(4)]).mesh.bars == (StretcherBar(4),)
+    with pytest.raises(ParameterError, match="n_elements = 1 is not allowed"):
+        SwitchModel(params, 1)
+    with pytest.raises(ParameterError) as err:
+        SwitchModel(params, 4, actuators=())
+    assert str(err.value) == "actuators: at least one actuator is needed"
+    with pytest.raises(ParameterError) as err:
+        SwitchModel({"R_m": 2.6})
+    assert str(err.value) == "params must be a SwitchParameters, got dict"
+    with pytest.raises(ParameterError, match="outside the mesh"):
+        SwitchModel(params, 4, load_points=(("B", 5),))
+
+
+def test_uniform_model_toe_stiffness_is_the_cantilever(params):
+    """tapered=False reaches the blades: with no bars and the nut held, the static toe stiffness of a uniform
+    blade on cubic elements is exactly 3 EI / L^3 (Euler-Bernoulli), plus the linkage K_b at blade A's toe."""
+    m = SwitchModel(params, 4, bars=(), tapered=False)
+    K = np.asarray(m._stiffness(m.parameter_vector()))
+    compliance = np.linalg.inv(K)
+    toe_a, toe_b = m.dof_index("A", 4), m.dof_index("B", 4)
+    cantilever = 3 * params.E * params.I / params.length**3
+    assert 1 / compliance[toe_b, toe_b] == pytest.approx(cantilever, rel=1e-12)
+    assert 1 / compliance[toe_a, toe_a] == pytest.approx(cantilever, rel=1e-12)   # K holds the blades only
+    assert SwitchModel(params, 4, bars=()).mesh.tapered and not m.mesh.tapered
+
+
+@pytest.mark.parametrize("n,second", [(20, 15), (40, 30), (4, 3), (3, 2), (2, 1)])
+def test_default_bars_at_the_toe_and_three_quarters(n, second):
+    assert default_bars(n) == (StretcherBar(n), StretcherBar(second))
+
+
+def test_mesh_limits_by_tolerance():
+    """MESH_LIMITS by the tighter tolerance, bounds included; beyond every bound the 20-element floor."""
+    assert max_elements(1e-2, 1.0) == 2000 and max_elements(1.0, 1e-3) == 1500 and max_elements(5e-3, 1e-2) == 1500
+    assert max_elements(1e-6, 1e-6) == 1000 and max_elements(9e-7, 1e-3) == 400 and max_elements(1e-10, 1) == 80
+    assert max_elements(1e-12, 1e-12) == 20 and max_elements(0.0, 0.0) == 20 and max_elements(-1.0, 1.0) == 20
+    check_mesh_for_tolerances(800, 1e-4, 1e-4)    # at the limit
+    with pytest.raises(ParameterError) as err:
+        check_mesh_for_tolerances(801, 1e-4, 1e-3)
+    assert str(err.value) == ("n_elements = 801 is finer than a throw integrates at rtol = 0.0001, atol = 0.001: at "
+                              "most 800 elements per blade there; up to 1000 at tolerances >= 1e-06. 20-40 elements "
+                              "converge the throw (README: mesh range)")
+    with pytest.raises(ParameterError) as err:
+        check_mesh_for_tolerances(2001, 1e-2, 1e-2)
+    assert str(err.value) == ("n_elements = 2001 is finer than a throw integrates at rtol = 0.01, atol = 0.01: at "
+                              "most 2000 elements per blade there. 20-40 elements converge the throw (README: mesh "
+                              "range)")
+    with pytest.raises(ParameterError, match=r"; up to 1500 at tolerances >= 0\.001\."):
+        check_mesh_for_tolerances(1500, 1e-4, 1e-4)
+
+
+def test_end_states_with_rigid_bars_and_two_drives(params):
+    """The normal end on other structures: rigid bars (merged DOFs, no link rows) and a drive at each toe
+    (every nut at the same travel, so by symmetry each carries half); blade A on its rail, B following, the
+    drives together carrying the pair's force (static FE, an independent solve); a small preload on the
+    quadratic onset (d < w) pressed as asked."""
+    bars = (StretcherBar(10, rigid=True), StretcherBar(8, rigid=True))
+    for m in (SwitchModel(params, 10, bars=bars), SwitchModel(params, 10, actuators=(Actuator("A"), Actuator("B")))):
+        x = m.end_state()
+        p, u = m.parameter_vector(), m.input_vector(0.0)
+        y = dict(zip(m.outputs.names, np.asarray(m.output_function(0.0, x, m.consistent_algebraics(x, u, p), u, p))
+                     .ravel(), strict=True))
+        assert y["gap_a"] == pytest.approx(0.0, abs=1e-15) and y["toe_b"] == pytest.approx(params.stroke, rel=1e-12)
+        force = pair_toe_force(params, params.stroke, 10, bars=m.mesh.bars)
+        assert y["actuator_force"] == pytest.approx(force, rel=1e-9)
+        nuts = [x[m.states.index(f"act{j}.x_nut")] for j in range(len(m.actuators))]
+        assert nuts == pytest.approx([nuts[0]] * len(nuts), rel=1e-15)
+        if len(nuts) == 2:
+            assert (y["act0.force"], y["act1.force"]) == pytest.approx((force / 2, force / 2), rel=1e-9)
+        a_def, b_def = (np.asarray(d).ravel() for d in m.deflection_function(x))
+        assert len(a_def) == 11 and a_def[0] == 0.0 and a_def[-1] == pytest.approx(params.stroke, rel=1e-12)
+        assert a_def[8] == pytest.approx(b_def[8], rel=1e-12) and a_def[5] == x[m.dof_index("A", 5)]
+    soft = SwitchModel(params, 4)
+    x = soft.end_state("normal", preload=0.05)   # 0.05 N: d = sqrt(2 w F / K) = 0.45 um < w = 20 um
+    y = np.asarray(soft.output_function(0.0, x, np.zeros(len(soft.algebraics)), soft.input_vector(0.0),
+                                        soft.parameter_vector())).ravel()
+    assert y[soft.outputs.index("contact_force_a")] == pytest.approx(0.05, rel=1e-9)
+    assert y[soft.outputs.index("penetration_a")] == pytest.approx(np.sqrt(2 * 2e-5 * 0.05 / params.K_r), rel=1e-9)
+    joint = soft.end_state("normal", preload=params.K_r * params.contact_smoothing / 2)   # d = w exactly
+    assert joint[soft.dof_index("A", 4)] == pytest.approx(params.stroke + params.contact_smoothing, rel=1e-12)
+    stiff = soft.end_state("normal", params=params.replace(K_b=2 * params.K_b))   # params reach the solve
+    assert stiff[soft.states.index("act0.x_nut")] < soft.end_state("normal")[soft.states.index("act0.x_nut")]
+    assert stiff[soft.dof_index("A", 4)] == pytest.approx(params.stroke, rel=1e-12)
+
+
+@pytest.mark.parametrize("preload", [float("nan"), float("inf"), "1 kN", None])
+def test_end_state_refuses_a_bad_preload(model, preload):
+    with pytest.raises(ParameterError) as err:
+        model.end_state(preload=preload)
+    assert str(err.value) == f"preload = {preload!r} N must be a number >= 0"
+
+
+def test_end_state_refuses_an_obstacle_where_the_blade_is_held(model):
+    with pytest.raises(ParameterError) as err:
+        model.end_state("reverse", params=SwitchParameters(obstruction_gap_b=0.01))
+    assert str(err.value) == ("obstruction_gap_b = 0.01 m puts an obstacle where blade B is held at the reverse end; "
+                              "an obstruction sits in the open blade's gap")
+    assert model.end_state("reverse", params=SwitchParameters(obstruction_gap=0.01))[0] == 0.0   # A's gap: fine
+
+
+def test_event_rates_of_a_ramp_and_of_blade_b(model):
+    """Along the DAE: gap_b's rate is B's toe velocity and its curvature B's toe acceleration; the current's
+    curvature is eq 1 differentiated by hand, (V' - R_m i' - K_e omega_m') / L_m with V' the ramp's slope."""
+    p = model.parameter_vector()
+    rng = np.random.default_rng(7)
+    x = 1e-3 * rng.standard_normal(len(model.states))
+    x[model.states.index("act0.current")], x[model.states.index("act0.omega_m")] = 20.0, 200.0
+    u = model.input_vector(80.0, 40.0)
+    z = model.consistent_algebraics(x, u, p, t=0.3)
+    y, rate, curvature = (np.asarray(v).ravel() for v in model.event_function(0.3, x, z, u, p))
+    ode = np.asarray(model.dae_function(0.3, x, z, u, p)[0]).ravel()
+    g, c = model.event_signals.index("gap_b"), model.event_signals.index("current")
+    assert y[g] == x[model.states.index("B.w20")] and rate[g] == x[model.states.index("B.w20_dot")]
+    assert curvature[g] == pytest.approx(z[model.algebraics.index("B.w20_ddot")], rel=1e-12)
+    prm = model.params
+    di, dw = ode[model.states.index("act0.current")], ode[model.states.index("act0.omega_m")]
+    assert y[c] == 20.0 and rate[c] == pytest.approx((80.0 + 40.0 * 0.3 - prm.R_m * 20.0 - prm.K_e * 200.0) / prm.L_m)
+    assert curvature[c] == pytest.approx((40.0 - prm.R_m * di - prm.K_e * dw) / prm.L_m, rel=1e-9)
+
+
+def test_quadratures_need_no_accelerations(model):
+    """The ODE form integrates the powers with the accelerations set to 0: they must not depend on them (the
+    DAE form's quad, at the consistent accelerations, is the same)."""
+    rng = np.random.default_rng(11)
+    x = 1e-2 * rng.standard_normal(len(model.states))
+    u, p = model.input_vector(100.0, 5.0), model.parameter_vector()
+    z = model.consistent_algebraics(x, u, p, t=0.1)
+    ode = model.ode(quadratures=True)
+    quad_ode = ca.Function("q", [ode["t"], ode["x"], ode["u"], ode["p"]], [ode["quad"], ode["ode"]])
+    dae = model.dae(quadratures=True)
+    quad_dae = ca.Function("q", [dae["t"], dae["x"], dae["z"], dae["u"], dae["p"]], [dae["quad"], dae["ode"]])
+    q1, f1 = (np.asarray(v).ravel() for v in quad_ode(0.1, x, u, p))
+    q2, f2 = (np.asarray(v).ravel() for v in quad_dae(0.1, x, z, u, p))
+    assert q1 == pytest.approx(q2, rel=1e-12, abs=1e-12) and f1 == pytest.approx(f2, rel=1e-9, abs=1e-9)
+    assert q1[model.powers.index("supply")] == pytest.approx(100.5 * x[model.states.index("act0.current")])
+
+
+def test_nominal_magnitudes_are_the_size_of_a_throw(model, throw):
+    """The error weights of the integrators: within a factor 3 of each kind of variable's peak in the Fig 7
+    throw (the toe and nut travel, speeds, the current); the values themselves are a regression pin (a change
+    re-weights every integration, so it must be deliberate)."""
+    x_nom, z_nom = model.nominal_magnitudes()
+    assert len(x_nom) == len(model.states) and len(z_nom) == len(model.algebraics)
+    peaks = {name: np.abs(throw.X[:, model.states.index(name)]).max()
+             for name in ("A.w20", "A.w20_dot", "act0.current", "act0.omega_m", "act0.omega_g", "act0.x_nut")}
+    for name, peak in peaks.items():
+        assert 1 / 3 < x_nom[model.states.index(name)] / peak < 3, name
+    pinned = {"A.w20": 0.1, "B.phi7": 0.02, "A.w3_dot": 0.05, "B.phi20_dot": 0.01, "act0.current": 40.0,
+              "act0.omega_m": 400.0, "act0.omega_g": 400.0, "act0.shaft_twist": 1e-3, "act0.x_nut": 0.1}
+    assert {n: x_nom[model.states.index(n)] for n in pinned} == pinned
+    assert (z_nom[model.algebraics.index("A.w5_ddot")], z_nom[model.algebraics.index("B.phi5_ddot")]) == (1.0, 0.2)
