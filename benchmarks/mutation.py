@@ -18,7 +18,8 @@ changed lines, not by mutmut's running number, so the list survives edits elsewh
 The same file lists ([[fresh_process]]) mutants that a test kills only in a subprocess mutmut's
 worker cannot steer (an ASCII-locale interpreter cannot read mutmut's non-ASCII mutant names):
 those are checked in a scratch copy too. The score of a module is killed / (all - equivalent);
-timeouts count as killed.
+timeouts count as killed. Each run stores its modules' scores in benchmarks/mutation_results.json,
+and the docs table is written from that file, so a run over one module keeps the others' last scores.
 """
 
 from __future__ import annotations
@@ -38,6 +39,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 EQUIVALENTS = ROOT / "benchmarks" / "mutation_equivalents.toml"
 DOCS = ROOT / "docs" / "testing.md"
+RESULTS = ROOT / "benchmarks" / "mutation_results.json"   # the last score of each module, for the docs
 BEGIN, END = "<!-- mutation-results:begin -->", "<!-- mutation-results:end -->"
 
 # module -> (mutmut name prefix, the fast tests that check it: used for the import-time mutants)
@@ -47,6 +49,9 @@ MODULES = {
     "parameters": ("switch_casadi.parameters", ["tests/test_parameters.py", "tests/test_properties.py"]),
     "static": ("switch_casadi.static", ["tests/test_static.py"]),
     "linearise": ("switch_casadi.analysis.linearise", ["tests/test_analysis_linearise.py"]),
+    "drivetrain": ("switch_casadi.drivetrain", ["tests/test_drivetrain.py", "tests/test_model.py"]),
+    "supervisor": ("switch_casadi.supervisor", ["tests/test_supervisor.py", "tests/test_properties.py"]),
+    "model": ("switch_casadi.model", ["tests/test_model.py", "tests/test_analysis_linearise.py"]),
 }
 KILLED = {"killed", "timeout", "caught by type check", "segfault"}
 
@@ -130,8 +135,11 @@ def score(modules: list[str], fresh_process: bool) -> dict:
     for module in modules:
         prefix, tests = MODULES[module]
         names = sorted((n for n in found if n.startswith(prefix + ".x")), key=_natural)
-        rows = {"total": len(names), "killed": 0, "fresh_process": 0, "equivalent": [], "survived": [],
-                "not_checked": []}
+        if not names:
+            print(f"no stored mutants of {module}: its last score is kept", file=sys.stderr)
+            continue
+        rows = {"date": report["date"], "tool": report["tool"], "total": len(names), "killed": 0, "fresh_process": 0,
+                "equivalent": [], "survived": [], "not_checked": []}
         for name in names:
             status = found[name]
             if status == "no tests" and fresh_process:
@@ -163,8 +171,18 @@ def score(modules: list[str], fresh_process: bool) -> dict:
         checked = rows["total"] - len(rows["not_checked"]) - len(rows["equivalent"])
         rows["score"] = rows["killed"] / checked if checked else None
         report["modules"][module] = rows
-    report["unused_equivalents"] = [e for e in equivalents if id(e) not in used and e["module"] in modules]
+    report["unused_equivalents"] = [e for e in equivalents if id(e) not in used and e["module"] in report["modules"]]
     return report
+
+
+def merge_results(report: dict) -> dict:
+    """The stored score of every module (RESULTS), updated with the modules scored now, and stored again."""
+    stored = json.loads(RESULTS.read_text(encoding="utf-8")) if RESULTS.exists() else {"modules": {}}
+    modules = {**stored["modules"], **report["modules"]}
+    merged = {"modules": {m: modules[m] for m in MODULES if m in modules}}
+    from switch_casadi.io import write_text_atomic
+    write_text_atomic(RESULTS, json.dumps(merged, indent=1, ensure_ascii=False) + "\n")
+    return merged
 
 
 def _natural(name: str):
@@ -177,18 +195,19 @@ def _mutmut_version() -> str:
 
 
 def table(report: dict) -> str:
-    lines = ["| module | mutants | killed | equivalent | surviving | not checked | score (killed / non-equivalent) |",
-             "|---|---|---|---|---|---|---|"]
+    lines = ["| module | mutants | killed | equivalent | surviving | not checked | score (killed / non-equivalent) "
+             "| measured |", "|---|---|---|---|---|---|---|---|"]
     for module, rows in report["modules"].items():
         pct = "n/a" if rows["score"] is None else f"{100 * rows['score']:.1f} %"
         lines.append(f"| `{module}` | {rows['total']} | {rows['killed']} | {len(rows['equivalent'])} | "
-                     f"{len(rows['survived'])} | {len(rows['not_checked'])} | {pct} |")
+                     f"{len(rows['survived'])} | {len(rows['not_checked'])} | {pct} | {rows['date']} |")
     return "\n".join(lines)
 
 
 def docs_section(report: dict) -> str:
-    out = [BEGIN, f"Measured {report['date']} with {report['tool']} (`python benchmarks/mutation.py`).", "",
-           table(report), ""]
+    tools = sorted({rows["tool"] for rows in report["modules"].values()})
+    out = [BEGIN, f"Measured with {', '.join(tools)} (`python benchmarks/mutation.py`; each module's date in the "
+           "table, its details in `benchmarks/mutation_results.json`).", "", table(report), ""]
     fresh = {m: r["fresh_process"] for m, r in report["modules"].items() if r["fresh_process"]}
     if fresh:
         out += ["Checked in a scratch copy by a fresh interpreter (import-time code, subprocess-only kills): "
@@ -246,8 +265,9 @@ def main(argv=None) -> int:
                 print(f"surviving {module} {r['name']}: {r['original']!r} -> {r['mutated']!r}")
         for e in report["unused_equivalents"]:
             print(f"stale equivalent entry (no such mutant now): {e['module']} {e['function']}: {e['original']!r}")
+    merged = merge_results(report)
     if args.write_docs:
-        write_docs(report)
+        write_docs(merged)
     return 0
 
 

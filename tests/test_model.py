@@ -244,6 +244,9 @@ def test_names():
     with pytest.raises(ParameterError) as err:
         names.index("s14")
     assert str(err.value) == ("unknown signal 's14'; known: s0, s1, s2, s3, s4, s5, s6, s7, s8, s9, s10, s11, ...")
+    twelve = Names([f"s{k}" for k in range(12)], ["m"] * 12)
+    with pytest.raises(ParameterError, match=r"known: s0, s1, s2, s3, s4, s5, s6, s7, s8, s9, s10, s11$"):
+        twelve.index("s12")
     short = Names(["a", "b"], ["m", "s"])
     with pytest.raises(ParameterError) as err:
         short.index("c")
@@ -507,3 +510,23 @@ def test_nominal_magnitudes_are_the_size_of_a_throw(model, throw):
               "act0.omega_m": 400.0, "act0.omega_g": 400.0, "act0.shaft_twist": 1e-3, "act0.x_nut": 0.1}
     assert {n: x_nom[model.states.index(n)] for n in pinned} == pinned
     assert (z_nom[model.algebraics.index("A.w5_ddot")], z_nom[model.algebraics.index("B.phi5_ddot")]) == (1.0, 0.2)
+
+
+@pytest.mark.parametrize("tapered", [True, False])
+def test_damping_powers_are_the_assembled_quadratic_forms(params, tapered):
+    """The Rayleigh power, summed element by element in closed form (_mass_form, _stiffness_form), is
+    v'(a0 M + a1 K_blades) v of the assembled matrices (blade.py, eqs 18-19, 26), and the bars' v' C_bars v,
+    at random velocities, with a0 and a1 each alone and together."""
+    m = SwitchModel(params, 5, bars=(StretcherBar(5), StretcherBar(3)), tapered=tapered)
+    M, K_blades, _, C_bars = (np.array(ca.evalf(a)) for a in m.mesh.matrices(params))
+    n = m.mesh.n_dofs
+    rng = np.random.default_rng(13)
+    for a0, a1 in ((params.a0, params.a1), (2.5, 0.0), (0.0, 0.3)):
+        p = params.replace(a0=a0, a1=a1)
+        x = m.rest_state()
+        v = rng.normal(size=n) * 0.05
+        x[n:2 * n] = v
+        powers = dict(zip(m.powers.names, np.asarray(m.power_function(
+            0.0, x, np.zeros(n), m.input_vector(0.0), m.parameter_vector(p))).ravel(), strict=True))
+        assert powers["rayleigh_damping"] == pytest.approx(v @ (a0 * M + a1 * K_blades) @ v, rel=1e-12)
+        assert powers["bar_dampers"] == pytest.approx(v @ C_bars @ v, rel=1e-12)

@@ -405,3 +405,45 @@ def test_first_crossing_of_recorded_samples():
     assert first_crossing(t, np.array([-2.0, -1.0, 1.0])) == pytest.approx(1.5)
     assert first_crossing(t, np.array([0.0, 1.0, 2.0])) == 0.0
     assert first_crossing(t, np.array([-1.0, -1.0, -0.5])) is None
+
+
+def test_a_current_exactly_at_the_limit_trips():
+    """The trip is |current| >= trip_current: a sample exactly at 30 A trips (at that sample, by
+    interpolation), 29.99 A does not."""
+    p = SwitchParameters()
+    assert Supervisor(p, step(120.0, 1.0)).observe(np.array([2.0, 2.5]), np.full(2, 0.1), np.array([10.0, 30.0])) \
+        == (2.5, "overload trip")
+    assert Supervisor(p, step(120.0, 1.0)).observe(np.array([2.0, 2.5]), np.full(2, 0.1), np.array([10.0, 29.99])) \
+        is None
+
+
+@pytest.mark.parametrize("current", [30.0, 30.5, 45.0])
+def test_locate_is_not_asked_without_a_crossing(current):
+    """A current already at or over the limit at the sample before the first armed one has no crossing between
+    them to locate: the trip is at the arming (1.5 s), without calling locate."""
+    p = SwitchParameters()
+
+    def locate(k, signal, level):
+        raise AssertionError(f"locate({k}, {signal!r}, {level}) called without a crossing")
+
+    sup = Supervisor(p, step(120.0, 1.0))
+    off = sup.observe(np.array([1.2, 1.7]), np.full(2, 0.1), np.array([current, 50.0]), locate=locate)
+    assert off == (1.5, "overload trip")
+
+
+def test_landing_speed_is_the_approach_speed():
+    """A gap that reaches 0 exactly at a sample closes there, and the toe lands with the speed it arrived at
+    (the samples before the rail), not the one it rebounds or presses on with."""
+    p = SwitchParameters()
+    sup = Supervisor(p, step(120.0, 1.0))
+    sup.observe(np.array([3.0, 3.5, 4.0]), np.array([0.02, 0.0, -0.0005]), np.zeros(3))
+    assert sup.events.closed_at == 3.5 and sup.events.landing_speed_m_s == pytest.approx(0.04)
+
+
+@pytest.mark.parametrize("rate", [0.0, -0.01])
+def test_horizon_of_a_toe_at_the_rail(rate):
+    """A toe exactly at its rail (gap 0) with no closure recorded yet has nothing left to predict: the
+    supervisor looks LOOKAHEAD ahead."""
+    sup = Supervisor(SwitchParameters(), step(120.0, 1.0))
+    sup._motion = (3.0, 0.0, rate)
+    assert sup.horizon() == pytest.approx(3.0 + LOOKAHEAD)
