@@ -286,6 +286,7 @@ def test_inputs_of_two_drives_and_load_points(params):
     m = SwitchModel(params, 4, actuators=(Actuator("A"), Actuator("B", 2)), load_points=(("A", 2), ("B", 4)))
     assert m.inputs.names == ["act0.voltage", "act0.voltage_rate", "act0.on", "act0.direction", "act1.voltage",
                               "act1.voltage_rate", "act1.on", "act1.direction", "F_A2", "F_B4"]
+    assert m.input_vector().tolist() == [0.0, 0.0, 1.0, 1.0, 0.0, 0.0, 1.0, 1.0, 0.0, 0.0]
     u = m.input_vector(100.0, 20.0, on=0.0, loads={"F_B4": -5.0}, direction=REVERSE)
     assert u.tolist() == [100.0, 20.0, 0.0, -1.0, 100.0, 20.0, 0.0, -1.0, 0.0, -5.0]
     assert m.input_vector(1.0, direction="normal")[3] == 1.0 and m.input_vector(1.0, direction=-1)[7] == -1.0
@@ -412,11 +413,13 @@ def test_mesh_limits_by_tolerance():
 
 def test_end_states_with_rigid_bars_and_two_drives(params):
     """The normal end on other structures: rigid bars (merged DOFs, no link rows) and a drive at each toe
-    (every nut at the same travel, so by symmetry each carries half); blade A on its rail, B following, the
+    (every nut at the same travel, so by symmetry each carries half; two drives on one toe share it alike);
+    blade A on its rail, B following, the
     drives together carrying the pair's force (static FE, an independent solve); a small preload on the
     quadratic onset (d < w) pressed as asked."""
     bars = (StretcherBar(10, rigid=True), StretcherBar(8, rigid=True))
-    for m in (SwitchModel(params, 10, bars=bars), SwitchModel(params, 10, actuators=(Actuator("A"), Actuator("B")))):
+    for m in (SwitchModel(params, 10, bars=bars), SwitchModel(params, 10, actuators=(Actuator("A"), Actuator("B"))),
+              SwitchModel(params, 10, actuators=(Actuator("A"), Actuator("A")))):   # two drives on one toe
         x = m.end_state()
         p, u = m.parameter_vector(), m.input_vector(0.0)
         y = dict(zip(m.outputs.names, np.asarray(m.output_function(0.0, x, m.consistent_algebraics(x, u, p), u, p))
