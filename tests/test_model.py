@@ -314,6 +314,12 @@ def test_load_points_and_drives_act_where_they_are_put(params):
     x[m.states.index("B.w3_dot")], x[m.states.index("A.w2_dot")] = 0.02, -0.01
     powers = dict(zip(m.powers.names, np.asarray(m.power_function(0.0, x, z, u, p)).ravel(), strict=True))
     assert powers["external_work"] == pytest.approx(-70.0 * 0.02 + 40.0 * -0.01)
+    shared = SwitchModel(params.replace(mu=0.0), 4, actuators=(Actuator("A"), Actuator("A")), load_points=(("A", 4),))
+    x = shared.rest_state()                  # two drives and a load on blade A's toe: their forces add up
+    x[shared.states.index("act0.x_nut")], x[shared.states.index("act1.x_nut")] = 1e-3, 2e-3
+    alg = np.asarray(shared.dae_function(0.0, x, z, shared.input_vector(0.0, loads={"F_A4": 25.0}),
+                                         shared.parameter_vector())[1]).ravel()
+    assert alg[shared.dof_index("A", 4)] == pytest.approx(-params.K_b * 3e-3 - 25.0, rel=1e-12)
 
 
 def test_toes_on_their_rails_and_obstacles(params):
