@@ -131,8 +131,9 @@ def test_energy_balance_holds_at_any_state():
 def test_directions():
     assert as_direction("reverse") is REVERSE and REVERSE.opposite is NORMAL and NORMAL.gap == "gap_a"
     assert (REVERSE.closing, REVERSE.gap, REVERSE.sign) == ("B", "gap_b", -1.0)
-    with pytest.raises(ParameterError, match="direction = 'sideways'"):
+    with pytest.raises(ParameterError) as err:
         as_direction("sideways")
+    assert str(err.value) == "direction = 'sideways' is not allowed; use one of: normal, reverse"
 
 
 def test_input_vector_sets_the_relay(model):
@@ -253,6 +254,7 @@ def test_names():
     assert str(err.value) == "unknown signal 'c'; known: a, b"
     assert short.vector({"b": 2.0}).tolist() == [0.0, 2.0]
     assert short.vector({"b": 2.0}, default=[5.0, 1.0]).tolist() == [5.0, 2.0]
+    assert short.vector({"b": 2.5}, default=[5, 1]).tolist() == [5.0, 2.5]      # integer defaults: still floats
     with pytest.raises(ValueError, match="duplicate signal names"):
         Names(["a", "a"], ["m", "m"])
     with pytest.raises(ValueError):
@@ -290,6 +292,7 @@ def test_inputs_of_two_drives_and_load_points(params):
     u = m.input_vector(100.0, 20.0, on=0.0, loads={"F_B4": -5.0}, direction=REVERSE)
     assert u.tolist() == [100.0, 20.0, 0.0, -1.0, 100.0, 20.0, 0.0, -1.0, 0.0, -5.0]
     assert m.input_vector(1.0, direction="normal")[3] == 1.0 and m.input_vector(1.0, direction=-1)[7] == -1.0
+    assert m.shift_inputs([100, 20, 1, 1, 0, 0, 1, 1, 0, 0], 0.525)[0] == 110.5   # integers in: floats out
     shifted = m.shift_inputs(u, 0.5)
     assert shifted.tolist() == [110.0, 20.0, 0.0, -1.0, 110.0, 20.0, 0.0, -1.0, 0.0, -5.0] and u[0] == 100.0
     assert not m.is_time_invariant(u) and m.is_time_invariant(m.input_vector(100.0, loads={"F_A2": 3.0}))
@@ -448,9 +451,14 @@ def test_end_states_with_rigid_bars_and_two_drives(params):
     assert y[soft.outputs.index("penetration_a")] == pytest.approx(np.sqrt(2 * 2e-5 * 0.05 / params.K_r), rel=1e-9)
     joint = soft.end_state("normal", preload=params.K_r * params.contact_smoothing / 2)   # d = w exactly
     assert joint[soft.dof_index("A", 4)] == pytest.approx(params.stroke + params.contact_smoothing, rel=1e-12)
-    stiff = soft.end_state("normal", params=params.replace(K_b=2 * params.K_b))   # params reach the solve
+    for changed in (params.replace(K_b=2 * params.K_b), params.replace(E=1.5 * params.E)):   # params reach the solve
+        x = soft.end_state("normal", params=changed)
+        u, pv = soft.input_vector(0.0), soft.parameter_vector(changed)
+        y = np.asarray(soft.output_function(0.0, x, np.zeros(len(soft.algebraics)), u, pv)).ravel()
+        assert y[soft.outputs.index("actuator_force")] == pytest.approx(pair_toe_force(changed, changed.stroke, 4),
+                                                                        rel=1e-9)
+    stiff = soft.end_state("normal", params=params.replace(K_b=2 * params.K_b))
     assert stiff[soft.states.index("act0.x_nut")] < soft.end_state("normal")[soft.states.index("act0.x_nut")]
-    assert stiff[soft.dof_index("A", 4)] == pytest.approx(params.stroke, rel=1e-12)
 
 
 @pytest.mark.parametrize("preload", [float("nan"), float("inf"), "1 kN", None])
@@ -539,3 +547,22 @@ def test_damping_powers_are_the_assembled_quadratic_forms(params, tapered):
             0.0, x, np.zeros(n), m.input_vector(0.0), m.parameter_vector(p))).ravel(), strict=True))
         assert powers["rayleigh_damping"] == pytest.approx(v @ (a0 * M + a1 * K_blades) @ v, rel=1e-12)
         assert powers["bar_dampers"] == pytest.approx(v @ C_bars @ v, rel=1e-12)
+
+
+@pytest.mark.parametrize("direction,preload", [("normal", 0.0), ("normal", 2000.0), ("reverse", 500.0)])
+def test_end_states_with_rigid_bars_are_static_equilibria(params, direction, preload):
+    """With rigid bars an end state is an exact equilibrium of the blades in the DAE itself (a separate path
+    from end_state's own solve): the consistent accelerations vanish. The drive then holds the closing toe
+    against the pair's bending and the rail's preload, so its force is the pair's toe force at that toe
+    position (static FE) plus the preload. (Spring-damper bars at no extension are links only over a throw:
+    there the DAE's blades are not at rest, end_state's docstring.)"""
+    bars = (StretcherBar(10, rigid=True), StretcherBar(8, rigid=True))
+    m = SwitchModel(params, 10, bars=bars)
+    x = m.end_state(direction, preload=preload)
+    u, p = m.input_vector(0.0, direction=direction), m.parameter_vector()
+    z = m.consistent_algebraics(x, u, p)
+    assert np.abs(z).max() < 1e-7     # roundoff of the stiff contact; 1 N unbalanced at the toe gives 2 m/s^2
+    y = dict(zip(m.outputs.names, np.asarray(m.output_function(0.0, x, z, u, p)).ravel(), strict=True))
+    toe, sign = (y["toe_a"], 1.0) if direction == "normal" else (y["toe_b"], -1.0)
+    assert y["actuator_force"] == pytest.approx(pair_toe_force(params, toe, 10, bars=bars) + sign * preload,
+                                                rel=1e-9, abs=1e-6)

@@ -157,6 +157,18 @@ def test_check_supply_names_the_value_and_the_range(value, allowed, message):
     assert str(err.value) == message
 
 
+def test_profile_arrays_are_floats():
+    profile = VoltageProfile([0, 1, 1], [0, 0, 120])
+    assert profile.times.dtype == np.float64 and profile.values.dtype == np.float64
+
+
+def test_a_knot_at_the_limit_does_not_hide_a_later_bad_one():
+    with pytest.raises(ParameterError, match=r"^voltage profile at t = 2 s = 1200 V is outside"):
+        VoltageProfile([0.0, 1.0, 2.0], [1000.0, 0.0, 1200.0])
+    with pytest.raises(ParameterError, match=r"^voltage profile at t = 2 s = -1200 V is outside"):
+        VoltageProfile([0.0, 1.0, 2.0], [-1000.0, 0.0, -1200.0])
+
+
 def test_supply_range_edges_are_allowed():
     assert [check_supply(v) for v in (-1000, 1000, 0)] == [-1000.0, 1000.0, 0.0]
     assert check_supply(0, "the step", STEP_RANGE_V) == 0.0 and check_supply(1000.0, allowed=STEP_RANGE_V) == 1000.0
@@ -230,6 +242,9 @@ def test_a_voltage_function_must_return_one_number():
         sampled(label, 1.0, 0.5)
     with pytest.raises(ParameterError, match=r"returned None at t = 0\.5 s"):
         sampled(lambda t: None if t > 0 else 1.0, 1.0, 0.5)
+    nameless = functools.partial(twin)       # no __name__: the message shows the callable itself
+    with pytest.raises(ParameterError, match=r"^voltage function functools\.partial\(<function "):
+        sampled(nameless, 1.0, 0.5)
 
 
 def test_as_profile_of_numbers_and_knots():
@@ -389,21 +404,25 @@ def test_horizon_branches():
     coarse = Supervisor(p, step(120.0, 1.0))
     coarse.observe(np.array([1.5, 2.0]), np.array([0.1, 0.08]), np.zeros(2))   # 40 mm/s between two samples
     assert coarse.horizon() == pytest.approx(2.0 + 2.0 * (1 + PREDICTION_MARGIN) + PREDICTION_SLACK + p.cutoff_delay)
-    # decelerating: 60 mm/s until 1.995 s, then 20 mm/s; the last 10 ms average 40 mm/s (the last two samples: 20)
-    t = np.linspace(1.9, 2.0, 101)
+    # decelerating: 60 mm/s until 1.995 s, then 20 mm/s, sampled every 1.5 ms up to 2.0 s; the samples in the
+    # last 10 ms start at 1.991 s: (0.004 * 60 + 0.005 * 20) mm / 9 ms (the last two samples alone: 20 mm/s)
+    t = 2.0 - 0.0015 * np.arange(70)[::-1]
     gap = 0.1 - 0.06 * (t - 1.9) + 0.04 * np.clip(t - 1.995, 0.0, None)
     fine = Supervisor(p, step(120.0, 1.0))
     fine.observe(t, gap, np.zeros_like(t))
-    rate = (gap[-1] - gap[90]) / (t[-1] - t[90])
-    assert rate == pytest.approx(-0.04)
-    assert fine.horizon() == pytest.approx(2.0 + gap[-1] / 0.04 * (1 + PREDICTION_MARGIN) + PREDICTION_SLACK
-                                           + p.cutoff_delay)
+    speed = (0.004 * 0.06 + 0.005 * 0.02) / 0.009
+    assert fine.horizon() == pytest.approx(2.0 + gap[-1] / speed * (1 + PREDICTION_MARGIN) + PREDICTION_SLACK
+                                           + p.cutoff_delay, rel=1e-9)
+    # a cut-off between the samples of a call (not only at its second sample) is reported
+    assert Supervisor(p, step(120.0, 1.0)).observe(np.array([10.5, 10.8, 11.2]), np.full(3, 0.1), np.zeros(3)) \
+        == (11.0, "timeout")
 
 
 def test_first_crossing_of_recorded_samples():
     t = np.array([0.0, 1.0, 2.0])
     assert first_crossing(t, np.array([-2.0, -1.0, 1.0])) == pytest.approx(1.5)
     assert first_crossing(t, np.array([0.0, 1.0, 2.0])) == 0.0
+    assert first_crossing(t, np.array([0.5, 1.0, 1.5])) == 0.0      # already reached at the first sample
     assert first_crossing(t, np.array([-1.0, -1.0, -0.5])) is None
 
 
@@ -447,3 +466,31 @@ def test_horizon_of_a_toe_at_the_rail(rate):
     sup = Supervisor(SwitchParameters(), step(120.0, 1.0))
     sup._motion = (3.0, 0.0, rate)
     assert sup.horizon() == pytest.approx(3.0 + LOOKAHEAD)
+
+
+def test_events_past_an_earlier_cut_off_include_the_obstacle():
+    """An obstacle contact, or its release, found only in samples past the timeout (11 s) is dropped; before
+    the contact, samples without one record nothing."""
+    p = SwitchParameters(obstruction_gap=0.005)
+    sup = Supervisor(p, step(120.0, 1.0))
+    sup.observe(np.array([10.0, 10.5]), np.array([0.01, 0.008]), np.zeros(2))    # not yet on the stone
+    assert sup.events.obstruction_contact_at is None and sup._blocked_by is None
+    sup.observe(np.array([10.5, 11.5]), np.array([0.008, 0.004]), np.zeros(2))   # reaches it at 11.25 s
+    assert sup.events.obstruction_contact_at is None
+    on = Supervisor(p, step(120.0, 1.0))
+    on.observe(np.array([10.0, 10.5]), np.array([0.006, 0.004]), np.zeros(2))    # on the stone at 10.25 s
+    on.observe(np.array([10.5, 11.5]), np.array([0.004, 0.0055]), np.zeros(2))   # leaves it at 11.17 s
+    assert on.events.obstruction_contact_at == pytest.approx(10.25) and on.events.obstruction_released_at is None
+    later = Supervisor(p, step(120.0, 1.0))
+    later.observe(np.array([3.0, 3.5]), np.array([0.006, 0.004]), np.zeros(2))
+    later.observe(np.array([4.0, 4.5]), np.array([0.006, 0.007]), np.zeros(2))   # already off it at 4.0 s
+    assert later.events.obstruction_released_at == 4.0
+
+
+def test_record_without_locate_interpolates():
+    """record() alone (a recording, no integrator): detection and closure by linear interpolation."""
+    p = SwitchParameters()
+    sup = Supervisor(p, step(120.0, 1.0))
+    sup.record(np.array([3.0, 3.5, 4.0]), np.array([0.01, 0.002, -0.002]))
+    assert sup.events.detected_at == pytest.approx(3.375) and sup.events.closed_at == pytest.approx(3.75)
+    assert sup.events.landing_speed_m_s == pytest.approx(0.008)
