@@ -128,6 +128,16 @@ def test_energy_balance_holds_at_any_state():
         assert powers["obstruction_damping"] > 0 or powers["contact_damping"] > 0
 
 
+def test_an_event_signal_whose_rate_needs_accelerations_is_refused(params, monkeypatch):
+    """The event locator needs each signal's rate from the states alone; a velocity's rate is an
+    acceleration (an algebraic variable), which the model refuses to build."""
+    import switch_casadi.model as model_module
+    monkeypatch.setattr(model_module, "EVENT_SIGNALS", ("gap_a", "toe_a_velocity"))
+    with pytest.raises(ValueError) as err:
+        SwitchModel(params, 2)
+    assert str(err.value) == "an event signal's rate depends on the accelerations"
+
+
 def test_directions():
     assert as_direction("reverse") is REVERSE and REVERSE.opposite is NORMAL and NORMAL.gap == "gap_a"
     assert (REVERSE.closing, REVERSE.gap, REVERSE.sign) == ("B", "gap_b", -1.0)
@@ -245,6 +255,9 @@ def test_names():
     with pytest.raises(ParameterError) as err:
         names.index("s14")
     assert str(err.value) == ("unknown signal 's14'; known: s0, s1, s2, s3, s4, s5, s6, s7, s8, s9, s10, s11, ...")
+    thirteen = Names([f"s{k}" for k in range(13)], ["m"] * 13)
+    with pytest.raises(ParameterError, match=r"known: s0, s1, s2, s3, s4, s5, s6, s7, s8, s9, s10, s11, \.\.\.$"):
+        thirteen.index("s13")
     twelve = Names([f"s{k}" for k in range(12)], ["m"] * 12)
     with pytest.raises(ParameterError, match=r"known: s0, s1, s2, s3, s4, s5, s6, s7, s8, s9, s10, s11$"):
         twelve.index("s12")
@@ -255,8 +268,9 @@ def test_names():
     assert short.vector({"b": 2.0}).tolist() == [0.0, 2.0]
     assert short.vector({"b": 2.0}, default=[5.0, 1.0]).tolist() == [5.0, 2.0]
     assert short.vector({"b": 2.5}, default=[5, 1]).tolist() == [5.0, 2.5]      # integer defaults: still floats
-    with pytest.raises(ValueError, match="duplicate signal names"):
+    with pytest.raises(ValueError) as dup:
         Names(["a", "a"], ["m", "m"])
+    assert str(dup.value) == "duplicate signal names"
     with pytest.raises(ValueError):
         Names(["a", "b"], ["m"])
 
@@ -270,6 +284,7 @@ def test_outputs_of_a_single_and_of_two_drives(params):
                                  "contact_force_b", "obstruction_force", "penetration_a", "penetration_b"]
     two = SwitchModel(params, 4, actuators=(Actuator("A"), Actuator("B", 2)))
     assert two.outputs.names[-2:] == ["act0.force", "act1.force"]
+    assert two.outputs.units["act0.force"] == two.outputs.units["act1.force"] == "N"
     x = two.rest_state()
     x[two.states.index("act0.current")], x[two.states.index("act1.current")] = 3.0, 4.0
     x[two.states.index("act0.x_nut")], x[two.states.index("act1.x_nut")] = 1e-3, -2e-3
@@ -289,6 +304,7 @@ def test_inputs_of_two_drives_and_load_points(params):
     assert m.inputs.names == ["act0.voltage", "act0.voltage_rate", "act0.on", "act0.direction", "act1.voltage",
                               "act1.voltage_rate", "act1.on", "act1.direction", "F_A2", "F_B4"]
     assert m.input_vector().tolist() == [0.0, 0.0, 1.0, 1.0, 0.0, 0.0, 1.0, 1.0, 0.0, 0.0]
+    assert m.inputs.units["F_A2"] == m.inputs.units["F_B4"] == "N"
     u = m.input_vector(100.0, 20.0, on=0.0, loads={"F_B4": -5.0}, direction=REVERSE)
     assert u.tolist() == [100.0, 20.0, 0.0, -1.0, 100.0, 20.0, 0.0, -1.0, 0.0, -5.0]
     assert m.input_vector(1.0, direction="normal")[3] == 1.0 and m.input_vector(1.0, direction=-1)[7] == -1.0
@@ -317,12 +333,18 @@ def test_load_points_and_drives_act_where_they_are_put(params):
     x[m.states.index("B.w3_dot")], x[m.states.index("A.w2_dot")] = 0.02, -0.01
     powers = dict(zip(m.powers.names, np.asarray(m.power_function(0.0, x, z, u, p)).ravel(), strict=True))
     assert powers["external_work"] == pytest.approx(-70.0 * 0.02 + 40.0 * -0.01)
-    shared = SwitchModel(params.replace(mu=0.0), 4, actuators=(Actuator("A"), Actuator("A")), load_points=(("A", 4),))
-    x = shared.rest_state()                  # two drives and a load on blade A's toe: their forces add up
+    shared = SwitchModel(params.replace(mu=0.0), 4, actuators=(Actuator("A"), Actuator("A")),
+                         load_points=(("A", 4), ("B", 4)))
+    x = shared.rest_state()     # two drives and a load on blade A's toe, a load on B's: with the rails' forces
     x[shared.states.index("act0.x_nut")], x[shared.states.index("act1.x_nut")] = 1e-3, 2e-3
-    alg = np.asarray(shared.dae_function(0.0, x, z, shared.input_vector(0.0, loads={"F_A4": 25.0}),
+    x[shared.dof_index("B", 4)] = -1e-3                                     # B 1 mm into its rail
+    alg = np.asarray(shared.dae_function(0.0, x, z, shared.input_vector(0.0, loads={"F_A4": 25.0, "F_B4": 40.0}),
                                          shared.parameter_vector())[1]).ravel()
-    assert alg[shared.dof_index("A", 4)] == pytest.approx(-params.K_b * 3e-3 - 25.0, rel=1e-12)
+    stiffness = np.asarray(shared._stiffness(shared.parameter_vector())) @ x[:shared.mesh.n_dofs]
+    rail = params.K_r * (1e-3 - params.contact_smoothing / 2)
+    toe_a, toe_b = shared.dof_index("A", 4), shared.dof_index("B", 4)
+    assert alg[toe_a] - stiffness[toe_a] == pytest.approx(-params.K_b * 3e-3 - 25.0, rel=1e-12)
+    assert alg[toe_b] - stiffness[toe_b] == pytest.approx(-40.0 - rail, rel=1e-12)
 
 
 def test_toes_on_their_rails_and_obstacles(params):
