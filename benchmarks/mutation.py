@@ -135,8 +135,8 @@ def score(modules: list[str], fresh_process: bool) -> dict:
     for module in modules:
         prefix, tests = MODULES[module]
         names = sorted((n for n in found if n.startswith(prefix + ".x")), key=_natural)
-        if not names:
-            print(f"no stored mutants of {module}: its last score is kept", file=sys.stderr)
+        if all(found[n] == "not checked" for n in names):   # none here, or never run in this checkout
+            print(f"no checked mutants of {module}: its last score is kept", file=sys.stderr)
             continue
         rows = {"date": report["date"], "tool": report["tool"], "total": len(names), "killed": 0, "fresh_process": 0,
                 "equivalent": [], "survived": [], "not_checked": []}
