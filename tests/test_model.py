@@ -431,14 +431,14 @@ def test_mesh_limits_by_tolerance():
     with pytest.raises(ParameterError) as err:
         check_mesh_for_tolerances(801, 1e-4, 1e-3)
     assert str(err.value) == ("n_elements = 801 is finer than a throw integrates at rtol = 0.0001, atol = 0.001: at "
-                              "most 800 elements per blade there; up to 1000 at tolerances >= 1e-06. 20-40 elements "
+                              "most 800 elements per blade there; up to 1000 at rtol = atol = 1e-06. 20-40 elements "
                               "converge the throw (README: mesh range)")
     with pytest.raises(ParameterError) as err:
         check_mesh_for_tolerances(2001, 1e-2, 1e-2)
     assert str(err.value) == ("n_elements = 2001 is finer than a throw integrates at rtol = 0.01, atol = 0.01: at "
                               "most 2000 elements per blade there. 20-40 elements converge the throw (README: mesh "
                               "range)")
-    with pytest.raises(ParameterError, match=r"; up to 1500 at tolerances >= 0\.001\."):
+    with pytest.raises(ParameterError, match=r"; up to 1500 at rtol = atol = 0\.001\."):
         check_mesh_for_tolerances(1500, 1e-4, 1e-4)
 
 
