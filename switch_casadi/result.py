@@ -176,7 +176,7 @@ class SimulationResult:
             "peak_current_A": float(np.max(np.abs(self["current"][window]))),
             "energy_J": energy,
             "peak_contact_force_N": float(np.max(contact)),
-            "peak_penetration_mm": 1e3 * float(penetration),
+            "peak_penetration_mm": 1e3 * max(0.0, float(penetration)),   # a gap (negative) is no penetration
         }
         if len(self.throws) > 1:
             out.update(started_at_s=ev.started_at, ended_at_s=ev.ended_at,

@@ -18,6 +18,12 @@ def test_summary_reports_positions_in_mm(throw):
     assert not any(key.endswith("_m") for key in s)   # no position left in metres
 
 
+def test_a_throw_that_never_touches_a_rail_has_no_penetration():
+    """Before closure both penetrations are gaps (negative): the peak penetration is 0, not the smallest gap."""
+    s = simulate(SwitchModel(n_elements=4), t_end=2.0).summary()
+    assert s["closed"] is False and s["peak_penetration_mm"] == 0.0 and str(s["peak_penetration_mm"]) == "0.0"
+
+
 def test_energy_balance_bookkeeping(throw):
     """residual = energy in - every loss - change of every store, term by term from the quadratures."""
     eb = throw.energy_balance()
