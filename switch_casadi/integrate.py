@@ -105,6 +105,17 @@ class Integrator:
     per thread or process).
     """
 
+    @classmethod
+    def shared(cls, model, solver: str = "idas", rtol: float = 1e-6, atol: float = 1e-6) -> Integrator:
+        """The Integrator of these settings that every caller without one of its own shares, kept with
+        the model: built on first use (about 0.25 s at 20 elements), its CasADi integrators then serve
+        every later throw. Not for use from several threads at once (see the class doc)."""
+        shared = vars(model).setdefault("_shared_integrators", {})
+        key = (solver, rtol, atol)
+        if key not in shared:
+            shared[key] = cls(model, solver, rtol, atol)
+        return shared[key]
+
     def __init__(self, model, solver: str = "idas", rtol: float = 1e-6, atol: float = 1e-6,
                  options: dict | None = None, compiled: bool = False, energy: str = "controlled"):
         if solver not in SOLVERS:

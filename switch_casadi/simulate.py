@@ -133,10 +133,10 @@ def throw_sequence(model, throws, dt: float = 1e-3, solver: str = "idas", params
     params = model.params if params is None else params
     if not isinstance(params, SwitchParameters):
         raise ParameterError(f"params must be a SwitchParameters, got {type(params).__name__}")
-    integ = integrator or Integrator(model, solver, rtol, atol)
-    if integ.model is not model:
+    if integrator is not None and integrator.model is not model:
         raise ParameterError("integrator was built for another model")
-    check_mesh_for_tolerances(model.n_elements, integ.rtol, integ.atol)
+    check_mesh_for_tolerances(model.n_elements, *((integrator.rtol, integrator.atol) if integrator else (rtol, atol)))
+    integ = integrator or Integrator.shared(model, solver, rtol, atol)
     profiles = [as_profile(spec.voltage, spec.t_step, spec.duration, dt) for spec in throws]
     x0 = start_state(model, params, throws[0].direction, start)
     p = model.parameter_vector(params)

@@ -204,6 +204,23 @@ def test_a_reverse_throw_from_the_normal_end_integrates_at_tight_tolerances(mode
     assert tighter.events.closed_at == pytest.approx(4.0024228, abs=1e-6)     # the 1e-6 default run: 4.0024229
 
 
+def test_simulate_without_an_integrator_shares_one_per_model_and_settings():
+    """simulate(model) built a new Integrator, and its CasADi integrators, on every call (0.25 s of a 0.3 s
+    throw at 20 elements); now one per model and settings serves every call, with the same result as a
+    fresh one."""
+    model = SwitchModel(n_elements=4)
+    shared = Integrator.shared(model)
+    assert Integrator.shared(model) is shared and Integrator.shared(model, rtol=1e-8) is not shared
+    assert Integrator.shared(SwitchModel(n_elements=4)) is not shared        # kept with its model
+    first = simulate(model, t_end=5.0)
+    calls = shared.stats["calls"]
+    again = simulate(model, t_end=5.0, params=model.params.replace(mu=0.3))
+    assert shared.stats["calls"] > calls                                     # the same integrator ran it
+    fresh = simulate(model, t_end=5.0, params=model.params.replace(mu=0.3), integrator=Integrator(model))
+    assert np.array_equal(again.X, fresh.X) and again.events == fresh.events
+    assert first.events.closed_at != again.events.closed_at
+
+
 def test_absolute_tolerances_have_a_rounding_floor(model):
     """Differential states get atol x their nominal size; an acceleration never less than ten times the
     rounding error of its equation, eps * sum_j |d alg_i / d x_j| x_nom_j / |d alg_i / d a_i| (computed here
