@@ -45,7 +45,7 @@ import casadi as ca
 import numpy as np
 
 from .errors import ParameterError, SimulationError
-from .integrate import Integrator, _row_scales, _solver_message, _time_reached
+from .integrate import _row_scales, _solver_message, _time_reached, check_tolerances
 
 FIRST_STEP = 1e-4   # first IDAS step of a call, as a fraction of the call's length, per unit of rtol
 MAX_STEPS = 100000   # IDAS steps of one call: far above a throw's (a few thousand), so a runaway fails fast
@@ -75,7 +75,7 @@ class SensitivityIntegrator:
     def __init__(self, model, directions: int, rtol: float = 1e-9, atol: float = 1e-9):
         if isinstance(directions, bool) or not isinstance(directions, int) or directions < 0:
             raise ParameterError(f"directions = {directions!r} must be a whole number >= 0")
-        Integrator(model, rtol=rtol, atol=atol)             # the same checks of the tolerances
+        check_tolerances(rtol, atol)
         self.model, self.k, self.rtol, self.atol = model, directions, rtol, atol
         self._dae = self._augmented(self._timed_dae())
         self._residual = ca.Function("aug_residual", [self._dae[k] for k in ca.dyn_in()],

@@ -95,6 +95,13 @@ _EVALUATORS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
 _LIBRARY_VERSION = "daeF-jacF-quadF-points-3"   # bump when compiled_dae changes what it generates
 
 
+def check_tolerances(rtol, atol) -> None:
+    """Refuse tolerances outside (0, 1), naming which."""
+    for name, value in (("rtol", rtol), ("atol", atol)):
+        if not (isinstance(value, int | float) and 0 < value < 1):
+            raise ParameterError(f"{name} = {value!r} must be a number in (0, 1)")
+
+
 class Integrator:
     """Integrates a model over stretches of time with constant inputs (idas or cvodes).
 
@@ -120,9 +127,7 @@ class Integrator:
                  options: dict | None = None, compiled: bool = False, energy: str = "controlled"):
         if solver not in SOLVERS:
             raise ParameterError(f"solver = {solver!r} is not available; allowed: {', '.join(SOLVERS)}")
-        for name, value in (("rtol", rtol), ("atol", atol)):
-            if not (isinstance(value, int | float) and 0 < value < 1):
-                raise ParameterError(f"{name} = {value!r} must be a number in (0, 1)")
+        check_tolerances(rtol, atol)
         if options is not None and not (isinstance(options, dict) and all(isinstance(k, str) for k in options)):
             raise ParameterError(f"options = {options!r} must be a dict of CasADi {solver} options by name")
         self.model, self.solver, self.rtol, self.atol = model, solver, rtol, atol
