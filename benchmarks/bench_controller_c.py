@@ -10,7 +10,8 @@ Run: .venv/bin/python benchmarks/bench_controller_c.py [--steps 10000] [--elemen
    the thread's CPU clock, median, p99 and maximum, deadline misses at 100 Hz (a step longer
    than the 10 ms period) and steps over 2 ms (the target: max <= 2 ms, no misses).
 3. Replays the same recording through the Python controller (the same step Function in CasADi's
-   virtual machine) in the same run, with the same clocks; checks that both give the same voltages.
+   virtual machine) in the same run, with the same clocks; checks that both give the same voltages,
+   and counts the steps whose SQP stopped at its iteration limit (sqp_max_iter) rather than converged.
 
 Where the maximum is missed, the summary says why: a step whose wall time far exceeds its CPU time
 was preempted (another process had the core), one whose CPU time is long did the work itself or
@@ -33,6 +34,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+from provenance import provenance, provenance_line, write_results
 from switch_casadi_controllers.export import (
     MeasurementRecorder,
     build,
@@ -49,6 +51,8 @@ from switch_casadi.model import SwitchModel
 
 PERIOD_S = 0.01
 TARGET_MAX_S = 2e-3
+TARGET_C_MEDIAN_US, TARGET_C_P99_US = 200.0, 1000.0
+RESULTS = Path(__file__).resolve().parent / "bench_controller_c_steps_results.json"
 
 
 def record(model, steps: int) -> tuple[list, list[np.ndarray]]:
@@ -66,9 +70,21 @@ def record(model, steps: int) -> tuple[list, list[np.ndarray]]:
     return recorder.starts, [np.asarray(t) for t in recorder.throws]
 
 
+def last_solve(solver) -> dict:
+    """The stats of the solver's last solve inside another Function (the step): CasADi keeps them with the
+    memory that call checked out, not memory 0 (a direct call's)."""
+    for mem in range(1, 8):
+        try:
+            return solver.stats(mem)
+        except RuntimeError:
+            continue
+    return {}
+
+
 def python_replay(mpc: NonlinearMPC, starts, throws) -> dict:
-    """The recording through the Python step Function, timed like the driver (first throw untimed)."""
-    wall, cpu, volts = [], [], []
+    """The recording through the Python step Function, timed like the driver (first throw untimed), with
+    each timed step's SQP iterations and whether it stopped at the iteration limit."""
+    wall, cpu, volts, iterations, at_limit = [], [], [], [], 0
     for i, (start, ys) in enumerate(zip([starts[0], *starts], [throws[0], *throws], strict=True)):
         memory = np.asarray(mpc.start_function(*start)).ravel()
         for y in ys:
@@ -80,7 +96,12 @@ def python_replay(mpc: NonlinearMPC, starts, throws) -> dict:
                 wall.append(t1 - t0)
                 cpu.append(c1 - c0)
                 volts.append(float(out[0]))
-    return {"wall": np.asarray(wall), "cpu": np.asarray(cpu), "volts": np.asarray(volts)}
+                solve = last_solve(mpc.solver)
+                iterations.append(solve.get("iter_count", -1))
+                at_limit += solve.get("return_status") == "Maximum_Iterations_Exceeded"
+    return {"wall": np.asarray(wall), "cpu": np.asarray(cpu), "volts": np.asarray(volts),
+            "sqp": {"iteration_limit": mpc.settings.sqp_max_iter, "steps_at_iteration_limit": int(at_limit),
+                    "mean_iterations": float(np.mean(iterations)) if iterations else None}}
 
 
 def stats(wall: np.ndarray, cpu: np.ndarray) -> dict:
@@ -125,8 +146,10 @@ def main() -> None:
     ap.add_argument("--realtime", action="store_true", help="driver with mlockall and SCHED_FIFO (if permitted)")
     ap.add_argument("--keep", metavar="DIR", help="keep the sources, driver and recording here")
     ap.add_argument("--measurements", metavar="FILE", help="replay this recording (from --keep) instead of recording")
-    ap.add_argument("--out", metavar="FILE.json", help="also write the summary here")
+    ap.add_argument("--out", metavar="FILE.json", help="also write the summary here, with its provenance "
+                    f"(the stored run: {RESULTS.relative_to(RESULTS.parents[1])})")
     args = ap.parse_args()
+    prov = provenance({k: getattr(args, k) for k in ("steps", "elements", "paced", "realtime")})   # before the run
     model = SwitchModel(n_elements=args.elements)
     starts, throws = read_measurements(args.measurements) if args.measurements else record(model, args.steps)
     workdir = Path(args.keep) if args.keep else Path(tempfile.mkdtemp(prefix="bench_controller_c_"))
@@ -151,16 +174,64 @@ def main() -> None:
                "c": {k: c[k] for k in ("wall_us_median", "wall_us_p99", "wall_us_max", "cpu_us_median",
                                        "cpu_us_max", "deadline_misses", "steps_over_2ms", "failed_steps",
                                        "paced", "memory_locked", "sched_fifo")}, "steal_s": steal,
-               "python": py_stats,
+               "python": py_stats, "sqp": py["sqp"],
                "median_cpu_ratio_python_to_c": py_stats["cpu_us_median"] / c["cpu_us_median"],
                "max_voltage_difference_V": float(np.max(np.abs(c_volts - py["volts"]))),
                "c_meets_target": bool(c["wall_us_max"] <= TARGET_MAX_S * 1e6 and c["deadline_misses"] == 0),
+               "c_meets_median_p99_target": bool(c["wall_us_median"] <= TARGET_C_MEDIAN_US
+                                                 and c["wall_us_p99"] <= TARGET_C_P99_US),
                "c_jitter": jitter_source(c, steal), "python_jitter": jitter_source(py_stats),
                "load_average": os.getloadavg()[0], "cores": os.cpu_count()}
-    text = json.dumps(summary, indent=2)
-    print(text)
+    print(json.dumps(summary, indent=2))
     if args.out:
-        Path(args.out).write_text(text + "\n")
+        write_results(args.out, {"provenance": prov, "back_to_back": summary})
+
+
+def mpc_steps_table(r: dict) -> str:
+    """The stored step times (RESULTS, written with --out) as a Markdown table (docs/performance.md)."""
+    s = r["back_to_back"]
+    rows = ["| MPC step | median us (wall / CPU) | p99 us (wall) | max us (wall / CPU) | target |",
+            "|---|---|---|---|---|"]
+    for name, target in (("c", f"median <= {TARGET_C_MEDIAN_US:g}, p99 <= {TARGET_C_P99_US:g}"), ("python", "")):
+        t = s[name]
+        rows.append(f"| {'generated C' if name == 'c' else 'Python (CasADi VM)'} | {t['wall_us_median']:.0f} / "
+                    f"{t['cpu_us_median']:.0f} | {t['wall_us_p99']:.0f} | {t['wall_us_max']:.0f} / "
+                    f"{t['cpu_us_max']:.0f} | {target} |")
+    sqp = s["sqp"]
+    rows += ["", f"{s['steps']} recorded steps ({s['throws']} closed-loop throws); the SQP stopped at its limit of "
+             f"{sqp['iteration_limit']} iterations in {sqp['steps_at_iteration_limit']} of them (mean "
+             f"{sqp['mean_iterations']:.2f} iterations); load average {s['load_average']:.1f} on {s['cores']} cores.",
+             "", provenance_line(r.get("provenance"))]
+    return "\n".join(rows)
+
+
+TIMING_RESULTS = Path(__file__).with_name("bench_controller_c_results.json")   # the harness's timing runs
+RUNS = {"back_to_back": "back to back", "back_to_back_sched_fifo": "back to back, SCHED_FIFO, locked memory",
+        "paced_100Hz_sched_fifo": "paced at 100 Hz, SCHED_FIFO, locked memory"}
+
+
+def step_table(results: dict) -> str:
+    """One row per stored run: the C step's time against the Python controller's (docs/controllers_c.md)."""
+    lines = ["| run | steps | C step, median (wall / CPU) | C max (wall / CPU) | deadline misses (> 10 ms) | "
+             "steps > 2 ms (wall) | Python median (wall) | Python / C (CPU) | largest voltage difference |",
+             "|---|---|---|---|---|---|---|---|---|"]
+    for key, run in results.items():
+        if not isinstance(run, dict) or "c" not in run:
+            continue
+        c, py = run["c"], run["python"]
+        lines.append(f"| {RUNS.get(key, key)} | {run['steps']} | "
+                     f"{c['wall_us_median']:.0f} / {c['cpu_us_median']:.0f} µs | "
+                     f"{c['wall_us_max'] / 1e3:.1f} / {c['cpu_us_max'] / 1e3:.2f} ms | {c['deadline_misses']} | "
+                     f"{c['steps_over_2ms']} | {py['wall_us_median'] / 1e3:.2f} ms | "
+                     f"{run['median_cpu_ratio_python_to_c']:.1f}× | {run['max_voltage_difference_V']:.1g} V |")
+    return "\n".join(lines)
+
+
+def markdown_tables() -> dict[str, str]:
+    """The docs' tables of the stored runs (benchmarks/readme_numbers.py)."""
+    timing = json.loads(TIMING_RESULTS.read_text(encoding="utf-8"))
+    return {"steps": f"{step_table(timing)}\n\n{provenance_line(timing.get('provenance'))}",
+            "mpc_steps": mpc_steps_table(json.loads(RESULTS.read_text(encoding="utf-8")))}
 
 
 if __name__ == "__main__":

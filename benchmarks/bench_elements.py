@@ -30,7 +30,7 @@ build = time.perf_counter() - t0
 t0 = time.perf_counter()
 try:
     res = simulate(model, solver=solver, rtol=tol, atol=tol)
-    out = {"ok": True, "closed_at_s": res.events.closed_at, "final_toe_a_mm": 1e3 * float(res["toe_a"][-1])}
+    out = {"ok": True, "closed_at_s": res.events.closed_at, "final_toe_a_m": float(res["toe_a"][-1])}
 except SimulationError as exc:
     out = {"ok": False, "error": str(exc)[:200]}
 out.update(build_s=build, simulate_s=time.perf_counter() - t0,

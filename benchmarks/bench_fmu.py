@@ -236,5 +236,32 @@ def main() -> None:
         Path(args.out).write_text(json.dumps({**load, "rows": rows}, indent=2) + "\n")
 
 
+RESULTS = Path(__file__).with_name("bench_fmu_results.json")
+
+
+def speed_table(results: dict) -> str:
+    """Per mesh: export, FMPy's throws against simulate() and their differences (docs/fmu.md)."""
+    lines = ["| elements per blade | states | export (compile) | FMU | FMPy rtol 1e-6: throw, toe, current, closure "
+             "| FMPy rtol 1e-4 | FMPy, reverse throw | `simulate()` defaults / fastest | FMPy / `simulate()` |",
+             "|---|---|---|---|---|---|---|---|---|"]
+    def run(f: dict) -> str:
+        return f"{f['s']:.2f} s, {f['toe_mm']:.1e} mm, {f['current_A']:.1e} A, {f['closure_s']:.1e} s"
+    for r in results.get("rows", []):
+        lines.append(f"| {r['elements']} | {r['states']} | {r['export_s']:.1f} s ({r['compile_s']:.1f} s) | "
+                     f"{r['fmu_kib']:.0f} KiB | {run(r['fmpy_rtol_1e-06'])} | {run(r['fmpy_rtol_0.0001'])} | "
+                     f"{run(r['fmpy_reverse_rtol_1e-06'])} | {r['simulate_default_s'] * 1e3:.0f} / "
+                     f"{r['simulate_fastest_s'] * 1e3:.0f} ms | {r['ratio_fmpy_to_simulate_default']:.1f}× |")
+    return "\n".join(lines)
+
+
+def markdown_tables() -> dict[str, str]:
+    """The docs' tables of the stored run (benchmarks/readme_numbers.py)."""
+    from provenance import provenance_line
+    results = json.loads(RESULTS.read_text(encoding="utf-8"))
+    load = results.get("load_average_before")
+    note = f"Load average {load:.1f} (1 min) at the start of the run.\n\n" if load is not None else ""
+    return {"speed": f"{speed_table(results)}\n\n{note}{provenance_line(results.get('provenance'))}"}
+
+
 if __name__ == "__main__":
     main()

@@ -174,6 +174,36 @@ def table(rows) -> str:
     return "\n".join(lines)
 
 
+RESULTS = Path(__file__).with_name("bench_sensitivity_results.json")
+
+
+def summary_table(summary: dict) -> str:
+    """The verdicts' counts, the accuracy of the "ok" closure-time rows and the cost of both computations."""
+    rows = summary.get("rows", [])
+    counts = summary.get("counts", {})
+    ok_closure = [r["relative_error"] for r in rows if r["metric"] == "closed_at_s" and r["status"] == "ok"]
+    timings = summary.get("sensitivity_timings", [])
+    lines = ["| figure | value |", "|---|---|", f"| rows (parameter × metric) | {len(rows)} |"]
+    lines += [f"| {status} | {n} |" for status, n in sorted(counts.items())]
+    if ok_closure:
+        lines += [f"| closure time, \"ok\" rows: largest relative difference | {max(ok_closure):.1e} |",
+                  f"| closure time, \"ok\" rows: median relative difference | {float(np.median(ok_closure)):.1e} |"]
+    if timings:
+        lines.append(f"| sensitivities of {sum(len(t['names']) for t in timings)} parameters, in {len(timings)} "
+                     f"groups | {sum(t['seconds'] for t in timings):.0f} s |")
+    if "reference_s" in summary:
+        lines.append(f"| the reference, on {summary.get('workers', '?')} processes | {summary['reference_s']:.0f} s |")
+    return "\n".join(lines)
+
+
+def markdown_tables() -> dict[str, str]:
+    """The docs' tables of the stored run (benchmarks/readme_numbers.py)."""
+    from provenance import provenance_line
+    summary = json.loads(RESULTS.read_text(encoding="utf-8"))
+    line = provenance_line(summary.get("provenance"))
+    return {"summary": f"{summary_table(summary)}\n\n{line}", "parameters": f"{table(summary['rows'])}\n\n{line}"}
+
+
 if __name__ == "__main__":
     np.seterr(all="ignore")
     sys.exit(main())

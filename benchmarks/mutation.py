@@ -238,6 +238,13 @@ def write_docs(report: dict) -> None:
     write_text_atomic(DOCS, text[:start] + docs_section(report) + text[end:])
 
 
+def markdown_tables() -> dict[str, str]:
+    """The stored score of every module (RESULTS) as the docs' table (benchmarks/readme_numbers.py)."""
+    from provenance import provenance_line
+    stored = json.loads(RESULTS.read_text(encoding="utf-8"))
+    return {"scores": f"{table(stored)}\n\n{provenance_line(stored.get('provenance'))}"}
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--modules", nargs="+", choices=sorted(MODULES), default=list(MODULES),

@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import sys
-
 import numpy as np
 
 from switch_casadi.cli import output_dir_arg, positive_int, print_json, write_outputs
@@ -16,7 +14,7 @@ SUCCESS = ("success: the switch closed and was cut off at the end of stroke with
            "before cut-off (the controllers keep 20 A), peak I includes the dynamic braking after it")
 OPTIONAL = ("optimal-full",)   # not run by default: designs on the full model (about a minute at 20 elements)
 ROW_KEYS = ("controller", "scenario", "direction", "success", "closed_at_s", "peak_current_A", "peak_drive_current_A",
-            "energy_J", "landing_speed_m_s", "peak_contact_force_N")
+            "energy_J", "landing_speed_m_s", "peak_contact_force_N", "not_run")
 DIRECTIONS = {"normal": ("normal",), "reverse": ("reverse",), "both": ("normal", "reverse")}
 
 
@@ -42,25 +40,37 @@ def compare(controllers=CONTROLLERS, scenarios=None, n_elements: int = 20, progr
     from switch_casadi.model import SwitchModel
 
     from . import scenarios as scenario_mod
+    from .base import PlanningError
     from .harness import run_closed_loop
     chosen = scenario_mod.get(scenarios)
     model = SwitchModel(n_elements=n_elements)
     integ = Integrator(model)
     made = [make_controller(name) for name in controllers]
-    results, solve = [], []
+    rows, results, solve = [], [], []
     for controller in made:
         for direction in directions:
             for scenario in chosen:
-                res = run_closed_loop(model, controller, scenario, integrator=integ, direction=direction)
-                results.append(res)
-                if controller.name == "MPC":
-                    solve.extend(res.solve_times_s)
+                try:
+                    res = run_closed_loop(model, controller, scenario, integrator=integ, direction=direction)
+                except PlanningError as exc:
+                    rows.append(not_run_row(controller.name, scenario.name, direction, str(exc)))
+                else:
+                    results.append(res)
+                    rows.append({**{k: res.row()[k] for k in ROW_KEYS if k != "not_run"}, "not_run": None})
+                    if controller.name == "MPC":
+                        solve.extend(res.solve_times_s)
                 if progress:
                     progress()
     ms = np.asarray(solve) * 1e3
-    return {"rows": [{k: r.row()[k] for k in ROW_KEYS} for r in results], "results": results,
+    return {"rows": rows, "results": results,
             "mpc_solve_ms_median": float(np.median(ms)) if len(ms) else None,
             "mpc_solve_ms_max": float(np.max(ms)) if len(ms) else None}
+
+
+def not_run_row(controller: str, scenario: str, direction: str, reason: str) -> dict:
+    """The row of a throw the controller could not plan: not succeeded, no figures, the reason."""
+    return {**dict.fromkeys(ROW_KEYS), "controller": controller, "scenario": scenario, "direction": direction,
+            "success": False, "not_run": reason}
 
 
 def format_table(out: dict) -> str:
@@ -71,13 +81,16 @@ def format_table(out: dict) -> str:
         def f(v, fmt):
             return format("-", ">" + fmt.split(".")[0]) if v is None else format(v, fmt)
         ok = "yes" if r["success"] else "NO"
+        landing = r["landing_speed_m_s"]
         lines.append(f"{r['controller']:10s} {r['scenario']:14s} {r['direction']:9s} {ok:7s} "
-                     f"{f(r['closed_at_s'], '11.3f')} {r['peak_current_A']:9.1f} {r['peak_drive_current_A']:9.1f} "
-                     f"{r['energy_J']:9.0f} "
-                     f"{f(None if r['landing_speed_m_s'] is None else r['landing_speed_m_s'] * 1e3, '12.1f')} "
-                     f"{r['peak_contact_force_N']:10.0f}")
+                     f"{f(r['closed_at_s'], '11.3f')} {f(r['peak_current_A'], '9.1f')} "
+                     f"{f(r['peak_drive_current_A'], '9.1f')} {f(r['energy_J'], '9.0f')} "
+                     f"{f(None if landing is None else landing * 1e3, '12.1f')} {f(r['peak_contact_force_N'], '10.0f')}"
+                     + ("  (not run)" if r.get("not_run") else ""))
     failed = sum(not r["success"] for r in out["rows"])
     lines.append(f"{len(out['rows']) - failed} of {len(out['rows'])} throws succeeded ({SUCCESS})")
+    lines += [f"not run: {r['controller']} in {r['scenario']} ({r['direction']}): {r['not_run']}"
+              for r in out["rows"] if r.get("not_run")]
     if out["mpc_solve_ms_median"] is not None:
         lines.append(f"MPC solve time per step: median {out['mpc_solve_ms_median']:.2f} ms, "
                      f"max {out['mpc_solve_ms_max']:.2f} ms")
@@ -142,12 +155,12 @@ def plot(out: dict, directory) -> list:
 
 
 def cmd_control(args) -> int:
-    from tqdm import tqdm
+    from switch_casadi.cli import progress_bar
 
     from . import scenarios as scenario_mod
     directions = DIRECTIONS[args.direction]
     n = len(args.controllers) * len(scenario_mod.get(args.scenarios)) * len(directions)
-    bar = tqdm(total=n, desc="closed-loop throws", disable=args.json, file=sys.stderr, leave=False)
+    bar = progress_bar(n, "closed-loop throws", disable=args.json)
     out = compare(args.controllers, args.scenarios, args.elements, progress=lambda: bar.update(1),
                   directions=directions)
     bar.close()
@@ -161,20 +174,25 @@ def cmd_control(args) -> int:
 
 
 def cmd_export_controller(args) -> int:
-    """Write the controller's C (sources, header, driver, Makefile); with --build compile the driver and library."""
+    """Write the controller's C (sources, header, driver, Makefile); with --build compile the driver and
+    library; the folder's files are replaced at once, when all of them are ready."""
+    if args.controller == "monitor":
+        from switch_casadi.monitor.export import cmd_export_monitor
+        return cmd_export_monitor(args)
     from switch_casadi.cli import _load_params
     from switch_casadi.model import SwitchModel
+    from switch_casadi.signals import terminate_cleanly
 
-    from .export import build, export_controller
+    from .export import export_controller
     from .harness import ControlContext, HarnessConfig
     config = HarnessConfig(rate_hz=args.rate_hz, v_max=args.v_max, current_limit_A=args.current_limit)
     model = SwitchModel(_load_params(args.params), n_elements=args.elements)
     context = ControlContext(model, config.dt, config.v_max, config.current_limit_A, config.t_start)
-    exported = export_controller(make_controller(args.controller), context, args.out)
+    with terminate_cleanly():
+        exported = export_controller(make_controller(args.controller), context, args.out,
+                                     build_targets=("driver", "library") if args.build else (), force=args.force,
+                                     what="--out")
     files = {role: str(path) for role, path in exported.files.items()}
-    if args.build:
-        files["driver_program"] = str(build(exported, "driver"))
-        files["library"] = str(build(exported, "library"))
     if args.json:
         print_json({"prefix": exported.prefix, "files": files})
     else:
@@ -189,8 +207,10 @@ def register(subparsers) -> None:
                                             "model in each scenario and print success, closure time, peak "
                                             "current, energy, landing speed and peak contact force. Exit status "
                                             "0 when the comparison ran (some throws are expected to fail, e.g. "
-                                            "the optimal profile planned for 120 V at 90 V); with --strict, 1 if "
-                                            f"any throw did not succeed. {SUCCESS[0].upper()}{SUCCESS[1:]}.")
+                                            "the optimal profile planned for 120 V at 90 V; a controller that "
+                                            "cannot plan a throw, e.g. a 3.4 s profile at 90 V, is reported as "
+                                            "not run, with the reason, and the other throws run); with --strict, "
+                                            f"1 if any throw did not succeed. {SUCCESS[0].upper()}{SUCCESS[1:]}.")
     par.add_argument("--controllers", nargs="+", default=list(CONTROLLERS), choices=CONTROLLERS + OPTIONAL,
                      help=f"controllers to run (default: all of {', '.join(CONTROLLERS)}; optimal-full: the "
                           "minimum-energy profile designed on the full model itself instead of the reduced one)")
@@ -203,7 +223,8 @@ def register(subparsers) -> None:
                           "(default normal)")
     par.add_argument("--strict", action="store_true", help="exit status 1 if any throw did not succeed")
     par.add_argument("--json", action="store_true",
-                     help='print {"rows": [...], "mpc_solve_ms_median", "mpc_solve_ms_max", "all_succeeded"} as JSON')
+                     help='print {"rows": [...], "mpc_solve_ms_median", "mpc_solve_ms_max", "all_succeeded"} as JSON '
+                          '(a row\'s "not_run": why the controller could not plan that throw, else null)')
     par.add_argument("--plot", metavar="DIR", type=output_dir_arg("--plot"),
                      help="write control_<scenario>.png (toe A with the rail, controller voltage, current) in DIR "
                           "(created with its parents)")
@@ -214,8 +235,14 @@ def register(subparsers) -> None:
                                             "or the PID) as C99 behind a small API (<prefix>_init, _reset, _step), "
                                             "with a standalone driver and a Makefile; compiles with cc -std=c99 "
                                             "-O2 and links only libm.")
-    exp.add_argument("controller", choices=("mpc", "pid"), help="the controller to export")
-    exp.add_argument("--out", metavar="DIR", required=True, help="directory for the sources (created if missing)")
+    exp.add_argument("controller", choices=("mpc", "pid", "monitor"),
+                     help="the controller to export (monitor: the online monitor's filter bank, docs/monitor.md)")
+    exp.add_argument("--out", metavar="DIR", required=True, type=output_dir_arg("--out"),
+                     help="folder for the sources (created with its parents if missing); its files are replaced "
+                          "at once when the export is complete; a folder holding files no export wrote is refused")
+    exp.add_argument("--force", action="store_true",
+                     help="write into a folder that holds other files too (the export's files replace theirs one "
+                          "by one; the others stay)")
     exp.add_argument("--elements", type=positive_int, default=20,
                      help="elements per blade of the design model (default 20)")
     exp.add_argument("--params", metavar="FILE.toml", help="design parameters (default: the built-in defaults)")

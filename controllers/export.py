@@ -11,9 +11,11 @@ is exported for one context (design model, control period, supply and current li
     <prefix>_driver.c   a standalone driver: recorded measurements in, voltages (or timings) out
     Makefile
 
-C99 with no heap and no library but libm (cc -std=c99 -O2). ``CompiledController`` runs the
-compiled library in the closed-loop harness through ctypes, so the harness can compare it with the
-Python controller it came from: both evaluate the same Function.
+written in a staging folder and swapped in whole (switch_casadi.folders), with the fail-safe's
+limits and status codes in the header (base.py). C99 with no heap and no library but libm (cc
+-std=c99 -O2). ``CompiledController`` runs the compiled library in the closed-loop harness through
+ctypes, so the harness can compare it with the Python controller it came from: both evaluate the
+same Function.
 """
 
 from __future__ import annotations
@@ -34,12 +36,14 @@ import casadi as ca
 import numpy as np
 
 from switch_casadi.compiled import cache_dir
-from switch_casadi.errors import ParameterError
+from switch_casadi.errors import OutputError, ParameterError
+from switch_casadi.folders import staged_folder
 
-from .base import StepFunctionController, measurement_vector
+from .base import STATUS, STATUS_CODES, StepFunctionController, measurement_vector
 
 TEMPLATES = Path(__file__).parent / "c"
 C_FLAGS = ("-std=c99", "-O2")
+BUILD_OUTPUTS = {"driver": "driver_program", "library": "library"}   # build target -> its role in files
 DIAGNOSTICS_DOC = {"infeasibility": "the largest constraint violation of the step's plan",
                    "estimate": "the EKF's estimate in the throw's frame: nut (m), motor speed (rad/s), current (A), "
                                "unmodelled load force (N)"}
@@ -59,10 +63,14 @@ class ExportedController:
 
 
 def export_controller(controller: StepFunctionController, context, directory, prefix: str | None = None,
-                      description: str | None = None) -> ExportedController:
-    """Reset ``controller`` for ``context`` and write its C sources, header, driver and Makefile.
+                      description: str | None = None, *, build_targets: tuple[str, ...] = (),
+                      force: bool = False, what: str = "export folder") -> ExportedController:
+    """Reset ``controller`` for ``context`` and write its C sources, header, driver and Makefile into
+    ``directory``, compiled (``build_targets``: "driver", "library") before the files replace the
+    folder's at once (switch_casadi.folders: a killed export leaves the old export or the new).
 
-    prefix: the C names' prefix (default switch_<controller name>, lower case).
+    prefix: the C names' prefix (default switch_<controller name>, lower case). A folder holding
+    files no export wrote is refused (OutputError naming ``what``) unless ``force``.
     """
     if not isinstance(controller, StepFunctionController):
         raise ParameterError(f"controller {getattr(controller, 'name', controller)!r} has no step Function "
@@ -70,15 +78,35 @@ def export_controller(controller: StepFunctionController, context, directory, pr
     prefix = prefix or "switch_" + "".join(ch if ch.isalnum() else "_" for ch in controller.name.lower())
     if not prefix.isidentifier():
         raise ParameterError(f"prefix = {prefix!r} must be a C identifier")
-    directory = Path(directory)
-    directory.mkdir(parents=True, exist_ok=True)
-    controller.reset(context)
+    for target in build_targets:
+        if target not in BUILD_OUTPUTS:
+            raise ParameterError(f"build target {target!r}; allowed: {', '.join(BUILD_OUTPUTS)}")
+    with staged_folder(directory, owned_names(prefix), what=what, force=force) as stage:   # refuses before work
+        controller.reset(context)
+        staged = _write_sources(controller, context, stage, prefix, description)
+        for target in build_targets:
+            staged.files[BUILD_OUTPUTS[target]] = build(staged, target)
+    final = Path(directory)
+    return ExportedController(final, prefix, {role: final / path.name for role, path in staged.files.items()})
+
+
+def owned_names(prefix: str) -> set[str]:
+    """Every file an export with ``prefix`` writes, compiled products and all."""
+    return {f"{prefix}.h", f"{prefix}.c", f"{prefix}_eval.c", f"{prefix}_eval.h", f"{prefix}_driver.c", "Makefile",
+            f"{prefix}_driver", f"lib{prefix}.so"}
+
+
+def _write_sources(controller, context, directory: Path, prefix: str, description) -> ExportedController:
     gen = ca.CodeGenerator(f"{prefix}_eval.c", {"with_header": True})
     gen.add(_renamed(controller.step_function, f"{prefix}_eval"))
     gen.add(_renamed(controller.start_function, f"{prefix}_start"))
-    gen.generate(str(directory) + os.sep)
+    try:
+        gen.generate(str(directory) + os.sep)
+    except RuntimeError as exc:   # CasADi's report of a file it could not write (a full disk)
+        raise OutputError(f"cannot write the generated C into {str(directory)!r}: {str(exc).splitlines()[-1]}") \
+            from None
     f = controller.step_function
-    diagnostics = [(name, f.nnz_out(name)) for name in f.name_out()[2:]]
+    diagnostics = [(name, f.nnz_out(name)) for name in f.name_out()[3:]]
     values = _template_values(controller, context, prefix, description, diagnostics)
     files = {"eval_source": directory / f"{prefix}_eval.c", "eval_header": directory / f"{prefix}_eval.h"}
     for template, name, role in (("controller.h", f"{prefix}.h", "api_header"),
@@ -110,11 +138,27 @@ def _template_values(controller, context, prefix, description, diagnostics) -> d
             "n_diagnostics": str(sum(n for _, n in diagnostics)),
             "n_diagnostics_stored": str(max(1, sum(n for _, n in diagnostics))),
             "diagnostics_doc": _diagnostics_doc(diagnostics),
-            "diagnostic_outputs": "".join(f"    res[{2 + i}] = diagnostics + {offset};\n" for i, offset
+            "diagnostic_outputs": "".join(f"    res[{3 + i}] = diagnostics + {offset};\n" for i, offset
                                           in enumerate(np.cumsum([0] + [n for _, n in diagnostics])[:-1])),
             "memory_size": str(len(controller.memory0)),
+            "v_max_c": repr(float(context.v_max)), "bad_sample_limit": str(controller.bad_sample_limit),
+            **_limit_values(controller.limits),
+            "status_codes": "\n".join(f"#define {prefix.upper()}_STATUS_{name} {code}   /* {_c_doc(doc, prefix)} */"
+                                      for name, code, doc in STATUS_CODES),
             "resting_nut_normal": repr(controller.resting_nut("normal")),
             "resting_nut_reverse": repr(controller.resting_nut("reverse"))}
+
+
+def _limit_values(limits) -> dict:
+    return {"gap_min": repr(limits.gap[0]), "gap_max": repr(limits.gap[1]), "speed_max": repr(limits.speed),
+            "current_max": repr(limits.current), "nut_min": repr(limits.nut[0]), "nut_max": repr(limits.nut[1])}
+
+
+def _c_doc(doc: str, prefix: str) -> str:
+    """A status code's description with the limits' names as the header's macros."""
+    for name in ("GAP_MIN", "GAP_MAX", "SPEED_MAX", "CURRENT_MAX", "BAD_SAMPLE_LIMIT"):
+        doc = doc.replace(name, f"{prefix.upper()}_{name}")
+    return doc
 
 
 def _diagnostics_doc(diagnostics) -> str:
@@ -173,8 +217,9 @@ class CompiledController:
     """A step-Function controller run through its generated C library (ctypes), for the harness.
 
     At reset the Python controller is reset for the context, exported, compiled (or taken from the
-    cache) and loaded; each step calls <prefix>_step and keeps <prefix>_diagnostics() in
-    ``diagnostics``. The library's state is static: one CompiledController of a given library at a time.
+    cache) and loaded; each step calls <prefix>_step and keeps <prefix>_status() in ``statuses`` and
+    <prefix>_diagnostics() in ``diagnostics``. The library's state is static: one CompiledController
+    of a given library at a time.
     """
 
     def __init__(self, controller: StepFunctionController, flags: tuple[str, ...] = C_FLAGS):
@@ -195,22 +240,23 @@ class CompiledController:
         self._diagnostics = getattr(lib, f"{prefix}_diagnostics")
         self._diagnostics.restype = ctypes.POINTER(ctypes.c_double)
         f = self.controller.step_function
-        self._n_diagnostics = sum(f.nnz_out(name) for name in f.name_out()[2:])
+        self._n_diagnostics = sum(f.nnz_out(name) for name in f.name_out()[3:])
         if getattr(lib, f"{prefix}_init")() != 0:
             raise ParameterError(f"{prefix}_init failed")
         reset = getattr(lib, f"{prefix}_reset")
         reset.restype, reset.argtypes = None, [ctypes.c_double, ctypes.c_double]
         reset(*self.controller.start)
         self._y = (ctypes.c_double * 3)()
-        self.solve_times, self.diagnostics = [], []
+        self.solve_times, self.diagnostics, self.statuses = [], [], []
 
     def step(self, m) -> float:
         self._y[:] = measurement_vector(m)
         t0 = time.perf_counter()
         volts = self._step(self._y)
         self.solve_times.append(time.perf_counter() - t0)
-        if self._status() != 0:
-            raise ParameterError(f"{self.name}: the step failed (status {self._status()})")
+        self.statuses.append(self._status())
+        if self.statuses[-1] & STATUS["NOT_EVALUATED"]:
+            raise ParameterError(f"{self.name}: the step was not evaluated (status {self.statuses[-1]})")
         if self._n_diagnostics:
             self.diagnostics.append(np.ctypeslib.as_array(self._diagnostics(), (self._n_diagnostics,)).copy())
         return float(volts)

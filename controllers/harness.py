@@ -42,9 +42,26 @@ from .scenarios import Scenario
 
 
 @dataclass(frozen=True)
+class SensorFault:
+    """A sensor that fails: ``signal`` ("gap", "current" or "speed") reads ``value`` (NaN, inf, a
+    number stuck far outside the range) at the samples from t_from to t_to (s)."""
+
+    signal: str
+    value: float
+    t_from: float = 0.0
+    t_to: float = float("inf")
+
+    def __post_init__(self):
+        if self.signal not in ("gap", "current", "speed"):
+            raise ParameterError(f"signal = {self.signal!r}; allowed: gap, current, speed")
+        if not self.t_from <= self.t_to:
+            raise ParameterError(f"t_from = {self.t_from!r} s must not be after t_to = {self.t_to!r} s")
+
+
+@dataclass(frozen=True)
 class Sensors:
-    """Measurement noise (standard deviations) and quantisation steps; 0 = ideal. The position sensor
-    (toe_*) reads the closing blade's gap."""
+    """Measurement noise (standard deviations) and quantisation steps; 0 = ideal; ``faults``:
+    SensorFaults, applied last. The position sensor (toe_*) reads the closing blade's gap."""
 
     toe_noise_m: float = 0.0
     current_noise_A: float = 0.0
@@ -53,14 +70,19 @@ class Sensors:
     current_step_A: float = 0.0
     speed_step_rad_s: float = 0.0
     seed: int = 0
+    faults: tuple[SensorFault, ...] = ()
 
-    def read(self, rng: np.random.Generator, toe: float, current: float, speed: float) -> tuple[float, float, float]:
+    def read(self, rng: np.random.Generator, toe: float, current: float, speed: float,
+             t: float = 0.0) -> tuple[float, float, float]:
         out = []
         for value, noise, q in ((toe, self.toe_noise_m, self.toe_step_m),
                                 (current, self.current_noise_A, self.current_step_A),
                                 (speed, self.speed_noise_rad_s, self.speed_step_rad_s)):
             value = value + (rng.normal(0.0, noise) if noise > 0 else 0.0)
             out.append(float(np.round(value / q) * q) if q > 0 else float(value))
+        for fault in self.faults:
+            if fault.t_from <= t <= fault.t_to:
+                out[("gap", "current", "speed").index(fault.signal)] = fault.value
         return tuple(out)
 
 
@@ -299,7 +321,7 @@ def run_closed_loop(model, controller, scenario: Scenario, config: HarnessConfig
             t_next = min(config.t_start + (k + 1) * config.dt, config.t_end)
             y = plant.now(u_rest)
             m = Measurement(plant.t, *config.sensors.read(rng, y[d.gap], d.sign * y["current"],
-                                                          d.sign * y["motor_speed"]))
+                                                          d.sign * y["motor_speed"], plant.t))
             if watch.check_stall(m):
                 off = (plant.t, "toe blocked")
                 break

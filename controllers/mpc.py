@@ -1,7 +1,7 @@
 """Nonlinear MPC of the throw on the reduced model, with an EKF, as one CasADi Function per step.
 
 Prediction model: reduced.py (drive + quasi-static blades + contact, 3 states), discretised by
-explicit RK4 inside the NLP (SUNDIALS integrators cannot be code-generated, physics.md), with an
+explicit RK4 inside the NLP (SUNDIALS integrators cannot be code-generated, docs/model.md#numerical-notes), with an
 unmodelled load force d that an extended Kalman filter estimates from the measured gap, motor
 speed and current (offset-free MPC: friction and stiffness differ per scenario).
 
@@ -39,7 +39,7 @@ import numpy as np
 
 from switch_casadi.errors import ParameterError
 
-from .base import StepFunctionController
+from .base import StepFunctionController, clip_to_window
 from .reduced import ReducedModel
 
 
@@ -145,7 +145,8 @@ class NonlinearMPC(StepFunctionController):
     """Warm-started NMPC (SQP or IPOPT, RK4 multiple shooting) with an EKF; ``solve_times`` per step (s).
 
     After reset(), ``step_function`` is the control step as a CasADi Function (y, memory) ->
-    (voltage, memory_next, infeasibility, estimate) with y = (gap, speed, current) (base.py);
+    (voltage, memory_next, status, infeasibility, estimate) with y = (gap, speed, current), behind the
+    fail-safe (base.py: a sample not trusted leaves the EKF at its last good estimate);
     ``infeasibility`` is the largest violation of the plan's constraints (the NLP's verdict, which
     code generation cannot carry as a status string), ``estimate`` the EKF's state at the sample,
     the measurement taken in (nut m, omega rad/s, current A, load force N).
@@ -253,9 +254,8 @@ class NonlinearMPC(StepFunctionController):
         ends of the period: the current limit holds between samples even when the iteration limits
         stop the SQP short of convergence."""
         c, window = self.reduced.c, self.reduced.c.R * self.i_max
-        lo = ca.fmax(-self.v_max, c.K_e * ca.fmax(omega_now, omega_next) - window)
-        hi = ca.fmin(self.v_max, c.K_e * ca.fmin(omega_now, omega_next) + window)
-        return ca.fmin(ca.fmax(volts, lo), hi)
+        return clip_to_window(volts, c.K_e * ca.fmax(omega_now, omega_next) - window,
+                              c.K_e * ca.fmin(omega_now, omega_next) + window, self.v_max)[0]
 
 
 def _concat(parts):

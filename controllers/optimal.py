@@ -39,6 +39,7 @@ from switch_casadi.errors import ParameterError
 from switch_casadi.model import as_direction
 from switch_casadi.supervisor import VoltageProfile
 
+from .base import PlanningError
 from .reduced import ReducedModel
 
 OBJECTIVES = ("energy", "peak_current", "time")
@@ -323,13 +324,25 @@ def _next_design(request: ProfileRequest, history: list) -> dict:
             "toe_offset": design["toe_offset"] + lag}
 
 
+def below_physical_minimum(rq: ProfileRequest, c) -> str | None:
+    """Why no profile can meet the request, if it asks for a throw faster than stroke / no-load speed at
+    v_max (c: the reduced model's constants); None if it does not."""
+    fastest = c.stroke / c.no_load_speed(rq.v_max)
+    if rq.objective == "time" or rq.throw_time >= fastest:
+        return None
+    return (f"a throw of {c.stroke * 1e3:.0f} mm cannot take less than stroke / no-load speed = {fastest:.2f} s "
+            f"at {rq.v_max:g} V (requested {rq.throw_time:g} s)")
+
+
 def _message(ok: bool, status: str, rq: ProfileRequest, c) -> str:
+    """The solver's verdict, and the physical reason only where it is one (below_physical_minimum)."""
     if ok:
         return f"IPOPT: {status}"
-    fastest = c.stroke / c.no_load_speed(rq.v_max)
-    return (f"no profile found (IPOPT: {status}); a throw of {c.stroke * 1e3:.0f} mm cannot take less than "
-            f"stroke / no-load speed = {fastest:.2f} s at {rq.v_max:g} V"
-            + (f" (requested {rq.throw_time:g} s)" if rq.objective != "time" else ""))
+    reason = below_physical_minimum(rq, c)
+    if reason:
+        return f"no profile found (IPOPT: {status}): {reason}"
+    return (f"no profile found (IPOPT: {status}) with |i| <= {rq.i_max:g} A and landing <= {1e3 * rq.v_land:g} mm/s"
+            + (f" for a {rq.throw_time:g} s throw" if rq.objective != "time" else ""))
 
 
 def replay(model, profile: OptimalProfile, t_start: float = 1.0, params=None, integrator=None, start=None) -> dict:
@@ -387,8 +400,8 @@ class ProfilePlayer:
         self.direction = as_direction(context.direction).name
         if self.direction not in self.profiles:
             self.profiles[self.direction] = self._design(context)
-            if not self.profile.success:
-                raise ParameterError(self.profile.message)
+        if not self.profile.success:
+            raise PlanningError(f"no {self.direction} plan: {self.profile.message}")
         self.voltage = self.profile.voltage_profile(context.t_start)
 
     def _design(self, context) -> OptimalProfile:

@@ -52,12 +52,12 @@ from dataclasses import dataclass, field, replace
 import casadi as ca
 import numpy as np
 
-from switch_casadi.errors import ParameterError
+from switch_casadi.errors import ParameterError, SimulationError
 from switch_casadi.integrate import Integrator, _row_scales
 from switch_casadi.model import as_direction
 from switch_casadi.simulate import start_state
 
-from .optimal import OptimalProfile, ProfilePlayer, ProfileRequest, _message, optimise, replay
+from .optimal import OptimalProfile, ProfilePlayer, ProfileRequest, below_physical_minimum, optimise, replay
 from .reduced import ReducedModel
 
 LINEAR_SOLVERS = ("mumps", "spral")
@@ -75,12 +75,19 @@ class CollocationOptions:
     pivot_tolerance: its relative pivot threshold (mumps_pivtol, spral_u). The stiff blade rows make
     the KKT matrix badly conditioned: with the solvers' default thresholds (1e-6, 1e-8) the inertia
     they report is wrong and IPOPT regularises and restores endlessly; 1e-2 keeps it right.
+    acceptable_tol, acceptable_iter: IPOPT stops at an acceptable point (Solved_To_Acceptable_Level)
+    once acceptable_iter successive iterates meet acceptable_tol (scaled, as tol) with complementarity
+    below 1e-4 and the objective changing by less than 1e-6 relatively. At 20 elements roundoff in the
+    same KKT system can stall the dual infeasibility near 1e-4 (3e-6 scaled) at the optimum, and the
+    iterations that follow end in Error_In_Step_Computation; judge() decides on the plant either way.
     ipopt: further IPOPT options.
     """
 
     degree: int = 3
     margin: float = 2e-3
     tol: float = 1e-6
+    acceptable_tol: float = 1e-5
+    acceptable_iter: int = 5
     linear_solver: str = "mumps"
     pivot_tolerance: float = 1e-2
     print_level: int = 0
@@ -93,6 +100,10 @@ class CollocationOptions:
             raise ParameterError(f"margin = {self.margin!r} must lie in [0, 0.2)")
         if not 0 < self.tol < 1e-2:
             raise ParameterError(f"tol = {self.tol!r} must lie in (0, 1e-2)")
+        if not self.tol <= self.acceptable_tol < 1e-2:
+            raise ParameterError(f"acceptable_tol = {self.acceptable_tol!r} must lie in [tol = {self.tol!r}, 1e-2)")
+        if not (isinstance(self.acceptable_iter, int) and self.acceptable_iter >= 1):
+            raise ParameterError(f"acceptable_iter = {self.acceptable_iter!r} must be a whole number >= 1")
         if not 0 < self.pivot_tolerance < 0.5:
             raise ParameterError(f"pivot_tolerance = {self.pivot_tolerance!r} must lie in (0, 0.5)")
         if self.linear_solver not in LINEAR_SOLVERS:
@@ -103,7 +114,8 @@ class CollocationOptions:
 class FullProfile(OptimalProfile):
     """An OptimalProfile designed on the full model, with the planned trajectory at the collocation
     points (t_points from switch-on, X states, Z accelerations), the state at switch-on it starts
-    from (start, after the end position was held for t_start s) and IPOPT's figures."""
+    from (start, after the end position was held for t_start s), IPOPT's figures and whether it
+    converged, and the replay on the full model that decides ``success`` (verification: judge)."""
 
     t_start: float = 1.0
     start: np.ndarray = field(default_factory=lambda: np.zeros(0))
@@ -112,6 +124,8 @@ class FullProfile(OptimalProfile):
     Z: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
     solver_stats: dict = field(default_factory=dict)
     warm_start: OptimalProfile | None = None
+    converged: bool = False
+    verification: dict = field(default_factory=dict)
 
 
 def switch_on_state(model, direction, t_start: float = 1.0, params=None) -> np.ndarray:
@@ -244,6 +258,8 @@ class FullDesigner:
             "print_time": o.print_level > 0, "error_on_fail": False,
             "ipopt": {"print_level": o.print_level, "sb": "yes", "tol": o.tol, "linear_solver": o.linear_solver,
                       "mu_strategy": "adaptive", "max_iter": self._limits[0],
+                      "acceptable_tol": o.acceptable_tol, "acceptable_iter": o.acceptable_iter,
+                      "acceptable_compl_inf_tol": 1e-4, "acceptable_obj_change_tol": 1e-6,
                       "max_cpu_time": self._limits[1],
                       {"mumps": "mumps_pivtol", "spral": "spral_u"}[o.linear_solver]: o.pivot_tolerance, **o.ipopt}})
 
@@ -327,11 +343,10 @@ class FullDesigner:
         predicted = {"peak_current_A": float(np.max(np.abs(Y[m.outputs.index("current")]))),
                      "energy_J": float(energy), "throw_time_s": T,
                      "landing_speed_m_s": d.sign * float(Y[m.outputs.index(f"toe_{d.closing.lower()}_velocity"), -1])}
-        message = (f"IPOPT on the full model: {status}" if ok
-                   else f"no profile found on the full model (IPOPT: {status})")
+        message = f"IPOPT on the full model: {status} (not yet replayed: judge)"
         return FullProfile(rq, ok, status, message, T, np.linspace(0.0, T, N + 1), V, predicted, wall,
                            start=start, t_points=self.collocation_times(T), X=X, Z=Z, solver_stats=solver_stats,
-                           warm_start=warm)
+                           warm_start=warm, converged=ok)
 
     def initial_guess(self, warm: OptimalProfile, start: np.ndarray, params=None):
         """(T, V, X): the warm profile's knots on this mesh and this discretisation's own response to
@@ -392,13 +407,64 @@ def optimise_full(request: ProfileRequest, model, params=None, options: Collocat
                            t_start=t_start, warm_start=warm)
     designer = designer or FullDesigner(model, request, options)
     profile = designer.solve(request, params, warm, t_start=t_start)
+    judge(model, profile, params, reduced.c)
     profile.solve_s = time.perf_counter() - start
-    if not profile.success and profile.status in LIMIT_STATUSES:
-        profile.message = (f"no profile found on the full model: IPOPT stopped at a limit ({profile.status}, "
-                           f"max_iter = {request.max_iter}, max_cpu_time = {request.max_cpu_time:g} s)")
-    elif not profile.success:
-        profile.message = f"on the full model: {_message(False, profile.status, request, reduced.c)}"
     return profile
+
+
+def judge(model, profile: FullProfile, params, c) -> None:
+    """Decide ``profile.success`` on the plant, not on IPOPT's status alone: the returned iterate is
+    replayed on the full model (verify: IDAS at 1e-8, the request's bounds with no allowance) and
+    succeeds if it closes within the request's closure tolerance of plan with every bound held,
+    whether IPOPT converged (``profile.converged``) or stopped short (roundoff in the stiff KKT
+    system can end it with Error_In_Step_Computation at a good point). The message gives IPOPT's
+    status, the replay's figures and, for a failure, what failed and why (c: the reduced model's
+    constants, for the physical minimum throw time)."""
+    rq = profile.request
+    ipopt = f"IPOPT: {profile.status} after {profile.solver_stats.get('iterations', '?')} iterations"
+    try:
+        rep = verify(model, profile, params=params)
+    except SimulationError as exc:
+        profile.success, profile.verification = False, {}
+        profile.message = f"no profile found on the full model ({ipopt}); its last iterate does not replay: {exc}"
+        return
+    s, delay = rep["summary"], rep["closure_delay_s"]
+    checks = {**rep["bounds"], "closure": delay is not None and abs(delay) <= rq.closure_tolerance_s}
+    profile.verification = {"checks": checks, "excess": rep["excess"], "closure_delay_s": delay,
+                            "peak_current_A": s["peak_current_A"], "landing_speed_m_s": s["landing_speed_m_s"],
+                            "solver": rep["solver"], "replay": rep}
+    profile.success = all(checks.values())
+    if profile.success:
+        what = "; the plan" if profile.converged else ", short of its tolerance; its last iterate"
+        profile.message = (f"{ipopt}{what}, replayed on the full model ({rep['solver'].upper()}, rtol 1e-8), "
+                           f"keeps every bound: {_replay_figures(rq, s, delay)}")
+        return
+    failed = _failed_checks(rq, rep, checks)
+    profile.message = f"no profile found on the full model ({ipopt}); its last iterate, replayed: {failed}"
+    if profile.status in LIMIT_STATUSES:
+        profile.message += (f"; IPOPT stopped at a limit (max_iter = {rq.max_iter}, "
+                            f"max_cpu_time = {rq.max_cpu_time:g} s)")
+    reason = below_physical_minimum(rq, c)
+    if reason:
+        profile.message += f"; {reason}"
+
+
+def _replay_figures(rq: ProfileRequest, s: dict, delay: float) -> str:
+    return (f"peak current {s['peak_current_A']:.2f} A <= {rq.i_max:g} A, landing "
+            f"{1e3 * s['landing_speed_m_s']:.2f} mm/s <= {1e3 * rq.v_land:g} mm/s, closed {1e3 * delay:+.1f} ms "
+            f"from plan")
+
+
+def _failed_checks(rq: ProfileRequest, rep: dict, checks: dict) -> str:
+    """What the replay of a profile broke, in words with its numbers."""
+    s, ex, delay = rep["summary"], rep["excess"], rep["closure_delay_s"]
+    if not checks["closed"]:
+        return "the closing toe does not reach its stock rail"
+    said = {"voltage": f"supply {rq.v_max + ex['voltage_V']:.1f} V > {rq.v_max:g} V",
+            "current": f"peak current {s['peak_current_A']:.2f} A > {rq.i_max:g} A",
+            "landing_speed": f"landing {1e3 * s['landing_speed_m_s']:.2f} mm/s outside [0, {1e3 * rq.v_land:g}] mm/s",
+            "closure": f"closed {1e3 * delay:+.1f} ms from plan (tolerance {1e3 * rq.closure_tolerance_s:g} ms)"}
+    return ", ".join(text for name, text in said.items() if not checks[name])
 
 
 

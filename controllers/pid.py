@@ -26,7 +26,7 @@ import numpy as np
 
 from switch_casadi.errors import ParameterError
 
-from .base import StepFunctionController
+from .base import StepFunctionController, clip_to_window
 from .reduced import ReducedModel
 
 
@@ -160,15 +160,15 @@ class CascadePID(StepFunctionController):
 
     def _law(self, gap, speed, integral):
         """The voltage and the next integrator value: PI with back-EMF feedforward, clipped to the
-        voltage window that keeps the steady current within i_max; the integrator runs only while the
+        voltage window that keeps the steady current within i_max (within the supply range: where the
+        window lies outside it, the nearest supply limit, base.clip_to_window); the integrator runs only while the
         output is inside the window or the error drives it back (conditional integration)."""
         c, d = self.reduced.c, self.design
         ref = self.speed_reference(gap)
         error = ref - speed
-        lo = ca.fmax(-self.v_max, c.K_e * speed - c.R * self.i_max_now)
-        hi = ca.fmin(self.v_max, c.K_e * speed + c.R * self.i_max_now)
         command = c.K_e * ref + d.kp * error + integral + d.ki * d.dt * error
-        volts = ca.fmin(ca.fmax(command, lo), hi)
+        volts, lo, hi = clip_to_window(command, c.K_e * speed - c.R * self.i_max_now,
+                                       c.K_e * speed + c.R * self.i_max_now, self.v_max)
         integrate = ca.logic_or(ca.logic_and(lo < command, command < hi),
                                 ca.logic_or(ca.logic_and(command >= hi, error < 0),
                                             ca.logic_and(command <= lo, error > 0)))

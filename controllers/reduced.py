@@ -4,7 +4,7 @@ Why three states suffice: the screw and gearbox make the blades nearly invisible
 With r = lead/(2 pi n_gear) = 8.5e-5 m/rad, the two blades' 553 kg appear at the motor as
 553 r^2 = 4e-6 kg m^2 against J_m + J_g + J_b/n^2 = 1.05e-2 kg m^2, and their load (friction
 ~0.4 x 2 mu m g ~ 0.45 kN plus bending 8.6 N/mm x 0.1 m) as r F ~ 0.17 N m against the motor's 34 N m
-stall torque. The blade modes are overdamped (physics.md, Rayleigh damping) and the shaft mode
+stall torque. The blade modes are overdamped (docs/model.md#rayleigh-damping-eqs-25-26) and the shaft mode
 sits near 120 Hz, far above a 100 Hz loop's reach. What is left is eqs 1-7 with a rigid shaft,
 gearbox and linkage, loaded by the blades' quasi-static force:
 

@@ -10,7 +10,6 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 from switch_casadi.errors import ParameterError
-from switch_casadi.model import as_direction
 from switch_casadi.parameters import SwitchParameters
 
 
@@ -37,6 +36,7 @@ class Scenario:
         changes = {name: getattr(nominal, name) * f for name, f in self.scale.items()}
         changes.update(self.set)
         if self.obstruction_gap:
+            from switch_casadi.model import as_direction  # CasADi: only once a throw is set up
             changes[as_direction(direction).obstruction] = self.obstruction_gap
         return nominal.replace(**changes)
 

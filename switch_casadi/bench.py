@@ -40,15 +40,12 @@ import sys
 import tempfile
 import time
 from concurrent.futures import ProcessPoolExecutor
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
 import casadi as ca
 import numpy as np
 
-from .cli import output_file_arg, print_json, write_outputs
-from .errors import ParameterError
 from .integrate import Integrator, PointEvaluator
-from .io import write_text_atomic
 from .model import SwitchModel
 from .parameters import SwitchParameters
 from .simulate import simulate
@@ -418,8 +415,8 @@ def bench_build(sizes: Sizes) -> dict:
 # ---------------------------------------------------------------- all of it
 def run_all(sizes: Sizes = FULL, progress: bool = False) -> dict:
     """Every measurement of the benchmark, as one JSON-ready dict."""
-    from tqdm import tqdm
-    bar = tqdm(total=6 + len(sizes.meshes), desc="bench", disable=not progress, file=sys.stderr, leave=False)
+    from .cli import progress_bar
+    bar = progress_bar(6 + len(sizes.meshes), "bench", disable=not progress)
     out = {"machine": _machine(), "sizes": sizes.__dict__, "fast_tolerances": FAST}
     model = SwitchModel(n_elements=sizes.elements)
     throw = bench_throw(model, sizes)
@@ -485,33 +482,3 @@ def format_report(r: dict) -> str:
     lines += [f"  {m['elements']:>10d} {m['variables']:11d} {m['wall_per_sim_s'] * 1e3:27.2f} {m['steps']:7.0f}"
               for m in r["mesh"]]
     return "\n".join(lines)
-
-
-def cmd_bench(args) -> int:
-    sizes = QUICK if args.quick else FULL
-    if args.elements is not None:
-        if args.elements < 2:
-            raise ParameterError(f"--elements = {args.elements} must be >= 2")
-        sizes = replace(sizes, elements=args.elements)
-    result = run_all(sizes, progress=not args.json)
-    if args.json:
-        print_json(result)
-    else:
-        print(format_report(result))
-    return write_outputs((write_text_atomic, args.out, json.dumps(result, indent=2, default=float) + "\n")
-                         ) if args.out else 0
-
-
-def register(subparsers) -> None:
-    b = subparsers.add_parser("bench", help="measure simulation speed against scipy, over meshes and batches",
-                              description="Benchmark the default throw (fastest configuration) and where its "
-                                          "time goes, an accuracy study over tolerances, the throw with each "
-                                          "linear solver, scipy solve_ivp on the same equations, a mesh sweep, "
-                                          "a batch on 1 and 2 cores, and model build time; medians over repeats "
-                                          "after warm-up runs, ratios from the same run.")
-    b.add_argument("--quick", action="store_true", help="fewer repeats and a smaller batch (under a minute)")
-    b.add_argument("--elements", type=int, default=None, help="elements per blade of the throw (default 20)")
-    b.add_argument("--json", action="store_true", help="print every figure as one JSON object")
-    b.add_argument("--out", metavar="FILE.json", type=output_file_arg("--out"),
-                   help="also write every figure as JSON to this file")
-    b.set_defaults(func=cmd_bench)

@@ -38,7 +38,7 @@ def element_sections(p, n_elements: int, tapered: bool = True):
     """Per element (EI, rhoA, mass); the effective density makes the masses sum to ``p.mass``.
 
     Table 1's blade mass (276.58 kg) is far below rho_steel*A*L (675 kg); eq 24 writes the
-    friction with that mass, so the mass matrix is made to carry it too (physics.md).
+    friction with that mass, so the mass matrix is made to carry it too (docs/model.md#mass-and-density).
     """
     le = p.length / n_elements
     ratios = [taper_ratios(p, (e + 0.5) * le) if tapered else (1, 1) for e in range(n_elements)]

@@ -8,6 +8,7 @@ from __future__ import annotations
 import argparse
 import json
 import logging
+import os
 import sys
 
 from .errors import OutputError, ParameterError, SimulationError, SwitchCasadiError
@@ -34,9 +35,9 @@ def output_file_arg(option: str, formats: tuple[str, ...] | None = None):
     """argparse type of ``option``: a file the command will write, checked when the command line is read
     (before any work); errors name the option."""
     def check(text: str) -> str:
-        from .io import output_file
+        from .io import OutputPath, output_file
         output_file(text, what=option, formats=formats)
-        return text
+        return OutputPath(text, option)
     return check
 
 
@@ -57,9 +58,46 @@ def output_dir_arg(option: str):
     return check
 
 
+class _Quiet:
+    """--quiet: no progress bars, status lines or write confirmations (errors are still printed)."""
+    on = False
+
+
+def check_paths(args, argv: list[str]) -> None:
+    """No output file of a command may replace an input or another output of it: every output
+    option's value (an OutputPath) is compared with the others and with every other path-like
+    value the command was given (an existing regular file)."""
+    from .io import OutputPath, check_distinct
+    outputs, inputs = [], {}
+    for dest, value in vars(args).items():
+        for item in value if isinstance(value, list) else [value]:
+            if isinstance(item, OutputPath):
+                outputs.append(item)
+            elif isinstance(item, str) and _is_file(item):
+                inputs[_option_name(dest, argv)] = item
+    check_distinct(outputs, inputs)
+
+
+def _is_file(text: str) -> bool:
+    """True if text names an existing regular file (not: any other text, however long or odd)."""
+    from pathlib import Path
+    try:
+        return bool(text) and Path(text).expanduser().is_file()
+    except (OSError, ValueError):   # a name too long, a NUL byte
+        return False
+
+
+def _option_name(dest: str, argv: list[str]) -> str:
+    """How the user named an argument: its --option if the command line has it, else its name."""
+    option = "--" + dest.replace("_", "-")
+    return option if any(a == option or a.startswith(option + "=") for a in argv) else dest.upper()
+
+
 def write_outputs(*writers) -> int:
     """Run each (write, arguments...) after the results were printed; a failed write is one line on
-    stderr (the printed results stay valid). 0 if all were written, else 2."""
+    stderr (the printed results stay valid). A writer's first str or path argument is the file or
+    folder it writes, confirmed in one line on stderr once written (stdout stays the results, pure
+    JSON with --json). 0 if all were written, else 2."""
     code = 0
     for write, *arguments in writers:
         try:
@@ -67,12 +105,20 @@ def write_outputs(*writers) -> int:
         except OutputError as exc:
             print(f"{PROG}: error: {exc}", file=sys.stderr)
             code = 2
+        else:
+            confirm_written(*[a for a in arguments if isinstance(a, str | os.PathLike)][:1])
     return code
+
+
+def confirm_written(*paths) -> None:
+    """One line on stderr naming the files a command wrote (none with --quiet)."""
+    if paths and not _Quiet.on:
+        print(f"{PROG}: wrote {', '.join(map(str, paths))}", file=sys.stderr)
 
 
 def status(message: str, enabled: bool = True) -> None:
     """A status line on stderr for work that takes a while (only on a terminal: logs and pipes stay clean)."""
-    if enabled and sys.stderr.isatty():
+    if enabled and not _Quiet.on and sys.stderr.isatty():
         print(f"{PROG}: {message}", file=sys.stderr, flush=True)
 
 
@@ -128,7 +174,7 @@ def cmd_simulate(args) -> int:
             print(format_energy_balance(summary["energy_balance"], params))
         if args.compiled:
             print(f"  {'compiled code':24s} {integ.compile_status}")
-    return write_outputs(*([(res.to_csv, args.out)] if args.out else []),
+    return write_outputs(*([(lambda path: res.to_csv(path, nodes=args.nodes), args.out)] if args.out else []),
                          *([(_save_plot, res, args.plot)] if args.plot else []))
 
 
@@ -172,11 +218,20 @@ def format_summary(summary: dict) -> str:
 
 
 def format_energy_balance(balance: dict, params) -> str:
-    """The two lines of the energy balance a reader checks first (--json has every term)."""
-    return (f"  {'conversion mismatch':24s} {balance['conversion_mismatch_J']:.6g} J "
-            f"((K_t - K_e) i omega: K_t = {params.K_t:g} N*m/A, K_e = {params.K_e:g} V*s/rad)\n"
-            f"  {'energy balance residual':24s} {balance['residual_J']:.3g} J "
-            f"({balance['relative_residual']:.2g} of the supply; --json for every term)")
+    """The energy balance as the summary's lines: what went in, where it was lost, what is stored, and
+    the residual (zero for the exact solution: it measures the integration error)."""
+    stored = {k: balance["stored_end_J"][k] - balance["stored_start_J"][k] for k in balance["stored_end_J"]}
+    rows = [("energy in: supply", balance["supply_J"], ""),
+            ("  conversion mismatch", balance["conversion_mismatch_J"],
+             f"(K_t - K_e) i omega: K_t = {params.K_t:g} N*m/A, K_e = {params.K_e:g} V*s/rad"),
+            ("  external work", balance["external_work_J"], "")]
+    rows += [(f"lost: {name}", value, "") for name, value in
+             sorted(balance["dissipated_J"].items(), key=lambda item: -abs(item[1]))]
+    rows += [(f"stored: {name} (change)", value, "") for name, value in stored.items()]
+    relative = balance["relative_residual"]
+    rows.append(("energy balance residual", balance["residual_J"],
+                 f"{relative:.2g} of the supply" if relative is not None else "no supply"))
+    return "\n".join(f"  {label:32s} {value:11.5g} J  {note}".rstrip() for label, value, note in rows)
 
 
 def cmd_validate(args) -> int:
@@ -192,8 +247,6 @@ def cmd_validate(args) -> int:
         print(format_table(checks))
         print(motor_statement(params))
     written = write_outputs((save_figures, figures, args.out_dir)) if args.out_dir else 0
-    if args.out_dir and not written and not args.json:
-        print(f"figures written to {args.out_dir}/ (fig6a.png, fig6b.png, table2.png, fig7.png)")
     return written or (0 if passed else 1)
 
 
@@ -202,14 +255,13 @@ def cmd_params(args) -> int:
     params = _load_params(args.params)
     if args.out:
         params.save(args.out)
+        confirm_written(args.out)
     if args.json:
         print_json({row["name"]: {**row, "value": getattr(params, row["name"])} for row in describe()})
     elif not args.out:
         for row in describe():
             print(f"{row['name']:20s} {getattr(params, row['name']):<12.6g} {row['unit']:12s} [{row['group']}] "
                   f"{row['source']}")
-    else:
-        print(f"parameters written to {args.out}")
     return 0
 
 
@@ -248,16 +300,37 @@ def _run_label(path, paths) -> str:
     return Path(path).name if names.count(Path(path).name) == 1 else str(path)
 
 
+def cmd_animate(args) -> int:
+    from .animation import animate, check_options, frame_times
+    from .result import SimulationResult
+    check_options(args.fps, args.speed, args.exaggeration)
+    res = SimulationResult.from_csv(args.run)
+    res.deflection  # noqa: B018 (refuses a CSV without node deflections before any frame is drawn)
+    n = len(frame_times(res.t, args.fps, args.speed))
+    bar = progress_bar(n, "animating", disable=args.json)
+    animate(res, args.out, fps=args.fps, speed=args.speed, exaggeration=args.exaggeration,
+            progress=lambda i, total: bar.update(1))
+    bar.close()
+    if args.json:
+        print_json({"out": args.out, "frames": n, "fps": args.fps, "speed": args.speed})
+    confirm_written(args.out)
+    return 0
+
+
 def progress_bar(total: int, desc: str, disable: bool = False):
     """The progress bar of every command (tqdm on stderr; gone when done)."""
     from tqdm import tqdm
-    return tqdm(total=total, desc=desc, disable=disable, file=sys.stderr, leave=False)
+    return tqdm(total=total, desc=desc, disable=disable or _Quiet.on, file=sys.stderr, leave=False)
 
 
 def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog=PROG, description="Railway track switch dynamics, control and "
                      "optimisation on one symbolic CasADi model (Li et al. 2023, corrected).")
-    parser.add_argument("--version", action="version", version=_version())
+    parser.add_argument("--version", action=_VersionAction, nargs=0,
+                        help="print the versions of switch-casadi, CasADi and python-control and exit")
+    parser.add_argument("-q", "--quiet", action="store_true",
+                        help="no progress bars, status lines or write confirmations (errors still print); "
+                             "also accepted after the command")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
 
     sim = sub.add_parser("simulate", help="simulate a throw (default: the paper's Fig 7, 120 V at 1 s)",
@@ -294,6 +367,8 @@ def build_parser() -> argparse.ArgumentParser:
     sim.add_argument("--out", metavar="FILE.csv", type=output_file_arg("--out"),
                      help="write the signals as CSV (header: name [unit], one row per sample; any CSV reader takes "
                           "it, SimulationResult.from_csv reads it back); the folder must exist")
+    sim.add_argument("--nodes", action="store_true",
+                     help="with --out: add every node's deflection (A.w1 ... B.wN, m), what 'animate' draws")
     sim.add_argument("--plot", metavar="FILE.png", type=plot_file_arg("--plot"),
                      help="write toe displacement, supply voltage and current vs time (png, pdf, svg, ...)")
     sim.add_argument("--json", action="store_true",
@@ -330,9 +405,36 @@ def build_parser() -> argparse.ArgumentParser:
     plo.add_argument("--json", action="store_true", help='print {"out", "signals", "runs", "missing"} as JSON')
     plo.set_defaults(func=cmd_plot)
 
+    ani = sub.add_parser("animate", help="animate a throw: both blades heel to toe, rails, bars, drive (GIF/MP4)",
+                         description="Draw a simulated throw as a film: both blades' deflected shapes in plan "
+                                     "view from heel to toe, the stock rails, the stretcher bars and the drive, "
+                                     "with time and motor current. RUN.csv must hold the node deflections: write "
+                                     "it with 'simulate --out RUN.csv --nodes'.")
+    ani.add_argument("run", metavar="RUN.csv", help="a throw written by 'simulate --out RUN.csv --nodes'")
+    ani.add_argument("--out", metavar="FILE.gif", required=True, type=output_file_arg("--out", ("gif", "mp4")),
+                     help="the film to write: .gif (always) or .mp4 (where ffmpeg is installed)")
+    ani.add_argument("--fps", type=float, default=20.0, help="frames per second of the film (default 20)")
+    ani.add_argument("--speed", type=float, default=1.0,
+                     help="film time per real time, e.g. 2 plays the throw twice as fast (default 1)")
+    ani.add_argument("--exaggeration", type=float, default=1.0,
+                     help="factor on the blades' bending (deflection less the heel-to-toe line; default 1)")
+    ani.add_argument("--json", action="store_true", help='print {"out", "frames", "fps", "speed"} as JSON')
+    ani.set_defaults(func=cmd_animate)
+
     for register in _extensions():
         register(sub)
+    for command in {id(p): p for p in sub.choices.values()}.values():
+        command.add_argument("-q", "--quiet", action="store_true", default=argparse.SUPPRESS,
+                             help="no progress bars, status lines or write confirmations (errors still print)")
     return parser
+
+
+class _VersionAction(argparse.Action):
+    """--version, with the versions read only when asked (importing CasADi takes a while)."""
+
+    def __call__(self, parser, namespace, values, option_string=None):
+        print(_version())
+        parser.exit()
 
 
 def _extensions():
@@ -340,7 +442,8 @@ def _extensions():
     import importlib
     found = []
     for module in ("switch_casadi.analysis.cli", "switch_casadi_controllers.cli", "switch_casadi.studies.cli",
-                   "switch_casadi.bench", "switch_casadi.fmu.cli", "switch_casadi.calibration.cli"):
+                   "switch_casadi.bench_cli", "switch_casadi.fmu.cli", "switch_casadi.calibration.cli",
+                   "switch_casadi.monitor.cli"):
         try:
             found.append(importlib.import_module(module).register)
         except ModuleNotFoundError as exc:
@@ -382,9 +485,12 @@ def main(argv=None) -> int:
     try:
         parser = build_parser()
         args = parser.parse_args(argv)
+        _Quiet.on = args.quiet
+        status.setLevel(logging.WARNING if args.quiet else logging.INFO)
         if not getattr(args, "func", None):
             parser.print_help()
             return 2
+        check_paths(args, list(sys.argv[1:] if argv is None else argv))
         _use_file_backend()
         return args.func(args)
     except SimulationError as exc:
@@ -396,10 +502,11 @@ def main(argv=None) -> int:
     except SwitchCasadiError as exc:
         print(f"{PROG}: error: {exc}", file=sys.stderr)
         return 2
-    except KeyboardInterrupt:
-        print("switch-casadi: interrupted", file=sys.stderr)
+    except KeyboardInterrupt as exc:   # a sweep's says what it kept and how to resume
+        print(f"{PROG}: interrupted" + (f"; {exc}" if str(exc) else ""), file=sys.stderr)
         return 130
     finally:
+        _Quiet.on = False
         logger = logging.getLogger("switch_casadi")
         logger.removeHandler(status)
         logger.setLevel(logging.NOTSET)

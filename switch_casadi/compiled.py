@@ -67,9 +67,8 @@ def library(stem: str, key: bytes, functions: Callable[[], Sequence[ca.Function]
     ``cache_dir()/<stem>_<digest>.so``, the digest covering key, compiler flags, CasADi version
     and platform. functions() gives what to generate C for; it is called only to compile.
     """
-    name = f"{stem}_{_digest(key)}"
-    folder = cache_dir()
-    path = folder / f"{name}.so"
+    path = library_path(stem, key)
+    name, folder = path.stem, path.parent
     if _problem(path) is None:
         loaded = _load(path, names)
         if loaded is not None:
@@ -83,6 +82,11 @@ def library(stem: str, key: bytes, functions: Callable[[], Sequence[ca.Function]
         except OSError as exc:   # the folder exists but takes no files (read-only, full)
             why = f"cannot be written ({exc.strerror or exc})"
     return _build_privately(name, functions, names, f"cache folder '{folder}' {why}")
+
+
+def library_path(stem: str, key: bytes) -> Path:
+    """Where ``library(stem, key, ...)`` keeps its library (which may not exist yet)."""
+    return cache_dir() / f"{stem}_{_digest(key)}.so"
 
 
 def _load_or_build(folder: Path, name: str, functions, names) -> tuple[dict | None, str]:

@@ -56,7 +56,7 @@ def smooth_sign(v, width):
 
 
 def friction_loads(p, mesh, blade: str, velocity):
-    """Nodal friction loads of one blade (eq 24 with physics.md's reading), as {dof: load}.
+    """Nodal friction loads of one blade (eq 24 as docs/model.md#slide-chair-friction-eq-24 reads it), as {dof: load}.
 
     Element e carries f_e = mu * m_e * g, m_e its share of the blade mass (so the blade
     carries mu*m*g in all), opposing the element's midpoint velocity; f_e is spread as a

@@ -169,8 +169,10 @@ class SensitivityIntegrator:
         try:
             steps = call(xa, za, Ua, pa)
         except RuntimeError as exc:
-            raise SimulationError(_time_reached(str(exc), t0, times[-1] - t0), "idas",
-                                  "sensitivity integration failed: " + _solver_message(str(exc))) from None
+            h = times[-1] - t0
+            raise SimulationError(_time_reached(str(exc), t0, h), "idas",
+                                  "sensitivity integration failed: " + _solver_message(str(exc), str(exc), t0, h)
+                                  ) from None
         self.stats["steps"] += steps
         out = call.trajectory()
         finite = np.all(np.isfinite(out.X), axis=1) & np.all(np.isfinite(out.XS), axis=(1, 2))

@@ -56,6 +56,7 @@ solution's accuracy depends on: the differential states keep atol times their no
 
 from __future__ import annotations
 
+import functools
 import logging
 import math
 import re
@@ -64,12 +65,16 @@ import threading
 import time
 import weakref
 from contextlib import contextmanager
+from typing import TYPE_CHECKING
 
 import casadi as ca
 import numpy as np
 
 from . import compiled as compiled_code
 from .errors import ParameterError, SimulationError
+
+if TYPE_CHECKING:
+    from .model import SwitchModel
 
 log = logging.getLogger(__name__)
 
@@ -95,6 +100,22 @@ _EVALUATORS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
 _LIBRARY_VERSION = "daeF-jacF-quadF-points-3"   # bump when compiled_dae changes what it generates
 
 
+def _serialised(method):
+    """The method under its object's lock: the CasADi buffers it fills and evaluates are the object's
+    own, so a second thread would overwrite the first's inputs and results inside the call."""
+    @functools.wraps(method)
+    def locked(self, *args, **kwargs):
+        with self._lock:
+            return method(self, *args, **kwargs)
+    return locked
+
+
+# the per-model caches (Integrator.shared, sample_evaluator, the algebraic Jacobians), even when raced;
+# re-entrant: a shared Integrator is built under it and reads the Jacobians' cache
+_SHARED_LOCK = threading.RLock()
+_ALGEBRAIC_JACOBIANS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+
+
 def check_tolerances(rtol, atol) -> None:
     """Refuse tolerances outside (0, 1), naming which."""
     for name, value in (("rtol", rtol), ("atol", atol)):
@@ -108,23 +129,26 @@ class Integrator:
     rtol, atol: relative and absolute tolerances (atol relative to each variable's nominal
     size); options: CasADi integrator options on top; compiled: the DAE as generated C (idas);
     energy: how the energy terms are integrated ("controlled", "uncontrolled", "off": module doc).
-    Not thread-safe: each call reuses the same input and output buffers (use one Integrator
-    per thread or process).
+    Safe to share between threads: each call reuses the same input and output buffers, so calls
+    from several threads take turns (a lock). That costs little throughput: CasADi holds Python's
+    GIL through a call, so threads never run two calls at once even with an Integrator each
+    (docs/performance.md, Threads); processes run side by side.
     """
 
     @classmethod
-    def shared(cls, model, solver: str = "idas", rtol: float = 1e-6, atol: float = 1e-6) -> Integrator:
+    def shared(cls, model: SwitchModel, solver: str = "idas", rtol: float = 1e-6, atol: float = 1e-6) -> Integrator:
         """The Integrator of these settings that every caller without one of its own shares, kept with
         the model: built on first use (about 0.25 s at 20 elements), its CasADi integrators then serve
-        every later throw. Not for use from several threads at once (see the class doc)."""
-        shared = vars(model).setdefault("_shared_integrators", {})
-        key = (solver, rtol, atol)
-        if key not in shared:
-            shared[key] = cls(model, solver, rtol, atol)
-        return shared[key]
+        every later throw. Threads that share it take turns (see the class doc)."""
+        with _SHARED_LOCK:
+            shared = vars(model).setdefault("_shared_integrators", {})
+            key = (solver, rtol, atol)
+            if key not in shared:
+                shared[key] = cls(model, solver, rtol, atol)
+            return shared[key]
 
-    def __init__(self, model, solver: str = "idas", rtol: float = 1e-6, atol: float = 1e-6,
-                 options: dict | None = None, compiled: bool = False, energy: str = "controlled"):
+    def __init__(self, model: SwitchModel, solver: str = "idas", rtol: float = 1e-6, atol: float = 1e-6,
+                 options: dict | None = None, compiled: bool = False, energy: str = "controlled") -> None:
         if solver not in SOLVERS:
             raise ParameterError(f"solver = {solver!r} is not available; allowed: {', '.join(SOLVERS)}")
         check_tolerances(rtol, atol)
@@ -136,7 +160,9 @@ class Integrator:
             raise ParameterError(f"energy = {energy!r} is not allowed; use one of: {', '.join(ENERGY_MODES)}")
         self.energy_mode = energy
         self.energy = energy != "off"   # the energy terms (model.powers) are integrated as quadratures
+        self._lock = threading.RLock()
         self._cache: dict[int, _Call] = {}
+        self._absolute_tolerances = None   # computed on first use, once (it differentiates the equations)
         self._scaled = self._scaled_dae()
         self._scratch = np.zeros((0, len(model.powers)))
         # compiled: the DAE as generated C (idas only), built once per model structure and cached
@@ -194,9 +220,14 @@ class Integrator:
 
     def absolute_tolerances(self) -> np.ndarray:
         """Per-variable absolute tolerances of (x, z): atol times each nominal size, and for each
-        acceleration at least ROUNDING_MARGIN times the rounding error of its equation (module doc)."""
-        x_nom, z_nom = self.model.nominal_magnitudes()
-        return np.r_[self.atol * x_nom, np.maximum(self.atol * z_nom, ROUNDING_MARGIN * _rounding_errors(self.model))]
+        acceleration at least ROUNDING_MARGIN times the rounding error of its equation (module doc).
+        Computed once per Integrator: every integrator size it builds needs them, and each computation
+        differentiates the equations (the larger part of a warm build's first throw when redone per size)."""
+        if self._absolute_tolerances is None:
+            x_nom, z_nom = self.model.nominal_magnitudes()
+            rounding = ROUNDING_MARGIN * _rounding_errors(self.model)
+            self._absolute_tolerances = np.r_[self.atol * x_nom, np.maximum(self.atol * z_nom, rounding)]
+        return self._absolute_tolerances.copy()
 
     def _call(self, n: int, first_step: float = SHORT_CALL_FIRST_STEP, retry: bool = False) -> _Call:
         """The integrator for n output intervals (built on first use, then cached); first_step: a
@@ -229,11 +260,13 @@ class Integrator:
             self.stats["build_s"] += time.perf_counter() - t0
         return self._cache[key]
 
-    def consistent_algebraics(self, x, u, p, t: float = 0.0) -> np.ndarray:
+    @_serialised
+    def consistent_algebraics(self, x: np.ndarray, u: np.ndarray, p: np.ndarray, t: float = 0.0) -> np.ndarray:
         """model.consistent_algebraics through a buffer, compiled with the DAE where it is (restarts
         call it, so it avoids a DM call's conversions)."""
         return self._accelerations(t, x, u, p)[0].copy()
 
+    @_serialised
     def function(self, n: int) -> ca.Function:
         """The CasADi integrator for n output intervals (built on first use, then cached)."""
         return self._call(n).F
@@ -244,6 +277,7 @@ class Integrator:
         rows scaled), for code that builds its own integrator on the same equations."""
         return self._scaled
 
+    @_serialised
     def run(self, x0, z0, u, p, t0: float, t1: float, n: int, out=None, q0=None):
         """States at the n equally spaced times in (t0, t1], inputs constant; local time starts at 0.
 
@@ -311,6 +345,7 @@ class Integrator:
             self._scratch = np.empty((max(n, 2 * len(self._scratch)), len(m.powers)))
         return (*out, self._scratch[:n])
 
+    @_serialised
     def locate(self, x0, z0, u, p, t0: float, t1: float, signal: str, level: float,
                estimate: float | None = None) -> tuple[float, float]:
         """When event signal ``signal`` (model.event_signals) crosses ``level`` in (t0, t1], and its
@@ -511,7 +546,9 @@ class SampleEvaluator:
         self.buf, self.eval = g.buffer()
         self.args = [np.zeros(r * (block if s else 1)) for r, s in zip(self.rows_in, per_sample, strict=True)]
         self.res = [np.zeros(r * block) for r in self.rows_out]
+        self._lock = threading.Lock()   # evaluators are shared per model (sample_evaluator)
 
+    @_serialised
     def __call__(self, *inputs) -> list[np.ndarray]:
         cols = [np.ascontiguousarray(a, dtype=float).reshape(-1, r) if s else np.asarray(a, dtype=float).ravel()
                 for a, r, s in zip(inputs, self.rows_in, self.per_sample, strict=True)]
@@ -556,6 +593,7 @@ class AffineEvaluator:
         self._splits = np.cumsum([f.nnz_out(i) for i in range(f.n_out())])[:-1]
         self._coefficients = PointEvaluator(coefficients)
         self._p, self._C, self._d = None, None, None   # the coefficients at the last p
+        self._lock = threading.Lock()
 
     @classmethod
     def of(cls, f: ca.Function) -> AffineEvaluator | None:
@@ -575,6 +613,7 @@ class AffineEvaluator:
         coefficients = ca.Function(f"{f.name()}_affine", [p], [ca.densify(C[:, list(cols)]), ca.densify(d)])
         return cls(f, cols, coefficients)
 
+    @_serialised
     def __call__(self, *inputs) -> list[np.ndarray]:
         args = dict(zip(self.names, inputs, strict=True))
         X = np.asarray(args["x"], dtype=float).reshape(-1, self.nx)
@@ -594,15 +633,16 @@ def sample_evaluator(model, function: str, per_sample: tuple[bool, ...],
     rows: only these rows of its (first) output, e.g. the two signals the supervisor watches;
     the rest of the expression graph is then not evaluated at all.
     """
-    cache = _EVALUATORS.setdefault(model, {})
-    key = (function, per_sample, rows)
-    if key not in cache:
-        f = getattr(model, function)
-        if rows is not None:
-            sym = f.sx_in()
-            f = ca.Function(f"{f.name()}_rows", sym, [f(*sym)[list(rows)]], f.name_in(), [f.name_out(0)])
-        cache[key] = AffineEvaluator.of(f) or SampleEvaluator(f, per_sample)
-    return cache[key]
+    with _SHARED_LOCK:
+        cache = _EVALUATORS.setdefault(model, {})
+        key = (function, per_sample, rows)
+        if key not in cache:
+            f = getattr(model, function)
+            if rows is not None:
+                sym = f.sx_in()
+                f = ca.Function(f"{f.name()}_rows", sym, [f(*sym)[list(rows)]], f.name_in(), [f.name_out(0)])
+            cache[key] = AffineEvaluator.of(f) or SampleEvaluator(f, per_sample)
+        return cache[key]
 
 
 def compiled_dae(dae: dict, point_functions: tuple[ca.Function, ...] = ()) -> tuple[dict | None, str]:
@@ -650,13 +690,24 @@ def _taylor_root(g: float, rate: float, curvature: float) -> float:
     return -2 * g / (rate + math.copysign(math.sqrt(disc), rate))
 
 
+def _algebraic_jacobians(model) -> tuple[np.ndarray, np.ndarray]:
+    """|d alg / d x| and |d alg / d z| of the algebraic equations at rest with the default parameters
+    (dense): what the row scales and the rounding errors are read from, derived once per model (the
+    differentiation is the slow part of building an Integrator)."""
+    with _SHARED_LOCK:
+        if model not in _ALGEBRAIC_JACOBIANS:
+            _, alg = model.dae_function(model.t, model.x, model.z, model.u, model.p)
+            jac = ca.Function("alg_jac", [model.x, model.z, model.p],
+                              [ca.jacobian(alg, model.x), ca.jacobian(alg, model.z)])
+            _ALGEBRAIC_JACOBIANS[model] = tuple(np.abs(np.array(J)) for J in jac(
+                model.rest_state(), np.zeros(len(model.algebraics)), model.parameter_vector()))
+        return _ALGEBRAIC_JACOBIANS[model]
+
+
 def _rounding_errors(model) -> np.ndarray:
     """The rounding error of each acceleration computed from its equation of motion at the nominal
     state sizes: eps * sum_j |g_x|_ij x_nom_j / |g_z|_ii (default parameters, at rest)."""
-    _, alg = model.dae_function(model.t, model.x, model.z, model.u, model.p)
-    jac = ca.Function("alg_jac", [model.x, model.z, model.p], [ca.jacobian(alg, model.x), ca.jacobian(alg, model.z)])
-    Jx, Jz = (np.abs(np.array(J)) for J in jac(model.rest_state(), np.zeros(len(model.algebraics)),
-                                              model.parameter_vector()))
+    Jx, Jz = _algebraic_jacobians(model)
     x_nom, _ = model.nominal_magnitudes()
     return np.finfo(float).eps * (Jx @ x_nom) / np.diag(Jz)
 
@@ -667,10 +718,7 @@ def _row_scales(model) -> np.ndarray:
     Dividing an equation by a constant changes neither its solution nor the error test (IDAS
     weighs the variables, not the residuals); it only balances the iteration matrix's rows.
     """
-    _, alg = model.dae_function(model.t, model.x, model.z, model.u, model.p)
-    jac = ca.Function("alg_jac_x", [model.x, model.z, model.p], [ca.jacobian(alg, model.x)])
-    J = np.abs(np.array(jac(model.rest_state(), np.zeros(len(model.algebraics)), model.parameter_vector())))
-    biggest = J.max(axis=1)
+    biggest = _algebraic_jacobians(model)[0].max(axis=1)
     return np.where(biggest > 0, 1.0 / np.where(biggest > 0, biggest, 1.0), 1.0)
 
 

@@ -45,6 +45,45 @@ def output_file(path, *, what: str = "output file", formats: tuple[str, ...] | N
     return target
 
 
+class OutputPath(str):
+    """A path a command will write, as its option gave it (a str), with the option's name: what
+    ``check_distinct`` tells apart from the command's inputs."""
+
+    def __new__(cls, text: str, option: str):
+        self = super().__new__(cls, text)
+        self.option = option
+        return self
+
+    def __reduce__(self):   # pickled with its option (a command may hand its arguments to another process)
+        return OutputPath, (str(self), self.option)
+
+
+def check_distinct(outputs: list[OutputPath], inputs: dict[str, str]) -> None:
+    """Refuse a command whose output would replace one of its inputs or another of its outputs.
+
+    outputs: the command's output files; inputs: {option: path} of every other path it was
+    given. Paths are compared where they lead (symbolic links followed, hard links by inode).
+    """
+    seen: list[tuple[str, str]] = []
+    for out in outputs:
+        for option, other in [*seen, *inputs.items()]:
+            if _same_file(out, other):
+                kind = "output" if (option, other) in seen else "input"
+                raise OutputError(f"{out.option} {str(out)!r} would overwrite the {kind} {option} {str(other)!r}; "
+                                  "give it another name")
+        seen.append((out.option, str(out)))
+
+
+def _same_file(a: str, b: str) -> bool:
+    first, second = Path(a).expanduser(), Path(b).expanduser()
+    if os.path.realpath(first) == os.path.realpath(second):
+        return True
+    try:
+        return first.samefile(second)
+    except OSError:   # one of them does not exist (yet): only the same path is the same file
+        return False
+
+
 def output_dir(path, *, what: str = "output folder", create: bool = True) -> Path:
     """An output folder: created with its parents if missing; with create=False only checked to be
     creatable (its nearest existing ancestor is a folder a file can be written in)."""

@@ -370,7 +370,7 @@ class SwitchModel:
         reverse end position with no preload)."""
         return np.zeros(len(self.states))
 
-    def end_state(self, direction="normal", params: SwitchParameters | None = None,
+    def end_state(self, direction: str | Direction = "normal", params: SwitchParameters | None = None,
                   preload: float = 0.0) -> np.ndarray:
         """The switch held at the end of a throw in ``direction``: a state a throw can start from.
 
@@ -417,7 +417,7 @@ class SwitchModel:
         return x
 
     def input_vector(self, voltage: float = 0.0, voltage_rate: float = 0.0, on: float = 1.0,
-                     loads: dict[str, float] | None = None, direction=1.0) -> np.ndarray:
+                     loads: dict[str, float] | None = None, direction: float = 1.0) -> np.ndarray:
         """Inputs with every drive given the same supply; loads: {"F_A20": 100.0, ...}.
 
         direction: the relay of every drive, +1 (or "normal") or -1 ("reverse"): the armature sees
@@ -433,17 +433,17 @@ class SwitchModel:
         values.update(loads or {})
         return self.inputs.vector(values)
 
-    def shift_inputs(self, u, elapsed: float) -> np.ndarray:
+    def shift_inputs(self, u: np.ndarray, elapsed: float) -> np.ndarray:
         """Inputs for a restart ``elapsed`` seconds into a ramp: voltage += voltage_rate * elapsed."""
         u = np.array(u, dtype=float)
         u[self._voltages] += u[self._voltage_rates] * elapsed
         return u
 
-    def is_time_invariant(self, u) -> bool:
+    def is_time_invariant(self, u: np.ndarray) -> bool:
         """True if inputs u hold the supply constant (no voltage ramp)."""
         return not np.any(np.asarray(u)[self._voltage_rates])
 
-    def consistent_algebraics(self, x, u, p, t: float = 0.0) -> np.ndarray:
+    def consistent_algebraics(self, x: np.ndarray, u: np.ndarray, p: np.ndarray, t: float = 0.0) -> np.ndarray:
         """Accelerations consistent with state x (the IDAS initial guess that needs no search)."""
         return np.asarray(self.acceleration_function(t, x, u, p)).ravel()
 

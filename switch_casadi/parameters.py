@@ -1,7 +1,7 @@
 """The switch's physical parameters: immutable, typed, with unit, source and validity range.
 
 Defaults are Table 1 of Li, Dutta, Dixon & Stewart (2023) with the errata of
-``shared/design/physics.md`` applied; every value the paper leaves out is marked
+``docs/model.md`` applied; every value the paper leaves out is marked
 ``assumed`` with its reasoning. Parameter files are TOML, one table per group.
 """
 
@@ -17,11 +17,12 @@ from pathlib import Path
 from .errors import ParameterError
 from .io import write_text_atomic
 
+BOM = "\ufeff"   # the byte-order mark some Windows editors put first in a UTF-8 file; TOML readers drop it
 GROUPS = ("motor", "drive", "blade", "friction", "stretcher", "contact", "supervisor")
 
 # Named parameter sets: changes to the defaults (Table 1, corrected), each with why it exists.
 PRESETS = {
-    "paper": ({}, "Table 1 as printed (with the errata of physics.md): K_t = 0.75 N*m/A and K_e = 0.2865 V*s/rad, "
+    "paper": ({}, "Table 1 as printed (with the errata of docs/model.md): K_t = 0.75 N*m/A and K_e = 0.2865 V*s/rad, "
                   "so the motor delivers (K_t - K_e) i omega of mechanical power its back EMF does not draw"),
     "power_consistent": ({"K_t": 0.2865}, "a physical DC motor: K_t = K_e = 0.2865 (SI units), the back EMF "
                                           "constant kept, so the no-load speed V/K_e, the throw speed the paper "
@@ -188,7 +189,7 @@ class SwitchParameters:
     @classmethod
     def from_toml(cls, text: str, *, origin: str = "<string>") -> SwitchParameters:
         try:
-            data = tomllib.loads(text)
+            data = tomllib.loads(text.removeprefix(BOM))
         except tomllib.TOMLDecodeError as exc:
             raise ParameterError(f"{origin} is not valid TOML: {exc}") from None
         if not data:

@@ -45,11 +45,15 @@ def throw_figure(res):
     (about 0.5 A beside the 42 A inrush)."""
     fig, (ax_toe, ax_v, ax_i, ax_run) = plt.subplots(4, 1, figsize=(7.5, 8.5), sharex=True,
                                                      gridspec_kw={"height_ratios": (3, 1.3, 2.2, 1.8)})
-    ax_toe.plot(res.t, 1e3 * res["toe_a"], label="toe A (closing)")
-    ax_toe.plot(res.t, 1e3 * res["toe_b"], "--", label="toe B (opening)")
+    closing = "B" if res.events.direction == "reverse" else "A"
+    for blade, style in (("A", "-"), ("B", "--")):
+        role = "closing" if blade == closing else "opening"
+        ax_toe.plot(res.t, 1e3 * res[f"toe_{blade.lower()}"], style, label=f"toe {blade} ({role})")
     stroke = res.metadata.get("parameters", {}).get("stroke")
     if stroke:
-        ax_toe.axhline(1e3 * stroke, color="0.4", lw=0.8, ls=(0, (1, 2)), label="stock rail (toe A)")
+        # a normal throw closes toe A at +stroke; a reverse one closes toe B back at 0 (both from their start)
+        rail = 1e3 * stroke if closing == "A" else 0.0
+        ax_toe.axhline(rail, color="0.4", lw=0.8, ls=(0, (1, 2)), label=f"stock rail (toe {closing})")
     ax_toe.set_ylabel("toe displacement [mm]")
     ax_v.plot(res.t, res["supply_voltage"], color="C2")
     ax_v.set_ylabel("supply [V]")
@@ -87,9 +91,11 @@ def _zoom_on_running_current(ax, res) -> None:
     lo, hi = np.percentile(current, (1, 99))
     middle, half = 0.5 * (lo + hi), max(2 * (hi - lo), 0.5 * abs(np.median(current)), 0.2)
     ax.set_ylim(middle - half, middle + half)
+    signal = np.asarray(res["current"])
+    peak = signal[np.nanargmax(np.abs(signal))]
+    off = "" if middle - half <= peak <= middle + half else " off this scale"
     ax.text(0.01, 0.05, f"running current while the blades travel: {np.median(current):.2f} A (median); "
-            f"peak {np.max(np.abs(res['current'])):.1f} A off this scale", transform=ax.transAxes, fontsize=8,
-            va="bottom")
+            f"peak {abs(peak):.1f} A{off}", transform=ax.transAxes, fontsize=8, va="bottom")
 
 
 def recordings_figure(runs, signals):

@@ -6,7 +6,10 @@ ms -> s, mA -> A, kN -> N, ...); a unit this module does not know is refused, na
 rather than guessed. Time must be finite and strictly increasing; the sampling may be irregular
 and have gaps. A missing sample in a signal (an empty cell or NaN) stays NaN, so a fit can mask it,
 and is counted in ``metadata["nan_counts"]``; an infinite or non-numeric value is an error naming
-the row. Every error is one line naming the file, the column and the row.
+the row. Every error is one line naming the file, the column and the row. A logger's own column
+names are mapped to the model's signals with ``columns`` ({"t": "Time [ms]", "current": "I_motor
+[A]"}, ``apply_columns``); the columns a mapping leaves without a unit are dropped and named in
+``metadata["unused_columns"]``.
 
 A CSV may start with comment lines; one of the form ``# switch-casadi: {json}`` carries the
 metadata of the run that wrote it (``to_csv`` writes it, :func:`metadata_line` makes it).
@@ -113,8 +116,12 @@ def metadata_line(metadata: dict) -> str:
     return f"{METADATA_PREFIX} {json.dumps(metadata, default=_json_default, separators=(',', ':'))}"
 
 
-def read_recording(path, *, required: tuple[str, ...] = ()) -> Recording:
-    """Read a recording from ``path`` (.csv or .parquet); ``required`` names signals that must be there."""
+def read_recording(path, *, required: tuple[str, ...] = (), columns: dict[str, str] | None = None) -> Recording:
+    """Read a recording from ``path`` (.csv or .parquet); ``required`` names signals that must be there.
+
+    columns: a logger's own column names, {signal: header}, e.g. {"t": "Time [ms]", "current":
+    "I_motor [A]", "toe_a": "Toe position [mm]"} (``apply_columns``).
+    """
     path = Path(path)
     source = str(path)
     if not path.exists():
@@ -123,12 +130,97 @@ def read_recording(path, *, required: tuple[str, ...] = ()) -> Recording:
         raise ParameterError(f"recording {source!r} is not a regular file")
     suffix = path.suffix.lower()
     if suffix == ".csv":
-        headers, columns, metadata, row_of = _read_csv(path, source)
+        headers, data, metadata, row_of = _read_csv(path, source)
     elif suffix in (".parquet", ".pq"):
-        headers, columns, metadata, row_of = _read_parquet(path, source)
+        headers, data, metadata, row_of = _read_parquet(path, source)
     else:
         raise ParameterError(f"recording {source!r}: unknown file type {path.suffix!r}; use .csv or .parquet")
-    return _assemble(headers, columns, metadata, row_of, source, tuple(required))
+    headers, data, unused = apply_columns(headers, data, columns, source) if columns else (headers, data, [])
+    recording = _assemble(headers, data, metadata, row_of, source, tuple(required))
+    recording.metadata["unused_columns"] = unused
+    return recording
+
+
+def parse_columns(text: str) -> dict[str, str]:
+    """``"t=Time [ms],current=I_motor [A]"`` -> {"t": "Time [ms]", "current": "I_motor [A]"}."""
+    mapping = {}
+    for item in (part for part in text.split(",") if part.strip()):
+        name, sep, header = item.partition("=")
+        name, header = name.strip(), header.strip()
+        if not sep or not name or not header:
+            raise ParameterError(f"columns: {item.strip()!r} is not signal=column header, e.g. t=Time [ms]")
+        if name in mapping:
+            raise ParameterError(f"columns: {name!r} is mapped twice")
+        mapping[name] = header
+    if not mapping:
+        raise ParameterError("columns: give signal=column header pairs, e.g. t=Time [ms],current=I_motor [A]")
+    return mapping
+
+
+def apply_columns(headers: list[str], data: list, columns: dict[str, str], source: str):
+    """Rename a logger's columns to the model's signals: (headers as 'signal [unit]', their data,
+    the headers left unused).
+
+    columns: {signal (or t): header}. A header is matched as written, or by its name without its
+    unit; the unit is the one the mapping writes (``current=I_motor [mA]``), else the header's own
+    in brackets or parentheses (``Time [ms]``, ``Time (ms)``), else a suffix after the last
+    underscore (``time_s``, ``I_motor_mA``). A header that is not in the file, a header mapped
+    twice and an unknown unit are refused naming them. Of the columns not mapped, those in the
+    form 'name [unit]' stay; the others are dropped and listed as unused.
+    """
+    stripped = [h.strip() for h in headers]
+    chosen: dict[int, str] = {}
+    for name, spec in columns.items():
+        k = _find_column(stripped, spec, source)
+        if k in chosen:
+            raise ParameterError(f"{source}: column {headers[k]!r} is mapped twice ({chosen[k]} and {name})")
+        written, own = _unit_of(spec), _unit_of(stripped[k])
+        if written and own and _normalise_unit(written) != _normalise_unit(own):
+            raise ParameterError(f"{source}: the mapping {name}={spec} gives the unit {written!r}, but column "
+                                 f"{headers[k]!r} is in {own!r}")
+        unit = written or own or _suffix_unit(stripped[k])
+        if unit is None:
+            raise ParameterError(f"{source}: column {headers[k]!r} (for {name}) has no unit; write it in the "
+                                 f"mapping, e.g. {name}={_name_of(spec)} [unit]")
+        convert_unit(np.zeros(1), unit, f"{source}: column {headers[k]!r} (for {name})")
+        chosen[k] = f"{name} [{unit}]"
+    out_headers, out_data, unused = [], [], []
+    for k, header in enumerate(headers):
+        if k in chosen:
+            out_headers.append(chosen[k])
+        elif _unit_of(stripped[k]) is not None:
+            out_headers.append(header)
+        else:
+            unused.append(header)
+            continue
+        out_data.append(data[k])
+    return out_headers, out_data, unused
+
+
+_PARENS = re.compile(r"^\s*(?P<name>.*?)\s*[\[(](?P<unit>[^\[\]()]*)[\])]\s*$")
+
+
+def _name_of(header: str) -> str:
+    match = _PARENS.match(header)
+    return match["name"] if match else header.strip()
+
+
+def _unit_of(header: str) -> str | None:
+    match = _PARENS.match(header)
+    return match["unit"].strip() if match else None
+
+
+def _suffix_unit(header: str) -> str | None:
+    stem, sep, unit = header.rpartition("_")
+    return unit if sep and stem and _normalise_unit(unit) in UNITS else None
+
+
+def _find_column(headers: list[str], spec: str, source: str) -> int:
+    for candidates in ([spec.strip()], [_name_of(spec)]):
+        for k, header in enumerate(headers):
+            if header in candidates or _name_of(header) in candidates:
+                return k
+    raise ParameterError(f"{source}: no column {spec!r} to map; columns: {', '.join(headers)}")
 
 
 # --------------------------------------------------------------------------- assembly and checks
@@ -169,6 +261,7 @@ def _assemble(headers, columns, metadata, row_of, source, required) -> Recording
             nan_counts[name] = int(np.isnan(values).sum())
     _check_increasing(t, f"{source}: column {headers[names.index(time_names[0])]!r}", row_of)
     metadata = {**metadata, "columns": list(headers), "rows": len(t), "nan_counts": nan_counts,
+                "headers": {name: header for header, name in zip(headers, names, strict=True) if name in signals},
                 "converted": converted, **_sampling(t)}
     return Recording(t, signals, units, source, metadata)
 

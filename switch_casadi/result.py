@@ -3,18 +3,29 @@
 from __future__ import annotations
 
 import io
-from collections.abc import Mapping
+import os
+import re
+from collections.abc import Callable, Mapping
 from dataclasses import asdict
+from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
-from .errors import ParameterError
+from .errors import ParameterError, SimulationError
 from .integrate import sample_evaluator
 from .io import output_file, write_text_atomic
 from .recording import metadata_line
 from .supervisor import ThrowEvents
 
+if TYPE_CHECKING:
+    import pandas as pd
+    from matplotlib.figure import Figure
+
+_NODE = re.compile(r"([AB])\.w(\d+)")   # a node's lateral deflection, the state A.w10
 ENERGY_IN = ("supply", "conversion_mismatch", "external_work")   # energy put in (J); every other term is lost
+ENERGY_TOLERANCE = 1e-3   # largest |energy residual| of a trusted run, as a fraction of the energy at hand
+ENERGY_FLOOR_J = 1e-6     # energies below this are round-off
 
 
 class Signals(Mapping):
@@ -53,8 +64,10 @@ class SimulationResult:
     None where the run did not integrate them.
     """
 
-    def __init__(self, t, signals, units, X, Z, U, events, metadata, deflection, quadratures=None,
-                 energy_terms=None):
+    def __init__(self, t: np.ndarray, signals: Mapping[str, np.ndarray], units: dict[str, str],
+                 X: np.ndarray | None, Z: np.ndarray | None, U: np.ndarray | None,
+                 events: ThrowEvents | list[ThrowEvents], metadata: dict, deflection: dict | Callable,
+                 quadratures: np.ndarray | None = None, energy_terms: tuple | None = None) -> None:
         self.t = t
         self.signals, self.units = signals, units
         self.X, self.Z, self.U = X, Z, U
@@ -64,6 +77,31 @@ class SimulationResult:
         self.quadratures = quadratures
         self._deflection = deflection   # a dict, or a function of X that makes it on first use
         self._energy_terms = energy_terms   # (power names, stored names, stored energy of a state x)
+
+    def __repr__(self) -> str:
+        ev = self.events
+        closed = f"closed at {ev.closed_at:.4g} s" if ev.closed_at is not None else "not closed"
+        throws = f"{len(self.throws)} throws" if len(self.throws) > 1 else f"{ev.direction} throw"
+        return (f"<SimulationResult: {throws}, {self.metadata.get('voltage_profile', '?')}, "
+                f"{self.metadata.get('n_elements', '?')} elements/blade, t = {self.t[0]:g}..{self.t[-1]:g} s "
+                f"({len(self.t)} samples), {closed}, {len(self.signals)} signals>")
+
+    def to_pandas(self, signals: list[str] | None = None) -> pd.DataFrame:
+        """The signals as a pandas DataFrame indexed by time (column ``t [s]``'s values), one column per
+        signal named as in the CSV (``toe_a [m]``); pandas is optional (the [studies] extra has it)."""
+        try:
+            import pandas as pd
+        except ModuleNotFoundError:
+            raise ModuleNotFoundError("SimulationResult.to_pandas needs pandas: pip install pandas") from None
+        names = signals or self._csv_signals()
+        frame = pd.DataFrame({f"{n} [{self.units.get(n, '-')}]": self[n] for n in names},
+                             index=pd.Index(self.t, name="t [s]"))
+        frame.attrs = {"events": asdict(self.events), "units": {n: self.units.get(n, "-") for n in names}}
+        return frame
+
+    def _csv_signals(self) -> list[str]:
+        """The signals a CSV holds by default: the outputs and the drives' states, not every node's."""
+        return [n for n in self.signals if "." not in n or n.startswith("act")]
 
     @property
     def deflection(self) -> dict:
@@ -88,7 +126,9 @@ class SimulationResult:
         metadata = {"solver": integ.solver, "rtol": integ.rtol, "atol": integ.atol,
                     "solver_stats": dict(integ.stats), "wall_time_s": wall, "n_elements": model.n_elements,
                     "voltage_profile": profile, "parameters": params.as_dict(),
-                    "states": len(model.states), "algebraics": len(model.algebraics)}
+                    "states": len(model.states), "algebraics": len(model.algebraics),
+                    "bars": [bar.node for bar in model.mesh.bars],
+                    "actuators": [[a.blade, a.node] for a in model.actuators]}
         usable = quadratures is not None and np.all(np.isfinite(quadratures[-1]))
         return cls(t, signals, units, X, Z, U, events, metadata, deflection, quadratures if usable else None,
                    (model.powers.names, model.stored.names, stored))
@@ -113,7 +153,7 @@ class SimulationResult:
         first = int(np.searchsorted(self.t, events.started_at - 1e-12))
         return slice(first, int(np.searchsorted(self.t, events.ended_at + 1e-12)))
 
-    def energy_balance(self, events=None) -> dict:
+    def energy_balance(self, events: ThrowEvents | None = None) -> dict:
         """Where the energy went, J (JSON-ready), over the run or one throw's window (its ThrowEvents).
 
         Energy in: the supply, the motor's conversion mismatch (K_t - K_e) i omega_m (mechanical
@@ -145,11 +185,42 @@ class SimulationResult:
                 "stored_end_J": {k: float(v) for k, v in end.items()},
                 "residual_J": float(residual), "relative_residual": float(residual / supply) if supply else None}
 
+    def check_energy(self, tolerance: float = ENERGY_TOLERANCE, check_residual: bool = True) -> None:
+        """Raise SimulationError if the run's energy balance shows it is not a solution of the model.
+
+        The residual may be at most ``tolerance`` (or 10 rtol, for a run at looser tolerances) of
+        the energy at hand: the supply energy plus what the switch stored at the start. The supply
+        energy may not be negative: a drive that returns energy to its supply over a throw is
+        being pushed by a start state no switch is in (a blade inside an obstacle). Parameters
+        each valid alone can together make such a start, or a system too stiff for the
+        tolerances (e.g. every parameter at its upper limit); the signals are then garbage.
+        Nothing to check where the run carries no energy terms; check_residual=False checks the supply
+        only (energy terms integrated outside the error test: their residual measures them, not
+        the states).
+        """
+        if self.quadratures is None:
+            return
+        b = self.energy_balance()
+        supply, stored, residual = b["supply_J"], sum(b["stored_start_J"].values()), b["residual_J"]
+        limit = max(tolerance, 10 * self.metadata["rtol"])
+        at_hand = abs(supply) + stored
+        if supply < -ENERGY_FLOOR_J:
+            problem = f"the supply energy is negative ({supply:.4g} J; residual {residual:.4g} J)"
+        elif check_residual and abs(residual) > limit * at_hand + ENERGY_FLOOR_J:
+            problem = (f"the energy balance residual is {residual:.4g} J, {abs(residual) / at_hand:.3g} of the energy "
+                       f"at hand (supply {supply:.4g} J + stored at the start {stored:.4g} J; allowed {limit:g})")
+        else:
+            return
+        raise SimulationError(float(self.t[-1]), self.metadata["solver"],
+                              f"{problem}: the run does not solve the model. The parameters, each valid alone, "
+                              "may together make a start state or a system these tolerances do not integrate: "
+                              "check the parameter set (or tighten rtol/atol)")
+
     def summary(self) -> dict:
         """The throw's key figures (JSON-ready): events, peaks, energy and its balance, final positions
-        (toe positions and penetrations in mm). A sequence of throws gives each throw's under "throws",
+        (SI units, each key ending in its unit). A sequence of throws gives each throw's under "throws",
         with the whole run's energy balance and final positions."""
-        run = {"final_toe_a_mm": 1e3 * float(self["toe_a"][-1]), "final_toe_b_mm": 1e3 * float(self["toe_b"][-1]),
+        run = {"final_toe_a_m": float(self["toe_a"][-1]), "final_toe_b_m": float(self["toe_b"][-1]),
                "simulated_s": float(self.t[-1] - self.t[0]), "wall_time_s": self.metadata["wall_time_s"],
                "realtime_factor": float((self.t[-1] - self.t[0]) / self.metadata["wall_time_s"]),
                "solver": self.metadata["solver"],
@@ -176,27 +247,34 @@ class SimulationResult:
             "peak_current_A": float(np.max(np.abs(self["current"][window]))),
             "energy_J": energy,
             "peak_contact_force_N": float(np.max(contact)),
-            "peak_penetration_mm": 1e3 * max(0.0, float(penetration)),   # a gap (negative) is no penetration
+            "peak_penetration_m": max(0.0, float(penetration)),   # a gap (negative) is no penetration
         }
         if len(self.throws) > 1:
             out.update(started_at_s=ev.started_at, ended_at_s=ev.ended_at,
-                       end_toe_a_mm=1e3 * float(self["toe_a"][window][-1]),
-                       end_toe_b_mm=1e3 * float(self["toe_b"][window][-1]),
+                       end_toe_a_m=float(self["toe_a"][window][-1]),
+                       end_toe_b_m=float(self["toe_b"][window][-1]),
                        energy_balance=None if self.quadratures is None else self.energy_balance(ev))
         return out
 
     def events_dict(self) -> dict:
         return asdict(self.events)
 
-    def to_csv(self, path, signals: list[str] | None = None, *, metadata: bool = False) -> None:
+    def node_signals(self) -> list[str]:
+        """The blades' node deflections as signal names (A.w1 ... B.wN, heel to toe), for the CSV."""
+        return [n for n in self.signals if _NODE.fullmatch(n)]
+
+    def to_csv(self, path: str | os.PathLike, signals: list[str] | None = None, *, metadata: bool = False,
+               nodes: bool = False) -> None:
         """CSV with a header naming each signal with its unit, e.g. ``toe_a [m]``; written atomically.
 
+        nodes: add every node's deflection (A.w1 ... B.wN), which ``from_csv`` reads back as
+        ``deflection`` (what ``animate`` draws).
         metadata: start the file with a ``# switch-casadi: {...}`` line holding the events and the run's
         settings, so that ``from_csv`` gives back the events exactly (readers must then skip '#' lines,
         e.g. pandas' ``comment="#"``); without it the first line is the header, as any tool expects.
         """
         target = output_file(path, what="CSV file")
-        names = signals or [n for n in self.signals if "." not in n or n.startswith("act")]
+        names = (signals or self._csv_signals()) + (self.node_signals() if nodes else [])
         data = np.column_stack([self.t] + [self[n] for n in names])
         header = ",".join(["t [s]"] + [f"{n} [{self.units.get(n, '-')}]" for n in names])
         buf = io.StringIO()
@@ -207,7 +285,7 @@ class SimulationResult:
         write_text_atomic(target, buf.getvalue(), make_parents=False)
 
     @classmethod
-    def from_csv(cls, path) -> SimulationResult:
+    def from_csv(cls, path: str | os.PathLike) -> SimulationResult:
         """A result read back from a CSV that ``to_csv`` wrote (or any recording with ``name [unit]`` columns).
 
         Events come from the metadata line (``to_csv(..., metadata=True)``); without it, switch-on and
@@ -224,11 +302,17 @@ class SimulationResult:
         meta.setdefault("solver", "recording")
         meta["source"] = rec.source
 
-        def no_deflection(_):
-            raise ParameterError(f"{rec.source} holds no node deflections (a CSV has the signals only)")
-        return cls(rec.t, dict(rec.signals), dict(rec.units), None, None, None, events, meta, no_deflection)
+        return cls(rec.t, dict(rec.signals), dict(rec.units), None, None, None, events, meta,
+                   _deflection_from_columns(rec))
 
-    def plot(self, path=None):
+    def animate(self, path: str | os.PathLike, **options) -> Path:
+        """Write the throw as an animated GIF (or MP4 where ffmpeg exists): both blades' deflected
+        shapes heel to toe, the stock rails, stretcher bars and drive, with time and current
+        (options: switch_casadi.animation.animate's). Returns the path written."""
+        from .animation import animate
+        return animate(self, path, **options)
+
+    def plot(self, path: str | os.PathLike | None = None) -> Figure:
         """Toe displacement, supply voltage and motor current against time (the paper's Fig 7); saved
         if path given (the format follows the extension)."""
         from .plotting import save_figure, throw_figure
@@ -236,6 +320,22 @@ class SimulationResult:
         if path is not None:
             save_figure(fig, path)
         return fig
+
+
+def _deflection_from_columns(rec):
+    """The node deflections held by a recording's A.w1 ... B.wN columns (``to_csv(nodes=True)``), or a
+    function that says they are missing when asked for."""
+    nodes = {b: sorted(int(m.group(2)) for n in rec.names if (m := _NODE.fullmatch(n)) and m.group(1) == b)
+             for b in ("A", "B")}
+    n = len(nodes["A"])
+    if n and all(nodes[b] == list(range(1, n + 1)) for b in ("A", "B")):
+        return {b: np.column_stack([np.zeros(len(rec.t))] + [rec[f"{b}.w{k}"] for k in range(1, n + 1)])
+                for b in ("A", "B")}
+
+    def missing(_):
+        raise ParameterError(f"{rec.source} holds no node deflections: write it with "
+                             "'simulate --out FILE.csv --nodes' (SimulationResult.to_csv(..., nodes=True))")
+    return missing
 
 
 def _events_from_signals(rec, meta) -> ThrowEvents:

@@ -20,16 +20,20 @@ from __future__ import annotations
 
 import os
 import time
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
 
 from .errors import ParameterError
 from .integrate import CALL_STEP, Integrator, sample_evaluator
-from .model import as_direction, check_mesh_for_tolerances
+from .model import Direction, SwitchModel, as_direction, check_mesh_for_tolerances
 from .parameters import SwitchParameters, real_scalar
 from .result import SimulationResult
 from .supervisor import Supervisor, VoltageProfile, as_profile
+
+# what simulate() takes as a supply: a step's voltage, a profile, knots [(t, V), ...] or a function of time
+VoltageSpec = float | VoltageProfile | Sequence[tuple[float, float]] | Callable[[float], float]
 
 
 @dataclass(frozen=True)
@@ -91,10 +95,11 @@ class _Trace:
         return self.t[:n], self.X[:n], self.Z[:n], self.U[:n], self.T0[:n], self.Q[:n]
 
 
-def simulate(model, voltage=120.0, t_step: float = 1.0, t_end: float = 6.0, dt: float = 1e-3,
-             solver: str = "idas", params: SwitchParameters | None = None, rtol: float = 1e-6,
+def simulate(model: SwitchModel, voltage: VoltageSpec = 120.0, t_step: float = 1.0, t_end: float = 6.0,
+             dt: float = 1e-3, solver: str = "idas", params: SwitchParameters | None = None, rtol: float = 1e-6,
              atol: float = 1e-6, integrator: Integrator | None = None, supervise: bool = True,
-             direction: str = "normal", start=None) -> SimulationResult:
+             direction: str | Direction = "normal", start: np.ndarray | SimulationResult | None = None
+             ) -> SimulationResult:
     """Simulate a throw and return its named signals on the output grid.
 
     voltage: a number (a step to that voltage at t_step), a VoltageProfile, knots [(t, V), ...]
@@ -156,8 +161,10 @@ def throw_sequence(model, throws, dt: float = 1e-3, solver: str = "idas", params
         hold, t0 = as_direction(spec.direction), t0 + spec.duration
     wall = time.perf_counter() - wall
     t, X, Z, U, T0, Q = run.trace.arrays()
-    return SimulationResult.from_run(model, t, X, Z, U, T0, p, params, events if len(events) > 1 else events[0],
-                                     integ, wall, _describe(throws, profiles), quadratures=Q)
+    res = SimulationResult.from_run(model, t, X, Z, U, T0, p, params, events if len(events) > 1 else events[0],
+                                    integ, wall, _describe(throws, profiles), quadratures=Q)
+    res.check_energy(check_residual=integ.energy_mode == "controlled")   # a run that breaks it is no solution
+    return res
 
 
 def _describe(throws, profiles) -> str:
@@ -288,12 +295,20 @@ MEMORY_BUDGET_GB = 2.0   # largest result simulate() allocates; $SWITCH_CASADI_M
 
 
 def _check_memory(model, t_end: float, dt: float) -> None:
-    """Refuse a run whose result (states, accelerations, inputs and outputs at every sample) would
-    exceed the memory budget, before anything is allocated."""
+    """Refuse a run whose result would exceed the memory budget, before anything is allocated."""
+    check_result_size(result_columns(model), t_end, dt)
+
+
+def result_columns(model) -> int:
+    """Values a result holds per sample: states, algebraics, energy terms, inputs, outputs, times."""
+    return (len(model.states) + len(model.algebraics) + len(model.powers) + len(model.inputs)
+            + len(model.outputs) + 2)
+
+
+def check_result_size(columns: int, t_end: float, dt: float) -> None:
+    """Refuse a result of ``columns`` values per sample over t_end at dt above the memory budget."""
     budget = _memory_budget()
     rows = int(np.ceil(t_end / dt)) + 8 + CALL_STEP
-    columns = (len(model.states) + len(model.algebraics) + len(model.powers) + len(model.inputs)
-               + len(model.outputs) + 2)
     need = 8 * rows * columns
     if need > budget * 1e9:
         dt_min = 1.01 * 8 * columns * t_end / (budget * 1e9)

@@ -1,6 +1,6 @@
 """Static bending of the blades: Macaulay's analytic cantilever and static FE solves.
 
-The analytic deflection is eqs 10-17 with the clamped-end moment term restored (physics.md):
+The analytic deflection is eqs 10-17 with the clamped-end moment term restored (docs/model.md, static bending):
 
     EI x(z) = M_a z^2/2 + R_a z^3/6 + sum_i P_i <z - a_i>^3 / 6,
     R_a = -sum P_i (eq 10),  M_a = sum P_i a_i (eq 11),

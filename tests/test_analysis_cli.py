@@ -44,8 +44,8 @@ def test_save_full_and_reduced_models(capsys, tmp_path):
     argv = ["linearise", "--elements", "6", "--reduce", "6", "--save", str(tmp_path / "full.npz"),
             "--save-reduced", str(tmp_path / "red.mat")]
     assert main(argv) == 0
-    out = capsys.readouterr().out
-    assert f"linear model written to {tmp_path / 'full.npz'}" in out and "reduced model written to" in out
+    err = capsys.readouterr().err
+    assert f"wrote {tmp_path / 'full.npz'}\n" in err and f"wrote {tmp_path / 'red.mat'}\n" in err
     model = SwitchModel(n_elements=6)
     op = operating_point_moving(model, speed=0.035, toe=0.05)
     expected = linearise(model, op, ("act0.voltage",), ("toe_a", "current"), form="dae")

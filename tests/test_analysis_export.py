@@ -36,7 +36,8 @@ def test_round_trip(linear, tmp_path, ext):
     lin = load_linear_model(tmp_path / f"lin.{ext}")
     same_system(sys, lin.system)
     assert lin.units["toe_a"] == "m" and lin.units["current"] == "A" and lin.units["act0_voltage"] == "V"
-    assert lin.units["A_w1"] == "m" and lin.units["A_phi1_dot"] == "rad/s" and lin.units["act0_omega_m"] == "rad/s"
+    assert lin.units["A.w1"] == "m" and lin.units["A.phi1_dot"] == "rad/s" and lin.units["act0.omega_m"] == "rad/s"
+    assert lin.system.state_labels[0] == "A.w1"
     assert lin.op_outputs["toe_a"] == pytest.approx(0.05, abs=1e-9)       # the point asked for: 50 mm ...
     assert lin.op_outputs["toe_a_velocity"] == pytest.approx(0.035, rel=1e-6)   # ... at 35 mm/s
     point = lin.operating_point

@@ -45,7 +45,12 @@ def test_dae_form_equals_ode_form(model, moving, friction):
 def test_named_signals(model, held):
     sys = linearise(model, held, outputs=("toe_a", "act0.omega_m"))
     assert sys.input_labels == ["act0_voltage"] and sys.output_labels == ["toe_a", "act0_omega_m"]
-    assert sys.state_labels[0] == "A_w1" and sys.nstates == len(model.states)
+    assert sys.state_labels == list(model.states.names) and sys.state_labels[0] == "A.w1"
+    # either spelling of a dotted name is accepted, and gives the same system
+    same = linearise(model, held, inputs=("act0_voltage",), outputs=("toe_a", "act0_omega_m"))
+    assert np.array_equal(same.C, sys.C) and np.array_equal(same.B, sys.B)
+    with pytest.raises(ParameterError, match=r"unknown signal 'act9\.voltage'"):
+        linearise(model, held, inputs=("act9.voltage",))
 
 
 def test_held_dc_gains_match_ohm_and_statics(model, params, held):

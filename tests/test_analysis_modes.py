@@ -7,7 +7,7 @@ from switch_casadi.analysis import analytic_blade_modes, blade_modes, linearise,
 
 
 def test_analytic_cantilever_values(params):
-    assert analytic_blade_modes(params) == pytest.approx([1.27, 7.98, 22.4], rel=5e-3)        # physics.md
+    assert analytic_blade_modes(params) == pytest.approx([1.27, 7.98, 22.4], rel=5e-3)  # docs/model.md
 
 
 def test_uniform_blade_within_one_percent_at_20_elements(params):
@@ -27,5 +27,5 @@ def test_drive_poles_have_their_meaning(model, params):
     assert len(electrical) == 1 and electrical[0]["hz"] * 2 * np.pi == pytest.approx(params.R_m / params.L_m,
                                                                                        rel=0.1)
     shaft = [r for r in rows if r["shares"]["shaft"] > 0.2 and r["im"] > 0]
-    assert shaft and 80 < shaft[0]["hz"] < 140                                   # physics.md: near 120 Hz
+    assert shaft and 80 < shaft[0]["hz"] < 140  # docs/model.md#parameters (K_s): near 120 Hz
     assert all(abs(sum(r["shares"].values()) - 1) < 1e-9 for r in rows)

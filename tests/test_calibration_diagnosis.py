@@ -1,8 +1,11 @@
 """Diagnosis: the fault classes as hypotheses, a held-out friction fault found with its severity, a
-weak lock told by the current after cut-off, a low supply from the voltage, and bad options.
+low supply from the voltage, bad options, probabilities, and the honest verdicts: a winding fault
+outside the library is "none", a healthy throw with a logger offset and an outlier no fault.
 
 A 4-element mesh keeps it fast; the separability study on every class at 20 elements is
 benchmarks/bench_calibration.py."""
+
+import math
 
 import pytest
 
@@ -78,3 +81,65 @@ def test_bad_options(friction_throw):
         diagnose(friction_throw, base=BASE, criterion="likelihood")
     with pytest.raises(ParameterError, match="margin"):
         diagnose(friction_throw, base=BASE, margin=0)
+
+
+# ----------------------------------------------------------------------------- honest verdicts
+def test_probabilities_sum_to_one_over_the_classes(friction):
+    assert set(friction.probabilities) == {r.label for r in friction.ranking}
+    assert "healthy" in friction.probabilities
+    assert sum(friction.probabilities.values()) == pytest.approx(1.0)
+    assert friction.probabilities["chair_friction"] > 0.99 and friction.explained
+    out = friction.to_json()
+    assert out["explained"] is True and out["probabilities"] == friction.probabilities
+    assert out["ranking"][0]["explains"] is True
+
+
+def test_probabilities_follow_the_criterion():
+    from switch_casadi.calibration.diagnosis import Ranked, _probabilities
+    ranked = [Ranked("healthy", "healthy", {}, 0.0, 0, criterion=100.0),
+              Ranked("lock", "c_lock", {}, 0.0, 1, criterion=100.0 + 2 * math.log(3))]
+    # exp(-criterion / 2): a difference of 2 ln 3 is odds of 3 to 1
+    assert _probabilities(ranked) == pytest.approx({"healthy": 0.75, "lock": 0.25})
+
+
+def test_a_severity_near_the_healthy_value_is_a_healthy_one():
+    from switch_casadi.calibration.diagnosis import HEALTHY_SPREAD, _at_healthy
+    base = SwitchParameters()
+    assert _at_healthy({"mu": base.mu * math.exp(0.9 * HEALTHY_SPREAD)}, base)
+    assert not _at_healthy({"mu": 0.3}, base)
+    assert not _at_healthy({"obstruction_gap": 0.004}, base)       # healthy 0: any gap is a fault
+    assert not _at_healthy({}, base)
+
+
+@pytest.mark.slow
+def test_a_winding_fault_outside_the_library_is_none():
+    params = SwitchParameters()
+    params = params.replace(R_m=1.5 * params.R_m)
+    rec = synthetic_recording(BASE.build(params), params, t_end=4.5, seed=23)
+    result = diagnose(rec, base=BASE, settings=Settings(workers=2))
+    assert result.most_likely == "none" and not result.explained and result.candidates == []
+    assert sum(result.probabilities.values()) == pytest.approx(1.0)
+    healthy = next(r for r in result.ranking if r.label == "healthy")
+    assert healthy.nuisance["R_m"] > 1.2 * SwitchParameters().R_m       # only R_m far off its file could fit it
+
+
+@pytest.mark.slow
+def test_a_healthy_throw_with_an_offset_and_an_outlier_is_no_confident_fault():
+    params = SwitchParameters()
+    rec = synthetic_recording(BASE.build(params), params, t_end=4.5, seed=24)
+    rec.signals["current"] = rec.signals["current"] + 0.1              # a logger's offset (looks like a lock's)
+    rec.signals["current"][2000] += 30.0                                # and one bad sample
+    result = diagnose(rec, base=BASE, settings=Settings(workers=2))
+    assert result.explained and "healthy" in result.candidates
+    assert result.most_likely == "healthy" or result.ambiguous
+    healthy = next(r for r in result.ranking if r.label == "healthy")
+    assert healthy.nuisance["offset:current"] == pytest.approx(0.1, abs=0.01)
+
+
+def test_in_a_reverse_throw_the_obstacle_sits_in_blade_bs_gap():
+    from switch_casadi.calibration.diagnosis import hypotheses, in_direction
+    obstruction = next(h for h in hypotheses()[0] if h.label == "obstruction")
+    reverse = in_direction(obstruction, "reverse")
+    assert reverse.fit == ("obstruction_gap_b",)
+    assert [dict(s) for s in reverse.starts] == [{"obstruction_gap_b": v} for v in (0.002, 0.005, 0.01)]
+    assert in_direction(obstruction, "normal") is obstruction

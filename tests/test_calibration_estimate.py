@@ -61,12 +61,16 @@ def test_recovers_the_truth_within_its_intervals(fitted, truth):
     assert fitted.unidentifiable == [] and fitted.combinations == []
 
 
-def test_noise_levels_are_estimated(fitted, throws):
-    # the synthetic noise was 0.1 A and 1e-4 m; the residuals' estimate, with its degrees of freedom
+def test_noise_levels_come_from_the_recordings_and_the_fit_explains_them(fitted, throws):
+    # the synthetic noise was 0.1 A and 1e-4 m; each recording's own estimate, not the residuals'
     assert fitted.noise["current"] == pytest.approx(0.1, rel=0.03)
     assert fitted.noise["toe_a"] == pytest.approx(1e-4, rel=0.03)
-    assert fitted.rmse["current"] == pytest.approx(fitted.noise["current"], rel=0.01)
-    assert fitted.chi2 == pytest.approx(fitted.n_data - len(FIT), rel=1e-3)   # sigma^2 = RSS / (N - n)
+    assert fitted.noise["current"] == pytest.approx(math.sqrt(np.mean([th.noise["current"] ** 2 for th in throws])))
+    assert fitted.rmse["current"] == pytest.approx(0.1, rel=0.03)
+    # chi^2 of N white residuals: N +- sqrt(2 N), here within 3 % of N with the noise known to 1.5 %
+    assert fitted.chi2 == pytest.approx(fitted.n_data, rel=0.03)
+    assert fitted.adequate and fitted.inadequacy == ""
+    assert {c.outliers for c in fitted.adequacy.values()} == {0}
     missing = sum(int(np.isnan(y).sum()) for th in throws for y in th.signals.values())
     assert missing > 650                                                        # every 7th toe sample, 0.1 s of current
     assert fitted.n_data == sum(len(th.t) * len(th.signals) for th in throws) - missing   # left out of the fit
@@ -136,3 +140,91 @@ def test_static_data_checks():
         StaticData(np.array([0.01]), np.array([80.0]), "one row")
     with pytest.raises(ParameterError, match="every toe displacement is zero"):
         StaticData(np.zeros(3), np.zeros(3), "zeros")
+
+
+# ----------------------------------------------------------------------------- honest noise, robustness, sensor terms
+TWO = {"R_m": 1.1, "K_e": 0.95}                                          # a truth the two-parameter fits can reach
+
+
+@pytest.fixture(scope="module")
+def two_truth(small):
+    return small.params.replace(**{n: getattr(small.params, n) * f for n, f in TWO.items()})
+
+
+@pytest.fixture(scope="module")
+def two_recordings(small, two_truth):
+    return [synthetic_recording(small, two_truth, voltage=v, t_end=3.0, seed=seed)
+            for v, seed in ((120.0, 41), (100.0, 42))]
+
+
+@pytest.fixture(scope="module")
+def two_fit(small, two_recordings):
+    return calibrate(small, [measured_throw(r, small) for r in two_recordings], list(TWO))
+
+
+def _copy(recording):
+    return type(recording)(recording.t.copy(), {k: v.copy() for k, v in recording.signals.items()},
+                           dict(recording.units), recording.source, dict(recording.metadata))
+
+
+def test_bad_samples_do_not_move_the_fit_and_are_reported(small, two_recordings, two_fit):
+    bad = [_copy(r) for r in two_recordings]
+    bad[0].signals["current"][1500] = 500.0
+    bad[1].signals["current"][900] = -700.0        # (1e300 is refused as no measurement: test_recording)
+    fit = calibrate(small, [measured_throw(r, small) for r in bad], list(TWO))
+    for name in TWO:   # Huber's loss: each bad sample pulls like a residual of 3 noise levels, not 5000
+        assert fit.estimates[name] == pytest.approx(two_fit.estimates[name], abs=0.2 * two_fit.std_errors[name])
+    assert all(math.isfinite(v) for v in fit.noise.values())
+    assert fit.noise["current"] == pytest.approx(two_fit.noise["current"], rel=1e-3)
+    assert fit.outliers == {"current": {"count": 2, "times": [pytest.approx(0.9), pytest.approx(1.5)]}}
+    assert fit.adequate
+
+
+def test_a_sensor_offset_is_fitted_with_its_interval(small, two_recordings, two_truth):
+    shifted = [_copy(r) for r in two_recordings]
+    for r in shifted:
+        r.signals["current"] = r.signals["current"] + 0.1
+    fit = calibrate(small, [measured_throw(r, small) for r in shifted], [*TWO, "offset:current"])
+    lo, hi = fit.ci95["offset:current"]
+    assert lo < 0.1 < hi and hi - lo < 0.02
+    for name in TWO:
+        assert fit.ci95[name][0] < getattr(two_truth, name) < fit.ci95[name][1]
+    assert fit.adequate
+    assert fit.params.R_m == pytest.approx(fit.estimates["R_m"])           # the parameter file has no offset
+    with pytest.raises(ParameterError, match="'voltage' is not a fitted channel"):
+        calibrate(small, [measured_throw(shifted[0], small)], ["R_m", "offset:voltage"])
+    with pytest.raises(ParameterError, match="a sensor term is offset:CHANNEL or gain:CHANNEL"):
+        calibrate(small, [measured_throw(shifted[0], small)], ["R_m", "slope:current"])
+
+
+def test_a_fit_that_cannot_explain_the_data_says_so(small, two_recordings):
+    # K_e is 5 % off and not fitted: R_m alone cannot follow the current
+    fit = calibrate(small, [measured_throw(r, small) for r in two_recordings], ["R_m"])
+    assert not fit.adequate
+    assert fit.adequacy["current"].ratio > 1.5
+    assert fit.inadequacy.startswith("the model does not explain current: rms residual")
+    out = fit.to_json()
+    assert out["adequate"] is False and out["ci95"] == {"R_m": None} and "ci_if_adequate" in out
+    assert set(out["adequacy"]["current"]) >= {"rms_residual", "noise", "ratio", "p_value"}
+
+
+def test_huber_rescaling_sums_to_the_loss():
+    from switch_casadi.calibration.estimate import FAR, HUBER, huber
+    e = np.array([-1e6, -4.0, -1.0, 0.0, 2.5, 3.0, 10.0, 1e300])
+    rescaled, slope = huber(e)
+    a = np.minimum(np.abs(e), FAR)                                       # constant beyond FAR
+    loss = np.where(a <= HUBER, e**2, 2 * HUBER * a - HUBER**2)
+    assert rescaled**2 == pytest.approx(loss, rel=1e-12)
+    h = 1e-6                                                             # the slope is d(rescaled)/de
+    numeric = (huber(e + h)[0] - huber(e - h)[0]) / (2 * h)
+    assert slope[1:] == pytest.approx(numeric[1:], rel=1e-5)
+
+
+def test_a_strongly_correlated_pair_is_reported_as_what_the_data_fix(small):
+    fit = calibrate(small, [], ["E", "I"], static=table2_experiment())
+    (pair,) = fit.determined
+    assert pair["parameters"] == ["E", "I"] and abs(pair["correlation"]) > 0.99
+    assert pair["coefficients"] == pytest.approx([1.0, 1.0], rel=1e-6)   # E * I: the bending stiffness
+    assert pair["value"] == pytest.approx(fit.estimates["E"] * fit.estimates["I"], rel=1e-9)
+    lo, hi = pair["ci95"]
+    assert lo < pair["value"] < hi and hi / lo < 1.5                     # known well, unlike E or I alone

@@ -2,6 +2,8 @@
 trajectory sensitivities against simulate() (the Integrator and the supervisor's own path), itself
 differenced at a much tighter tolerance."""
 
+import re
+
 import numpy as np
 import pytest
 
@@ -52,11 +54,12 @@ def test_a_noisy_sag_compresses_within_its_tolerance():
     v = np.where(t > 0.5, 120.0 - 8.0 * np.exp(-(t - 0.5) / 0.3) - 2.0 * (t - 0.5), 0.0)
     noisy = v + np.random.default_rng(1).normal(0, 0.2, len(t))
     supply = compress_supply(t, noisy)
-    assert supply.tolerance == pytest.approx(3 * 0.2, rel=0.1)           # three noise levels, estimated
+    # three noise levels of an 11-sample mean, estimated: an input error shows in the current as dV / R_m
+    assert supply.tolerance == pytest.approx(3 * 0.2 / np.sqrt(11), rel=0.1)
     clean = np.sqrt(np.mean((supply.sampled(t) - v) ** 2))               # the line's own error
-    assert clean < 0.15
+    assert clean < 0.06
     assert 0.19 < supply.rms_error < np.hypot(0.2, clean) + 0.01          # against the raw samples: noise too
-    assert len(supply.times) < 20                                         # a few pieces, not 3000 knots
+    assert len(supply.times) < 100                                        # tens of pieces, not 3000 knots
     # within the tolerance of the smoothed samples, whose noise is 0.2 / sqrt(11): near the clean supply too
     assert np.max(np.abs(supply.sampled(t) - v)) < supply.tolerance + 4 * 0.2 / np.sqrt(11)
     assert supply.off_at is None
@@ -134,3 +137,107 @@ def test_bad_recordings(small, recording):
     empty = Recording(recording.t, {**signals, "toe_a": np.full(len(recording.t), np.nan)}, recording.units, "x")
     with pytest.raises(ParameterError, match="no valid sample"):
         measured_throw(empty, small)
+
+
+# ----------------------------------------------------------------------------- where a recording starts, which way
+REVERSE_NAMES = ("R_m", "E")     # E moves the bent blades of the normal end a reverse throw starts from
+
+
+@pytest.fixture(scope="module")
+def reverse(small):
+    """A noise-free reverse throw (blade B closing) from the normal end, 120 V, cut off by the supervisor."""
+    rec = synthetic_recording(small, voltage=120.0, t_step=0.3, t_end=3.5, noise={}, rtol=1e-9,
+                              signals=("supply_voltage", "current", "toe_a", "toe_b"), direction="reverse")
+    throw = measured_throw(rec, small)
+    p = small.parameter_vector()
+    seeds = np.zeros((len(p), len(REVERSE_NAMES)))
+    for j, name in enumerate(REVERSE_NAMES):
+        i = small.parameters.index(name)
+        seeds[i, j] = p[i]
+    replay = Replay(small, throw, SensitivityIntegrator(small, len(REVERSE_NAMES), 1e-8, 1e-8))
+    return rec, throw, replay.evaluate(p, seeds)
+
+
+def test_a_reverse_throw_is_found_and_replayed_from_the_normal_end(reverse):
+    rec, throw, (Y, _) = reverse
+    assert throw.direction == "reverse"
+    assert rec["supply_voltage"].min() == pytest.approx(-120.0)             # recorded with the relay's polarity
+    assert throw.supply.values.max() == pytest.approx(120.0)                # replayed in the throw direction
+    assert rec["toe_a"][0] == pytest.approx(0.1, abs=1e-3) and rec["toe_a"][-1] < 1e-3   # stroke -> 0
+    for j, name in enumerate(throw.signals):
+        scale = np.max(np.abs(rec[name]))
+        assert np.max(np.abs(Y[:, j] - rec[name])) < 1e-5 * scale, name
+
+
+def test_reverse_sensitivities_include_the_start_that_moves_with_the_parameters(small, reverse):
+    """Against central differences of simulate(direction="reverse"), whose start (the normal end)
+    is rebuilt from each perturbed parameter set."""
+    _, throw, (_, dY) = reverse
+    supply = throw.supply
+    profile = VoltageProfile(*zip(*sorted(zip(supply.times, supply.values, strict=True), key=lambda k: k[0]),
+                                  strict=True))
+    for j, name in enumerate(REVERSE_NAMES):
+        base = getattr(small.params, name)
+        runs = [simulate(small, voltage=profile, t_end=throw.t_end, params=small.params.replace(**{name: base * f}),
+                         rtol=1e-10, atol=1e-10, supervise=False, direction="reverse") for f in (1 + 1e-3, 1 - 1e-3)]
+        for i, signal in enumerate(throw.signals):
+            up, down = (np.interp(throw.t, run.t, run[signal]) for run in runs)
+            fd = (up - down) / 2e-3
+            assert np.max(np.abs(dY[:, i, j] - fd)) < 3e-3 * np.max(np.abs(fd)) + 1e-12, (name, signal)
+
+
+def test_a_recording_that_starts_in_motion_is_refused_saying_where(small, recording):
+    k = int(np.searchsorted(recording.t, 1.5))                              # mid-throw: toe well off both ends
+    late = Recording(recording.t[k:], {n: v[k:] for n, v in recording.signals.items()}, recording.units, "late.csv")
+    toe = recording["toe_a"][k] * 1e3
+    assert 5.0 < toe < 95.0
+    with pytest.raises(ParameterError, match=rf"late.csv: motion at the first sample \(t = 1.5 s\): toe_a is "
+                                             rf"{toe:.4g} mm \(at rest: within 10 mm of 0 mm\)"):
+        measured_throw(late, small)
+
+
+@pytest.mark.parametrize("pre_trigger", [0.0, 0.013, 0.5])
+def test_any_pre_trigger_starts_at_rest(small, recording, pre_trigger):
+    k = int(np.searchsorted(recording.t, 0.5 - pre_trigger - 1e-9))
+    cut = Recording(recording.t[k:], {n: v[k:] for n, v in recording.signals.items()}, recording.units, "cut.csv")
+    throw = measured_throw(cut, small)
+    assert throw.direction == "normal" and throw.t[0] == pytest.approx(0.5 - pre_trigger, abs=1e-9)
+
+
+def test_what_a_logger_measures_is_fitted_by_default(small, tmp_path):
+    from switch_casadi.recording import read_recording
+    res = simulate(small, t_step=0.2, t_end=1.0)
+    res.to_csv(tmp_path / "run.csv")
+    rec = read_recording(tmp_path / "run.csv")
+    throw = measured_throw(rec, small)
+    assert list(throw.signals) == [n for n in rec.signals if n in ("current", "toe_a", "toe_b", "actuator_force")]
+    unused = set(throw.metadata["unused_columns"])
+    assert {"contact_force_b [N]", "penetration_b [m]", "gap_a [m]", "power [W]"} <= unused
+
+
+@pytest.mark.parametrize("value,refused", [(1e300, True), (-2e4, True), (500.0, False)])
+def test_a_sample_no_logger_could_record_is_refused_naming_its_row(small, recording, value, refused):
+    current = recording["current"].copy()
+    current[700] = value
+    rec = Recording(recording.t, {**recording.signals, "current": current}, recording.units, "spike.csv")
+    if not refused:                  # within ten ranges of the stall current: left to the fit's robust loss
+        assert measured_throw(rec, small).signals["current"][700] == value
+        return
+    with pytest.raises(ParameterError, match=re.escape(f"spike.csv: current, row 701 (t = 0.7 s): {value:.6g} A is "
+                                                       "not a measurement: it lies more than 10 widths outside the "
+                                                       "physical range +-46.15 A (the stall current at 120 V)")):
+        measured_throw(rec, small)
+
+
+def test_a_toe_far_outside_its_travel_is_refused(small, recording):
+    toe = recording["toe_a"].copy()
+    toe[1200] = 2.0                                                          # 2 m on a 0.1 m stroke
+    rec = Recording(recording.t, {**recording.signals, "toe_a": toe}, recording.units, "toe.csv")
+    with pytest.raises(ParameterError, match=r"toe_a, row 1201 .*range 0 \.\. 100 mm \(the toe's travel\)"):
+        measured_throw(rec, small)
+
+
+def test_times_in_ms_under_a_seconds_header_are_refused(small, recording):
+    slow = Recording(1e3 * recording.t, recording.signals, recording.units, "ms.csv")
+    with pytest.raises(ParameterError, match=r"ms.csv: samples every 1 s \(1 Hz\); a throw needs at least 50 Hz"):
+        measured_throw(slow, small)

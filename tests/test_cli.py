@@ -10,7 +10,9 @@ from pathlib import Path
 
 import pytest
 
+from switch_casadi import SwitchParameters
 from switch_casadi.cli import main
+from switch_casadi.parameters import describe
 
 
 def run(capsys, *argv):
@@ -221,3 +223,81 @@ def test_plot_overlays_runs(capsys, tmp_path):
     code, _, err = run(capsys, "plot", str(tmp_path / "meas.csv"), "--signals", "torque", "--out",
                        str(tmp_path / "g.png"))
     assert code == 2 and "no run has a signal 'torque'" in err and not (tmp_path / "g.png").exists()
+
+
+def test_writes_are_confirmed_on_stderr_and_quiet_silences_them(capsys, tmp_path):
+    csv, png = tmp_path / "a.csv", tmp_path / "a.png"
+    code, out, err = run(capsys, *fast_throw("--out", str(csv), "--plot", str(png)))
+    assert code == 0 and f"switch-casadi: wrote {csv}\n" in err and f"switch-casadi: wrote {png}\n" in err
+    assert "wrote" not in out
+    for argv in (["-q", *fast_throw("--out", str(csv))], [*fast_throw("--out", str(csv)), "--quiet"]):
+        code, out, err = run(capsys, *argv)
+        assert code == 0 and err == "" and "closed at" in out
+    code, _, err = run(capsys, "params", "--out", str(tmp_path / "p.toml"))
+    assert code == 0 and f"wrote {tmp_path / 'p.toml'}" in err
+
+
+def test_json_stdout_stays_json_when_files_are_written(capsys, tmp_path):
+    code, out, err = run(capsys, *fast_throw("--json", "--out", str(tmp_path / "a.csv")))
+    assert code == 0 and json.loads(out)["closed"] in (True, False) and "wrote" in err
+
+
+def test_text_summary_prints_every_energy_term(capsys):
+    code, out, _ = run(capsys, "simulate", "--json")
+    balance = json.loads(out)["energy_balance"]
+    code, out, _ = run(capsys, "simulate")
+    assert code == 0
+    for name in [*balance["dissipated_J"], *balance["stored_end_J"]]:
+        assert re.search(rf"(lost|stored): {name}\b", out), name
+    supply = re.search(r"energy in: supply\s+([-0-9.e]+) J", out)
+    assert float(supply.group(1)) == pytest.approx(balance["supply_J"], rel=1e-4)
+    residual = re.search(r"energy balance residual\s+([-0-9.e]+) J", out)
+    assert float(residual.group(1)) == pytest.approx(balance["residual_J"], rel=1e-4)
+
+
+def test_help_imports_no_numerics():
+    """--help lists every command without importing CasADi, python-control or matplotlib (each costs
+    0.1-1.4 s): their imports wait for the command that needs them."""
+    code = ("import sys\nfrom switch_casadi.cli import main\n"
+            "try:\n    main(['--help'])\nexcept SystemExit:\n    pass\n"
+            "print(sorted(m for m in ('casadi', 'control', 'matplotlib', 'scipy') if m in sys.modules))")
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120, check=True)
+    assert done.stdout.strip().splitlines()[-1] == "[]"
+    assert "linearise" in done.stdout and "animate" in done.stdout and "calibrate" in done.stdout
+
+
+def test_linearize_is_an_alias_of_linearise(capsys):
+    code, out, _ = run(capsys, "linearize", "--elements", "4", "--json")
+    assert code == 0 and "poles" in json.loads(out)
+
+
+@pytest.mark.parametrize("argv,match", [
+    (["simulate", "--params", "{mine}", "--out", "{mine}"], "--out '{mine}' would overwrite the input --params"),
+    (["params", "--params", "{mine}", "--out", "{mine}"], "--out '{mine}' would overwrite the input --params"),
+    (["simulate", "--out", "{same}", "--plot", "{same}"], "--plot '{same}' would overwrite the output --out"),
+    (["plot", "{run}", "--out", "{run}"], "--out '{run}' would overwrite the input RUNS"),
+])
+def test_no_output_replaces_an_input_or_another_output(capsys, tmp_path, argv, match):
+    """`--params mine.toml --out mine.toml` replaced the parameters with CSV; `--out same.png --plot same.png`
+    lost the CSV."""
+    paths = {"mine": tmp_path / "mine.toml", "same": tmp_path / "same.png", "run": tmp_path / "run.png"}
+    paths["mine"].write_text("[motor]\nR_m = 2.6\n")
+    paths["run"].write_bytes(b"not a recording")
+    names = {k: str(v) for k, v in paths.items()}
+    code, out, err = run(capsys, *[a.format(**names) for a in argv])
+    assert code == 2 and out == "" and len(err.strip().splitlines()) == 1
+    assert match.format(**names) in err
+    assert paths["mine"].read_text() == "[motor]\nR_m = 2.6\n" and not paths["same"].exists()
+    assert paths["run"].read_bytes() == b"not a recording"
+
+
+def test_parameters_valid_alone_but_not_together_end_with_exit_3_naming_the_energy(capsys, tmp_path):
+    """Every parameter at its upper limit (obstacles at half the stroke) gave toe B at 248 mm, a contact force of
+    2.5e11 N and a negative supply energy, exit 0."""
+    values = {**{row["name"]: row["hi"] for row in describe()}, "obstruction_gap": 0.25, "obstruction_gap_b": 0.25}
+    path = tmp_path / "upper.toml"
+    SwitchParameters(**values).save(path)                       # each value valid alone, and the set accepted
+    code, out, err = run(capsys, "simulate", "--params", str(path), "--elements", "4", "--t-end", "3")
+    assert code == 3 and out == "" and len(err.strip().splitlines()) == 1
+    supply = float(re.search(r"the supply energy is negative \((-[\d.e+]+) J", err).group(1))
+    assert supply < -100 and "residual" in err and "check the parameter set" in err

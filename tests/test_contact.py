@@ -46,7 +46,7 @@ def test_smooth_sign():
 
 
 def test_friction_totals_mu_m_g_opposing_motion(params):
-    """A rigidly translating blade (all v = 1 m/s >> eps) carries mu*m*g (eq 24, physics.md reading)."""
+    """A rigidly translating blade (all v = 1 m/s >> eps) carries mu*m*g (eq 24 as docs/model.md reads it)."""
     mesh = BladeMesh(20, ("A",), ())
     v = np.zeros(mesh.n_dofs)
     w_dofs = [mesh.dof("A", k) for k in range(1, 21)]

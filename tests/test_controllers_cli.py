@@ -19,8 +19,26 @@ def test_control_json_layout(capsys):
     assert set(out) == {"rows", "mpc_solve_ms_median", "mpc_solve_ms_max", "all_succeeded"}
     assert set(out["rows"][0]) == {"controller", "scenario", "direction", "success", "closed_at_s", "peak_current_A",
                                    "peak_drive_current_A", "energy_J",
-                                   "landing_speed_m_s", "peak_contact_force_N"}
+                                   "landing_speed_m_s", "peak_contact_force_N", "not_run"}
     assert out["rows"][0]["success"] and out["all_succeeded"] and out["mpc_solve_ms_median"] is None
+    assert out["rows"][0]["not_run"] is None
+
+
+def test_a_controller_that_cannot_plan_is_a_row_not_an_abort(capsys):
+    """At 90 V a 3.4 s profile is impossible (stroke / no-load speed = 100 mm / (90 V / K_e x r) = 3.75 s):
+    the optimal row says so and is not succeeded, the open-loop row runs, the exit status follows the help."""
+    args = ["control", "--controllers", "optimal", "open-loop", "--scenarios", "supply_90V", "--elements", "4"]
+    assert main([*args, "--json", "--strict"]) == 1
+    out = json.loads(capsys.readouterr().out)
+    optimal, open_loop = out["rows"]
+    assert optimal["controller"] == "optimal" and not optimal["success"] and optimal["closed_at_s"] is None
+    # 2.81 s at 120 V, x 120/90
+    assert "cannot take less than stroke / no-load speed = 3.75 s at 90 V (requested 3.4 s)" in optimal["not_run"]
+    assert open_loop["controller"] == "open-loop" and open_loop["success"] and open_loop["not_run"] is None
+    assert not out["all_succeeded"]
+    text = control_cli.format_table({**out, "mpc_solve_ms_median": None})
+    assert "1 of 2 throws succeeded" in text and "not run: optimal in supply_90V (normal): no normal plan" in text
+    assert text.splitlines()[2].startswith("optimal ") and text.splitlines()[2].endswith("(not run)")
 
 
 def test_control_bad_scenario(capsys):

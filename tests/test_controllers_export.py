@@ -111,3 +111,115 @@ def test_export_controller_command(tmp_path, capsys):
     assert all((tmp_path / p).exists() for p in out["files"].values())
     assert main(["export-controller", "lqr", "--out", str(tmp_path)]) == 2
     assert "lqr" in capsys.readouterr().err
+
+
+def export_cli(out, *extra):
+    return ["export-controller", "pid", "--out", str(out), "--elements", "4", *extra]
+
+
+def snapshot(folder):
+    """Every file of a folder and its bytes."""
+    return {p.name: p.read_bytes() for p in sorted(folder.iterdir())}
+
+
+def test_a_folder_with_the_users_files_is_refused_unless_forced(tmp_path, capsys):
+    out = tmp_path / "pid"
+    out.mkdir()
+    (out / "Makefile").write_text("my own build\n")
+    (out / "notes.txt").write_text("mine\n")
+    assert main(export_cli(out)) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "holds files switch-casadi did not write (Makefile, notes.txt)" in err[0]
+    assert "--force" in err[0] and snapshot(out) == {"Makefile": b"my own build\n", "notes.txt": b"mine\n"}
+    assert main(export_cli(out, "--force")) == 0
+    assert (out / "notes.txt").read_text() == "mine\n" and "switch_pid_driver" in (out / "Makefile").read_text()
+    assert [p.name for p in tmp_path.iterdir()] == ["pid"]            # no staging folder left
+
+
+def test_a_re_export_replaces_the_old_one_whole(tmp_path, capsys):
+    out = tmp_path / "pid"
+    assert main(export_cli(out, "--v-max", "120")) == 0
+    first = snapshot(out)
+    assert main(export_cli(out, "--v-max", "100")) == 0
+    second = snapshot(out)
+    assert set(first) == set(second) and "#define SWITCH_PID_V_MAX 100.0" in second["switch_pid.h"].decode()
+    assert [p.name for p in tmp_path.iterdir()] == ["pid"]
+
+
+def test_an_export_that_fails_midway_leaves_the_old_one(tmp_path, capsys, monkeypatch):
+    """Fault injection: the compiler dies after the sources were written (a Ctrl-C, a full disk)."""
+    out = tmp_path / "pid"
+    assert main(export_cli(out, "--v-max", "120")) == 0
+    before = snapshot(out)
+
+    def interrupted(*args, **kwargs):
+        raise KeyboardInterrupt
+    monkeypatch.setattr("switch_casadi_controllers.export.build", interrupted)
+    assert main(export_cli(out, "--v-max", "100", "--build")) == 130
+    assert snapshot(out) == before and [p.name for p in tmp_path.iterdir()] == ["pid"]
+
+
+def wait_for(glob_in, pattern, process, timeout=120.0):
+    """The first path matching ``pattern`` in ``glob_in`` while ``process`` runs (None if it ended first)."""
+    import time
+    end = time.monotonic() + timeout
+    while time.monotonic() < end and process.poll() is None:
+        found = sorted(glob_in.glob(pattern))
+        if found:
+            return found[0]
+        time.sleep(0.005)
+    return None
+
+
+@pytest.mark.parametrize("signal_name", ["SIGKILL", "SIGTERM"])
+def test_a_killed_export_leaves_the_old_export(tmp_path, signal_name):
+    """A real kill while the new export is being written: the folder is byte for byte the old one. SIGTERM
+    also removes the staging folder and exits 143 with one line; SIGKILL leaves only that hidden folder,
+    beside the export, which a later export ignores."""
+    import signal
+    import sys
+    out = tmp_path / "pid"
+    assert main(export_cli(out, "--v-max", "120")) == 0
+    before = snapshot(out)
+    process = subprocess.Popen([sys.executable, "-m", "switch_casadi.cli", *export_cli(out, "--v-max", "100",
+                                                                                        "--build")],
+                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    stage = wait_for(tmp_path, ".pid.*.tmp", process)
+    assert stage is not None, process.communicate()
+    process.send_signal(getattr(signal, signal_name))
+    _, err = process.communicate(timeout=60)
+    after = snapshot(out)
+    if after != before:   # the signal came after the swap (a loaded machine): then the whole new export
+        assert "#define SWITCH_PID_V_MAX 100.0" in after["switch_pid.h"].decode()
+        assert set(after) == set(before) | {"switch_pid_driver", "libswitch_pid.so"}
+    if signal_name == "SIGTERM":
+        assert process.returncode in (0, 143) and err.strip().splitlines()[-1:] in ([], ["switch-casadi: terminated"])
+        assert [p.name for p in tmp_path.iterdir()] == ["pid"]
+    assert main(export_cli(out, "--v-max", "100")) == 0
+    assert "#define SWITCH_PID_V_MAX 100.0" in (out / "switch_pid.h").read_text()
+
+
+def test_a_read_only_place_is_one_line(tmp_path, capsys, monkeypatch):
+    assert main(export_cli("/proc/switch-casadi/pid")) == 2      # read-only even for root
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("switch-casadi: error: --out") and "Traceback" not in err[0]
+
+    def refuse(*args, **kwargs):   # a folder that becomes read-only after the check (root ignores chmod)
+        raise PermissionError(13, "Permission denied")
+    monkeypatch.setattr("switch_casadi.folders.tempfile.mkdtemp", refuse)
+    assert main(export_cli(tmp_path / "pid")) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == [f"switch-casadi: error: --out '{tmp_path / 'pid'}': cannot write in '{tmp_path}': Permission denied"]
+
+
+def test_casadi_unable_to_write_is_one_line(tmp_path, capsys, monkeypatch):
+    """CasADi's RuntimeError when the generated C cannot be written (a full disk) was a traceback."""
+    import casadi
+
+    def full(self, prefix):
+        raise RuntimeError(".../CodeGenerator.cpp:42: Failed to open file 'x_eval.c' for writing")
+    monkeypatch.setattr(casadi.CodeGenerator, "generate", full)
+    assert main(export_cli(tmp_path / "pid")) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "cannot write the generated C into" in err[0] and "Failed to open file" in err[0]
+    assert list(tmp_path.iterdir()) == []

@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 from closed_loop_checks import ZeroVolts, assert_soft_closure, assert_stopped_at_obstruction
-from switch_casadi_controllers.harness import HarnessConfig, Sensors, run_closed_loop
+from switch_casadi_controllers.harness import HarnessConfig, SensorFault, Sensors, run_closed_loop
 from switch_casadi_controllers.openloop import OpenLoop
 from switch_casadi_controllers.scenarios import SCENARIOS
 
@@ -95,3 +95,16 @@ def test_bad_direction_and_start(plant):
         run_closed_loop(model, OpenLoop(), SCENARIOS["nominal"], integrator=integ, direction="sideways")
     with pytest.raises(ParameterError, match="start"):
         run_closed_loop(model, OpenLoop(), SCENARIOS["nominal"], integrator=integ, start=np.zeros(3))
+
+
+def test_sensor_faults_replace_readings_in_their_window():
+    sensors = Sensors(faults=(SensorFault("speed", float("inf"), 1.0, 2.0), SensorFault("gap", -5.0, 1.5)))
+    rng = np.random.default_rng(0)
+    assert sensors.read(rng, 0.05, 5.0, 100.0, t=0.5) == (0.05, 5.0, 100.0)
+    assert sensors.read(rng, 0.05, 5.0, 100.0, t=1.0) == (0.05, 5.0, float("inf"))
+    assert sensors.read(rng, 0.05, 5.0, 100.0, t=1.7) == (-5.0, 5.0, float("inf"))
+    assert sensors.read(rng, 0.05, 5.0, 100.0, t=9.0) == (-5.0, 5.0, 100.0)
+    with pytest.raises(ParameterError, match="signal = 'torque'; allowed: gap, current, speed"):
+        SensorFault("torque", 0.0)
+    with pytest.raises(ParameterError, match="t_from = 2 s must not be after t_to = 1 s"):
+        SensorFault("gap", 0.0, 2, 1)

@@ -1,4 +1,6 @@
 import json
+import re
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -8,11 +10,13 @@ from switch_casadi_controllers.optimal_full import (
     CollocationOptions,
     FullDesigner,
     FullProfilePlayer,
+    judge,
     optimise_full,
     radau_coefficients,
     switch_on_state,
     verify,
 )
+from switch_casadi_controllers.reduced import ReducedModel
 from switch_casadi_controllers.scenarios import SCENARIOS
 
 from switch_casadi.cli import main
@@ -142,9 +146,43 @@ def test_objectives_rank_as_physics_says(solved):
 
 def test_infeasible_throw_time_fails_fast_and_says_why(model):
     """Bounded by the request's max_cpu_time; the reduced warm start already proves it impossible."""
-    prof = optimise_full(ProfileRequest("energy", throw_time=1.0, intervals=INTERVALS, max_cpu_time=10.0), model)
+    prof = optimise_full(ProfileRequest("energy", throw_time=1.0, intervals=INTERVALS, max_cpu_time=2.0), model)
     assert not prof.success and prof.status != "Solve_Succeeded"
     assert "cannot take less than" in prof.message and "1 s" in prof.message
+
+
+def test_a_feasible_iterate_succeeds_whatever_ipopt_said(model, solved):
+    """The verdict is the plant's: an iterate IPOPT left at Error_In_Step_Computation that keeps every bound
+    on an IDAS replay at 1e-8 and closes within the closure tolerance is a success, IPOPT's status beside it."""
+    prof = replace(solved["energy"], status="Error_In_Step_Computation", success=False, converged=False)
+    judge(model, prof, None, ReducedModel(model.params, model.n_elements).c)
+    assert prof.success and prof.verification["checks"] == dict.fromkeys(
+        ("closed", "voltage", "current", "landing_speed", "closure"), True)
+    assert "IPOPT: Error_In_Step_Computation after" in prof.message and "short of its tolerance" in prof.message
+    assert f"peak current {prof.verification['peak_current_A']:.2f} A <= 20 A" in prof.message
+    assert prof.verification["replay"]["result"].metadata["solver"] == "idas"
+
+
+@pytest.mark.parametrize(("change", "status", "said"), [
+    ({"i_max": 10.0}, "Solve_Succeeded", r"peak current 1\d\.\d\d A > 10 A$"),
+    ({"closure_tolerance_s": 1e-5}, "Solve_Succeeded", r"closed \+\d\.\d ms from plan \(tolerance 0\.01 ms\)$"),
+    ({"i_max": 10.0, "max_cpu_time": 5.0}, "Maximum_CpuTime_Exceeded",
+     r"> 10 A; IPOPT stopped at a limit \(max_iter = 300, max_cpu_time = 5 s\)$"),
+])
+def test_an_iterate_that_breaks_a_bound_fails_naming_it(model, solved, change, status, said):
+    """A plan judged against a tighter request fails, naming the bound and its number, and IPOPT's limit
+    when one stopped it; a 3.4 s throw is above the physical minimum, so the message does not blame it."""
+    prof = replace(solved["energy"], request=replace(solved["energy"].request, **change), status=status)
+    judge(model, prof, None, ReducedModel(model.params, model.n_elements).c)
+    assert not prof.success and re.search(said, prof.message), prof.message
+    assert f"IPOPT: {status} after" in prof.message and "cannot take less" not in prof.message
+
+
+def test_a_plan_that_does_not_close_says_so(model, solved):
+    prof = solved["energy"]
+    weak = replace(prof, V=0.5 * prof.V)
+    judge(model, weak, None, ReducedModel(model.params, model.n_elements).c)
+    assert not weak.success and "the closing toe does not reach its stock rail" in weak.message
 
 
 def test_designer_refuses_another_shape(model, solved):
@@ -157,7 +195,7 @@ def test_designer_refuses_another_shape(model, solved):
 
 
 @pytest.mark.parametrize("bad", [{"degree": 0}, {"margin": 0.5}, {"linear_solver": "ma57"}, {"tol": 1.0},
-                                 {"pivot_tolerance": 0.0}])
+                                 {"pivot_tolerance": 0.0}, {"acceptable_tol": 1e-8}, {"acceptable_iter": 0}])
 def test_bad_options(bad):
     with pytest.raises(ParameterError, match=next(iter(bad))):
         CollocationOptions(**bad)

@@ -5,8 +5,8 @@ from switch_casadi.model import SwitchModel
 from switch_casadi.parameters import SwitchParameters
 
 
-def test_no_load_speed_is_physics_md_figure():
-    # physics.md: 120 V / K_e = 419 rad/s, /15 x 8 mm/2 pi = 35.6 mm/s at the toe
+def test_no_load_speed_is_the_reference_figure():
+    # docs/model.md#reference-figures: 120 V / K_e = 419 rad/s, /15 x 8 mm/2 pi = 35.6 mm/s at the toe
     assert ReducedModel().c.no_load_speed(120.0) == pytest.approx(0.0356, abs=2e-4)
 
 

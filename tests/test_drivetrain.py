@@ -26,12 +26,12 @@ def steady_no_load(p, V):
 
 def test_steady_no_load_state_is_an_equilibrium(params):
     omega, current, twist = steady_no_load(params, 120.0)
-    assert omega == pytest.approx(120 / params.K_e, rel=0.01)   # physics.md: 419 rad/s
+    assert omega == pytest.approx(120 / params.K_e, rel=0.01)   # docs/model.md#reference-figures: 419 rad/s
     d, force, supply = rates(params, [current, omega, omega, twist, 0.05], [120.0, 0.0, 1.0, 1.0])
     assert d[:4] == pytest.approx([0, 0, 0, 0], abs=1e-9)
     assert d[4] == pytest.approx(omega * params.lead / (2 * math.pi * params.n_gear))
     assert force == pytest.approx(0.0, abs=1e-9) and supply == 120.0
-    # no-load toe speed 35.6 mm/s (physics.md)
+    # no-load toe speed 35.6 mm/s (docs/model.md#reference-figures)
     assert d[4] == pytest.approx(0.0356, rel=0.01)
 
 
@@ -46,7 +46,7 @@ def test_reverse_relay_mirrors_the_drive(params):
 def test_stall_current(params):
     d, _, _ = rates(params, [0.0, 0.0, 0.0, 0.0, 0.0], [120.0, 0.0, 1.0, 1.0])
     assert d[0] == pytest.approx(120 / params.L_m)
-    assert 120 / params.R_m == pytest.approx(46.15, rel=1e-3)  # physics.md: stall current 46 A
+    assert 120 / params.R_m == pytest.approx(46.15, rel=1e-3)  # docs/model.md#reference-figures: stall current 46 A
 
 
 def test_ramp_and_off_state(params):

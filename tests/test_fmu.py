@@ -9,6 +9,7 @@ differences of its own derivatives.
 """
 
 import json
+import os
 import shutil
 
 import numpy as np
@@ -132,7 +133,7 @@ def test_fig7_throw_in_fmpy_matches_simulate(fmu_path, model, throw):
     assert toe < BOUNDS["toe_m"] and current < BOUNDS["current_A"]
     _assert_events_match(result, throw.events)
     assert result["off_reason"][-1] == 1 and not result["motor_on"][-1]   # 1: end_of_stroke
-    assert result["toe_a"][-1] * 1e3 == pytest.approx(throw.summary()["final_toe_a_mm"], abs=BOUNDS["toe_m"] * 1e3)
+    assert result["toe_a"][-1] == pytest.approx(throw.summary()["final_toe_a_m"], abs=BOUNDS["toe_m"])
     # the relay: at relay_start (reverse: the end the points start at) until the switch-on, then normal
     assert set(result["relay"][result["time"] < 1.0]) == {REVERSE} and result["relay"][-1] == NORMAL
 
@@ -504,3 +505,61 @@ def test_missing_compiler_and_bad_parameters_are_clear_errors(tmp_path, monkeypa
     assert not (tmp_path / "x.fmu").exists()
     with pytest.raises(ParameterError, match="params must be a SwitchParameters, got dict"):
         export_fmu(SwitchModel(n_elements=4), tmp_path / "x.fmu", {"mu": 0.3}, binary=False)
+
+
+@needs_cc
+def test_inputs_outside_the_command_lines_range_are_refused(fmu_path, capsys):
+    """The CLI caps the supply at 1000 V (supervisor.SUPPLY_LIMIT_V); 1e9 V drove toe A 1.4 km "closed"."""
+    md = {v.name: v for v in read_model_description(fmu_path).modelVariables}
+    assert (float(md["act0.voltage"].min), float(md["act0.voltage"].max)) == (-1000.0, 1000.0)
+    fmu = Opened(fmu_path)
+    try:
+        for value in (1e9, -1000.5, 1000.0 * (1 + 1e-15)):
+            with pytest.raises(Exception, match="fmi2SetReal failed"):
+                fmu.fmu.setReal(fmu.vrs(["act0.voltage"]), [value])
+            assert f"input act0.voltage = {value:g} V is outside the allowed range [-1000, 1000]" \
+                in capsys.readouterr().out
+        with pytest.raises(Exception, match="fmi2SetReal failed"):
+            fmu.fmu.setReal(fmu.vrs(["act0.voltage"]), [float("nan")])
+        assert "input act0.voltage = nan is not finite" in capsys.readouterr().out
+        assert fmu.fmu.getReal(fmu.vrs(["act0.voltage"])) == [0.0]     # nothing was taken
+        fmu.fmu.setReal(fmu.vrs(["act0.voltage"]), [-1000.0])          # the limits themselves are allowed
+        assert fmu.fmu.getReal(fmu.vrs(["act0.voltage", "supply_voltage"])) == [-1000.0, 1000.0]
+    finally:
+        fmu.close()
+
+
+def test_a_file_that_is_not_our_fmu_is_not_replaced(tmp_path, capsys):
+    out = tmp_path / "theirs.fmu"
+    out.write_bytes(b"another tool's FMU")
+    assert main(["export-fmu", "--out", str(out), "--elements", "2", "--sources-only"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == [f"switch-casadi: error: --out '{out}' exists and is not an FMU switch-casadi wrote; refusing to "
+                   "replace it (--force to replace it)"]
+    assert out.read_bytes() == b"another tool's FMU"
+    assert main(["export-fmu", "--out", str(out), "--elements", "2", "--sources-only", "--force"]) == 0
+    assert main(["export-fmu", "--out", str(out), "--elements", "2", "--sources-only"]) == 0   # ours now
+    assert read_model_description(str(out)).generationTool.startswith("switch-casadi")
+
+
+@needs_cc
+def test_sigterm_during_export_leaves_nothing_in_tmpdir(tmp_path):
+    """Fault injection: SIGTERM while the FMU is being generated and compiled (its build folder in TMPDIR)."""
+    import signal
+    import subprocess
+    import sys
+    import time
+    scratch = tmp_path / "tmp"
+    scratch.mkdir()
+    out = tmp_path / "switch.fmu"
+    process = subprocess.Popen([sys.executable, "-m", "switch_casadi.cli", "export-fmu", "--out", str(out),
+                                "--elements", "4"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                               env={**os.environ, "TMPDIR": str(scratch)})
+    end = time.monotonic() + 120
+    while process.poll() is None and time.monotonic() < end and not any(scratch.glob("*/switch_plant_fmu.c")):
+        time.sleep(0.005)
+    assert process.poll() is None, process.communicate()
+    process.send_signal(signal.SIGTERM)
+    _, err = process.communicate(timeout=60)
+    assert process.returncode == 143 and err.strip().splitlines()[-1] == "switch-casadi: terminated"
+    assert list(scratch.iterdir()) == [] and not out.exists()

@@ -380,3 +380,41 @@ def test_buffered_accelerations_match_the_model(model, throw):
     u, p = model.input_vector(110.0, 5.0), model.parameter_vector()
     np.testing.assert_allclose(Integrator(model).consistent_algebraics(x, u, p, 0.3),
                                model.consistent_algebraics(x, u, p, 0.3), rtol=1e-12, atol=1e-12)
+
+
+@pytest.mark.parametrize("shared", [True, False], ids=["simulate-default", "one-explicit-integrator"])
+def test_threads_on_one_model_give_the_serial_results(shared):
+    """Two threads throwing on one model, through the integrator simulate() shares or through one
+    Integrator handed to both (its CasADi buffers are its own: the calls take turns), get exactly
+    what the same throws give one after the other; without the turns the first such run crashed."""
+    from concurrent.futures import ThreadPoolExecutor
+    model = SwitchModel(n_elements=6)
+    integ = None if shared else Integrator(model)
+    cases = [{"voltage": v, "params": model.params.replace(mu=mu)} for v, mu in ((120.0, 0.2), (100.0, 0.3))] * 2
+
+    def throw(case):
+        return simulate(model, t_end=5.0, integrator=integ, **case)
+
+    serial = [throw(case) for case in cases]
+    with ThreadPoolExecutor(2) as pool:
+        threaded = list(pool.map(throw, cases))
+    for a, b in zip(serial, threaded, strict=True):
+        assert np.array_equal(a.X, b.X) and np.array_equal(a.quadratures, b.quadratures)
+        assert a.events == b.events and a.events.closed_at is not None
+    assert serial[0].events.closed_at != serial[1].events.closed_at   # the two cases differ
+
+
+def test_absolute_tolerances_are_computed_once_per_integrator(monkeypatch):
+    """Every integrator size a throw builds needs the tolerances; the equations are differentiated for them
+    once (the first throw of a warm build paid for it at every size), and callers get copies."""
+    import switch_casadi.integrate as integrate
+    model = SwitchModel(n_elements=4)
+    calls = []
+    original = integrate._rounding_errors
+    monkeypatch.setattr(integrate, "_rounding_errors", lambda m: calls.append(m) or original(m))
+    integ = Integrator(model)
+    simulate(model, integrator=integ, t_end=5.0)
+    assert len(integ._cache) > 1 and len(calls) == 1
+    atol = integ.absolute_tolerances()
+    atol[:] = 0.0
+    assert np.all(integ.absolute_tolerances() > 0)

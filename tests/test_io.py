@@ -2,6 +2,7 @@
 
 import errno
 import os
+import pickle
 import stat
 from pathlib import Path
 
@@ -99,3 +100,27 @@ def test_full_disk_keeps_the_old_file_and_leaves_no_debris(tmp_path, monkeypatch
     one_line(info)
     assert path.read_text() == "previous result"
     assert sorted(p.name for p in tmp_path.iterdir()) == ["out.csv"]
+
+
+def test_an_output_may_not_be_an_input_or_another_output(tmp_path):
+    """`simulate --params mine.toml --out mine.toml` replaced the parameter file with CSV."""
+    from switch_casadi.io import OutputPath, check_distinct
+    mine = tmp_path / "mine.toml"
+    mine.write_text("[motor]\n")
+    (tmp_path / "link.toml").symlink_to(mine)
+    os.link(mine, tmp_path / "hard.toml")
+    out = OutputPath(str(mine), "--out")
+    with pytest.raises(OutputError, match=r"--out '.*mine.toml' would overwrite the input --params '.*mine.toml'"):
+        check_distinct([out], {"--params": str(mine)})
+    for other in ("link.toml", "hard.toml"):                     # where the paths lead, not how they are spelled
+        with pytest.raises(OutputError, match="would overwrite the input"):
+            check_distinct([OutputPath(str(tmp_path / other), "--out")], {"--params": str(mine)})
+    plot = OutputPath(str(tmp_path / "x" / ".." / "same.png"), "--plot")
+    (tmp_path / "x").mkdir()
+    with pytest.raises(OutputError, match=r"--plot .* would overwrite the output --out '.*same.png'"):
+        check_distinct([OutputPath(str(tmp_path / "same.png"), "--out"), plot], {})
+    check_distinct([OutputPath(str(tmp_path / "a.csv"), "--out"), OutputPath(str(tmp_path / "a.png"), "--plot")],
+                   {"--params": str(mine)})                      # distinct paths: nothing to refuse
+    assert mine.read_text() == "[motor]\n"
+    again = pickle.loads(pickle.dumps(out))                      # a command's arguments may go to another process
+    assert (again, again.option) == (str(mine), "--out")

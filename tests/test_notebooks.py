@@ -3,7 +3,10 @@
 A cell plots when it calls a figure function of the package (``*_figure(``, ``.plot(`` of a result) or
 matplotlib (``plt.``, ``ax.plot``, ...); it must then produce an image output, which fails when a
 module picks a non-interactive backend at import. The notebooks are committed with their outputs so
-they read on a repository page; the test executes a fresh copy.
+they read on a repository page; the test executes a fresh copy, with SWITCH_CASADI_NOTEBOOK_QUICK=1 in
+the kernel's environment: a notebook with a long sweep then runs fewer of its points (notebook 03: three
+throw times instead of five; notebook 05: one profile likelihood instead of two), every check on each
+point unchanged.
 """
 
 import re
@@ -34,9 +37,10 @@ def test_the_plotting_cell_pattern():
 
 @pytest.mark.slow
 @pytest.mark.parametrize("path", NOTEBOOKS, ids=[p.name for p in NOTEBOOKS])
-def test_notebook_executes_and_shows_its_figures(path, tmp_path):
+def test_notebook_executes_and_shows_its_figures(path, tmp_path, monkeypatch):
     nbformat = pytest.importorskip("nbformat")
     nbclient = pytest.importorskip("nbclient")
+    monkeypatch.setenv("SWITCH_CASADI_NOTEBOOK_QUICK", "1")   # the kernel inherits it
     nb = nbformat.read(path, as_version=4)
     client = nbclient.NotebookClient(nb, timeout=600, kernel_name="python3",
                                      resources={"metadata": {"path": str(tmp_path)}})

@@ -15,7 +15,7 @@ def test_defaults_are_table1_corrected(params):
     assert params.I == 5.6e-6          # printed 5.6e6 (erratum)
     assert params.L_m == 0.0108        # rotor inductance, H
     assert params.mass == 276.58 and params.length == 9.21 and params.n_gear == 15
-    # 3EI/L^3 per blade: 4.30 N/mm (physics.md)
+    # 3EI/L^3 per blade: 4.30 N/mm (docs/model.md#reference-figures)
     assert 3 * params.E * params.I / params.length**3 == pytest.approx(4297, rel=1e-3)
     assert params.load_positions_from_heel == pytest.approx((6.91, 8.29, 9.21))
 
@@ -239,3 +239,12 @@ def test_save_refuses_a_missing_folder(tmp_path):
     with pytest.raises(OutputError, match=r"folder '.*no_such_folder' does not exist$"):
         SwitchParameters().save(tmp_path / "no_such_folder" / "p.toml")
     assert not (tmp_path / "no_such_folder").exists()
+
+
+def test_a_parameter_file_starting_with_a_bom_is_read(tmp_path):
+    """Windows editors save UTF-8 with a byte-order mark: it was refused as 'Invalid statement (line 1, column 1)'."""
+    path = tmp_path / "bom.toml"
+    path.write_bytes(b"\xef\xbb\xbf[motor]\nR_m = 3.1\n")
+    assert SwitchParameters.load(path).R_m == 3.1
+    with pytest.raises(ParameterError, match="not valid TOML"):       # a BOM anywhere else is still an error
+        SwitchParameters.from_toml("[motor]\n\ufeffR_m = 3.1\n")

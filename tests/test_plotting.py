@@ -31,6 +31,48 @@ def test_throw_figure_shows_voltage_and_running_current(throw):
     lo, hi = zoom.get_ylim()
     assert 0.3 < running < 1.0 and lo < running < hi and hi - lo < 0.05 * peak   # legible beside the 42 A peak
     assert any(abs(line.get_ydata()[0] - 100.0) < 1e-9 for line in toe.lines[2:3])   # the stock rail at 100 mm
+    assert zoom.texts[0].get_text().endswith(f"peak {peak:.1f} A off this scale")
+    plt.close(fig)
+
+
+def test_zoom_says_off_scale_only_when_the_peak_is():
+    """A controlled throw whose current stays near its limit: the zoom then holds the peak, and says so
+    by not calling it off the scale; a spike far above the running current is off it."""
+    from types import SimpleNamespace
+
+    from switch_casadi.plotting import _zoom_on_running_current
+    t = np.linspace(0.0, 5.0, 501)
+    events = SimpleNamespace(closed_at=4.0, motor_off_at=4.05, switched_on_at=1.0)
+    for spike, expected in ((19.4, "peak 19.4 A"), (42.0, "peak 42.0 A off this scale")):
+        current = np.where(t < 1.0, 0.0, 18.0 + 0.5 * np.sin(7 * t))
+        current[110] = spike
+        res = type("Run", (), {"t": t, "events": events, "__getitem__": lambda self, name, c=current: c})()
+        fig, ax = plt.subplots()
+        _zoom_on_running_current(ax, res)
+        lo, hi = ax.get_ylim()
+        assert (lo <= spike <= hi) == ("off" not in expected)
+        assert ax.texts[0].get_text().endswith(expected)
+        plt.close(fig)
+
+
+def test_pole_zero_ticks_read_as_numbers():
+    from switch_casadi.analysis.plots import pole_zero_figure, symlog_label
+    assert [symlog_label(x) for x in (0.0, -1.0, 10.0, -0.01, 1e3, -1e9, 1e-3)] == [
+        "0", "\u22121", "10", "\u22120.01", "1000", "$-10^{9}$", "$10^{-3}$"]
+    fig = pole_zero_figure([-2e9, -600.0 + 300j, -600.0 - 300j, -1.0, -1e-5])
+    fig.canvas.draw()
+    labels = [tick.get_text() for tick in fig.axes[0].get_xticklabels()]
+    assert "\u22121" in labels and not any("10^{0}" in text for text in labels)
+    plt.close(fig)
+
+
+def test_reverse_throw_is_labelled_by_its_closing_blade():
+    from switch_casadi import SwitchModel, simulate
+    res = simulate(SwitchModel(n_elements=4), direction="reverse", t_step=0.2, t_end=4.0, dt=0.01)
+    fig = throw_figure(res)
+    labels = {line.get_label(): line for line in fig.axes[0].lines}
+    assert {"toe A (opening)", "toe B (closing)", "stock rail (toe B)"} <= set(labels)
+    assert labels["stock rail (toe B)"].get_ydata()[0] == 0.0 and "toe A (closing)" not in labels
     plt.close(fig)
 
 

@@ -15,6 +15,7 @@ from hypothesis import strategies as st
 
 from switch_casadi import ParameterError, SwitchParameters
 from switch_casadi.parameters import GROUPS, describe
+from switch_casadi.studies.faults import scenario
 from switch_casadi.studies.spec import THROW_KEYS, parse_spec
 from switch_casadi.supervisor import ThrowEvents, VoltageProfile, as_profile
 
@@ -217,11 +218,13 @@ SWEEPABLE = [r for r in describe() if r["name"] not in CROSS_CHECKED]
 @st.composite
 def sweep_specs(draw):
     method = draw(st.sampled_from(["grid", "random", "lhs"]))
-    rows = draw(st.lists(st.sampled_from(SWEEPABLE), min_size=1, max_size=3, unique_by=lambda r: r["name"]))
+    scenarios = draw(st.lists(st.sampled_from(["healthy", "dry_chairs:2", "obstruction:1"]), min_size=1, max_size=3,
+                              unique=True))
+    set_by_faults = {name for ref in scenarios for name in scenario(ref)[0].settings(scenario(ref)[1])}
+    free = [r for r in SWEEPABLE if r["name"] not in set_by_faults]    # a swept value may not replace a fault's
+    rows = draw(st.lists(st.sampled_from(free), min_size=1, max_size=3, unique_by=lambda r: r["name"]))
     tables = {"sweep": {"name": draw(st.from_regex(r"[a-z][a-z0-9_]{0,8}", fullmatch=True)), "method": method,
-                        "seed": draw(st.integers(0, 2**31)),
-                        "scenarios": draw(st.lists(st.sampled_from(["healthy", "dry_chairs:2", "obstruction:1"]),
-                                                   min_size=1, max_size=3, unique=True))}}
+                        "seed": draw(st.integers(0, 2**31)), "scenarios": scenarios}}
     if method != "grid":
         tables["sweep"]["samples"] = draw(st.integers(1, 500))
     tables["throw"] = {"t_end": draw(st.floats(2.0, 20.0)), "dt": draw(st.floats(1e-4, 0.1))}

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from switch_casadi import ParameterError
-from switch_casadi.recording import metadata_line, read_recording
+from switch_casadi.recording import metadata_line, parse_columns, read_recording
 
 
 def write(tmp_path, text, name="rec.csv"):
@@ -145,10 +145,10 @@ def test_simulation_result_from_csv(tmp_path):
     assert plain.events.off_reason is None and plain.X is None
     expected = res.summary()
     got = exact.summary()
-    for key in ("closed_at_s", "throw_time_s", "peak_current_A", "landing_speed_m_s", "final_toe_a_mm"):
+    for key in ("closed_at_s", "throw_time_s", "peak_current_A", "landing_speed_m_s", "final_toe_a_m"):
         assert got[key] == pytest.approx(expected[key], rel=1e-8), key
     got = plain.summary()
-    for key in ("peak_current_A", "final_toe_a_mm"):
+    for key in ("peak_current_A", "final_toe_a_m"):
         assert got[key] == pytest.approx(expected[key], rel=1e-8), key
     assert got["throw_time_s"] == pytest.approx(expected["throw_time_s"], abs=2e-5)
     assert got["landing_speed_m_s"] is None          # a plain CSV has no toe velocity at the closure
@@ -163,3 +163,55 @@ def test_simulation_result_from_csv(tmp_path):
     measured = write(tmp_path, "t [ms],current [mA],gap_a [mm]\n0,0,100\n1000,500,5\n2000,400,-1\n", "m.csv")
     back = SimulationResult.from_csv(measured)
     assert back.events.closed_at == pytest.approx(2.0 - 1 / 6) and back["current"][1] == 0.5
+
+
+LOGGER = ("Time [ms],I_motor [A],Toe position [mm],U_supply (V),time_of_day\n"
+          "0,0.0,0.0,0,12\n"
+          "0.5,2.5,0.0,120,12\n"
+          "1.0,5.0,0.25,119,12\n")
+
+
+def test_a_loggers_columns_are_mapped_with_their_units(tmp_path):
+    path = write(tmp_path, LOGGER)
+    rec = read_recording(path, columns=parse_columns("t=Time [ms],current=I_motor [A],toe_a=Toe position [mm],"
+                                                     "supply_voltage=U_supply"))
+    np.testing.assert_array_equal(rec.t, [0.0, 5e-4, 1e-3])
+    assert rec["toe_a"][2] == pytest.approx(2.5e-4, rel=1e-15)
+    assert rec["supply_voltage"][1] == 120.0 and rec["current"][2] == 5.0
+    assert rec.metadata["unused_columns"] == ["time_of_day"]                  # present, unused, named
+
+
+def test_a_unit_given_by_the_mapping_or_a_suffix(tmp_path):
+    path = write(tmp_path, "time_s,I_motor_mA,toe\n0,0,0\n0.001,500,2\n")
+    rec = read_recording(path, columns={"t": "time_s", "current": "I_motor_mA", "toe_a": "toe [mm]"})
+    assert rec.t[1] == 1e-3 and rec["current"][1] == pytest.approx(0.5) and rec["toe_a"][1] == pytest.approx(2e-3)
+
+
+@pytest.mark.parametrize("mapping,match", [
+    ({"t": "Time [ms]", "current": "I_mot [A]"}, "no column 'I_mot \\[A\\]' to map"),
+    ({"t": "Time [ms]", "current": "I_motor [furlong]"}, "gives the unit 'furlong'"),
+    ({"t": "Time [ms]", "current": "time_of_day"}, "has no unit"),
+    ({"t": "Time [ms]", "current": "time_of_day [parsec]"}, "unknown unit 'parsec'"),
+    ({"t": "Time [ms]", "current": "I_motor [A]", "toe_a": "I_motor [A]"}, "mapped twice"),
+])
+def test_a_bad_mapping_is_refused_naming_it(tmp_path, mapping, match):
+    with pytest.raises(ParameterError, match=match):
+        read_recording(write(tmp_path, LOGGER), columns=mapping)
+
+
+def test_parse_columns_refuses_what_is_not_a_pair():
+    assert parse_columns(" t=Time [ms], current=I [A] ") == {"t": "Time [ms]", "current": "I [A]"}
+    with pytest.raises(ParameterError, match="not signal=column header"):
+        parse_columns("t=Time [ms],current")
+    with pytest.raises(ParameterError, match="'t' is mapped twice"):
+        parse_columns("t=a [s],t=b [s]")
+
+
+def test_a_parquet_loggers_columns_are_mapped_too(tmp_path):
+    pa = pytest.importorskip("pyarrow")
+    pq = pytest.importorskip("pyarrow.parquet")
+    pq.write_table(pa.table({"Time (ms)": [0.0, 2.0], "I_motor_mA": [0.0, 1500.0], "Status": [1, 1]}),
+                   tmp_path / "logger.parquet")
+    rec = read_recording(tmp_path / "logger.parquet", columns={"t": "Time", "current": "I_motor_mA"})
+    np.testing.assert_array_equal(rec.t, [0.0, 2e-3])
+    assert rec["current"][1] == pytest.approx(1.5) and rec.metadata["unused_columns"] == ["Status"]

@@ -1,5 +1,7 @@
 """SimulationResult: the summary's units, the energy balance's bookkeeping, final states, sequences."""
 
+import copy
+
 import numpy as np
 import pytest
 
@@ -8,20 +10,45 @@ from switch_casadi.result import ENERGY_IN
 from switch_casadi.simulate import Throw, throw_sequence
 
 
-def test_summary_reports_positions_in_mm(throw):
+def test_summary_keys_are_si_with_the_unit_in_the_name(throw):
     s = throw.summary()
-    assert s["final_toe_a_mm"] == pytest.approx(1e3 * throw["toe_a"][-1], rel=1e-15)
-    assert s["final_toe_b_mm"] == pytest.approx(1e3 * throw["toe_b"][-1], rel=1e-15)
+    assert s["final_toe_a_m"] == pytest.approx(throw["toe_a"][-1], rel=1e-15)
+    assert s["final_toe_b_m"] == pytest.approx(throw["toe_b"][-1], rel=1e-15)
     peak = max(throw["penetration_a"].max(), throw["penetration_b"].max())
-    assert s["peak_penetration_mm"] == pytest.approx(1e3 * peak, rel=1e-15)
-    assert 100 < s["final_toe_a_mm"] < 101 and s["direction"] == "normal"
-    assert not any(key.endswith("_m") for key in s)   # no position left in metres
+    assert s["peak_penetration_m"] == pytest.approx(peak, rel=1e-15)
+    assert 0.100 < s["final_toe_a_m"] < 0.101 and s["direction"] == "normal"
+    units = ("_m", "_s", "_m_s", "_A", "_J", "_N", "_W", "_V")
+    unitless = {"direction", "closed", "off_reason", "realtime_factor", "solver", "energy_balance"}
+    assert all(key.endswith(units) or key in unitless for key in s), sorted(s)
+    assert not any(key.endswith("_mm") for key in s)
+
+
+def test_repr_says_what_the_run_is(throw):
+    text = repr(throw)
+    assert text.startswith("<SimulationResult: normal throw, 120 V step at 1 s, 20 elements/blade")
+    assert f"({len(throw.t)} samples)" in text and "closed at 4.0" in text
+
+
+def test_to_pandas_has_the_csv_columns_and_the_time_index(throw):
+    pd = pytest.importorskip("pandas")
+    frame = throw.to_pandas()
+    assert isinstance(frame, pd.DataFrame) and frame.index.name == "t [s]"
+    assert np.array_equal(frame.index.to_numpy(), throw.t)
+    assert np.array_equal(frame["toe_a [m]"].to_numpy(), throw["toe_a"])
+    assert frame.attrs["units"]["current"] == "A" and frame.attrs["events"]["closed_at"] == throw.events.closed_at
+    assert list(throw.to_pandas(["current"]).columns) == ["current [A]"]
+
+
+def test_simulation_result_is_exported_from_the_package():
+    import switch_casadi
+    from switch_casadi.result import SimulationResult
+    assert switch_casadi.SimulationResult is SimulationResult and "SimulationResult" in switch_casadi.__all__
 
 
 def test_a_throw_that_never_touches_a_rail_has_no_penetration():
     """Before closure both penetrations are gaps (negative): the peak penetration is 0, not the smallest gap."""
     s = simulate(SwitchModel(n_elements=4), t_end=2.0).summary()
-    assert s["closed"] is False and s["peak_penetration_mm"] == 0.0 and str(s["peak_penetration_mm"]) == "0.0"
+    assert s["closed"] is False and s["peak_penetration_m"] == 0.0 and str(s["peak_penetration_m"]) == "0.0"
 
 
 def test_energy_balance_bookkeeping(throw):
@@ -32,7 +59,7 @@ def test_energy_balance_bookkeeping(throw):
     assert eb["residual_J"] == pytest.approx(put_in - sum(eb["dissipated_J"].values()) - stored, abs=1e-12)
     assert eb["relative_residual"] == pytest.approx(eb["residual_J"] / eb["supply_J"])
     assert abs(eb["relative_residual"]) < 1e-4
-    # the table's motor makes about a third of the supply from nothing (physics.md: ~295 J of ~871 J)
+    # the table's motor makes about a third of the supply from nothing (docs/model.md: ~295 J of ~871 J)
     assert eb["conversion_mismatch_J"] == pytest.approx(295, rel=0.01)
     assert eb["supply_J"] == pytest.approx(871, rel=0.01)
     assert set(eb["stored_start_J"]) == set(eb["stored_end_J"]) and sum(eb["stored_start_J"].values()) == 0.0
@@ -68,4 +95,25 @@ def test_sequence_windows_add_up():
             whole["dissipated_J"][name], rel=1e-9, abs=1e-12)
     assert first["stored_end_J"] == second["stored_start_J"]     # the second starts where the first ended
     assert s["throws"][0]["energy_J"] == pytest.approx(first["supply_J"])
-    assert s["throws"][1]["end_toe_b_mm"] == pytest.approx(1e3 * res["toe_b"][-1])
+    assert s["throws"][1]["end_toe_b_m"] == pytest.approx(res["toe_b"][-1])
+
+
+def test_a_run_whose_energy_balance_is_garbage_is_a_simulation_error(throw):
+    """Parameters each valid alone (every one at its upper limit, obstacles at half the stroke) gave a throw
+    with a negative supply energy, toe B at 248 mm and 2.5e11 N of contact force, returned as a result."""
+    from switch_casadi import SimulationError, SwitchParameters
+    from switch_casadi.parameters import describe
+    upper = SwitchParameters(**{**{r["name"]: r["hi"] for r in describe()}, "obstruction_gap": 0.25,
+                                "obstruction_gap_b": 0.25})
+    with pytest.raises(SimulationError, match=r"the supply energy is negative \(-\d+(\.\d+)? J") as err:
+        simulate(SwitchModel(upper, n_elements=4), t_end=3.0)
+    assert err.value.t_reached == 3.0
+    balance = throw.energy_balance()                            # a healthy throw passes the same check
+    throw.check_energy()
+    assert 0 < abs(balance["residual_J"]) < 1e-3 * balance["supply_J"]
+    limit = abs(balance["residual_J"]) / balance["supply_J"] / 2
+    tight = copy.copy(throw)                                    # its residual against a tighter limit
+    tight.metadata = {**throw.metadata, "rtol": 1e-12}
+    with pytest.raises(SimulationError, match=r"the energy balance residual is .* J, .* of the energy at hand"):
+        tight.check_energy(tolerance=limit)
+    tight.check_energy(tolerance=limit, check_residual=False)   # energy terms outside the error test: supply only

@@ -136,7 +136,7 @@ def test_closure_recorded_without_supervision_and_after_an_early_cut_off(model, 
     assert early["off_reason"] == "timeout" and early["motor_off_at_s"] == pytest.approx(3.95)
     assert 4.015 < early["closed_at_s"] < 4.1 and early["landing_speed_m_s"] < 0.03
     short = simulate(model, t_end=5.0, params=params.replace(throw_timeout=2.8)).summary()
-    assert short["closed_at_s"] is None and short["final_toe_a_mm"] < 99.0
+    assert short["closed_at_s"] is None and short["final_toe_a_m"] < 0.099
 
 
 # ---------------------------------------------------------------- exact events
@@ -213,7 +213,7 @@ def test_reverse_throw_closes_blade_b(model, params, reverse, throw):
     assert 0 < s["motor_off_at_s"] - s["closed_at_s"] < 0.2 and s["detected_at_s"] < s["closed_at_s"]
     assert 2.9 < s["throw_time_s"] < throw.summary()["throw_time_s"]
     assert reverse["current"].min() < -30 and reverse["supply_voltage"].min() == -120.0   # polarity reversed
-    assert s["final_toe_b_mm"] == pytest.approx(0.0, abs=1.0) and s["final_toe_a_mm"] == pytest.approx(0.0, abs=2.0)
+    assert s["final_toe_b_m"] == pytest.approx(0.0, abs=1e-3) and s["final_toe_a_m"] == pytest.approx(0.0, abs=2e-3)
     assert s["landing_speed_m_s"] == pytest.approx(throw.events.landing_speed_m_s, rel=0.02)
     hold = reverse.t >= s["motor_off_at_s"]
     assert np.ptp(reverse["toe_b"][hold]) < 1e-3                             # the reversed lock holds B
@@ -241,12 +241,12 @@ def test_ten_throws_hold_their_end_positions(model):
         res = throw_sequence(m, sequence)
         throws = res.summary()["throws"]
         assert [t["off_reason"] for t in throws] == ["end of stroke"] * 10
-        for direction, toe in (("normal", "end_toe_a_mm"), ("reverse", "end_toe_b_mm")):
+        for direction, toe in (("normal", "end_toe_a_m"), ("reverse", "end_toe_b_m")):
             ends = [t[toe] for t in throws if t["direction"] == direction]
-            assert np.ptp(ends) < 0.1, (direction, ends)
+            assert np.ptp(ends) < 1e-4, (direction, ends)
             if both:
-                other = "end_toe_b_mm" if toe == "end_toe_a_mm" else "end_toe_a_mm"
-                assert np.ptp([t[other] for t in throws if t["direction"] == direction]) < 0.1
+                other = "end_toe_b_m" if toe == "end_toe_a_m" else "end_toe_a_m"
+                assert np.ptp([t[other] for t in throws if t["direction"] == direction]) < 1e-4
         assert abs(res.energy_balance()["relative_residual"]) < 1e-4
         assert res.events is res.throws[-1] and len(res.throws) == 10
 

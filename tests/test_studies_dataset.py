@@ -76,7 +76,14 @@ def test_rebuilding_is_reproducible_and_reuses_the_runs(dataset, client):
     assert report["skipped"] == N_SAMPLES and report["done"] == 0
     assert pd.read_parquet(out / "signatures.parquet").equals(first)
     fig = signature_figure(first, pd.read_parquet(out / "labels.parquet"))
-    assert len([ax for ax in fig.axes if ax.get_visible()]) == len(LABELS) - 1
+    shown = [ax for ax in fig.axes if ax.get_visible()]
+    assert len(shown) == len(LABELS) - 1
+    fig.canvas.draw()
+    renderer = fig.canvas.get_renderer()
+    for left, right in zip(fig.axes[0::2], fig.axes[1::2], strict=False):   # right labels clear of the left panels
+        if right.get_visible():
+            assert right.get_ylabel() == ""
+            assert right.get_tightbbox(renderer).x0 > left.get_window_extent(renderer).x1
 
 
 def test_bad_dataset_options(tmp_path, client):

@@ -70,7 +70,7 @@ def test_obstruction_stops_the_toe_at_the_stone_and_never_closes():
     res = _throw(FAULTS["obstruction"], 2)
     summary = res.summary()
     assert not summary["closed"] and summary["detected_at_s"] is None       # 5 mm stone > 4 mm detection
-    assert summary["final_toe_a_mm"] == pytest.approx(100 - 5, abs=0.2)
+    assert summary["final_toe_a_m"] == pytest.approx(0.100 - 0.005, abs=2e-4)
     assert res.signal_at("current", 7.9) > 5 * res.signal_at("current", 3.0)   # the drive stalls on it
 
 
@@ -88,9 +88,9 @@ def test_failed_drive_slows_the_throw_and_dry_chairs_raise_the_plateau():
 
 def test_lost_toe_bar_leaves_blade_b_short_and_a_weak_lock_lets_the_toe_creep_back():
     healthy = _throw(FAULTS["healthy"])
-    assert healthy.summary()["final_toe_b_mm"] == pytest.approx(100, abs=1)
-    assert _throw(FAULTS["toe_bar_lost"]).summary()["final_toe_b_mm"] < 95
+    assert healthy.summary()["final_toe_b_m"] == pytest.approx(0.100, abs=1e-3)
+    assert _throw(FAULTS["toe_bar_lost"]).summary()["final_toe_b_m"] < 0.095
     weak = _throw(FAULTS["weak_lock"], 3)
     # the bending force back-drives the screw: toe A moves off its rail, the shorted armature carries current
-    assert weak.summary()["final_toe_a_mm"] < healthy.summary()["final_toe_a_mm"] - 0.1
+    assert weak.summary()["final_toe_a_m"] < healthy.summary()["final_toe_a_m"] - 1e-4
     assert weak["current"][-1] > 0.3 > abs(healthy["current"][-1]) * 10

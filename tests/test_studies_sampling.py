@@ -21,7 +21,7 @@ def test_grid_is_the_full_product_in_order():
 
 
 def test_a_grid_without_parameters_is_one_case():
-    assert sample(parse_spec('[sweep]\nmethod = "grid"\n')) == [{}]
+    assert list(sample(parse_spec('[sweep]\nmethod = "grid"\n'))) == [{}]
 
 
 def test_latin_hypercube_puts_one_point_in_every_stratum():
@@ -38,7 +38,7 @@ def test_random_draws_are_reproducible_and_within_bounds():
     a = sample(_spec("random", "samples = 50\nseed = 7"))
     b = sample(_spec("random", "samples = 50\nseed = 7"))
     c = sample(_spec("random", "samples = 50\nseed = 8"))
-    assert a == b and a != c
+    assert list(a) == list(b) and list(a) != list(c)
     mu = np.array([p["mu"] for p in a])
     assert mu.min() >= 0.1 and mu.max() <= 0.5 and mu.std() > 0.05
 

@@ -11,7 +11,7 @@ name = "t"
 method = "lhs"
 samples = 8
 seed = 3
-scenarios = ["healthy", "dry_chairs:2"]
+scenarios = ["healthy", "bar_loose:2"]
 
 [throw]
 t_end = 2.0
@@ -30,7 +30,7 @@ high = 130
 def test_a_good_spec_is_read_with_defaults_filled():
     spec = parse_spec(GOOD)
     assert spec.method == "lhs" and spec.samples == 8 and spec.seed == 3
-    assert spec.scenarios == ("healthy", "dry_chairs:2")
+    assert spec.scenarios == ("healthy", "bar_loose:2")
     assert [r.name for r in spec.ranges] == ["mu", "voltage"]
     throw = spec.throw_settings
     assert throw["t_end"] == 2.0 and throw["dt"] == 0.01 and throw["t_step"] == THROW_KEYS["t_step"]
@@ -45,7 +45,7 @@ def test_a_good_spec_is_read_with_defaults_filled():
     (("high = 0.5", "high = 0.05"), "parameters.mu"),          # low >= high
     (("[parameters.mu]", "[parameters.nu]"), "nu"),
     (("high = 130", "high = -5"), "parameters.voltage.high"),
-    (("dry_chairs:2", "dry_chairs:7"), "dry_chairs"),
+    (("bar_loose:2", "bar_loose:7"), "bar_loose"),
     (("\"healthy\",", "\"flooded\","), "flooded"),
     (("dt = 0.01", "dt = 0.01\nsolver = \"rk\""), "throw.solver"),
     (("dt = 0.01", "dt = 0.01\nstep = 1"), "step"),
@@ -99,3 +99,36 @@ def test_the_digest_covers_what_defines_the_cases_not_how_they_are_run():
              GOOD.replace('"healthy", ', ""), GOOD.replace("samples = 8", "samples = 9")]
     assert {parse_spec(text).digest for text in same} == {digest}
     assert digest not in {parse_spec(text).digest for text in other} and len({parse_spec(t).digest for t in other}) == 4
+
+
+def test_a_fault_scenario_that_sets_a_swept_quantity_is_refused():
+    """scenarios = ["healthy", "dry_chairs:1"] with a swept mu gave rows labelled chair_friction identical to the
+    healthy ones: the swept mu replaced the fault's."""
+    text = GOOD.replace('"bar_loose:2"', '"dry_chairs:1"')
+    with pytest.raises(ParameterError, match=r"'dry_chairs:1' sets mu, which the sweep also sweeps \(\[parameters"):
+        parse_spec(text)
+    with pytest.raises(ParameterError, match=r"'low_voltage' sets voltage"):
+        parse_spec(GOOD.replace('"bar_loose:2"', '"low_voltage"'))
+
+
+@pytest.mark.parametrize("change,match", [
+    (("dt = 0.01", "dt = 0.01\nn_elements = 100000"), r"\[throw\]: n_elements = 100000 is finer than a throw"),
+    (("dt = 0.01", "dt = 1e-9"), r"\[throw\]: dt = 1e-09 s must lie in \[1e-6"),
+    (("dt = 0.01", "dt = 1e-6"), r"\[throw\]: dt = 1e-06 s over t_end = 2 s is 2,000,\d+ samples of 283 values"),
+    (("dt = 0.01", "dt = 0.01\nn_elements = 4", "bar_loose:2", "drive_failed"),
+     r"\[throw\] with scenario 'drive_failed': node = 20 is outside the mesh; allowed nodes: 1..4"),
+])
+def test_throw_settings_every_case_would_refuse_are_refused_up_front(change, match):
+    """throw.n_elements = 100000 or throw.dt = 1e-9 were accepted: every case failed, exit 0 (and so would a
+    two-drive scenario on a mesh without its drive's node)."""
+    text = GOOD.replace(*change[:2])
+    if len(change) > 2:
+        text = text.replace(*change[2:])
+    with pytest.raises(ParameterError, match=match):
+        parse_spec(text)
+
+
+def test_a_spec_starting_with_a_bom_is_read(tmp_path):
+    path = tmp_path / "bom.toml"
+    path.write_bytes("\ufeff".encode() + GOOD.encode())
+    assert load_spec(path).digest == parse_spec(GOOD).digest

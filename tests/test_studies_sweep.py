@@ -1,3 +1,4 @@
+import contextlib
 import json
 import logging
 import os
@@ -6,6 +7,7 @@ import signal
 import socket
 import subprocess
 import sys
+import threading
 import time
 
 import numpy as np
@@ -26,6 +28,8 @@ from switch_casadi.studies.sweep import (
     FLOAT_METRICS,
     PartWriter,
     _base_row,
+    _children,
+    check_size,
     dask_client,
     expand,
     read_results,
@@ -80,8 +84,8 @@ def test_cases_cover_every_scenario_and_point_in_a_fixed_order():
     assert [c["case"] for c in cases] == list(range(8))
     assert [c["scenario"] for c in cases] == ["healthy"] * 4 + ["drive_failed"] * 4
     assert cases[1]["settings"] == {"mu": 0.1, "length": 6.0, "planed_length": 7.0}
-    assert parse_spec(SMALL.replace('"drive_failed"', '"dry_chairs:1"'))  # scenario settings are overridden
-    assert expand(parse_spec(SMALL.replace('"drive_failed"', '"dry_chairs:1"')))[4]["settings"]["mu"] == 0.1
+    assert expand(parse_spec(SMALL.replace('"drive_failed"', '"bar_loose:1"')))[4]["settings"] == {
+        "k_bar": 1e3, "b_bar": 1e6, "mu": 0.1, "length": 6.0, "planed_length": 5.037}
 
 
 def test_small_sweep_records_results_traces_and_failures(tmp_path, cluster, capsys):
@@ -91,7 +95,7 @@ def test_small_sweep_records_results_traces_and_failures(tmp_path, cluster, caps
     assert main(["sweep", str(spec_file), "--out", str(out), "--scheduler", cluster.scheduler_address,
                  "--json"]) == 0
     counts = json.loads(capsys.readouterr().out)
-    assert counts == {"cases": 8, "done": 4, "failed": 4, "skipped": 0, "set_aside": 0, "out": str(out)}
+    assert counts == {"cases": 8, "done": 4, "failed": 4, "killed": 0, "skipped": 0, "set_aside": 0, "out": str(out)}
     df = read_results(out)
     assert df["case"].tolist() == list(range(8))
     failed = df[df["status"] == "failed"]
@@ -103,7 +107,7 @@ def test_small_sweep_records_results_traces_and_failures(tmp_path, cluster, caps
     row = done[(done["scenario"] == "drive_failed") & (done["mu"] == 0.3)].iloc[0]
     local = simulate(FAULTS["drive_failed"].structure.build(), t_step=0.2, t_end=1.5, dt=0.01,
                      params=SwitchParameters(mu=0.3, length=6.0)).summary()
-    assert row["final_toe_a_mm"] == pytest.approx(local["final_toe_a_mm"], rel=1e-9)
+    assert row["final_toe_a_m"] == pytest.approx(local["final_toe_a_m"], rel=1e-9)
     assert row["energy_J"] == pytest.approx(local["energy_J"], rel=1e-9)
     traces = read_traces(out)
     assert sorted(traces["case"].unique()) == sorted(done["case"])
@@ -179,7 +183,7 @@ def test_orphan_traces_are_dropped_and_temporary_files_ignored(tmp_path):
     (tmp_path / "results" / ".part-0000009-aaaa.parquet.tmp").write_bytes(b"half a file")
     orphan = tmp_path / "traces" / "part-0000007-deadbeef.parquet"
     orphan.write_bytes((next((tmp_path / "traces").glob("part-*.parquet"))).read_bytes())
-    assert recorded_cases(tmp_path, spec, cases) == ({5}, [])
+    assert recorded_cases(tmp_path, spec, cases) == ({5}, [], {})
     assert not orphan.exists() and len(list((tmp_path / "traces").glob("part-*"))) == 1
 
 
@@ -320,7 +324,7 @@ CRAWL = """
 [sweep]
 name = "crawl"
 method = "grid"
-case_timeout = 1.5
+case_timeout = 4.0
 
 [throw]
 n_elements = 160
@@ -340,8 +344,172 @@ def test_a_case_over_its_time_limit_is_stopped_and_recorded(tmp_path, client):
     assert (counts["done"], counts["failed"]) == (2, 1)
     df = read_results(tmp_path)
     slow = df[df["voltage"] == 60.0].iloc[0]
-    assert slow["status"] == "failed" and slow["error"].startswith("CaseTimeout: stopped after case_timeout = 1.5 s")
-    assert slow["case_wall_s"] >= 1.5
+    assert slow["status"] == "failed" and slow["error"].startswith("CaseTimeout: stopped after case_timeout = 4 s")
+    assert slow["case_wall_s"] >= 4.0
     with pytest.raises(ProcessLookupError):                       # its process was stopped, not left crawling
         os.kill(int(slow["worker"].split(":")[1]), 0)
     assert (df[df["voltage"] == 0.0]["status"] == "done").all()
+
+
+HUGE = """
+[sweep]
+name = "huge"
+method = "grid"
+
+[parameters.mu]
+low = 0.05
+high = 0.6
+num = 1000
+
+[parameters.voltage]
+low = 60.0
+high = 130.0
+num = 1000
+"""
+
+
+def test_a_huge_grid_is_refused_before_anything_is_made_and_its_cases_are_made_lazily(tmp_path, capsys):
+    """A 1000 x 1000 grid reached 6.9 GB with no case finished in 4 minutes."""
+    import tracemalloc
+    spec = parse_spec(HUGE)
+    out = tmp_path / "huge"
+    (tmp_path / "huge.toml").write_text(HUGE)
+    assert main(["sweep", str(tmp_path / "huge.toml"), "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert len(err.strip().splitlines()) == 1 and not out.exists()
+    # 1e6 rows of 8-byte metrics and text: the figure is the schema's width times the count
+    assert "has 1,000,000 cases (1,000,000 sample points x 1 scenario(s)); their results need about" in err
+    assert "above the limits of 100,000 cases and 4 GB (raise them with --max-cases and --max-gb" in err
+    gb = float(re.search(r"need about ([\d.]+) GB", err).group(1))
+    assert 0.3 < gb < 1.0                                        # 1e6 rows of ~40 values: a few hundred bytes each
+    tracemalloc.start()
+    cases = expand(spec)
+    last = cases[len(cases) - 1]
+    peak = tracemalloc.get_traced_memory()[1]
+    tracemalloc.stop()
+    assert len(cases) == 1_000_000 and peak < 1_000_000          # not the whole list: a few kB
+    assert last["case"] == 999_999 and last["settings"] == {"mu": 0.6, "voltage": 130.0}
+    assert cases[1001]["settings"] == pytest.approx({"mu": 0.05 + 0.55 / 999, "voltage": 60.0 + 70.0 / 999})
+    assert check_size(spec, max_cases=2_000_000)["cases"] == 1_000_000          # the option lifts the limit
+    with pytest.raises(ParameterError, match=r"their results need about .* GB"):
+        check_size(spec, max_cases=2_000_000, max_gb=0.1)
+
+
+def test_sweep_settings_every_case_refuses_are_exit_2_before_any_case(tmp_path, capsys):
+    """throw.n_elements = 100000 was accepted: every case failed, exit 0."""
+    spec_file = tmp_path / "s.toml"
+    spec_file.write_text(FOUR.replace("n_elements = 4", "n_elements = 100000"))
+    assert main(["sweep", str(spec_file), "--out", str(tmp_path / "o")]) == 2
+    assert "[throw]: n_elements = 100000 is finer" in capsys.readouterr().err and not (tmp_path / "o").exists()
+
+
+def test_a_scheduler_that_is_not_an_address_is_one_line_and_leaves_nothing(tmp_path, capsys):
+    """`sweep --scheduler "not a url"` gave a ValueError traceback and left sweep.json and a lock in --out."""
+    spec_file, out = tmp_path / "s.toml", tmp_path / "o"
+    spec_file.write_text(FOUR)
+    assert main(["sweep", str(spec_file), "--out", str(out), "--scheduler", "not a url"]) == 2
+    err = capsys.readouterr().err
+    assert len(err.strip().splitlines()) == 1 and "--scheduler 'not a url': cannot connect" in err
+    assert not out.exists()
+
+
+TEN = FOUR.replace("values = [0.1, 0.2, 0.3, 0.4]", "low = 0.1\nhigh = 0.5\nnum = 10")
+
+
+def _start_sweep(spec_file, out, workers: str = "1") -> subprocess.Popen:
+    """The CLI in its own process group, as a terminal runs it (Ctrl-C reaches the whole group)."""
+    return subprocess.Popen([sys.executable, "-m", "switch_casadi.cli", "sweep", str(spec_file), "--out", str(out),
+                             "--workers", workers, "--json"], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True, start_new_session=True)
+
+
+def _session_processes(session: int, wait: float) -> list[str]:
+    """The command lines of the processes still in a session after up to ``wait`` seconds."""
+    deadline = time.monotonic() + wait
+    while True:
+        found = subprocess.run(["pgrep", "-a", "-s", str(session)], capture_output=True, text=True).stdout
+        if not found.strip() or time.monotonic() > deadline:
+            return found.strip().splitlines()
+        time.sleep(0.1)
+
+
+def _wait_for_parts(out, n: int, proc, timeout: float = 90.0) -> None:
+    deadline = time.monotonic() + timeout
+    while len(list((out / "results").glob("part-*.parquet"))) < n:
+        assert proc.poll() is None and time.monotonic() < deadline, "the sweep should still be running"
+        time.sleep(0.05)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("to_group", [True, False], ids=["ctrl-c", "kill-int"])
+def test_sigint_ends_a_sweep_within_seconds_in_one_line_and_it_resumes(tmp_path, client, to_group):
+    """Ctrl-C printed about 99 lines of worker tracebacks; a large sweep still burned CPU in Cluster.close 10
+    minutes after SIGINT."""
+    out, spec_file = tmp_path / "interrupted", tmp_path / "interrupted.toml"
+    spec_file.write_text(TEN)
+    proc = _start_sweep(spec_file, out)
+    try:
+        _wait_for_parts(out, 1, proc)
+        sent = time.monotonic()
+        (os.killpg if to_group else os.kill)(proc.pid, signal.SIGINT)   # a terminal's Ctrl-C, or kill -INT
+        _, err = proc.communicate(timeout=30)
+        took = time.monotonic() - sent
+    finally:
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(proc.pid, signal.SIGKILL)
+    assert proc.returncode == 130 and took < 10
+    assert len(err.strip().splitlines()) == 1, err
+    assert re.fullmatch(r"switch-casadi: interrupted; \d+ case\(s\) of this run recorded in .*/results/; run the "
+                        r"same command again to resume", err.strip())
+    assert _session_processes(proc.pid, wait=3.0) == [], "no worker or case process outlives the sweep by 3 s"
+    before = read_results(out)
+    assert 1 <= len(before) < 10, "the run should be interrupted part-way"
+    counts = run_sweep(parse_spec(TEN), out, client=client, progress=False)
+    assert counts["skipped"] == len(before) and counts["done"] == 10 - len(before)
+    assert read_results(out)["case"].tolist() == list(range(10))   # nothing lost, nothing twice
+
+
+ONE = FOUR.replace("values = [0.1, 0.2, 0.3, 0.4]", "values = [0.25]").replace("t_end = 1.0", "t_end = 3.0")
+
+
+def _kill_case_processes_while_running(client, out, spec) -> None:
+    """Run the sweep in a thread and SIGKILL (as the OOM killer does) every case process of the workers until
+    its one case has come back."""
+    workers = list(client.run(os.getpid).values())
+    sweep = threading.Thread(target=run_sweep, args=(spec, out), kwargs={"client": client, "progress": False})
+    sweep.start()
+    while sweep.is_alive():
+        for pid in _children(workers):
+            with contextlib.suppress(ProcessLookupError):
+                os.kill(pid, signal.SIGKILL)
+        time.sleep(0.05)
+    sweep.join()
+
+
+def test_a_case_whose_process_was_killed_runs_again_on_resume(tmp_path, client):
+    """`kill -9` of a case's runner (what the OOM killer does) was recorded as a final failure: never run again."""
+    spec, out = parse_spec(ONE), tmp_path / "out"
+    _kill_case_processes_while_running(client, out, spec)
+    killed = pq.read_table(next((out / "results").glob("part-*.parquet"))).to_pylist()[0]
+    assert killed["status"] == "killed" and killed["attempt"] == 1
+    assert killed["error"] == "WorkerDied: the case's process ended (killed by SIGKILL)"
+    counts = run_sweep(spec, out, client=client, progress=False)
+    assert (counts["skipped"], counts["done"]) == (0, 1)
+    row = read_results(out).iloc[0]
+    assert row["status"] == "done" and row["attempt"] == 2      # the finished run is the one read back
+    here, _ = run_case(expand(spec)[0], spec.throw_settings)
+    assert row["final_toe_a_m"] == here["final_toe_a_m"]
+    assert run_sweep(spec, out, client=client, progress=False)["skipped"] == 1
+
+
+def test_a_case_killed_at_every_attempt_is_recorded_failed_with_the_signal(tmp_path, client):
+    spec, out = parse_spec(ONE.replace('name = "four"', 'name = "four"\nmax_attempts = 2')), tmp_path / "out"
+    _kill_case_processes_while_running(client, out, spec)
+    assert read_results(out).iloc[0]["status"] == "killed"     # attempt 1 of 2: to be run again
+    _kill_case_processes_while_running(client, out, spec)
+    row = read_results(out).iloc[0]
+    assert row["status"] == "failed" and row["attempt"] == 2
+    assert row["error"] == ("WorkerDied: the case's process ended (killed by SIGKILL); attempt 2 of "
+                            "sweep.max_attempts = 2, not run again")
+    counts = run_sweep(spec, out, client=client, progress=False)
+    assert (counts["skipped"], counts["done"], counts["failed"]) == (1, 0, 0)

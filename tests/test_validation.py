@@ -17,4 +17,4 @@ def test_table2_within_10_percent_and_stiffness_8_6_n_per_mm(params):
     checks, rows = table2(params)
     assert all(c.passed for c in checks)
     d, force = rows[0][0], rows[0][1]
-    assert force / d == pytest.approx(8.58, rel=0.01)   # N/mm, vs 8.0 experimental (physics.md: 8.0-8.2)
+    assert force / d == pytest.approx(8.58, rel=0.01)   # N/mm, vs 8.0 experimental (docs/model.md: 8.0-8.2)

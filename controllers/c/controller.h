@@ -14,7 +14,17 @@
  * y[0]  the closing blade's gap to its stock rail, m (<= 0 once closed)
  * y[1]  motor speed in the throw direction, rad/s
  * y[2]  motor current in the throw direction, A
- * The returned supply voltage (V, in the throw direction) lies within +-${v_max} V.
+ * The returned supply voltage (V, in the throw direction) is finite and lies within +-${v_max} V,
+ * whatever y holds.
+ *
+ * Fail-safe. A sample is trusted when every measurement is a number within the range the drive can
+ * produce (${macro}_GAP_MIN..._MAX, +-${macro}_SPEED_MAX, +-${macro}_CURRENT_MAX below) and the control
+ * law's result is finite. A sample not trusted leaves the controller's memory exactly as it was
+ * (the integrator; the EKF's estimate and covariance: the last good ones) and the last voltage is
+ * held; after ${macro}_BAD_SAMPLE_LIMIT such samples in a row the step returns 0 V until a trusted
+ * sample arrives. ${prefix}_status() names the causes of the last step (the sum of
+ * ${macro}_STATUS_* codes; 0: trusted). The checks rely on IEEE comparisons (NaN fails each one):
+ * do not compile with -ffast-math or -ffinite-math-only.
  *
  * The state is static: one controller per program, not re-entrant.
  */
@@ -24,6 +34,22 @@
 #define ${macro}_N_MEASUREMENTS 3
 #define ${macro}_N_DIAGNOSTICS ${n_diagnostics}
 #define ${macro}_PERIOD_S ${period_s}
+#define ${macro}_V_MAX ${v_max_c}
+
+/* The measurements trusted: gap (m) within [GAP_MIN, GAP_MAX], |speed| (rad/s) <= SPEED_MAX (twice the
+   no-load speed at V_MAX), |current| (A) <= CURRENT_MAX (twice the stall current at V_MAX); the nut
+   position a reset takes (m) within [NUT_MIN, NUT_MAX]. */
+#define ${macro}_GAP_MIN ${gap_min}
+#define ${macro}_GAP_MAX ${gap_max}
+#define ${macro}_SPEED_MAX ${speed_max}
+#define ${macro}_CURRENT_MAX ${current_max}
+#define ${macro}_NUT_MIN ${nut_min}
+#define ${macro}_NUT_MAX ${nut_max}
+/* Samples in a row not trusted before the fail-safe: 0 V until a trusted sample. */
+#define ${macro}_BAD_SAMPLE_LIMIT ${bad_sample_limit}
+
+/* Status codes: ${prefix}_status() is the sum of the codes of the last step's causes. */
+${status_codes}
 
 /* The nut position (m) at the end position a throw leaves, toe just on its rail (no encoder at hand). */
 #define ${macro}_RESTING_NUT_NORMAL ${resting_nut_normal}
@@ -33,17 +59,19 @@
 int ${prefix}_init(void);
 
 /* The state before switch-on of a throw in ``direction`` (+1 normal, -1 reverse) with the drive's
-   nut at ``nut`` m (0 at the reverse end position; ${macro}_RESTING_NUT_* without an encoder). */
+   nut at ``nut`` m (0 at the reverse end position; ${macro}_RESTING_NUT_* without an encoder). Another
+   direction or a nut outside [NUT_MIN, NUT_MAX] is refused: every step then returns 0 V with status
+   ${macro}_STATUS_NOT_EVALUATED until a valid reset. */
 void ${prefix}_reset(double direction, double nut);
 
-/* One control step: the measurement y -> the supply voltage (V). If an evaluation fails, 0 V is
-   returned and ${prefix}_status() is non-zero until the next reset. */
+/* One control step: the measurement y -> the supply voltage (V), within +-${macro}_V_MAX (see
+   Fail-safe above). If the step cannot be evaluated, 0 V with status ${macro}_STATUS_NOT_EVALUATED. */
 double ${prefix}_step(const double y[${macro}_N_MEASUREMENTS]);
 
-/* 0 if the last step evaluated correctly. */
+/* The last step's status: 0 if its sample was trusted, else the sum of its ${macro}_STATUS_* codes. */
 int ${prefix}_status(void);
 
-/* The last step's diagnostics (${diagnostics_doc}); NULL if there are none. */
+/* The last step's diagnostics (${diagnostics_doc}); NaN on a sample not trusted; NULL if there are none. */
 const double *${prefix}_diagnostics(void);
 
 #endif

@@ -5,7 +5,8 @@
  *       a line "reset DIRECTION NUT" (+1 normal, -1 reverse; the nut position, m) starts a throw.
  *   ${prefix}_driver --time FILE [--period S] [--paced] [--out VOLTS] [--times TIMES] [--realtime]
  *       replays FILE (after one untimed pass over its first throw), timing every step with the
- *       monotonic clock and this thread's CPU clock; prints a JSON summary: steps, median, p99 and
+ *       monotonic clock and this thread's CPU clock; prints a JSON summary: steps, failed_steps (a
+ *       non-zero status: a sample not trusted, or not evaluated), median, p99 and
  *       maximum wall and CPU time (us), deadline misses (steps longer than the period, default
  *       ${period_s} s) and steps over 2 ms. --out writes the voltages, one per line, --times each
  *       step's wall and CPU time (s). --paced releases each step at the start of its period

@@ -15,7 +15,8 @@ MAX_ELEMENTS = 30  # the finest mesh whose balanced reduction (scipy's sorted Sc
 
 def register(subparsers) -> None:
     p = subparsers.add_parser(
-        "linearise", help="linearise about an operating point: poles, DC gains, reduced model, checks",
+        "linearise", aliases=["linearize"],
+        help="linearise (or linearize) about an operating point: poles, DC gains, reduced model, checks",
         description="Linearise the switch (CasADi AD) about an operating point and print its poles with their "
                     "physical meaning, DC gains of voltage -> toe position and current, the blade's natural "
                     "frequencies against Euler-Bernoulli, a reduced model's Bode error up to 50 Hz, and the "
@@ -155,12 +156,7 @@ def cmd_linearise(args) -> int:
     for path, system in ((args.save, full), (args.save_reduced, red)):
         if path:
             writers.append((lambda path, system: save_linear_model(path, system, model=model, op=op), path, system))
-    code = write_outputs(*writers)
-    if not args.json and not code:
-        for path, what in ((args.bode, "Bode plot"), (args.save, "linear model"), (args.save_reduced, "reduced model")):
-            if path:
-                print(f"{what} written to {path}")
-    return code
+    return write_outputs(*writers)
 
 
 def _save_bode(full, red, path) -> None:

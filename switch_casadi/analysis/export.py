@@ -118,7 +118,7 @@ def load_linear_model(path) -> LinearModelFile:
 def _model_units(model) -> dict[str, str]:
     units = {}
     for names in (model.states, model.inputs, model.outputs):
-        units.update({signal_name(n): names.units[n] for n in names})
+        units.update({name: names.units[n] for n in names for name in (n, signal_name(n))})
     return units
 
 

@@ -49,10 +49,13 @@ def linearise(model, op, inputs=("act0.voltage",), outputs=("toe_a", "current"),
               friction: str | None = None, friction_amplitude: float = 0.01) -> ct.StateSpace:
     """The linear model of ``model`` about ``op`` as a named control.StateSpace.
 
-    Signal names in the StateSpace are the model's with '.' turned into '_' (signal_name).
+    The StateSpace's states carry the model's state names exactly (A.w10, act0.omega_m, ...); its
+    inputs and outputs too, except that python-control reserves '.' in them for "system.signal"
+    (interconnect), so there act0.voltage reads act0_voltage (signal_name).
 
-    inputs: model input names (act0.voltage, F_A20, ...). outputs: model output names or
-    state names (e.g. "A.w10", the deflection of blade A's node 10; "act0.omega_m").
+    inputs: model input names (act0.voltage, F_A20, ...; act0_voltage is accepted too). outputs:
+    model output names or state names (e.g. "A.w10", the deflection of blade A's node 10;
+    "act0.omega_m"), in either spelling.
     friction: see the module docstring (default: the operating point's own choice).
     friction_amplitude: V_a of the "viscous" treatment, m/s.
     """
@@ -63,6 +66,8 @@ def linearise(model, op, inputs=("act0.voltage",), outputs=("toe_a", "current"),
         raise ParameterError(f"friction = {friction!r} is not allowed; use one of {', '.join(FRICTION)}")
     if not (isinstance(friction_amplitude, int | float) and 1e-6 <= friction_amplitude <= 1.0):
         raise ParameterError(f"friction_amplitude = {friction_amplitude!r} m/s must lie in [1e-6, 1]")
+    inputs = [_model_name(name, model.inputs.names) for name in inputs]
+    outputs = [_model_name(name, [*model.outputs.names, *model.states.names]) for name in outputs]
     i_in = [model.inputs.index(name) for name in inputs]
     picks = [_output_pick(model, name) for name in outputs]
     jac = _jacobian_function(model, form)
@@ -70,14 +75,21 @@ def linearise(model, op, inputs=("act0.voltage",), outputs=("toe_a", "current"),
     eye = np.eye(A.shape[0])
     C_all = np.vstack([eye[k] if kind == "state" else C[k] for kind, k in picks])
     D_all = np.vstack([np.zeros(B.shape[1]) if kind == "state" else D[k] for kind, k in picks])
-    return ct.ss(A, B[:, i_in], C_all, D_all[:, i_in], states=[signal_name(s) for s in model.states],
+    return ct.ss(A, B[:, i_in], C_all, D_all[:, i_in], states=list(model.states.names),
                  inputs=[signal_name(s) for s in inputs], outputs=[signal_name(s) for s in outputs],
                  name=f"switch_{op.kind}")
 
 
 def signal_name(name: str) -> str:
-    """python-control's name for a model signal: '.' is not allowed there, so act0.voltage -> act0_voltage."""
+    """python-control's name for a model input or output: '.' is reserved there, so act0.voltage -> act0_voltage."""
     return name.replace(".", "_")
+
+
+def _model_name(name: str, names) -> str:
+    """The model's spelling of a signal given as the model or python-control names it."""
+    if name in names:
+        return name
+    return next((n for n in names if signal_name(n) == name), name)
 
 
 def _output_pick(model, name):

@@ -2,7 +2,7 @@
 
 Blade modes: the undamped generalised eigenproblem K phi = w^2 M phi of one FE blade
 (eqs 18-23), against the Euler-Bernoulli cantilever w_i = (beta_i L)^2 sqrt(EI/(rhoA L^4)),
-rhoA = m/L (physics.md: 1.27, 7.98, 22.4 Hz).
+rhoA = m/L (docs/model.md#reference-figures: 1.27, 7.98, 22.4 Hz).
 
 Pole meaning: each eigenvalue of A is labelled by where its eigenvector keeps its energy
 (independent of the states' units): the armature inductance (electrical L/R), the rotor and

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import matplotlib.pyplot as plt
 import numpy as np
+from matplotlib.ticker import FuncFormatter
 
 from ..plotting import save_figure, words
 from .reduce import frequency_response
@@ -53,6 +54,17 @@ def bode_figure(full, reduced=None, path=None, f_min: float = 0.01, f_max: float
     return fig
 
 
+def symlog_label(x: float, _pos=None) -> str:
+    """A decade tick of a symmetric-log axis as a reader writes it: 0, ±0.01 .. ±1000 as plain numbers
+    (-1, not -10^0), powers of ten beyond."""
+    if x == 0:
+        return "0"
+    k = int(np.round(np.log10(abs(x))))
+    if -2 <= k <= 3:
+        return ("\u2212" if x < 0 else "") + f"{10.0**k:g}"
+    return f"${'-' if x < 0 else ''}10^{{{k}}}$"
+
+
 def pole_zero_figure(poles, zeros=(), path=None, title: str = "poles and zeros"):
     """Poles (x) and zeros (o) on symmetric-log axes (they span 1e-6 to 1e9 s^-1)."""
     fig, ax = plt.subplots(figsize=(7, 4))
@@ -62,6 +74,8 @@ def pole_zero_figure(poles, zeros=(), path=None, title: str = "poles and zeros")
         ax.plot(zeros.real, zeros.imag, "o", mfc="none", label="zeros")
     ax.set_xscale("symlog", linthresh=1e-3)
     ax.set_yscale("symlog", linthresh=1e-3)
+    for axis in (ax.xaxis, ax.yaxis):
+        axis.set_major_formatter(FuncFormatter(symlog_label))
     ax.set_xlabel("real part [1/s]")
     ax.set_ylabel("imaginary part [rad/s]")
     ax.set_title(title, fontsize=10)

@@ -1,7 +1,7 @@
 """Reduced linear models for controller design, and their frequency-response error.
 
 The full model spans poles from ~1e-6 to ~2e9 s^-1 (Rayleigh damping of the highest FE
-modes, physics.md), far beyond what balanced truncation's Gramians resolve. Both methods
+modes, docs/model.md#rayleigh-damping-eqs-25-26), far beyond what balanced truncation's Gramians resolve. Both methods
 therefore first split off the modes faster than ``fast`` rad/s (an ordered real Schur form
 and a Sylvester equation block-diagonalise A) and residualise them: they act statically far
 below their frequency, so their DC contribution -C_f A_f^-1 B_f moves into D.

@@ -1,29 +1,39 @@
 """Weighted nonlinear least squares of model parameters against measured throws and static data.
 
-For recordings r, signals s and valid samples i, and static rows j, the residuals are
+For recordings r, channels s and valid samples i, and static rows j, the residuals are
 
-    e_rsi = (y_s(t_i; theta) - y_rsi) / sigma_s,      e_j = (k(theta) d_j - F_j) / sigma_F,
+    e_rsi = (g_s y_s(t_i; theta) + o_s - y_rsi) / sigma_s,      e_j = (k(theta) d_j - F_j) / sigma_F,
 
-and theta minimises chi^2 = sum e^2 (the likelihood of Gaussian noise of standard deviation
-sigma_s per signal). Each fitted parameter is searched as phi = ln theta where it is positive
-(so a step is a relative change, and bounds from the parameter table become ln bounds), else
-as theta / scale. The Jacobian d e / d phi is exact: forward sensitivities of the replayed throws
-(``replay``) and the derivative of the static stiffness (``static``). The search is
-Levenberg-Marquardt (Gauss-Newton with Marquardt's diagonal damping, Nielsen's update of the
-damping, steps projected onto the bounds); a recording gives thousands of residuals for a few
-parameters, so Gauss-Newton's J^T J is the Hessian's good approximation and IDAS's forward
-sensitivities are cheaper than a multiple-shooting NLP over the 165 states.
+with a sensor gain g_s and offset o_s (1 and 0 unless fitted: ``gain:current``, ``offset:toe_a``),
+and theta minimises sum rho(e), Huber's loss (e^2 where |e| <= HUBER, 2 HUBER |e| - HUBER^2
+beyond): Gaussian noise's likelihood for ordinary samples, while one bad sample pulls on the fit
+no harder than a residual of HUBER noise levels. It is minimised as least squares of the rescaled
+residuals sign(e) sqrt(rho(e)) (Triggs et al., bundle adjustment, 2000); beyond FAR noise
+levels a sample adds a constant. Each fitted parameter is
+searched as phi = ln theta where it is positive (so a step is a relative change, and bounds from
+the parameter table become ln bounds), else as theta / scale. The Jacobian d e / d phi is exact:
+forward sensitivities of the replayed throws (``replay``), the derivative of the static stiffness
+(``static``), and the sensor terms (linear). The search is Levenberg-Marquardt (Gauss-Newton with
+Marquardt's diagonal damping, Nielsen's update of the damping, steps projected onto the bounds).
 
-Noise levels not given are estimated: first from each signal's own second differences
-(``replay.noise_level``), then, after each fit, from the residuals, sigma_s^2 = RSS_s / (N_s -
-n N_s / N), and the fit is repeated until they settle.
+The noise levels sigma_s are the recording's own (``noise.noise_level``: its differences, robust,
+with its resolution's floor) or given; they are never rescaled to the fit's residuals, so a misfit
+shows as residuals larger than the noise (``adequacy``) instead of disappearing into it. Static
+data alone, a few rows without a time series, are the exception: unless given, their noise is the
+regression estimate from their residuals (``_static_noise``), and the result says so.
+
+The search starts from the given values; if it ends at a bound of a parameter's range or does
+not explain the data, a staged search (the sensor terms and the best-determined half of the
+parameters first, then all) is run too, and the lower chi^2 kept.
 
 Uncertainty: with J = U S V^T at the optimum, Cov(phi) = V S^-2 V^T; standard errors and 95 %
 intervals follow (in theta: exp(phi +- 1.96 se) for a logarithmic parameter, clipped to its
 range). A direction v_k of parameter space whose standard error 1/s_k exceeds ``MAX_LN_ERROR``
 (the data cannot pin that combination, prod theta_i^v_ik, within a factor of two at 95 %) is
 reported as undetermined, and the parameters that take part in it (|v_ik| >= 0.3 of its largest
-component) or whose own interval is that wide as unidentifiable.
+component) or whose own interval is that wide as unidentifiable. Two parameters correlated
+beyond STRONG are reported with the combination of the two the data do determine (the 2 x 2
+covariance's direction of least variance) and its interval.
 """
 
 from __future__ import annotations
@@ -39,6 +49,8 @@ import numpy as np
 from ..errors import ParameterError, SimulationError, SwitchCasadiError
 from ..forward_sensitivity import SensitivityIntegrator
 from ..parameters import SwitchParameters, describe
+from .adequacy import ChannelAdequacy, adequacy, verdict
+from .noise import resolution
 from .replay import MeasuredThrow, Replay
 from .static import PairStiffness, StaticData
 
@@ -49,8 +61,13 @@ NO_INFLUENCE = 1e-6               # |d chi / d phi| below this: the parameter do
 INVOLVED = 0.3                    # a parameter with this share of an undetermined combination is not determined
 MAX_SE = 1e6                      # a standard error (in ln units) beyond this is reported as none: unbounded
 MAX_STEP = 2.0                    # the largest step of one iteration in phi (a factor e^2 for ln theta)
-CHI2_TOL = 1e-3                   # converged when a Gauss-Newton step would lower chi^2 by less than this
 STATIC = "force"                  # the static data's signal name
+HUBER = 3.0                       # residuals beyond this many noise levels count linearly (Huber's loss)
+FAR = 1e4                         # and beyond this many, not at all
+STRONG = 0.99                     # |correlation| beyond which a pair is reported as one combination
+NUISANCE = ("offset", "gain")     # sensor terms fitted as "offset:channel", "gain:channel"
+GAIN_RANGE = (0.5, 2.0)           # a sensor gain's range
+PRIOR = "prior:"                  # prefix of the pseudo-channels of parameters with a prior
 
 
 class ConvergenceError(SwitchCasadiError):
@@ -62,25 +79,31 @@ class Settings:
     """How the fit runs. rtol, atol: of the replays' integration (atol relative to each variable's
     nominal size); max_iterations of one search; xtol: the search ends when no parameter moves by
     more than this (relative); workers: processes for the recordings (1: in this process);
-    noise_rounds: refits after re-estimating the noise levels from the residuals."""
+    staged: whether a search that ends at a bound or without explaining the data is followed by a
+    staged one (``best_search``); chi2_tol: converged when a full Gauss-Newton step would lower
+    chi^2 by less than this."""
 
     rtol: float = 1e-6
     atol: float = 1e-6
     max_iterations: int = 40
     xtol: float = 1e-7
     workers: int = 1
-    noise_rounds: int = 4
+    staged: bool = True
+    chi2_tol: float = 1e-3
 
 
 @dataclass(frozen=True)
 class Unknown:
-    """A fitted parameter: phi = ln(theta) if log else theta / scale; bounds in phi."""
+    """A fitted parameter: phi = ln(theta) if log else theta / scale; bounds in phi. kind: a model
+    "parameter", or a sensor's "offset" or "gain" on ``channel``."""
 
     name: str
     log: bool
     scale: float
     lo: float
     hi: float
+    kind: str = "parameter"
+    channel: str = ""
 
     def to_phi(self, theta: float) -> float:
         return math.log(theta) if self.log else theta / self.scale
@@ -92,17 +115,23 @@ class Unknown:
         return math.exp(phi) if self.log else self.scale
 
 
-def unknowns(names, start: SwitchParameters, bounds: dict | None = None) -> list[Unknown]:
+def unknowns(names, start: SwitchParameters, bounds: dict | None = None,
+             scales: dict[str, float] | None = None) -> list[Unknown]:
     """The fitted parameters with their transformation and bounds: the parameter table's range,
-    narrowed to bounds[name] = (lo, hi) where given."""
+    narrowed to bounds[name] = (lo, hi) where given; a sensor term "offset:channel" (in units of
+    scales[channel], the channel's noise) or "gain:channel" for a channel in ``scales``."""
     table = {row["name"]: row for row in describe()}
-    bounds = bounds or {}
+    bounds, scales = bounds or {}, scales or {}
     out = []
     for name in names:
-        if name not in table:
-            raise ParameterError(f"fit: unknown parameter {name!r}; known: {', '.join(table)}")
         if names.count(name) > 1:
             raise ParameterError(f"fit: {name!r} is named twice")
+        if ":" in name:
+            out.append(_sensor_term(name, scales))
+            continue
+        if name not in table:
+            raise ParameterError(f"fit: unknown parameter {name!r}; known: {', '.join(table)}, and "
+                                 "offset:CHANNEL, gain:CHANNEL")
         row, value = table[name], float(getattr(start, name))
         lo, hi = bounds.get(name, (row["lo"], row["hi"]))
         lo, hi = max(lo, row["lo"]), min(hi, row["hi"])
@@ -112,6 +141,17 @@ def unknowns(names, start: SwitchParameters, bounds: dict | None = None) -> list
             scale = abs(value) if value != 0 else 1.0
             out.append(Unknown(name, False, scale, lo / scale, hi / scale))
     return out
+
+
+def _sensor_term(name: str, scales: dict[str, float]) -> Unknown:
+    kind, _, channel = name.partition(":")
+    if kind not in NUISANCE:
+        raise ParameterError(f"fit: {name!r}: a sensor term is {' or '.join(k + ':CHANNEL' for k in NUISANCE)}")
+    if channel not in scales:
+        raise ParameterError(f"fit: {name!r}: {channel!r} is not a fitted channel; fitted: {', '.join(scales)}")
+    if kind == "offset":
+        return Unknown(name, False, float(scales[channel]), -math.inf, math.inf, kind, channel)
+    return Unknown(name, True, 1.0, math.log(GAIN_RANGE[0]), math.log(GAIN_RANGE[1]), kind, channel)
 
 
 @dataclass
@@ -140,6 +180,25 @@ class Calibration:
     static_stiffness: float | None = None                              # N/m, the fitted pair's, with static data
     phi: np.ndarray | None = None
     phi_covariance: np.ndarray | None = None
+    adequacy: dict[str, ChannelAdequacy] = field(default_factory=dict)
+    determined: list[dict] = field(default_factory=list)   # strongly correlated pairs: what the data fix
+    warnings: list[str] = field(default_factory=list)
+    searches: list[dict] = field(default_factory=list)      # each search run: how it started, its chi^2
+
+    @property
+    def adequate(self) -> bool:
+        """Whether the fit explains every channel within its noise (``adequacy``)."""
+        return all(c.adequate for c in self.adequacy.values())
+
+    @property
+    def inadequacy(self) -> str:
+        """One line naming the channels the fit does not explain and their ratio ('' if none)."""
+        return verdict(self.adequacy)
+
+    @property
+    def outliers(self) -> dict[str, dict]:
+        return {name: {"count": c.outliers, "times": c.outlier_times} for name, c in self.adequacy.items()
+                if c.outliers}
 
     def aic(self) -> float:
         return self.chi2 + 2 * len(self.names)
@@ -148,8 +207,16 @@ class Calibration:
         return self.chi2 + len(self.names) * math.log(max(self.n_data, 1))
 
     def to_json(self) -> dict:
-        """The machine-readable form (``calibrate --json``)."""
-        return {"estimates": self.estimates, "std_errors": self.std_errors, "ci95": self.ci95,
+        """The machine-readable form (``calibrate --json``). Intervals are 95 % intervals only when
+        the fit is adequate: otherwise ``ci95`` holds None and ``ci_if_adequate`` what they would be."""
+        intervals = {"ci95": self.ci95} if self.adequate else \
+            {"ci95": dict.fromkeys(self.ci95), "ci_if_adequate": self.ci95}
+        return {"estimates": self.estimates, "std_errors": self.std_errors, **intervals,
+                "adequate": self.adequate, "inadequacy": self.inadequacy,
+                "adequacy": {name: {k: v for k, v in c.to_json().items() if k != "outlier_times"}
+                             for name, c in self.adequacy.items()},
+                "outliers": self.outliers, "determined_combinations": self.determined, "warnings": self.warnings,
+                "searches": self.searches,
                 "correlation": {a: {b: float(self.correlation[i, j]) for j, b in enumerate(self.names)}
                                 for i, a in enumerate(self.names)},
                 "rmse": self.rmse, "iterations": self.iterations, "converged": self.converged,
@@ -160,26 +227,64 @@ class Calibration:
 
 
 # ----------------------------------------------------------------------------- the problem
+@dataclass(frozen=True)
+class Block:
+    """One channel of one recording (or the static data, or a prior): model - data at its valid
+    samples, d(model)/d phi, and the samples' times."""
+
+    signal: str
+    residual: np.ndarray
+    jacobian: np.ndarray
+    times: np.ndarray
+
+
+def huber(e: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Residuals rescaled so their squares sum to Huber's loss, sign(e) sqrt(rho(e)), and the
+    derivative of the rescaled residual by e. Beyond FAR noise levels the loss stays at its value
+    there (the sample no longer pulls at all), so an absurd sample (1e300) cannot swamp chi^2's
+    precision."""
+    a = np.minimum(np.abs(e), FAR)
+    big = a > HUBER
+    root = np.sqrt(np.where(big, 2 * HUBER * a - HUBER**2, 1.0))
+    slope = np.where(big, HUBER / root, 1.0)
+    return np.where(big, np.sign(e) * root, e), np.where(np.abs(e) < FAR, slope, 0.0)
+
+
 @dataclass
 class Evaluation:
-    """One evaluation of the model against the data: raw residual blocks (signal, model - data,
-    d(model)/d phi), the model at every sample, the static stiffness, and the weighted e and J."""
+    """One evaluation of the model against the data: raw residual blocks, the model at every
+    sample, the static stiffness, and the weighted (Huber-rescaled) e and J."""
 
-    blocks: list
+    blocks: list[Block]
     outputs: list
     stiffness: float | None
     e: np.ndarray | None = None
     J: np.ndarray | None = None
 
     def weighted(self, noise: dict) -> Evaluation:
-        """The same evaluation with its residuals divided by the noise levels."""
-        e = np.concatenate([r / noise[s] for s, r, _ in self.blocks])
-        J = np.concatenate([d / noise[s] for s, _, d in self.blocks])
-        return Evaluation(self.blocks, self.outputs, self.stiffness, e, J)
+        """The same evaluation with its residuals divided by the noise levels and rescaled to
+        Huber's loss (a prior's residual stays quadratic)."""
+        es, Js = [], []
+        for b in self.blocks:
+            e, J = b.residual / noise[b.signal], b.jacobian / noise[b.signal]
+            if not b.signal.startswith(PRIOR):
+                e, slope = huber(e)
+                J = J * slope[:, None]
+            es.append(e)
+            Js.append(J)
+        return Evaluation(self.blocks, self.outputs, self.stiffness, np.concatenate(es), np.concatenate(Js))
 
     @property
     def chi2(self) -> float:
         return float(self.e @ self.e)
+
+    def residuals_by_channel(self) -> dict[str, list[tuple[np.ndarray, np.ndarray]]]:
+        """{channel: [(residual, times), ...]} of the measured channels (no priors)."""
+        out: dict[str, list] = {}
+        for b in self.blocks:
+            if not b.signal.startswith(PRIOR):
+                out.setdefault(b.signal, []).append((b.residual, b.times))
+        return out
 
 
 _INTEGRATORS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
@@ -195,77 +300,119 @@ def sensitivity_integrator(model, directions: int, rtol: float, atol: float) -> 
     return cache[key]
 
 
+def recorded_noise(throws: list[MeasuredThrow], signal: str) -> float:
+    """A channel's noise level over the recordings: the root mean square of each recording's own
+    (``noise.noise_level``), at least 1e-9 of the channel's typical size (a noiseless channel)."""
+    levels = [th.noise[signal] for th in throws if signal in th.noise]
+    size = max(float(np.nanpercentile(np.abs(th.signals[signal]), 99)) for th in throws if signal in th.signals)
+    return max(math.sqrt(float(np.mean(np.square(levels)))), 1e-9 * size, 1e-300)
+
+
 class Problem:
-    """Residuals e(phi) and their Jacobian for a set of throws and static data sharing parameters."""
+    """Residuals e(phi) and their Jacobian for a set of throws and static data sharing parameters.
+
+    priors: {parameter: standard deviation of ln theta (or theta / scale)} about its start value,
+    each a pseudo-residual (how far a baseline may be off its file)."""
 
     def __init__(self, model, throws: list[MeasuredThrow], names: list[str], start: SwitchParameters | None = None,
                  static: StaticData | None = None, noise: dict | None = None, settings: Settings = Settings(),
-                 bounds: dict | None = None):
+                 bounds: dict | None = None, priors: dict[str, float] | None = None):
         if not throws and static is None:
             raise ParameterError("calibrate: give at least one recording or static data")
         self.model, self.throws, self.static, self.settings = model, list(throws), static, settings
         self.start = model.params if start is None else start
-        self.unknowns = unknowns(list(names), self.start, bounds)
-        self.p0 = model.parameter_vector(self.start)
-        self._index = [model.parameters.index(u.name) for u in self.unknowns]
         self.signals = list(dict.fromkeys(s for th in self.throws for s in th.signals))
         given = dict(noise or {})
         for key, value in given.items():
             if key not in self.signals and key != STATIC:
                 raise ParameterError(f"noise: {key!r} is not a fitted signal; fitted: {', '.join(self.signals)}")
-            if not (isinstance(value, int | float) and value > 0):
-                raise ParameterError(f"noise[{key!r}] = {value!r} must be a standard deviation > 0")
-        self.fixed_noise = set(given)
-        self.noise = {s: float(given.get(s, self._data_noise(s))) for s in self.signals}
+            if not (isinstance(value, int | float) and math.isfinite(value) and value > 0):
+                raise ParameterError(f"noise[{key!r}] = {value!r} must be a finite standard deviation > 0")
+        self.noise = {s: float(given.get(s, recorded_noise(self.throws, s))) for s in self.signals}
+        self.resolution = {s: max(resolution(th.signals[s]) for th in self.throws if s in th.signals)
+                           for s in self.signals}
         if static is not None:
             self.noise[STATIC] = float(given.get(STATIC, max(1e-3 * np.max(np.abs(static.force)), 1e-12)))
-        self._integrator = sensitivity_integrator(model, len(self.unknowns), settings.rtol, settings.atol) \
+        self.unknowns = unknowns(list(names), self.start, bounds, {s: self.noise[s] for s in self.signals})
+        self.p0 = model.parameter_vector(self.start)
+        self._physical = [j for j, u in enumerate(self.unknowns) if u.kind == "parameter"]
+        self._index = [model.parameters.index(self.unknowns[j].name) for j in self._physical]
+        self._sensor = {(u.kind, u.channel): j for j, u in enumerate(self.unknowns) if u.kind != "parameter"}
+        self.priors = dict(priors or {})
+        for name, sd in self.priors.items():
+            if name not in names:
+                raise ParameterError(f"prior: {name!r} is not fitted")
+            self.noise[PRIOR + name] = float(sd)
+        self._integrator = sensitivity_integrator(model, len(self._physical), settings.rtol, settings.atol) \
             if self.throws else None
         self.replays = [Replay(model, th, self._integrator) for th in self.throws]
         self._stiffness = PairStiffness(model.n_elements, model.mesh.bars, model.mesh.tapered) if static else None
         self._pool = None
         self.evaluations = 0
 
-    def _data_noise(self, signal: str) -> float:
-        levels = [th.noise[signal] for th in self.throws if signal in th.noise]
-        peak = max(float(np.nanmax(np.abs(th.signals[signal]))) for th in self.throws if signal in th.signals)
-        return max(math.sqrt(float(np.mean(np.square(levels)))), 1e-9 * max(peak, 1e-30))
-
     def phi0(self) -> np.ndarray:
-        return np.array([min(max(u.to_phi(self.p0[i]), u.lo), u.hi) for u, i in zip(self.unknowns, self._index,
-                                                                                   strict=True)])
+        out = np.zeros(len(self.unknowns))                   # a sensor term starts at gain 1, offset 0
+        for j, i in zip(self._physical, self._index, strict=True):
+            u = self.unknowns[j]
+            out[j] = min(max(u.to_phi(self.p0[i]), u.lo), u.hi)
+        return out
 
     def parameters(self, phi: np.ndarray) -> np.ndarray:
         p = self.p0.copy()
-        p[self._index] = [u.to_theta(f) for u, f in zip(self.unknowns, phi, strict=True)]
+        p[self._index] = [self.unknowns[j].to_theta(phi[j]) for j in self._physical]
         return p
 
     def switch_parameters(self, phi: np.ndarray) -> SwitchParameters:
-        return self.start.replace(**{u.name: u.to_theta(f) for u, f in zip(self.unknowns, phi, strict=True)})
+        return self.start.replace(**{self.unknowns[j].name: self.unknowns[j].to_theta(phi[j]) for j in self._physical})
 
     def seeds(self, phi: np.ndarray) -> np.ndarray:
-        """d p / d phi: one column per fitted parameter."""
-        S = np.zeros((len(self.p0), len(self.unknowns)))
-        for j, (u, f) in enumerate(zip(self.unknowns, phi, strict=True)):
-            S[self._index[j], j] = u.dtheta_dphi(f)
+        """d p / d phi of the model parameters: one column per fitted model parameter."""
+        S = np.zeros((len(self.p0), len(self._physical)))
+        for c, (j, i) in enumerate(zip(self._physical, self._index, strict=True)):
+            S[i, c] = self.unknowns[j].dtheta_dphi(phi[j])
         return S
 
-    def raw(self, phi: np.ndarray) -> tuple[list, list[dict[str, np.ndarray]], float | None]:
-        """(signal, model - data, d(model)/d phi) blocks over valid samples, unweighted; the model's
-        signals at every sample of each recording; the pair's static stiffness (or None)."""
+    def _sensor_values(self, phi, channel: str) -> tuple[float, float, int | None, int | None]:
+        """(gain, offset, index of the gain in phi, index of the offset) of a channel's sensor."""
+        jg, jo = self._sensor.get(("gain", channel)), self._sensor.get(("offset", channel))
+        gain = self.unknowns[jg].to_theta(phi[jg]) if jg is not None else 1.0
+        offset = self.unknowns[jo].to_theta(phi[jo]) if jo is not None else 0.0
+        return gain, offset, jg, jo
+
+    def raw(self, phi: np.ndarray) -> tuple[list[Block], list[dict[str, np.ndarray]], float | None]:
+        """Residual blocks over valid samples, unweighted; the model of each recorded signal (the
+        sensor's gain and offset applied) at every sample; the pair's static stiffness (or None)."""
         p, S = self.parameters(phi), self.seeds(phi)
         self.evaluations += 1
+        n = len(self.unknowns)
         blocks, outputs, stiffness = [], [], None
         for th, (Y, dY) in zip(self.throws, self._replays(p, S), strict=True):
-            outputs.append({name: Y[:, j] for j, name in enumerate(th.signals)})
+            recorded = {}
             for j, name in enumerate(th.signals):
+                gain, offset, jg, jo = self._sensor_values(phi, name)
                 data = th.signals[name]
                 ok = ~np.isnan(data)
-                blocks.append((name, Y[ok, j] - data[ok], dY[ok, j]))
+                recorded[name] = gain * Y[:, j] + offset
+                D = np.zeros((int(ok.sum()), n))
+                D[:, self._physical] = gain * dY[ok, j]
+                if jg is not None:
+                    D[:, jg] = Y[ok, j] * self.unknowns[jg].dtheta_dphi(phi[jg])
+                if jo is not None:
+                    D[:, jo] = self.unknowns[jo].scale
+                blocks.append(Block(name, recorded[name][ok] - data[ok], D, th.t[ok]))
+            outputs.append(recorded)
         if self.static is not None:
             stiffness, dk = self._stiffness(p)
-            blocks.append((STATIC, stiffness * self.static.toe - self.static.force,
-                           np.outer(self.static.toe, dk @ S)))
+            D = np.zeros((len(self.static.toe), n))
+            D[:, self._physical] = np.outer(self.static.toe, dk @ S)
+            blocks.append(Block(STATIC, stiffness * self.static.toe - self.static.force, D,
+                                np.arange(len(self.static.toe), dtype=float)))
+        start = self.phi0()
+        for name in self.priors:
+            j = [u.name for u in self.unknowns].index(name)
+            row = np.zeros((1, n))
+            row[0, j] = 1.0
+            blocks.append(Block(PRIOR + name, np.array([phi[j] - start[j]]), row, np.zeros(1)))
         return blocks, outputs, stiffness
 
     def _replays(self, p, S):
@@ -311,7 +458,7 @@ def levenberg_marquardt(problem: Problem, phi: np.ndarray, free: np.ndarray | No
     for _ in range(s.max_iterations):
         Jf = search.at.J[:, free]
         g, H = Jf.T @ search.at.e, Jf.T @ Jf
-        if float(g @ (np.linalg.pinv(H) @ g)) < CHI2_TOL:     # a full Gauss-Newton step would gain nothing
+        if float(g @ (np.linalg.pinv(H) @ g)) < s.chi2_tol:     # a full Gauss-Newton step would gain nothing
             search.converged = True
             return search
         D = np.diag(np.maximum(np.diag(H), 1e-12 * max(float(np.max(np.diag(H))), 1e-300)))
@@ -352,7 +499,8 @@ def levenberg_marquardt(problem: Problem, phi: np.ndarray, free: np.ndarray | No
 def calibrate(model, throws: list[MeasuredThrow], fit, start: SwitchParameters | None = None,
               static: StaticData | None = None, noise: dict | None = None, settings: Settings = Settings(),
               progress=None) -> Calibration:
-    """Fit the parameters ``fit`` (names) to the throws and static data; returns a Calibration.
+    """Fit the parameters ``fit`` (names; sensor terms as "offset:current", "gain:toe_a") to the
+    throws and static data; returns a Calibration (with its adequacy: whether it explains the data).
 
     Raises ParameterError for a parameter with no influence on the data, ConvergenceError if
     the search does not converge (nothing of a half-done fit is returned).
@@ -370,31 +518,88 @@ def calibrate(model, throws: list[MeasuredThrow], fit, start: SwitchParameters |
                      + (f" and {static.source}" if static is not None else "")
                      + f": {len(first.e)} residuals, chi2 {first.chi2:.6g} at the start")
         problem.start_workers()
-        search = levenberg_marquardt(problem, phi, first=first, progress=progress)
-        iterations = search.iterations
-        for _ in range(settings.noise_rounds):
-            if not search.converged:
-                break
-            updated = _noise_from_residuals(problem, search.at.blocks)
-            change = max(abs(updated[s] / problem.noise[s] - 1) for s in updated) if updated else 0.0
-            problem.noise.update(updated)
-            # refit under the new weights (free when the optimum has not moved: the first
-            # Gauss-Newton check ends it), so the estimates are the optimum of the noise reported
-            search = levenberg_marquardt(problem, search.phi, first=search.at.weighted(problem.noise))
-            iterations += search.iterations
-            if progress:
-                progress(f"noise re-estimated (largest change {100 * change:.2g} %); refit")
-            if change < 0.01:
-                break
+        search, searches = best_search(problem, phi, first, progress)
+        if static is not None and STATIC not in (noise or {}) and search.converged:
+            search = _static_noise(problem, search, progress)
         if not search.converged:
             raise ConvergenceError(f"calibrate: the fit did not converge in {settings.max_iterations} iterations "
                                    f"(last estimates: {_format(problem, search.phi)}); try other starting values "
                                    "(--params) or fewer parameters")
-        result = summarise(problem, search.phi, search.at, iterations)
+        result = summarise(problem, search.phi, search.at, sum(s["iterations"] for s in searches))
     finally:
         problem.close()
+    result.searches = searches
+    result.warnings = _warnings(problem, noise)
     result.wall_s = time.perf_counter() - wall
     return result
+
+
+def _static_noise(problem: Problem, search: _Search, progress=None) -> _Search:
+    """Static data (a few rows, no time series to take differences of) carry no noise level of
+    their own: unless given, it is the regression estimate sigma^2 = RSS / (N_F - n N_F / N), and
+    the fit is repeated under it until it settles."""
+    for _ in range(4):
+        block = next(b for b in search.at.blocks if b.signal == STATIC)
+        n_total = sum(len(b.residual) for b in search.at.blocks)
+        dof = len(block.residual) * (1 - len(problem.unknowns) / n_total)
+        level = math.sqrt(float(block.residual @ block.residual) / dof) if dof > 0 else 0.0
+        if level <= 0:
+            return search
+        change = abs(level / problem.noise[STATIC] - 1)
+        problem.noise[STATIC] = level
+        search = levenberg_marquardt(problem, search.phi, first=search.at.weighted(problem.noise))
+        if progress:
+            progress(f"static data's noise from their residuals: {level:.4g} N; refit")
+        if change < 0.01:
+            break
+    return search
+
+
+def _warnings(problem: Problem, noise: dict | None) -> list[str]:
+    """What the user should know about the fit beyond its numbers."""
+    out = []
+    if problem.static is not None and STATIC not in (noise or {}):
+        out.append("the static data's noise was estimated from their own residuals (no repeated measurements): "
+                   "their adequacy is not tested; give --noise force=STD to test it")
+    stepped = [th.source for th in problem.throws if th.supply.tolerance == 0.0]
+    if stepped and "R_m" in [u.name for u in problem.unknowns]:
+        out.append(f"no supply voltage recorded in {', '.join(stepped)}: the fitted R_m includes the supply's "
+                   "internal resistance and the leads' (record the voltage at the machine to separate them)")
+    return out
+
+
+def best_search(problem: Problem, phi: np.ndarray, first: Evaluation, progress=None) -> tuple[_Search, list[dict]]:
+    """The search from phi, and, if it ends at a bound or does not explain the data, a staged one
+    (the sensor terms and the better-determined half of the parameters first, then all) from the
+    same start: the converged one of lower chi^2 (and a log of both)."""
+    direct = levenberg_marquardt(problem, phi, first=first, progress=progress)
+    log = [{"search": "direct", "chi2": direct.at.chi2, "iterations": direct.iterations,
+            "converged": direct.converged}]
+    physical = np.array([u.kind == "parameter" for u in problem.unknowns])
+    if not problem.settings.staged or physical.sum() < 2 or (direct.converged and _explains(problem, direct)):
+        return direct, log
+    se = np.sqrt(np.diag(np.linalg.pinv(first.J.T @ first.J)))
+    order = np.argsort(np.where(physical, se, -np.inf))        # sensor terms first, then the best determined
+    free = np.zeros(len(phi), bool)
+    free[order[:int((~physical).sum()) + max(1, int(physical.sum()) // 2)]] = True
+    if progress:
+        progress("the direct search ended " + ("at a bound" if direct.converged else "unconverged")
+                 + " or without explaining the data; a staged search: "
+                 + ", ".join(u.name for u, f in zip(problem.unknowns, free, strict=True) if f) + " first")
+    stage = levenberg_marquardt(problem, phi, free, first=first, progress=progress)
+    staged = levenberg_marquardt(problem, stage.phi, first=stage.at, progress=progress)
+    log.append({"search": "staged", "chi2": staged.at.chi2, "iterations": stage.iterations + staged.iterations,
+                "converged": staged.converged})
+    runs = [r for r in (direct, staged) if r.converged] or [direct]
+    return min(runs, key=lambda r: r.at.chi2), log
+
+
+def _explains(problem: Problem, search: _Search) -> bool:
+    """Whether a search's end lies inside every bound and explains every channel."""
+    lo, hi = np.array([u.lo for u in problem.unknowns]), np.array([u.hi for u in problem.unknowns])
+    inside = not np.any(np.isclose(search.phi, lo) | np.isclose(search.phi, hi))
+    channels = adequacy(search.at.residuals_by_channel(), problem.noise, problem.resolution)
+    return inside and all(c.adequate for c in channels.values())
 
 
 def _check_influence(problem: Problem, J: np.ndarray) -> None:
@@ -405,30 +610,13 @@ def _check_influence(problem: Problem, J: np.ndarray) -> None:
                                  f"(its sensitivity is {norm:.1e}); it cannot be fitted from these measurements")
 
 
-def _noise_from_residuals(problem: Problem, blocks) -> dict:
-    n_total = sum(len(r) for _, r, _ in blocks)
-    rss, count = {}, {}
-    for name, r, _ in blocks:
-        rss[name] = rss.get(name, 0.0) + float(r @ r)
-        count[name] = count.get(name, 0) + len(r)
-    n_par = len(problem.unknowns)
-    out = {}
-    for name in rss:
-        if name in problem.fixed_noise:
-            continue
-        dof = count[name] - n_par * count[name] / n_total
-        if dof > 0 and rss[name] > 0:
-            out[name] = math.sqrt(rss[name] / dof)
-    return out
-
-
 def _format(problem: Problem, phi) -> str:
     return ", ".join(f"{u.name} = {u.to_theta(f):.6g}" for u, f in zip(problem.unknowns, phi, strict=True))
 
 
 def summarise(problem: Problem, phi, at: Evaluation, iterations: int, converged: bool = True) -> Calibration:
-    """Estimates, covariance, intervals, correlation and identifiability at phi (evaluated: ``at``)."""
-    e, J, blocks = at.e, at.J, at.blocks
+    """Estimates, covariance, intervals, correlation, identifiability and adequacy at phi (evaluated: ``at``)."""
+    e, J = at.e, at.J
     names = [u.name for u in problem.unknowns]
     _, sv, Vt = np.linalg.svd(J, full_matrices=False)
     inv_sv = 1.0 / np.maximum(sv, 1e-150)                 # a zero singular value: a variance of 1e300
@@ -453,15 +641,44 @@ def summarise(problem: Problem, phi, at: Evaluation, iterations: int, converged:
                                  "std_error": float(inv_sv[k]) if inv_sv[k] < MAX_SE else None})
             involved |= {n for n, c in zip(names, v, strict=True) if abs(c) >= INVOLVED}
     unidentifiable = [n for n, s in zip(names, se_phi, strict=True) if s > MAX_LN_ERROR or n in involved]
-    rmse, counts = {}, {}
-    for name, r, _ in blocks:
-        rmse[name] = rmse.get(name, 0.0) + float(r @ r)
-        counts[name] = counts.get(name, 0) + len(r)
-    rmse = {n: math.sqrt(v / counts[n]) for n, v in rmse.items()}
-    return Calibration(names, estimates, std_errors, ci95, correlation, rmse, dict(problem.noise), iterations,
+    noise = {s: v for s, v in problem.noise.items() if not s.startswith(PRIOR)}
+    channels = adequacy(at.residuals_by_channel(), noise, problem.resolution)
+    rmse = {name: c.rms_residual for name, c in channels.items()}          # without the outliers
+    return Calibration(names, estimates, std_errors, ci95, correlation, rmse, noise, iterations,
                        converged, unidentifiable, combinations, [float(s) for s in sv], float(e @ e), len(e),
                        problem.switch_parameters(phi), at_bounds, fitted=at.outputs, static_stiffness=at.stiffness,
-                       phi=np.array(phi), phi_covariance=cov)
+                       phi=np.array(phi), phi_covariance=cov, adequacy=channels,
+                       determined=determined_pairs(problem.unknowns, phi, Vt, inv_sv, correlation))
+
+
+def determined_pairs(unknowns_: list[Unknown], phi, Vt: np.ndarray, inv_sv: np.ndarray,
+                     correlation: np.ndarray) -> list[dict]:
+    """Each pair correlated beyond STRONG as the combination a phi_i + b phi_j of least variance
+    (the data's direction; scaled so its largest coefficient is 1), with its value and 95 % interval
+    (in theta: prod theta^c for logarithmic parameters). The variance is taken over the directions
+    the data bound (standard error below MAX_SE): an unbounded direction (E / I from static data
+    alone) would swamp the pair's covariance in rounding, and the combination is then the one
+    direction of the pair that is bounded."""
+    bounded = inv_sv < MAX_SE
+    cov = (Vt[bounded].T * inv_sv[bounded] ** 2) @ Vt[bounded]
+    out = []
+    for i, j in zip(*np.triu_indices(len(unknowns_), 1), strict=True):
+        if abs(correlation[i, j]) <= STRONG:
+            continue
+        values, vectors = np.linalg.eigh(cov[np.ix_([i, j], [i, j])])
+        k = 1 if values[0] <= 1e-12 * values[1] else 0       # a pair with one bounded direction: that one
+        v = vectors[:, k]
+        c = v / v[np.argmax(np.abs(v))]
+        se = math.sqrt(max(values[k], 0.0)) / float(np.max(np.abs(v)))
+        centre = float(c @ phi[[i, j]])
+        log = unknowns_[i].log and unknowns_[j].log
+        show = math.exp if log else float
+        out.append({"parameters": [unknowns_[i].name, unknowns_[j].name], "correlation": float(correlation[i, j]),
+                    "coefficients": [float(c[0]), float(c[1])],
+                    "expression": _expression([unknowns_[i], unknowns_[j]], c),
+                    "value": show(centre), "std_error": se,
+                    "ci95": [show(centre - Z95 * se), show(centre + Z95 * se)]})
+    return out
 
 
 def _expression(unknowns, v) -> str:

@@ -3,11 +3,20 @@ of the estimates, and a likelihood profile (matplotlib figures; the caller saves
 
 from __future__ import annotations
 
+import textwrap
 from pathlib import Path
 
 import numpy as np
 
 UNIT_SCALE = {"m": (1e3, "mm"), "m/s": (1e3, "mm/s")}
+MAX_INCHES = 15.0     # a figure's longest side: 1800 px at the 120 dpi figures are saved at (save_figure)
+CHARS_PER_INCH = 11   # characters of a 10-point title per inch of figure width
+SIGNAL_UNITS = {"current": "A", "toe_a": "m", "toe_b": "m", "supply_voltage": "V", "actuator_force": "N"}
+
+
+def _size(width: float, height: float) -> tuple[float, float]:
+    """(width, height) in inches, each at most MAX_INCHES (a long figure is squeezed, not cropped)."""
+    return min(width, MAX_INCHES), min(height, MAX_INCHES)
 
 
 def fit_figure(result, throws, static=None):
@@ -17,7 +26,7 @@ def fit_figure(result, throws, static=None):
     signals = list(dict.fromkeys(s for th in throws for s in th.signals))
     columns = len(throws) + (static is not None)
     rows = 2 * max(len(signals), 1)
-    fig, axes = plt.subplots(rows, columns, figsize=(4.2 * columns, 2.3 * rows),
+    fig, axes = plt.subplots(rows, columns, figsize=_size(4.2 * columns, 2.3 * rows),
                              squeeze=False, sharex="col")
     for c, (th, fitted) in enumerate(zip(throws, result.fitted, strict=True)):
         for r, name in enumerate(signals):
@@ -59,8 +68,8 @@ def fit_figure(result, throws, static=None):
             ax.grid(alpha=0.3)
         for ax in axes[2:, c]:
             ax.set_visible(False)
-    fig.suptitle("Measured and fitted: " + ", ".join(f"{n} = {v:.5g}" for n, v in result.estimates.items()),
-                 fontsize=10)
+    title = "Measured and fitted: " + ", ".join(f"{n} = {v:.5g}" for n, v in result.estimates.items())
+    fig.suptitle(textwrap.fill(title, int(CHARS_PER_INCH * fig.get_size_inches()[0])), fontsize=10)
     fig.tight_layout()
     return fig
 
@@ -75,7 +84,7 @@ def correlation_figure(result):
     """The correlation matrix of the estimates as a heat map (-1 .. 1), the value in each cell."""
     from ..plotting import plt
     n = len(result.names)
-    fig, ax = plt.subplots(figsize=(1.2 * n + 2.5, 1.0 * n + 1.8))
+    fig, ax = plt.subplots(figsize=_size(1.2 * n + 2.5, 1.0 * n + 1.8))
     image = ax.imshow(result.correlation, vmin=-1, vmax=1, cmap="RdBu_r")
     ax.set_xticks(range(n), result.names, rotation=45, ha="right")
     ax.set_yticks(range(n), result.names)
@@ -96,16 +105,26 @@ def profile_figure(profiles: dict):
     profile and Wald intervals."""
     from ..plotting import plt
     from .estimate import CHI2_95
-    fig, axes = plt.subplots(1, len(profiles), figsize=(4.5 * len(profiles), 3.4), squeeze=False)
+    fig, axes = plt.subplots(1, len(profiles), figsize=_size(4.5 * len(profiles), 3.4), squeeze=False)
     for ax, (name, prof) in zip(axes[0], profiles.items(), strict=True):
         ax.plot(prof["values"], prof["delta_chi2"], "o-", label="profile")
         ax.axhline(CHI2_95, color="k", ls=":", lw=0.8, label="95 % (3.84)")
         for bound in prof["wald_ci95"]:
             ax.axvline(bound, color="C3", ls="--", lw=0.8)
-        ax.set_xlabel(name)
-        ax.set_ylabel("delta chi^2")
+        ax.set_xlabel(f"{name} [{parameter_unit(name)}]")
+        ax.set_ylabel("delta chi^2 [-]")
         ax.set_title(f"{name}: Wald interval (dashed) vs profile", fontsize=9)
         ax.grid(alpha=0.3)
         ax.legend(fontsize=8)
     fig.tight_layout()
     return fig
+
+
+def parameter_unit(name: str) -> str:
+    """The unit of a fitted quantity: a model parameter's own; a sensor offset's is its signal's, a
+    gain is a ratio."""
+    from ..parameters import describe
+    kind, _, signal = name.partition(":")
+    if signal:
+        return SIGNAL_UNITS.get(signal, "-") if kind == "offset" else "-"
+    return next((row["unit"] for row in describe() if row["name"] == name), "-")

@@ -1,24 +1,22 @@
 """A measured throw replayed through the model: its supply voltage as the input, the model's outputs
 at the sample times, and their sensitivities to the fitted parameters.
 
-The measured supply voltage is the input, so the supervisor's cut-off in the recording needs no
-modelling: where the supply falls to zero for good after switch-on, the motor circuit opens there
-(armature through R_brake), as simulate() opens it. The voltage is compressed into a few linear
-pieces first (``compress_supply``): each knot of the input restarts the integrator, and a
-measured voltage has one per sample.
+The measured supply voltage is the input (``supply``: compressed into a few linear pieces, its
+switch-on and cut-off placed between samples), so the supervisor's cut-off needs no modelling.
 
 The model is integrated on a uniform grid at the recording's median sample interval, starting at
 its first sample, plus every knot of the supply; a sample on that grid reads it, a sample off it
 (irregular sampling) is interpolated by a cubic through the four nearest grid times of its supply
-piece. The recording must start with the switch at rest, as simulate() does (the model's rest
-state, zero supply); a missing sample (NaN) is left out of the fit, a gap is integrated through.
+piece. The recording must start where simulate() starts a throw, before switch-on: at rest for a
+normal throw, at the normal end for a reverse one (the direction is found from where the toes
+start); a missing sample (NaN) is left out of the fit, a gap is integrated through. A throw is
+replayed in its direction: the drives' relay set, the supply given in the throw direction.
 """
 
 from __future__ import annotations
 
-import functools
-import itertools
 from dataclasses import dataclass, field
+from types import SimpleNamespace
 
 import numpy as np
 
@@ -30,180 +28,20 @@ from ..forward_sensitivity import (
     balanced_seeds,
     sensitivity_size,
 )
-from ..supervisor import VoltageProfile
+from ..model import as_direction
+from ..supervisor import SUPPLY_LIMIT_V
+from .noise import noise_level
+from .supply import SupplyProfile, compress_supply, locate_cut_off, locate_switch_on, step_supply
 
 SUPPLY = "supply_voltage"
-NOT_FITTED = (SUPPLY, "power")      # the input itself, and a product of it with the current
-SMOOTHING = 11                      # samples of the moving average the supply's knots are chosen on
+MEASURABLE = ("current", "toe_a", "toe_b", "actuator_force")   # what a logger records beside the supply
+PHYSICAL_LIMIT = 10.0               # a sample further than this many ranges outside its channel's is refused
+STALL_VOLTAGE = SUPPLY_LIMIT_V      # V: the stall current's voltage when no supply is recorded
+MAX_SAMPLE_INTERVAL = 0.02          # s: a recording sampled more slowly than 50 Hz cannot show a throw
+REST_TOLERANCE = 0.1                # a toe within this fraction of the stroke of its start counts as at rest
 CALL_SIZES = (256, 1024, 2048)      # intervals per integrator call (each size is built once)
+END_STATE_STEP = 1e-6              # relative step of the end state's central differences
 ON_GRID = 1e-6                      # a time within this fraction of the interval of a grid time is on it
-
-
-# ----------------------------------------------------------------------------- noise
-def noise_level(t: np.ndarray, y: np.ndarray) -> float:
-    """Standard deviation of white noise on a smooth signal, from its second differences.
-
-    d_i = y_{i+1} - 2 y_i + y_{i-1} over evenly spaced valid samples has variance 6 sigma^2 for
-    white noise, and a smooth signal's own second difference (y'' dt^2) is far smaller except at
-    a few fast transients, which the median absolute deviation ignores.
-    """
-    ok = ~np.isnan(y)
-    t, y = t[ok], y[ok]
-    if len(y) < 5:
-        return 0.0
-    dt = np.diff(t)
-    even = np.abs(dt[1:] - dt[:-1]) <= 1e-6 * np.median(dt)
-    d = (y[2:] - 2 * y[1:-1] + y[:-2])[even]
-    if len(d) < 3:
-        return 0.0
-    return float(1.4826 * np.median(np.abs(d - np.median(d))) / np.sqrt(6.0))
-
-
-# ----------------------------------------------------------------------------- the supply
-@dataclass
-class SupplyProfile:
-    """The replayed supply: knots (t_i, V_i) joined linearly, a jump where two knots share a time,
-    and the time the motor circuit opens (None: it stays closed).
-
-    tolerance: how far from the smoothed measurement the line may be [V]; max_error, rms_error: of
-    the line against the raw samples [V] (at a jump, a sample belongs to the side whose level it shows).
-    """
-
-    times: np.ndarray
-    values: np.ndarray
-    off_at: float | None
-    tolerance: float
-    max_error: float = 0.0
-    rms_error: float = 0.0
-
-    def pieces(self, t_end: float) -> list[tuple[float, float, float, float, float]]:
-        """Linear pieces (start, end, voltage at start, slope, on) covering [times[0], t_end]."""
-        cuts = sorted(set(self.times[self.times < t_end]) | {t_end})
-        if self.off_at is not None and self.off_at < t_end:
-            cuts = sorted(set(cuts) | {self.off_at})
-        out = []
-        for a, b in itertools.pairwise(cuts):
-            va, vb = self.value_right(a), self.value_left(b)
-            on = 0.0 if self.off_at is not None and a >= self.off_at else 1.0
-            out.append((a, b, va, (vb - va) / (b - a), on))
-        return out
-
-    @functools.cached_property
-    def line(self) -> VoltageProfile:
-        """The knots as the simulation reads a supply (value_left, value_right at a jump)."""
-        return VoltageProfile(self.times, self.values)
-
-    def value_right(self, t: float) -> float:
-        return self.line.value_right(t)
-
-    def value_left(self, t: float) -> float:
-        return self.line.value_left(t)
-
-    def sampled(self, t: np.ndarray) -> np.ndarray:
-        """The replayed voltage at sample times (a sample at a jump shows the level before it)."""
-        return np.array([self.value_left(ti) for ti in t])
-
-
-def compress_supply(t: np.ndarray, v: np.ndarray, tolerance: float | None = None) -> SupplyProfile:
-    """A few linear pieces through a measured supply voltage, within ``tolerance`` of it smoothed.
-
-    tolerance [V]: default three times the voltage's noise level (``noise_level``) and at least
-    0.1 % of its largest value. Jumps (a change of more than ten tolerances and 5 % of the largest
-    value from one sample to the next) are kept as jumps at the last sample that shows the old
-    level (where simulate() puts them). Each stretch between jumps is smoothed by a centred
-    moving average of SMOOTHING samples (noise falls by its square root), its knots chosen by
-    Douglas-Peucker on the smoothed samples, the knot values fitted by least squares to the raw
-    samples, and knots added until every smoothed sample is within the tolerance. A stretch within
-    the tolerance of zero is exactly zero. The motor circuit opens at the start of the last zero
-    stretch after switch-on. The profile's max_error and rms_error are against the raw samples.
-    """
-    ok = ~np.isnan(v)
-    t, v = np.asarray(t, dtype=float)[ok], np.asarray(v, dtype=float)[ok]
-    if len(t) < 2:
-        raise ParameterError("supply voltage: fewer than two valid samples")
-    peak = float(np.max(np.abs(v)))
-    if tolerance is None:
-        tolerance = max(3.0 * noise_level(t, v), 1e-3 * peak, 1e-9)
-    elif not (isinstance(tolerance, int | float) and tolerance > 0):
-        raise ParameterError(f"supply tolerance = {tolerance!r} V must be > 0")
-    jump = max(10 * tolerance, 0.05 * peak)
-    breaks = np.flatnonzero(np.abs(np.diff(v)) > jump)          # a jump between samples k and k+1
-    starts, ends = np.r_[0, breaks + 1], np.r_[breaks, len(t) - 1]
-    times, values, zero = [], [], []
-    for a, b in zip(starts, ends, strict=True):
-        kt, kv = _fit_stretch(t[a:b + 1], v[a:b + 1], tolerance)
-        if np.all(np.abs(_smoothed(v[a:b + 1])) <= tolerance):
-            kv = np.zeros_like(kv)
-        if a > 0:                                                  # the jump at the previous stretch's end
-            kt[0] = t[a - 1]
-        times += list(kt)
-        values += list(kv)
-        zero.append(bool(np.all(kv == 0)))
-    times, values = np.array(times), np.array(values)
-    off_at = None
-    if zero[-1] and not all(zero):
-        last = len(starts) - 1
-        while last > 0 and zero[last - 1]:
-            last -= 1
-        if last > 0:
-            off_at = float(t[starts[last] - 1])
-    profile = SupplyProfile(times, values, off_at, float(tolerance))
-    error = profile.sampled(t) - v
-    profile.max_error, profile.rms_error = float(np.max(np.abs(error))), float(np.sqrt(np.mean(error**2)))
-    return profile
-
-
-def _smoothed(v: np.ndarray, window: int | None = None) -> np.ndarray:
-    """Centred moving average over ``window`` samples (fewer, still centred, near the ends)."""
-    window = SMOOTHING if window is None else window
-    half = min(window // 2, (len(v) - 1) // 2)
-    if half == 0:
-        return v.copy()
-    c = np.r_[0.0, np.cumsum(v)]
-    i = np.arange(len(v))
-    reach = np.minimum(np.minimum(i, len(v) - 1 - i), half)
-    return (c[i + reach + 1] - c[i - reach]) / (2 * reach + 1)
-
-
-def _fit_stretch(t: np.ndarray, v: np.ndarray, tol: float) -> tuple[np.ndarray, np.ndarray]:
-    """Knots of a continuous piecewise-linear least-squares fit within tol of every smoothed sample."""
-    if len(t) == 1:
-        return t.copy(), v.copy()
-    smooth = _smoothed(v)
-    knots = sorted(_douglas_peucker(t, smooth, tol))
-    while True:
-        idx = np.array(knots)
-        values = _least_squares_knots(t, v, idx)
-        error = np.abs(np.interp(t, t[idx], values) - smooth)
-        worst = int(np.argmax(error))
-        if error[worst] <= tol or worst in knots:
-            return t[idx], values
-        knots = sorted({*knots, worst})
-
-
-def _douglas_peucker(t, v, tol) -> set[int]:
-    keep, stack = {0, len(t) - 1}, [(0, len(t) - 1)]
-    while stack:
-        a, b = stack.pop()
-        if b - a < 2:
-            continue
-        line = v[a] + (v[b] - v[a]) * (t[a + 1:b] - t[a]) / (t[b] - t[a])
-        k = int(np.argmax(np.abs(v[a + 1:b] - line))) + a + 1
-        if abs(v[k] - line[k - a - 1]) > tol:
-            keep.add(k)
-            stack += [(a, k), (k, b)]
-    return keep
-
-
-def _least_squares_knots(t, v, idx) -> np.ndarray:
-    """Values at the knots t[idx] of the continuous piecewise-linear least-squares fit (hat functions)."""
-    tk = t[idx]
-    seg = np.clip(np.searchsorted(tk, t, side="right") - 1, 0, len(tk) - 2)
-    w = (t - tk[seg]) / (tk[seg + 1] - tk[seg])
-    A = np.zeros((len(t), len(tk)))
-    A[np.arange(len(t)), seg] = 1 - w
-    A[np.arange(len(t)), seg + 1] += w
-    return np.linalg.lstsq(A, v, rcond=None)[0]
 
 
 # ----------------------------------------------------------------------------- a measured throw
@@ -223,6 +61,7 @@ class MeasuredThrow:
     supply: SupplyProfile
     units: dict[str, str] = field(default_factory=dict)
     metadata: dict = field(default_factory=dict)
+    direction: str = "normal"
 
     @property
     def t_end(self) -> float:
@@ -230,21 +69,30 @@ class MeasuredThrow:
 
 
 def measured_throw(recording, model, signals=None, voltage: float | None = None, t_step: float | None = None,
-                   tolerance: float | None = None, t_off: float | None = None) -> MeasuredThrow:
+                   tolerance: float | None = None, t_off: float | None = None,
+                   direction: str | None = None) -> MeasuredThrow:
     """Prepare a recording (``switch_casadi.recording.Recording``) for fitting ``model``.
 
-    signals: the outputs to fit (default every model output in the recording except the supply
-    voltage and the power). The supply comes from the recording's supply_voltage column, or, if
-    it has none, from ``voltage``: a step at ``t_step`` (default the first sample), cut off at
-    ``t_off`` (default: found in the current, ``cut_off_in_current``).
+    signals: the outputs to fit (default the MEASURABLE ones the recording has: what a logger
+    records, never a contact force or a penetration a simulate --out file also carries). The
+    supply comes from the recording's supply_voltage column, or, if it has none, from
+    ``voltage``: a step at ``t_step`` (default the first sample), cut off at ``t_off`` (default:
+    found in the current, ``supply.cut_off_in_current``). direction: "normal", "reverse" or None (found
+    from where the toes start, else the run's metadata, else the current's sign:
+    ``throw_direction``). Samples beyond PHYSICAL_LIMIT times a channel's physical range are
+    refused naming the row (``check_physical``); the recording must start at rest (``check_at_rest``).
     """
     t = np.asarray(recording.t, dtype=float)
     if "current" not in recording.signals:
         raise ParameterError(f"{recording.source}: no 'current' column (time and current are required)")
     if len(t) < 3:
         raise ParameterError(f"{recording.source}: fewer than three samples")
-    available = [n for n in recording.signals if n in model.outputs and n not in NOT_FITTED]
-    names = available if signals is None else list(signals)
+    interval = float(np.median(np.diff(t)))
+    if interval > MAX_SAMPLE_INTERVAL:
+        raise ParameterError(f"{recording.source}: samples every {interval:.4g} s ({1 / interval:.3g} Hz); a throw "
+                             f"needs at least {1 / MAX_SAMPLE_INTERVAL:g} Hz (its inrush lasts L_m / R_m, a few ms). "
+                             "Is the time in ms under a [s] header?")
+    names = default_signals(recording, model) if signals is None else list(signals)
     for name in names:
         if name not in model.outputs:
             raise ParameterError(f"signal {name!r} is not a model output; outputs: {', '.join(model.outputs)}")
@@ -255,59 +103,119 @@ def measured_throw(recording, model, signals=None, voltage: float | None = None,
             raise ParameterError(f"{SUPPLY} is the replayed input, not a signal to fit")
         if np.all(np.isnan(recording.signals[name])):
             raise ParameterError(f"{recording.source}: column {name!r} has no valid sample")
+    check_physical(recording, model)
+    direction = throw_direction(recording, model) if direction is None else as_direction(direction).name
+    check_at_rest(recording, model, direction)
+    sign = as_direction(direction).sign
+    current = np.asarray(recording.signals["current"], dtype=float)
     if SUPPLY in recording.signals:
-        supply = compress_supply(t, recording.signals[SUPPLY], tolerance)
+        supply = compress_supply(t, _polarity(recording.signals[SUPPLY]) * recording.signals[SUPPLY], tolerance)
+        supply = locate_switch_on(supply, t, sign * current, model, direction)
+        supply = locate_cut_off(supply, t, sign * current, model.params)
     elif voltage is not None:
-        supply = _step_supply(t, np.asarray(recording.signals["current"], dtype=float), float(voltage), t_step, t_off)
+        supply = step_supply(t, sign * current, float(voltage), t_step, t_off)
     else:
         raise ParameterError(f"{recording.source}: no supply_voltage column; give the supply voltage (--voltage) "
                              "and its step time (--t-step)")
     signals_ = {n: np.asarray(recording.signals[n], dtype=float) for n in names}
     noise = {n: noise_level(t, y) for n, y in signals_.items()}
-    current = np.asarray(recording.signals["current"], dtype=float)
-    _check_at_rest(recording.source, current, noise_level(t, current))
     units = {n: model.outputs.units[n] for n in names}
-    return MeasuredThrow(str(recording.source), t, signals_, noise, supply, units, dict(recording.metadata))
+    return MeasuredThrow(str(recording.source), t, signals_, noise, supply, units,
+                         {**recording.metadata, "unused_columns": unused_columns(recording, names)}, direction)
 
 
-def _step_supply(t, current, voltage: float, t_step, t_off) -> SupplyProfile:
-    step_at = t[0] if t_step is None else float(t_step)
-    if not t[0] <= step_at < t[-1]:
-        raise ParameterError(f"t_step = {step_at!r} s lies outside the recording ({t[0]:g} .. {t[-1]:g} s)")
-    off = cut_off_in_current(t, current, step_at) if t_off is None else float(t_off)
-    if off is not None and not step_at < off <= t[-1]:
-        raise ParameterError(f"t_off = {off!r} s must lie after the step ({step_at:g} s) and within the recording")
-    return SupplyProfile(np.array([t[0], step_at, step_at]), np.array([0.0, 0.0, voltage]), off, 0.0)
+def unused_columns(recording, fitted) -> list[str]:
+    """The file's columns that neither a fit (``fitted`` signals) nor the replay (time, supply) reads."""
+    headers = recording.metadata.get("headers", {})
+    return [*recording.metadata.get("unused_columns", []),
+            *(headers.get(n, n) for n in recording.signals if n not in fitted and n != SUPPLY)]
 
 
-def cut_off_in_current(t: np.ndarray, current: np.ndarray, t_step: float) -> float | None:
-    """When the motor circuit opened, from the current alone: the sample before its largest fall
-    from one sample to the next after the inrush peak. At a cut-off the armature current collapses
-    within L_m/R_m (4 ms), and reverses where the armature is shorted; during a throw it changes
-    slowly. None if no fall exceeds ten noise levels and 10 % of the peak (no cut-off recorded)."""
-    ok = ~np.isnan(current)
-    t, i = t[ok], current[ok]
-    after = np.flatnonzero(t > t_step)
-    if len(after) < 3:
-        return None
-    peak = after[0] + int(np.argmax(i[after]))
-    falls = -np.diff(i[peak:])
-    if len(falls) == 0:
-        return None
-    k = int(np.argmax(falls))
-    if falls[k] < max(10 * noise_level(t, i), 0.1 * float(np.max(np.abs(i)))):
-        return None
-    return float(t[peak + k])
+def default_signals(recording, model) -> list[str]:
+    """The recorded channels a logger measures (MEASURABLE, and each drive's force), in the file's order."""
+    measurable = {*MEASURABLE, *(f"act{j}.force" for j in range(len(model.actuators)))}
+    return [n for n in recording.signals if n in measurable and n in model.outputs]
 
 
-def _check_at_rest(source: str, current: np.ndarray, noise: float) -> None:
-    """The replay starts from the model's rest state: the first valid current sample must be zero
-    (within five noise levels, or 5 % of the largest current)."""
-    valid = current[~np.isnan(current)]
-    first, peak = float(valid[0]), float(np.max(np.abs(valid)))
-    if abs(first) > max(5 * noise, 0.05 * peak):
-        raise ParameterError(f"{source}: the current is {first:.4g} A at the first sample; a recording must start "
-                             "with the switch at rest (record from before switch-on)")
+def _polarity(v: np.ndarray) -> float:
+    """+1, or -1 for a supply recorded with the relay's polarity of a reverse throw (mostly negative)."""
+    return -1.0 if np.nansum(v) < 0 else 1.0
+
+
+def throw_direction(recording, model) -> str:
+    """Which way a recorded throw goes: "reverse" where a toe starts near the normal end (toe at the
+    stroke), "normal" near the reverse end (0); without toes, the run's metadata, else the sign of
+    the current's largest sample (the relay reverses the motor)."""
+    stroke = model.params.stroke
+    for name in ("toe_a", "toe_b"):
+        if name in recording.signals and np.any(recording.valid(name)):
+            first = float(recording.signals[name][recording.valid(name)][0])
+            return "reverse" if abs(first - stroke) < abs(first) else "normal"
+    events = recording.metadata.get("events") or {}
+    if events.get("direction") in ("normal", "reverse"):
+        return events["direction"]
+    current = np.asarray(recording.signals["current"], dtype=float)
+    return "reverse" if current[np.nanargmax(np.abs(current))] < 0 else "normal"
+
+
+def physical_ranges(model, recording) -> dict[str, tuple[float, float, str]]:
+    """Each channel's physical range (lo, hi, why) for ``model``: the current within the stall
+    current at the largest recorded (or STALL_VOLTAGE) supply, either sign; a toe within its travel,
+    from the reverse end (0) to the stroke; the supply within the supply range of the model."""
+    p = model.params
+    supply = recording.signals.get(SUPPLY)
+    volts = float(np.nanmax(np.abs(supply))) if supply is not None and np.any(~np.isnan(supply)) else STALL_VOLTAGE
+    stall = max(volts, 1.0) / p.R_m * len(model.actuators)
+    travel = (0.0, p.stroke, f"0 .. {p.stroke * 1e3:g} mm (the toe's travel)")
+    return {"current": (-stall, stall, f"+-{stall:.4g} A (the stall current at {volts:.4g} V)"),
+            "toe_a": travel, "toe_b": travel,
+            SUPPLY: (-SUPPLY_LIMIT_V, SUPPLY_LIMIT_V, f"+-{SUPPLY_LIMIT_V:g} V (the model's supply range)")}
+
+
+def check_physical(recording, model) -> None:
+    """Refuse a sample that cannot be a measurement: further than PHYSICAL_LIMIT times its channel's
+    physical range from that range (e.g. a current of 1e300 A). A sample that is wrong but
+    plausible (inside that margin) is left to the fit's robust loss."""
+    for name, (lo, hi, why) in physical_ranges(model, recording).items():
+        if name not in recording.signals:
+            continue
+        y = np.asarray(recording.signals[name], dtype=float)
+        margin = PHYSICAL_LIMIT * (hi - lo)
+        bad = np.flatnonzero((y < lo - margin) | (y > hi + margin))
+        if bad.size:
+            k = int(bad[0])
+            unit = recording.units.get(name, "")
+            raise ParameterError(f"{recording.source}: {name}, row {k + 1} (t = {recording.t[k]:.6g} s): "
+                                 f"{y[k]:.6g} {unit} is not a measurement: it lies more than {PHYSICAL_LIMIT:g} "
+                                 f"widths outside the physical range {why} ({bad.size} such sample"
+                                 f"{'s' * (bad.size > 1)}); remove or blank it")
+
+
+def check_at_rest(recording, model, direction: str) -> None:
+    """A recording is replayed from the state a throw starts in (rest for a normal throw, the
+    normal end for a reverse one), before switch-on: at its first valid samples the current must
+    be zero (within five noise levels, or 5 % of the largest current) and each toe within
+    REST_TOLERANCE of the stroke of its start position. A recording that does not is refused,
+    naming where the motion was found."""
+    t = recording.t
+    current = np.asarray(recording.signals["current"], dtype=float)
+    valid = np.flatnonzero(~np.isnan(current))
+    first = int(valid[0])
+    stroke = model.params.stroke
+    start = 0.0 if direction == "normal" else stroke
+    toes = {n: float(recording.signals[n][recording.valid(n)][0]) for n in ("toe_a", "toe_b")
+            if n in recording.signals and np.any(recording.valid(n))}
+    limit = max(5 * noise_level(t, current), 0.05 * float(np.nanmax(np.abs(current))))
+    tolerance = REST_TOLERANCE * stroke
+    moving = [f"the current is {current[first]:.4g} A (at rest: within {limit:.3g} A of 0)"] \
+        if abs(current[first]) > limit else []
+    moving += [f"{n} is {y * 1e3:.4g} mm (at rest: within {tolerance * 1e3:g} mm of {start * 1e3:g} mm)"
+               for n, y in toes.items() if abs(y - start) > tolerance]
+    if moving:
+        still = [f"{n} {y * 1e3:.4g} mm" for n, y in toes.items() if abs(y - start) <= tolerance]
+        raise ParameterError(f"{recording.source}: motion at the first sample (t = {t[first]:.6g} s): "
+                             f"{'; '.join(moving)}{' (' + ', '.join(still) + ')' if still else ''}; a {direction} "
+                             "throw is replayed from rest before switch-on: record from before it (a pre-trigger)")
 
 
 # ----------------------------------------------------------------------------- the model on the grid
@@ -337,7 +245,8 @@ def _grid(model, throw: MeasuredThrow) -> _Grid:
         times[np.argmin(np.abs(times - k))] = k
     starts_of = np.array([a for a, *_ in pieces])
     piece = np.clip(np.searchsorted(starts_of, times[:-1], side="right") - 1, 0, len(pieces) - 1)
-    U = np.array([model.input_vector(pieces[j][2], pieces[j][3], on=pieces[j][4]) for j in piece])
+    U = np.array([model.input_vector(pieces[j][2], pieces[j][3], on=pieces[j][4], direction=throw.direction)
+                  for j in piece])
     starts = starts_of[piece]
     local = np.r_[0.0, times[1:] - starts]
     rows, weights = _reading(t, times, starts_of)
@@ -394,12 +303,30 @@ class Replay:
         dY = np.einsum("nr,nrmk->nmk", g.weights, dYm[g.rows]) * factors
         return Y, dY
 
+    def _start(self, p: np.ndarray, seeds: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The state the throw starts from and its sensitivities along the seeds: rest for a normal
+        throw (no parameter moves it); for a reverse one the normal end (model.end_state), which
+        moves with the blades' and the drive's stiffness: central differences of its linear solve.
+        The values are read as they are (a search may stand on the edge of a parameter's range)."""
+        m, k = self.model, self.integ.k
+        if self.throw.direction == "normal":
+            return m.rest_state(), np.zeros((len(m.states), k))
+
+        def end(q):
+            return m.end_state("normal", SimpleNamespace(**dict(zip(m.parameters, q, strict=True))))
+        Xs = np.zeros((len(m.states), k))
+        for j in np.flatnonzero(np.any(seeds != 0, axis=0)):
+            moved = np.flatnonzero(seeds[:, j])
+            h = END_STATE_STEP * np.min(np.where(p[moved] != 0, np.abs(p[moved]), 1.0) / np.abs(seeds[moved, j]))
+            Xs[:, j] = (end(p + h * seeds[:, j]) - end(p - h * seeds[:, j])) / (2 * h)
+        return end(p), Xs
+
     def _model_times(self, p, seeds):
         g, m = self.grid, self.model
         k = self.integ.k
         M = len(g.times) - 1
         Y, dY = np.empty((M + 1, len(self.names))), np.empty((M + 1, len(self.names), k))
-        x, Xs = m.rest_state(), np.zeros((len(m.states), k))
+        x, Xs = self._start(p, seeds)
         z, Zs = self.integ.consistent_start(0.0, x, Xs, g.U[0], p, seeds)
         y0, dy0 = self._outputs(np.array([0.0]), Trajectory(x[None], z[None], Xs[None], Zs[None]), g.U[0], p, seeds)
         Y[0], dY[0] = y0[0], dy0[0]

@@ -8,7 +8,24 @@ unit, range and source (description.py). It throws both ways: the input ``direct
 closing blade, and ``start`` picks the end position the states start at.
 """
 
-from .build import FmuBuildError, FmuExport, export_fmu
-from .functions import plant_functions
+from typing import TYPE_CHECKING
 
-__all__ = ["FmuBuildError", "FmuExport", "export_fmu", "plant_functions"]
+from .._lazy import lazy_exports
+
+_EXPORTS = {
+    "FmuBuildError": ".build",
+    "FmuExport": ".build",
+    "export_fmu": ".build",
+    "plant_functions": ".functions",
+}
+__all__ = [
+    "FmuBuildError",
+    "FmuExport",
+    "export_fmu",
+    "plant_functions",
+]
+__getattr__, __dir__ = lazy_exports(__name__, _EXPORTS)
+
+if TYPE_CHECKING:
+    from .build import FmuBuildError, FmuExport, export_fmu
+    from .functions import plant_functions

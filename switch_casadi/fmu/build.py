@@ -24,6 +24,7 @@ import subprocess
 import sys
 import tempfile
 import time
+import xml.etree.ElementTree as ET
 import zipfile
 from dataclasses import dataclass
 from importlib import resources
@@ -32,7 +33,7 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
-from ..errors import ParameterError, SwitchCasadiError
+from ..errors import OutputError, ParameterError, SwitchCasadiError
 from ..io import write_bytes_atomic
 from ..parameters import SwitchParameters
 from .description import N_EVENT_INDICATORS, SWITCH_ON_VOLTAGE, layout, model_description_xml
@@ -120,6 +121,23 @@ def export_fmu(model, path, params=None, *, start: str = "reverse", binary: bool
     by = {kind: [v.name for v in lay.variables if v.causality == kind] for kind in ("input", "output", "parameter")}
     return FmuExport(Path(path), guid, platform, start, len(model.states), by["input"], by["output"], by["parameter"],
                      N_EVENT_INDICATORS, len(data), time.perf_counter() - began)
+
+
+def check_replaceable(path, what: str = "FMU", force: bool = False) -> None:
+    """Refuse (OutputError) to replace an existing ``path`` that is not an FMU switch-casadi wrote,
+    unless ``force``: an export never overwrites another program's file by a slip of the --out."""
+    path = Path(path)
+    if force or not path.is_file():
+        return
+    try:
+        with zipfile.ZipFile(path) as archive:
+            root = ET.fromstring(archive.read("modelDescription.xml"))
+        ours = root.get("generationTool", "").startswith("switch-casadi")
+    except (OSError, KeyError, zipfile.BadZipFile, ET.ParseError):
+        ours = False
+    if not ours:
+        raise OutputError(f"{what} {str(path)!r} exists and is not an FMU switch-casadi wrote; refusing to replace it "
+                          "(--force to replace it)")
 
 
 def _write_sources(folder: Path, functions, headers: Path) -> dict[str, bytes]:
@@ -233,6 +251,10 @@ def _config_header(lay, guid: str, functions) -> str:
         _array("double", "STATE_NOMINAL", [v.nominal for v in states]),
         _array("double", "INPUT_START", model.input_vector()),
         _array("int", "REAL_INPUT_INDEX", lay.real_inputs),
+        _array("double", "REAL_INPUT_MIN", [_c_bound(v.min, -1) for v in lay.group("inputs")]),
+        _array("double", "REAL_INPUT_MAX", [_c_bound(v.max, 1) for v in lay.group("inputs")]),
+        _array("char* const", "REAL_INPUT_NAME", [f'"{v.name}"' for v in lay.group("inputs")]),
+        _array("char* const", "REAL_INPUT_UNIT", [f'"{v.unit or ""}"' for v in lay.group("inputs")]),
         _array("int", "ON_INPUT_INDEX", lay.on_inputs),
         _array("int", "DIRECTION_INPUT_INDEX", lay.direction_inputs),
         _array("int", "VOLTAGE_REAL_INPUT", voltage_real),
@@ -245,6 +267,11 @@ def _config_header(lay, guid: str, functions) -> str:
         _array("int", "ORDERED", ["{{{}, {}, {}}}".format(*o) for o in ordered] or ["{0, 0, 0}"], "[3]"),
     ]
     return "\n".join(lines) + "\n"
+
+
+def _c_bound(value: float | None, sign: int) -> str:
+    """A range limit as C: the number, or +-HUGE_VAL (math.h) where there is none."""
+    return ("-HUGE_VAL" if sign < 0 else "HUGE_VAL") if value is None else repr(float(value))
 
 
 def _array(ctype: str, name: str, values, inner: str = "") -> str:

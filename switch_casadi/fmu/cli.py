@@ -9,7 +9,9 @@ from ..cli import _load_params, output_file_arg, positive_int, print_json
 
 def cmd_export_fmu(args) -> int:
     from ..model import SwitchModel
-    from .build import export_fmu
+    from ..signals import terminate_cleanly
+    from .build import check_replaceable, export_fmu
+    check_replaceable(args.out, "--out", args.force)
     params = _load_params(args.params)
     quiet = args.json
     def status(message):
@@ -17,7 +19,8 @@ def cmd_export_fmu(args) -> int:
             print(f"export-fmu: {message} ...", file=sys.stderr, flush=True)
     status(f"building the model ({args.elements} elements per blade)")
     model = SwitchModel(params, n_elements=args.elements)
-    done = export_fmu(model, args.out, params, start=args.start, binary=not args.sources_only, progress=status)
+    with terminate_cleanly():
+        done = export_fmu(model, args.out, params, start=args.start, binary=not args.sources_only, progress=status)
     if args.json:
         print_json(done.as_dict())
         return 0
@@ -41,7 +44,10 @@ def register(subparsers) -> None:
                     "FMPy for the FMI headers (pip install 'switch-casadi[fmu]') and a C compiler ($CC, cc or gcc) "
                     "for the binary.")
     e.add_argument("--out", metavar="FILE.fmu", required=True, type=output_file_arg("--out", ("fmu",)),
-                   help="the FMU to write (the folder must exist)")
+                   help="the FMU to write (the folder must exist); written whole, then renamed over the old one; "
+                        "an existing file that is not an FMU switch-casadi wrote is refused (see --force)")
+    e.add_argument("--force", action="store_true",
+                   help="replace --out even if it is not an FMU switch-casadi wrote")
     e.add_argument("--elements", type=positive_int, default=20, help="elements per blade (default 20)")
     e.add_argument("--params", metavar="FILE.toml", help="parameter file: the FMU parameters' start values "
                                                          "(default: the built-in defaults)")

@@ -28,6 +28,7 @@ from dataclasses import dataclass, field
 from .. import __version__
 from .. import parameters as params_mod
 from ..errors import ParameterError
+from ..supervisor import SUPPLY_RANGE_V
 from .units import base_exponents, modelica_name
 
 SWITCH_ON_VOLTAGE = 1e-3   # V: default of the supervisor's switch-on threshold
@@ -162,7 +163,8 @@ def layout(model, params, start: str = "reverse") -> Layout:
     out.real_inputs = [i for i in range(len(model.inputs))
                        if i not in held and i not in out.on_inputs and i not in out.direction_inputs]
     add("inputs", [Variable(model.inputs.names[i], "Real", "input", "continuous", _input_text(model.inputs.names[i]),
-                            start=float(u_start[i]), unit=model.inputs.units[model.inputs.names[i]])
+                            start=float(u_start[i]), unit=model.inputs.units[model.inputs.names[i]],
+                            **input_range(model.inputs.names[i]))
                    for i in out.real_inputs])
     add("outputs", [Variable(name, "Real", "output", "continuous", _OUTPUT_TEXT.get(name, f"model output {name}"),
                              "calculated", unit=model.outputs.units[name]) for name in model.outputs])
@@ -238,6 +240,14 @@ def state_text(name: str, model) -> str:
     if drive.startswith("act") and state in _DRIVE_STATE_TEXT:
         return f"drive {drive[3:]}: {_DRIVE_STATE_TEXT[state]}"
     return f"state {name}"
+
+
+def input_range(name: str) -> dict:
+    """The range an input is refused outside of, as the command line's: a supply voltage within
+    supervisor.SUPPLY_RANGE_V (a controller brakes with negative volts); a point load unbounded."""
+    if name.endswith(".voltage"):
+        return {"min": SUPPLY_RANGE_V[0], "max": SUPPLY_RANGE_V[1]}
+    return {}
 
 
 def _input_text(name: str) -> str:

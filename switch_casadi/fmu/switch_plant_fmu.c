@@ -501,8 +501,13 @@ FMI2_Export fmi2Status fmi2SetReal(fmi2Component component, const fmi2ValueRefer
                 return fail(c, "switch_on_voltage = %g V must be >= 0", value[k]);
             s->switch_on_voltage = value[k];
         } else if (r < VR_Y) {
-            if (!isfinite(value[k])) return fail(c, "fmi2SetReal: input (value reference %u) = %g is not finite", (unsigned)r, value[k]);
-            s->u_real[r - VR_U] = value[k];
+            int i = (int)(r - VR_U);
+            if (!isfinite(value[k])) return fail(c, "fmi2SetReal: input %s = %g is not finite", REAL_INPUT_NAME[i], value[k]);
+            if (!(value[k] >= REAL_INPUT_MIN[i] && value[k] <= REAL_INPUT_MAX[i]))
+                return fail(c, "fmi2SetReal: input %s = %g %s is outside the allowed range [%g, %g] (the command "
+                            "line's)", REAL_INPUT_NAME[i], value[k], REAL_INPUT_UNIT[i], REAL_INPUT_MIN[i],
+                            REAL_INPUT_MAX[i]);
+            s->u_real[i] = value[k];
             invalidate(c, 0);
         } else if (r < VR_REAL_END) {
             return fail(c, "fmi2SetReal: value reference %u is an output: calculated, not settable", (unsigned)r);

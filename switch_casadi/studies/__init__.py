@@ -12,6 +12,8 @@ import importlib
 
 from ..errors import ParameterError
 
+DEFAULT_MAX_CASES = 100_000   # a sweep of more cases is refused unless the limit is raised (sweep.check_size)
+DEFAULT_MAX_GB = 4.0          # nor one whose results take more memory than this to read back
 _EXTRA = {"dask": "dask[distributed]", "distributed": "dask[distributed]", "pyarrow": "pyarrow",
           "pandas": "pandas", "scipy": "scipy"}
 

@@ -10,7 +10,7 @@ import argparse
 from pathlib import Path
 
 from ..cli import output_dir_arg, positive_int, print_json
-from . import require
+from . import DEFAULT_MAX_CASES, DEFAULT_MAX_GB, require
 
 FRICTION_GRID = (0.05, 0.1, 0.15, 0.2, 0.25, 0.3, 0.35, 0.4, 0.45, 0.5, 0.55, 0.6)
 
@@ -20,12 +20,13 @@ def cmd_sweep(args) -> int:
     from .spec import load_spec
     from .sweep import run_sweep
     counts = run_sweep(load_spec(args.spec), args.out, scheduler=args.scheduler, workers=args.workers,
-                       progress=not args.json)
+                       progress=not args.json, max_cases=args.max_cases, max_gb=args.max_gb)
     if args.json:
         print_json(counts)
     else:
         aside = f"; {counts['set_aside']} damaged part(s) set aside, their cases rerun" if counts["set_aside"] else ""
-        print(f"sweep: {counts['cases']} cases: {counts['done']} done, {counts['failed']} failed, "
+        killed = f", {counts['killed']} killed (run again on resume)" if counts["killed"] else ""
+        print(f"sweep: {counts['cases']} cases: {counts['done']} done, {counts['failed']} failed{killed}, "
               f"{counts['skipped']} already recorded{aside}; results in {counts['out']}/results/")
     return 0
 
@@ -64,6 +65,16 @@ def cmd_faults(args) -> int:
     return 0
 
 
+def _positive(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    if not value > 0 or value == float("inf"):
+        raise argparse.ArgumentTypeError(f"{value} must be a positive number")
+    return value
+
+
 def _noise(text: str) -> float:
     try:
         value = float(text)
@@ -82,15 +93,23 @@ def register(subparsers) -> None:
                                            "same DIR skips the cases already recorded; a damaged part is set aside "
                                            "(*.damaged) and its cases run again. One run at a time per DIR "
                                            "(DIR/sweep.lock). A case still running after sweep.case_timeout "
-                                           "seconds (default 600) is stopped and recorded as failed.")
+                                           "seconds (default 600) is stopped and recorded as failed; a case whose "
+                                           "process was killed (a signal, the OOM killer) is run again on resume, "
+                                           "up to sweep.max_attempts runs. Ctrl-C stops the sweep within seconds, "
+                                           "keeping what was recorded (exit status 130). A sweep above --max-cases "
+                                           "or --max-gb is refused before it starts.")
     sw.add_argument("spec", metavar="SPEC.toml", help="sweep specification (see switch_casadi/studies/spec.py)")
     sw.add_argument("--out", metavar="DIR", required=True, type=output_dir_arg("--out"),
                     help="output folder (resumable; created with its parents)")
     sw.add_argument("--scheduler", metavar="ADDR", help="an existing Dask scheduler, e.g. tcp://host:8786 "
                                                         "(default: an embedded LocalCluster)")
     sw.add_argument("--workers", type=positive_int, help="worker processes of the LocalCluster (default: CPUs)")
+    sw.add_argument("--max-cases", metavar="N", type=positive_int, default=DEFAULT_MAX_CASES,
+                    help=f"refuse a sweep of more cases (default {DEFAULT_MAX_CASES:,}; see docs/studies.md)")
+    sw.add_argument("--max-gb", metavar="GB", type=_positive, default=DEFAULT_MAX_GB,
+                    help=f"refuse a sweep whose results need more memory to read back, GB (default {DEFAULT_MAX_GB:g})")
     sw.add_argument("--json", action="store_true",
-                    help='print {"cases", "done", "failed", "skipped", "set_aside", "out"}')
+                    help='print {"cases", "done", "failed", "killed", "skipped", "set_aside", "out"}')
     sw.set_defaults(func=cmd_sweep)
 
     fa = subparsers.add_parser("faults", help="the labelled fault-signature dataset (Parquet) and its plots",

@@ -82,7 +82,7 @@ def _check_noise(noise: dict) -> dict:
 
 def _labels(results):
     keep = ["case", "fault", "label", "severity", "status", "error", "closed_at_s", "throw_time_s",
-            "peak_current_A", "energy_J", "off_reason", "final_toe_a_mm", "final_toe_b_mm"]
+            "peak_current_A", "energy_J", "off_reason", "final_toe_a_m", "final_toe_b_m"]
     labels = results[keep].rename(columns={"case": "sample"})
     labels.insert(3, "label_id", labels["label"].map(LABELS.index).astype("int64"))
     labels["description"] = labels["fault"].map(lambda f: FAULTS[f].description)
@@ -122,7 +122,7 @@ def signature_figure(signatures, labels):
     from ..plotting import plt
     classes = [c for c in LABELS if c != "healthy"]
     fig, axes = plt.subplots(int(np.ceil(len(classes) / 2)), 2, figsize=(11, 2.4 * np.ceil(len(classes) / 2)),
-                             sharex=True)
+                             sharex=True, sharey=True, squeeze=False)
     healthy = signatures[signatures["fault"] == "healthy"]
     for ax, cls in zip(axes.ravel(), classes, strict=False):
         ax.plot(healthy["t_s"], healthy["current_A"], color="k", lw=0.9, label="healthy")
@@ -133,13 +133,14 @@ def signature_figure(signatures, labels):
             ax.plot(s["t_s"], s["current_A"], lw=0.9, label=f"{row['fault']} (severity {row['severity']})")
         ax.set_title(cls, fontsize=10)
         ax.set_ylim(-3, 12)
-        ax.set_ylabel("current [A]")
         ax.grid(alpha=0.3)
         ax.legend(fontsize=7, loc="upper right")
     for ax in axes.ravel()[len(classes):]:
         ax.set_visible(False)
     for ax in axes[-1]:
         ax.set_xlabel("time [s]")
+    for ax in axes[:, 0]:                   # one current scale per row, labelled once, on the left
+        ax.set_ylabel("current [A]")
     fig.suptitle("Motor-current signature per fault class (inrush peak clipped)")
     fig.tight_layout()
     return fig

@@ -96,7 +96,7 @@ def check_settings(settings: dict, where: str) -> None:
 
 FAULTS: dict[str, Fault] = {f.name: f for f in (
     Fault("healthy", "healthy", "a healthy switch: greased chairs (mu 0.2), both bars, 120 V",
-          "the reference throw: Table 1 with the errata of physics.md"),
+          "the reference throw: Table 1 with the errata of docs/model.md"),
     Fault("healthy_dual_drive", "healthy", "a healthy switch worked by two drives, one at each toe",
           "reference for the failed-drive fault (the same structure with both drives supplied)",
           structure=DUAL_DRIVE),

@@ -8,7 +8,9 @@ is free again), the case is recorded as failed with the reason, and the next cas
 child. The limit counts from when the child has the case's model built: a fresh child first
 imports and builds, which is not the case's doing.
 
-A child whose parent is gone (the worker was killed) exits by itself.
+A child whose parent is gone (the worker was killed) exits by itself. Children, like the local
+Dask workers (``dask_setup``, their preload), ignore SIGINT: Ctrl-C at a terminal reaches the
+whole process group, and only the sweep's own process answers it (closing the workers).
 """
 
 from __future__ import annotations
@@ -126,12 +128,18 @@ def serve(conn: Connection) -> None:
             return
         with contextlib.suppress(Exception):   # run() meets the same error and records it
             prepare(*args)
-        conn.send(("ready", None))
+        try:
+            conn.send(("ready", None))
+        except OSError:
+            return
         try:
             reply = ("done", run(*args))
         except Exception as exc:
             reply = ("error", f"{type(exc).__name__}: {exc}")
-        conn.send(reply)
+        try:
+            conn.send(reply)
+        except OSError:   # the parent stopped waiting (timeout, or its worker is closing): nothing to answer
+            return
 
 
 def _exit_with(parent: int) -> None:
@@ -143,6 +151,12 @@ def _exit_with(parent: int) -> None:
     threading.Thread(target=watch, daemon=True).start()
 
 
+def dask_setup(worker) -> None:
+    """Preload of the sweep's local Dask workers: SIGINT is the sweep process's to answer."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
 if __name__ == "__main__":
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
     _exit_with(os.getppid())
     serve(Connection(int(sys.argv[1])))

@@ -7,7 +7,8 @@ produces the same cases: that is what makes a sweep resumable.
 
 from __future__ import annotations
 
-import itertools
+import math
+from collections.abc import Sequence
 
 import numpy as np
 
@@ -40,12 +41,45 @@ def unit_points(method: str, n: int, d: int, seed: int) -> np.ndarray:
     raise ValueError(f"unit_points: unknown method {method!r}")
 
 
-def sample(spec: SweepSpec) -> list[dict[str, float]]:
-    """The sweep's sample points (without scenarios); a grid with no ranges is the single point {}."""
-    names = [r.name for r in spec.ranges]
-    if spec.method == "grid":
-        axes = [grid_values(r) for r in spec.ranges]
-        return [dict(zip(names, map(float, point), strict=True)) for point in itertools.product(*axes)]
-    unit = unit_points(spec.method, spec.samples, len(spec.ranges), spec.seed)
-    columns = [scale(r, unit[:, k]) for k, r in enumerate(spec.ranges)]
-    return [dict(zip(names, map(float, row), strict=True)) for row in zip(*columns, strict=True)]
+class Points(Sequence):
+    """The sweep's sample points (without scenarios), each made when asked for: a grid point from
+    its index (the product's order, last parameter fastest), so a grid of a million points costs
+    nothing until its points are used; random and Latin-hypercube draws are made together (an
+    LHS places its points jointly), n x d numbers. A grid with no ranges is the single point {}."""
+
+    def __init__(self, spec: SweepSpec):
+        self.names = [r.name for r in spec.ranges]
+        if spec.method == "grid":
+            self.axes, self.columns = [grid_values(r) for r in spec.ranges], None
+            self.shape = tuple(len(axis) for axis in self.axes)
+            self.size = math.prod(self.shape)
+        else:
+            unit = unit_points(spec.method, spec.samples, len(spec.ranges), spec.seed)
+            self.columns = [scale(r, unit[:, k]) for k, r in enumerate(spec.ranges)]
+            self.size = spec.samples
+
+    def __len__(self) -> int:
+        return self.size
+
+    def __getitem__(self, k):
+        if isinstance(k, slice):
+            return [self[j] for j in range(*k.indices(self.size))]
+        if not -self.size <= k < self.size:
+            raise IndexError(f"point {k} of {self.size}")
+        k %= self.size
+        if self.columns is not None:
+            return {name: float(column[k]) for name, column in zip(self.names, self.columns, strict=True)}
+        index = np.unravel_index(k, self.shape) if self.shape else ()
+        return {name: float(axis[i]) for name, axis, i in zip(self.names, self.axes, index, strict=True)}
+
+
+def count_points(spec: SweepSpec) -> int:
+    """Points of the spec's sampling (before scenarios), counted without making them."""
+    if spec.method != "grid":
+        return spec.samples
+    return math.prod(len(r.values) if r.values is not None else r.num for r in spec.ranges)
+
+
+def sample(spec: SweepSpec) -> Points:
+    """The sweep's sample points, made on demand (see Points)."""
+    return Points(spec)

@@ -11,6 +11,8 @@
     flush_every = 16             # cases per Parquet part (a killed run loses at most these)
     case_timeout = 600.0         # s of simulation per case; a case still running then is stopped
                                  # and recorded as failed ("CaseTimeout")
+    max_attempts = 3             # a case whose process was killed (signal, OOM) is run again on resume,
+                                 # at most this many runs in all; then recorded as failed
 
     [throw]                      # simulate() settings shared by every case
     t_end = 8.0
@@ -21,12 +23,13 @@
     high = 0.5                   # grid also takes num = 5, or values = [...]; log = true for log spacing
 
 Every error is a ParameterError naming the key (e.g. ``parameters.mu.low``). The spec's digest
-covers what defines the cases and their results; the name, flush_every and case_timeout may
-change between a run and its resumption.
+covers what defines the cases and their results; the name, flush_every, case_timeout and
+max_attempts may change between a run and its resumption.
 """
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import json
 import math
@@ -35,7 +38,7 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 
 from ..errors import ParameterError
-from ..parameters import SwitchParameters, describe
+from ..parameters import BOM, SwitchParameters, describe
 from ..supervisor import STEP_RANGE_V
 from .faults import THROW_SETTINGS, scenario
 
@@ -43,12 +46,14 @@ METHODS = ("grid", "random", "lhs")
 THROW_KEYS = {"voltage": 120.0, "t_step": 1.0, "t_end": 8.0, "dt": 2e-3, "solver": "idas", "rtol": 1e-6,
               "atol": 1e-6, "n_elements": 20}
 SWEEP_KEYS = ("name", "method", "samples", "seed", "scenarios", "traces", "trace_rate", "trace_signals",
-              "flush_every", "case_timeout")
+              "flush_every", "case_timeout", "max_attempts")
 CASE_TIMEOUT_S = 600.0   # default: generous (a healthy 20-element throw takes about a second)
 CASE_TIMEOUT_RANGE = (1e-3, 7 * 86400.0)
+MAX_ATTEMPTS = 3         # runs of a case whose process is killed (a signal, the OOM killer) before it counts as failed
 TRACE_SIGNALS = ("current", "power", "toe_a")
 TRACEABLE = ("current", "power", "toe_a", "toe_b", "toe_a_velocity", "toe_b_velocity", "gap_a", "supply_voltage",
              "motor_speed", "actuator_force", "contact_force_a", "contact_force_b", "obstruction_force")
+BUILT_ELEMENTS = 24   # meshes up to this are built to size a case's result (every structure's nodes lie within)
 VOLTAGE_RANGE = STEP_RANGE_V   # the step voltage's range of the CLI, the API and sweeps
 
 
@@ -78,6 +83,7 @@ class SweepSpec:
     trace_signals: tuple[str, ...] = TRACE_SIGNALS
     flush_every: int = 16
     case_timeout: float = CASE_TIMEOUT_S
+    max_attempts: int = MAX_ATTEMPTS
     text: str = ""
 
     @property
@@ -86,8 +92,8 @@ class SweepSpec:
 
     @property
     def digest(self) -> str:
-        """Identity of the sweep: what defines its cases and their results (not its name, part size
-        or time limit, nor the TOML's layout). An output folder belongs to one sweep."""
+        """Identity of the sweep: what defines its cases and their results (not its name, part size,
+        time limit or attempts, nor the TOML's layout). An output folder belongs to one sweep."""
         content = {"method": self.method, "ranges": [asdict(r) for r in self.ranges], "scenarios": self.scenarios,
                    "samples": self.samples, "seed": self.seed, "throw": self.throw_settings, "traces": self.traces,
                    "trace_rate": self.trace_rate, "trace_signals": self.trace_signals}
@@ -103,7 +109,7 @@ def load_spec(path: str | Path) -> SweepSpec:
 
 def parse_spec(text: str, origin: str = "<spec>") -> SweepSpec:
     try:
-        data = tomllib.loads(text)
+        data = tomllib.loads(text.removeprefix(BOM))
     except tomllib.TOMLDecodeError as exc:
         raise ParameterError(f"{origin} is not valid TOML: {exc}") from None
     _only(data, ("sweep", "throw", "parameters"), origin, "top level")
@@ -123,17 +129,22 @@ def parse_spec(text: str, origin: str = "<spec>") -> SweepSpec:
         samples = _integer(samples, f"{origin}: sweep.samples", 1)
         if not ranges:
             raise ParameterError(f"{origin}: sweep.method = {method!r} needs at least one [parameters.NAME] table")
+    scenarios = _scenarios(sweep.get("scenarios", ["healthy"]), origin)
+    _check_not_overridden(scenarios, ranges, origin)
+    throw = _throw(_table(data, "throw", origin), origin)
+    _check_throw(dict(throw), scenarios, origin)
     return SweepSpec(
         name=str(sweep.get("name", Path(origin).stem)), method=method, ranges=ranges,
-        scenarios=_scenarios(sweep.get("scenarios", ["healthy"]), origin),
+        scenarios=scenarios,
         samples=samples, seed=_integer(sweep.get("seed", 0), f"{origin}: sweep.seed", 0),
-        throw=_throw(_table(data, "throw", origin), origin),
+        throw=throw,
         traces=_boolean(sweep.get("traces", False), f"{origin}: sweep.traces"),
         trace_rate=_number(sweep.get("trace_rate", 100.0), f"{origin}: sweep.trace_rate", 1e-3, 1e6),
         trace_signals=_trace_signals(sweep.get("trace_signals", list(TRACE_SIGNALS)), origin),
         flush_every=_integer(sweep.get("flush_every", 16), f"{origin}: sweep.flush_every", 1),
         case_timeout=_number(sweep.get("case_timeout", CASE_TIMEOUT_S), f"{origin}: sweep.case_timeout",
                              *CASE_TIMEOUT_RANGE),
+        max_attempts=_integer(sweep.get("max_attempts", MAX_ATTEMPTS), f"{origin}: sweep.max_attempts", 1),
         text=text)
 
 
@@ -184,6 +195,19 @@ def _scenarios(value, origin: str) -> tuple[str, ...]:
     return tuple(value)
 
 
+def _check_not_overridden(scenarios: tuple[str, ...], ranges: tuple[ParameterRange, ...], origin: str) -> None:
+    """A swept quantity must not be one a fault scenario sets: the swept value would replace the
+    fault's, and the scenario's rows would be the healthy ones under a fault's label."""
+    swept = {r.name for r in ranges}
+    for ref in scenarios:
+        fault, level = scenario(ref)
+        both = sorted(swept & set(fault.settings(level)))
+        if both:
+            raise ParameterError(f"{origin}: sweep.scenarios: {ref!r} sets {', '.join(both)}, which the sweep also "
+                                 f"sweeps ([parameters.{both[0]}]); the swept value would replace the fault's. "
+                                 "Sweep another quantity, or drop the scenario")
+
+
 def _trace_signals(value, origin: str) -> tuple[str, ...]:
     allowed = TRACEABLE
     if isinstance(value, str) or not isinstance(value, list) or not value:
@@ -212,9 +236,42 @@ def _throw(table: dict, origin: str) -> tuple[tuple[str, object], ...]:
             out[key] = _number(value, where, 0.0)
     if not 0 <= out["t_step"] < out["t_end"]:
         raise ParameterError(f"{origin}: throw.t_step = {out['t_step']} must lie in [0, t_end = {out['t_end']})")
-    if not 0 < out["dt"] <= out["t_end"]:
-        raise ParameterError(f"{origin}: throw.dt = {out['dt']} must lie in (0, t_end]")
     return tuple(out.items())
+
+
+def _check_throw(throw: dict, scenarios: tuple[str, ...], origin: str) -> None:
+    """The settings every case shares, checked as simulate() checks them: a setting that every
+    case (of a scenario) would refuse stops the sweep before it starts: a mesh too fine for the
+    tolerances, an output step below 1 us, a result above the memory budget, a scenario whose
+    model the mesh cannot hold."""
+    from ..model import check_mesh_for_tolerances
+    from ..simulate import _check_times, check_result_size
+
+    def checked(where: str, check, *args):
+        try:
+            return check(*args)
+        except ParameterError as exc:
+            raise ParameterError(f"{origin}: {where}: {exc}") from None
+    n = throw["n_elements"]
+    checked("[throw]", _check_times, throw["t_step"], throw["t_end"], throw["dt"])
+    checked("[throw]", check_mesh_for_tolerances, n, throw["rtol"], throw["atol"])
+    columns = max(checked(f"[throw] with scenario {ref!r}", _result_columns, scenario(ref)[0].structure, n)
+                  for ref in scenarios)
+    checked("[throw]", check_result_size, columns, throw["t_end"], throw["dt"])
+
+
+@functools.cache
+def _result_columns(structure, n_elements: int) -> int:
+    """A case's values per sample: its model built as the case builds it, or (a mesh finer than
+    BUILT_ELEMENTS) extrapolated from two such builds, since each element adds the same states, so
+    that a fine mesh is not built to be measured. A structure that cannot be built on the mesh
+    (a drive at a node it lacks) is refused here."""
+    from ..simulate import result_columns
+    small = min(n_elements, BUILT_ELEMENTS)
+    columns = result_columns(structure.with_elements(small).build())
+    if small == n_elements:
+        return columns
+    return columns + (n_elements - small) * (columns - result_columns(structure.with_elements(small - 1).build()))
 
 
 def _range(name: str, table, method: str, origin: str) -> ParameterRange:

@@ -20,14 +20,18 @@ back keyed by case: a case recorded twice is read once.
 
 from __future__ import annotations
 
+import itertools
 import json
 import logging
 import os
-import sys
+import signal
+import threading
 import time
 import uuid
-from contextlib import ExitStack, contextmanager
+from collections.abc import Sequence
+from contextlib import ExitStack, contextmanager, suppress
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 
@@ -37,34 +41,83 @@ from ..io import write_bytes_atomic, write_text_atomic
 from ..locks import LockHeldError, describe, held
 from ..parameters import SwitchParameters
 from ..simulate import simulate
-from . import require
+from . import DEFAULT_MAX_CASES, DEFAULT_MAX_GB, require
 from .faults import THROW_SETTINGS, scenario
 from .runner import runner
-from .sampling import sample
+from .sampling import count_points, sample
 from .spec import SweepSpec
 
 log = logging.getLogger(__name__)
 
 FLOAT_METRICS = ("closed_at_s", "detected_at_s", "motor_off_at_s", "throw_time_s", "peak_current_A", "energy_J",
-                 "peak_contact_force_N", "peak_penetration_mm", "landing_speed_m_s", "final_toe_a_mm",
-                 "final_toe_b_mm", "wall_time_s")
+                 "peak_contact_force_N", "peak_penetration_m", "landing_speed_m_s", "final_toe_a_m",
+                 "final_toe_b_m", "wall_time_s")
 FLUSH_SECONDS = 5.0
 PART_META = b"switch_casadi.sweep"   # Parquet schema metadata of every part: {"digest", "name"}
 
 
 # ----------------------------------------------------------------------------- cases
-def expand(spec: SweepSpec) -> list[dict]:
-    """All cases of a spec: every scenario at every sample point, numbered in a fixed order.
+class Cases(Sequence):
+    """All cases of a spec: every scenario at every sample point, numbered in a fixed order, each
+    made when asked for (a sweep holds only the cases in flight, never the whole list).
 
-    A case's settings are the scenario's (fault) settings overridden by the sample point's.
+    A case's settings are the scenario's (fault) settings together with the sample point's (a
+    spec never sweeps what one of its scenarios sets).
     """
-    cases = []
-    for ref in spec.scenarios:
-        fault, level = scenario(ref)
-        for point in sample(spec):
-            cases.append({"case": len(cases), "scenario": ref, "fault": fault.name, "label": fault.label,
-                          "severity": level or len(fault.levels), "settings": {**fault.settings(level), **point}})
-    return cases
+
+    def __init__(self, spec: SweepSpec):
+        self.scenarios = [(ref, *scenario(ref)) for ref in spec.scenarios]
+        self.points = sample(spec)
+
+    def __len__(self) -> int:
+        return len(self.scenarios) * len(self.points)
+
+    def __getitem__(self, k):
+        if isinstance(k, slice):
+            return [self[j] for j in range(*k.indices(len(self)))]
+        if not 0 <= k < len(self):
+            raise IndexError(f"case {k} of {len(self)}")
+        which, j = divmod(k, len(self.points))
+        ref, fault, level = self.scenarios[which]
+        return {"case": k, "scenario": ref, "fault": fault.name, "label": fault.label,
+                "severity": level or len(fault.levels), "settings": {**fault.settings(level), **self.points[j]}}
+
+
+def expand(spec: SweepSpec) -> Cases:
+    """The cases of a spec (see Cases)."""
+    return Cases(spec)
+
+
+# ----------------------------------------------------------------------------- size
+ROW_TEXT_BYTES = 200   # a result row's strings (scenario, fault, label, status, worker) and their offsets
+
+
+def sweep_size(spec: SweepSpec) -> dict:
+    """The sweep's case count and the memory its results take when read back (read_results,
+    read_traces): {"cases", "points", "scenarios", "result_bytes", "trace_bytes"}; counted
+    from the spec alone, before any case is made."""
+    points = count_points(spec)
+    cases = points * len(spec.scenarios)
+    row = 8 * len(result_schema(spec)) + ROW_TEXT_BYTES + 24 * (len(spec.ranges) + 2)   # + the settings text
+    samples = int(spec.throw_settings["t_end"] * spec.trace_rate) + 1
+    trace = 8 * samples * (2 + len(spec.trace_signals)) if spec.traces else 0
+    return {"cases": cases, "points": points, "scenarios": len(spec.scenarios),
+            "result_bytes": cases * row, "trace_bytes": cases * trace}
+
+
+def check_size(spec: SweepSpec, max_cases: int = DEFAULT_MAX_CASES, max_gb: float = DEFAULT_MAX_GB) -> dict:
+    """Refuse a sweep above max_cases cases or whose results need more than max_gb GB to read
+    back, naming both figures and how to lift the limit; its size (sweep_size) otherwise."""
+    size = sweep_size(spec)
+    need_gb = (size["result_bytes"] + size["trace_bytes"]) / 1e9
+    if size["cases"] > max_cases or need_gb > max_gb:
+        traces = f" (traces {size['trace_bytes'] / 1e9:.3g} GB)" if spec.traces else ""
+        raise ParameterError(
+            f"sweep {spec.name!r} has {size['cases']:,} cases ({size['points']:,} sample points x "
+            f"{size['scenarios']} scenario(s)); their results need about {need_gb:.3g} GB to read back{traces}: "
+            f"above the limits of {max_cases:,} cases and {max_gb:g} GB (raise them with --max-cases and --max-gb, "
+            "or run_sweep(max_cases=..., max_gb=...))")
+    return size
 
 
 # ----------------------------------------------------------------------------- worker side
@@ -111,14 +164,15 @@ def run_case_limited(case: dict, throw: dict, trace: dict | None = None,
     if outcome.state == "done":
         return outcome.value
     row = _base_row(case)
+    status = "failed"
     if outcome.state == "timeout":
         error = (f"CaseTimeout: stopped after case_timeout = {timeout:g} s (the simulation had not finished; "
                  "raise sweep.case_timeout to let such cases run)")
     elif outcome.state == "died":
-        error = f"WorkerDied: the case's process ended ({outcome.value})"
+        status, error = "killed", f"WorkerDied: the case's process ended ({outcome.value})"
     else:
         error = str(outcome.value)
-    row.update(status="failed", error=error, case_wall_s=outcome.elapsed_s,
+    row.update(status=status, error=error, case_wall_s=outcome.elapsed_s,
                worker=f"{os.uname().nodename}:{outcome.pid}")
     return row, None
 
@@ -136,7 +190,8 @@ def _settings_text(settings: dict) -> str:
 def _base_row(case: dict) -> dict:
     return {"case": case["case"], "scenario": case["scenario"], "fault": case["fault"], "label": case["label"],
             "severity": case["severity"], **case["settings"], "settings": _settings_text(case["settings"]),
-            "status": None, "error": None, "worker": f"{os.uname().nodename}:{os.getpid()}"}
+            "status": None, "error": None, "worker": f"{os.uname().nodename}:{os.getpid()}",
+            "attempt": case.get("attempt", 1)}
 
 
 def _resample(res, case_id: int, trace: dict) -> dict:
@@ -147,11 +202,21 @@ def _resample(res, case_id: int, trace: dict) -> dict:
     return out
 
 
-def failed_row(case: dict, exc: BaseException) -> dict:
-    """The row of a case that never returned (its worker died, the scheduler lost it)."""
+def lost_row(case: dict, exc: BaseException) -> dict:
+    """The row of a case that never returned (its worker died, the scheduler lost it): not the
+    case's doing, so it is "killed", run again on resume."""
     row = _base_row(case)
-    row.update(status="failed", error=f"{type(exc).__name__}: {exc}", worker=None)
+    row.update(status="killed", error=f"WorkerDied: {type(exc).__name__}: {exc}", worker=None)
     return row
+
+
+def final_row(row: dict, max_attempts: int) -> dict:
+    """A killed case's row at its last attempt: recorded as failed (with how its process ended),
+    no longer run again."""
+    if row["status"] != "killed" or row["attempt"] < max_attempts:
+        return row
+    return {**row, "status": "failed",
+            "error": f"{row['error']}; attempt {row['attempt']} of sweep.max_attempts = {max_attempts}, not run again"}
 
 
 # ----------------------------------------------------------------------------- storage
@@ -164,7 +229,7 @@ def result_schema(spec: SweepSpec):
     fields += [(name, pa.float64()) for name in swept] + [("settings", pa.string())]
     fields += [("status", pa.string()), ("error", pa.string()), ("closed", pa.bool_()), ("off_reason", pa.string())]
     fields += [(name, pa.float64()) for name in FLOAT_METRICS]
-    fields += [("case_wall_s", pa.float64()), ("worker", pa.string())]
+    fields += [("case_wall_s", pa.float64()), ("worker", pa.string()), ("attempt", pa.int64())]
     return pa.schema(fields, metadata=_part_meta(spec))
 
 
@@ -281,16 +346,28 @@ def _drop_orphan_traces(out: Path) -> None:
         orphan.unlink()
 
 
-def recorded_cases(out: Path, spec: SweepSpec, cases: list[dict]) -> tuple[set[int], list[str]]:
+class Recorded(NamedTuple):
+    """What a folder holds of a sweep: the cases that need no run (finished, or killed at their
+    last attempt), the parts set aside, and how often each case to run again was killed."""
+
+    done: set[int]
+    aside: list[str]
+    killed: dict[int, int]
+
+
+def recorded_cases(out: Path, spec: SweepSpec, cases: Sequence[dict]) -> Recorded:
     """The cases already recorded in out for this spec, and the parts set aside while finding them.
 
     A part that cannot be read, holds no rows, records other settings for a case than the spec
     gives it, or whose traces are damaged, is set aside (``*.damaged``) and its cases are not
     counted; parts of another sweep (another digest, or none) are refused before anything moves.
+    A case recorded only as "killed" (its process ended: a signal, the OOM killer) is run again
+    until it has been killed sweep.max_attempts times.
     """
     out = Path(out)
     _drop_orphan_traces(out)
-    done: set[int] = set()
+    finished: set[int] = set()
+    killed: dict[int, int] = {}
     aside, foreign = [], []
     for part in _parts(out / "results"):
         table, problem = _read_part(part)
@@ -301,7 +378,12 @@ def recorded_cases(out: Path, spec: SweepSpec, cases: list[dict]) -> tuple[set[i
                 continue
             problem = _rows_problem(table, cases) or _traces_problem(out, part, table, spec)
         if problem is None:
-            done.update(table.column("case").to_pylist())
+            for case, status in zip(table.column("case").to_pylist(), table.column("status").to_pylist(),
+                                    strict=True):
+                if status == "killed":
+                    killed[case] = killed.get(case, 0) + 1
+                else:
+                    finished.add(case)
         else:
             aside.append((part, problem))
     if foreign:
@@ -311,7 +393,9 @@ def recorded_cases(out: Path, spec: SweepSpec, cases: list[dict]) -> tuple[set[i
                              "use a new folder, or the spec that wrote them")
     for part, problem in aside:
         _set_aside(out, part, problem)
-    return done, [part.name for part, _ in aside]
+    given_up = {case for case, n in killed.items() if n >= spec.max_attempts}
+    again = {case: n for case, n in killed.items() if case not in finished and case not in given_up}
+    return Recorded(finished | given_up, [part.name for part, _ in aside], again)
 
 
 def _set_aside(out: Path, part: Path, problem: str) -> None:
@@ -326,7 +410,8 @@ def _set_aside(out: Path, part: Path, problem: str) -> None:
 def _catalog(out: Path) -> list[tuple[str, object]]:
     """The parts to read and, of each, only the rows of cases not read from an earlier part:
     [(part name, table)]. Keyed by case, so a case recorded twice (two runs that raced before
-    the folder lock) is read once, from its first part.
+    the folder lock, a killed case run again) is read once: from its first part, or the first
+    that records it finished rather than killed.
 
     Only readable parts of the folder's sweep (sweep.json's digest; without it, the one digest
     all parts share) are read; the others are skipped with a warning.
@@ -345,17 +430,17 @@ def _catalog(out: Path) -> list[tuple[str, object]]:
         tables.append((part.name, table))
     if expected is None and len({_part_digest(t.schema) for _, t in tables}) > 1:
         raise ParameterError(f"{str(out)!r} holds the parts of different sweeps and no sweep.json")
-    seen: set[int] = set()
-    catalog = []
-    for name, table in tables:
-        first = []
-        for i, case in enumerate(table.column("case").to_pylist()):
-            if case not in seen:
-                seen.add(case)
-                first.append(i)
-        if first:
-            catalog.append((name, table.take(pa.array(first, type=pa.int64()))))
-    return catalog
+    chosen: dict[int, tuple[int, int, bool]] = {}   # case -> (table, row, killed): a finished row before a killed one
+    for t, (_, table) in enumerate(tables):
+        for i, (case, status) in enumerate(zip(table.column("case").to_pylist(), table.column("status").to_pylist(),
+                                               strict=True)):
+            if case not in chosen or (chosen[case][2] and status != "killed"):
+                chosen[case] = (t, i, status == "killed")
+    rows: list[list[int]] = [[] for _ in tables]
+    for t, i, _ in chosen.values():
+        rows[t].append(i)
+    return [(name, table.take(pa.array(sorted(picked), type=pa.int64())))
+            for (name, table), picked in zip(tables, rows, strict=True) if picked]
 
 
 def read_results(out: str | Path):
@@ -403,36 +488,112 @@ def _write_manifest(out: Path, spec: SweepSpec, n_cases: int) -> None:
 
 
 # ----------------------------------------------------------------------------- engine
+IN_FLIGHT_PER_WORKER = 4   # cases handed to the scheduler per worker thread ahead of their results
+CLOSE_TIMEOUT_S = 3.0      # after an interrupt, the cluster's close may take this long; then its workers are killed
+PRELOAD = "switch_casadi.studies.runner"   # its dask_setup: a local worker restarted later ignores SIGINT too
+
+
+class SweepInterrupted(KeyboardInterrupt):
+    """Ctrl-C (SIGINT) during a sweep: what was recorded is kept, a rerun resumes (the CLI's one line)."""
+
+
 @contextmanager
 def dask_client(scheduler: str | None = None, workers: int | None = None, timeout: float = 10.0):
     """A Dask client: on an existing scheduler (connecting for up to timeout s), or on an embedded
-    LocalCluster of worker processes (one thread each: CasADi objects stay in their process)."""
+    LocalCluster of worker processes (one thread each: CasADi objects stay in their process).
+
+    The local workers (and their case processes) ignore SIGINT, so Ctrl-C at a terminal, which
+    reaches the whole process group, is met by this process alone: on it the case processes are
+    killed and the cluster closed within CLOSE_TIMEOUT_S (_abandon), so an interrupted sweep ends
+    in seconds whatever its cases are doing.
+    """
     require("distributed")
     from distributed import Client, LocalCluster
     if scheduler:
         try:
             client = Client(scheduler, timeout=f"{timeout}s")
-        except (OSError, TimeoutError) as exc:
+        except (OSError, TimeoutError, ValueError) as exc:   # ValueError: not an address at all
             raise ParameterError(f"--scheduler {scheduler!r}: cannot connect ({exc})") from None
         with client:
             yield client
         return
     n = workers or os.cpu_count() or 1
-    with LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=":0",
-                      silence_logs=40) as cluster, Client(cluster) as client:
+    with _sigint_ignored():   # inherited by the worker processes started now (restarted ones: the preload)
+        cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=":0",
+                               silence_logs=40, preload=[PRELOAD])
+    try:
+        client = Client(cluster)
+    except BaseException:
+        _abandon(cluster, None)
+        raise
+    try:
         yield client
+    except BaseException:
+        _abandon(cluster, client)
+        raise
+    client.close()
+    cluster.close()
+
+
+@contextmanager
+def _sigint_ignored():
+    """SIGINT ignored meanwhile (in the main thread; elsewhere signals cannot be set): processes
+    started meanwhile inherit the ignored signal."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
+
+
+def _abandon(cluster, client) -> None:
+    """Close a LocalCluster after an error or an interrupt, in bounded time: the case processes
+    are killed first (a worker thread waiting on one is then free, so the workers close at
+    once), then the cluster is closed with a timeout, and a worker still alive then is killed."""
+    workers = [w.pid for w in cluster.workers.values() if getattr(w, "pid", None)]
+    for pid in _children(workers):
+        with suppress(OSError):
+            os.kill(pid, signal.SIGKILL)
+    for close in ([client.close] if client is not None else []) + [cluster.close]:
+        with suppress(Exception):
+            close(timeout=CLOSE_TIMEOUT_S)
+    for pid in workers:
+        with suppress(OSError):
+            os.kill(pid, signal.SIGKILL)
+
+
+def _children(pids: list[int]) -> list[int]:
+    """The child processes of these processes (Linux: /proc/PID/task/*/children; else none)."""
+    found = []
+    for pid in pids:
+        for listing in Path(f"/proc/{pid}/task").glob("*/children"):
+            with suppress(OSError, ValueError):
+                found += [int(child) for child in listing.read_text().split()]
+    return found
 
 
 def run_sweep(spec: SweepSpec, out: str | Path, scheduler: str | None = None, workers: int | None = None,
-              progress: bool = True, client=None) -> dict:
-    """Run (or resume) a sweep into folder ``out``; returns {"cases", "done", "failed", "skipped", "out"}.
+              progress: bool = True, client=None, max_cases: int = DEFAULT_MAX_CASES,
+              max_gb: float = DEFAULT_MAX_GB) -> dict:
+    """Run (or resume) a sweep into folder ``out``; returns {"cases", "done", "failed", "killed", "skipped",
+    "set_aside", "out"}.
 
-    done and failed count the cases finished by this run; skipped those found recorded.
+    done, failed and killed count the cases this run recorded (killed: the case's process ended, a
+    signal or the OOM killer; run again on resume); skipped those found recorded.
     client: an existing distributed.Client (else one is made from scheduler/workers).
+    A sweep over max_cases cases, or whose results need over max_gb GB to read back, is refused
+    (check_size) before anything is written; so is a scheduler that cannot be reached.
+    SIGINT (Ctrl-C) raises SweepInterrupted once the finished cases are written.
     """
     require("distributed", "pyarrow", "pandas")
+    check_size(spec, max_cases, max_gb)
     out = Path(out)
     with ExitStack() as stack:
+        if client is None and scheduler:
+            client = stack.enter_context(dask_client(scheduler))
         try:
             out.mkdir(parents=True, exist_ok=True)
             stack.enter_context(held(out / "sweep.lock", wait=False))
@@ -442,49 +603,71 @@ def run_sweep(spec: SweepSpec, out: str | Path, scheduler: str | None = None, wo
         except OSError as exc:
             raise ParameterError(f"--out {str(out)!r} cannot be used as the sweep's folder "
                                  f"({exc.strerror or exc})") from None
-        return _run_locked(spec, out, scheduler, workers, progress, client)
+        return _run_locked(spec, out, workers, progress, client)
 
 
-def _run_locked(spec: SweepSpec, out: Path, scheduler, workers, progress: bool, client) -> dict:
-    cases = expand(spec)
+def _run_locked(spec: SweepSpec, out: Path, workers, progress: bool, client) -> dict:
+    cases = Cases(spec)
     has_manifest = _check_manifest(out, spec)
-    recorded, aside = recorded_cases(out, spec, cases)
+    recorded = recorded_cases(out, spec, cases)
     if not has_manifest:
         _write_manifest(out, spec, len(cases))
-    todo = [c for c in cases if c["case"] not in recorded]
-    counts = {"cases": len(cases), "done": 0, "failed": 0, "skipped": len(cases) - len(todo),
-              "set_aside": len(aside), "out": str(out)}
-    if not todo:
+    counts = {"cases": len(cases), "done": 0, "failed": 0, "killed": 0, "skipped": len(recorded.done),
+              "set_aside": len(recorded.aside), "out": str(out)}
+    if counts["skipped"] == len(cases):
         return counts
-    if client is not None:
-        _run(client, spec, todo, out, counts, progress)
-    else:
-        with dask_client(scheduler, workers) as own:
-            _run(own, spec, todo, out, counts, progress)
+    todo = ({**case, "attempt": recorded.killed.get(case["case"], 0) + 1}
+            for case in cases if case["case"] not in recorded.done)
+    try:
+        if client is not None:
+            _run(client, spec, todo, out, counts, progress)
+        else:
+            with dask_client(None, workers) as own:
+                _run(own, spec, todo, out, counts, progress)
+    except KeyboardInterrupt:
+        ran = counts["done"] + counts["failed"]
+        raise SweepInterrupted(f"{ran} case(s) of this run recorded in {out}/results/; run the same command "
+                               "again to resume") from None
     return counts
 
 
-def _run(client, spec: SweepSpec, todo: list[dict], out: Path, counts: dict, progress: bool) -> None:
+def _run(client, spec: SweepSpec, todo, out: Path, counts: dict, progress: bool) -> None:
+    """Run the cases of ``todo`` (an iterator), a bounded number in flight, each row written as it comes."""
     from distributed import as_completed
-    from tqdm import tqdm
+
+    from ..cli import progress_bar
     trace = {"rate": spec.trace_rate, "signals": list(spec.trace_signals)} if spec.traces else None
     run_id = uuid.uuid4().hex[:8]
-    futures = client.map(run_case_limited, todo, throw=spec.throw_settings, trace=trace, timeout=spec.case_timeout,
-                         pure=False, key=[f"switch-case-{run_id}-{c['case']}" for c in todo])
-    case_of = {f.key: c for f, c in zip(futures, todo, strict=True)}
+    window = IN_FLIGHT_PER_WORKER * max(1, sum(client.nthreads().values()))
+    case_of: dict[str, dict] = {}
+    pending: dict[str, object] = {}
+
+    def submit(case) -> object:
+        future = client.submit(run_case_limited, case, throw=spec.throw_settings, trace=trace,
+                               timeout=spec.case_timeout, pure=False, key=f"switch-case-{run_id}-{case['case']}")
+        case_of[future.key], pending[future.key] = case, future
+        return future
+
+    queue = as_completed([submit(c) for c in itertools.islice(todo, window)])
     writer = PartWriter(out, spec)
-    bar = tqdm(total=len(todo), desc=f"sweep {spec.name}", disable=not progress, file=sys.stderr, leave=False)
+    bar = progress_bar(counts["cases"] - counts["skipped"], f"sweep {spec.name}", disable=not progress)
     try:
-        for future in as_completed(futures):
+        for future in queue:
+            case = case_of.pop(future.key)
+            pending.pop(future.key)
             try:
                 row, tr = future.result()
             except Exception as exc:  # the worker died or the task was lost: record it, go on
-                row, tr = failed_row(case_of[future.key], exc), None
+                row, tr = lost_row(case, exc), None
+            row = final_row(row, spec.max_attempts)
             writer.add(row, tr)
-            counts["done" if row["status"] == "done" else "failed"] += 1
+            counts[row["status"]] += 1
             bar.update(1)
             future.release()
+            for case in itertools.islice(todo, 1):
+                queue.add(submit(case))
     finally:
         writer.flush()
         bar.close()
-        client.cancel(futures)
+        with suppress(Exception):
+            client.cancel(list(pending.values()))

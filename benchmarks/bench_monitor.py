@@ -1,0 +1,283 @@
+"""The online monitor on simulated recordings it has never seen: accuracy, false alarms, fault alarms, timing.
+
+Run: .venv/bin/python benchmarks/bench_monitor.py [--healthy 20] [--faults 2] [--out FILE.json]
+
+Recordings are full-model throws (20 elements, supervisor on) sampled at 500 Hz, 1 kHz or 2 kHz,
+the current with 0.1 A of Gaussian noise, each with the machine's parameters drawn a few per cent
+off the defaults (independent normal factors, PERTURBED), with seeds the tests never use (from
+SEED0). The monitor sees the supply voltage and the current only and knows the defaults.
+
+1. Healthy throws: the toes' RMS error during travel (switch-on to detection), the share of
+   samples whose 2-sigma band covers the true toe, and whether any alarm was raised.
+2. Faults (obstruction, dry chairs, a lost stretcher bar, a weak supply, at severities between the
+   library's): the alarm's class and time against the fault's onset (switch-on; for an obstruction
+   the toe meeting the stone) and against the motor's cut-off.
+3. The reduced model against the full one (reduction.py) on the default switch and its variants.
+4. Per-sample CPU time of the compiled step (every run above) and of the virtual machine (one run),
+   and what an unscented filter would cost: 2n+1 model evaluations per filter and sample, with its
+   covariance work, counted in CasADi instructions against the EKF step's and scaled by its time.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+import casadi as ca
+import numpy as np
+from provenance import provenance, provenance_line, write_results
+
+from switch_casadi.blade import StretcherBar
+from switch_casadi.drivetrain import Actuator
+from switch_casadi.model import SwitchModel
+from switch_casadi.monitor import Monitor, ReducedSwitch, reduction_error
+from switch_casadi.recording import Recording
+from switch_casadi.simulate import simulate
+from switch_casadi.studies.faults import Structure
+
+RESULTS = Path(__file__).with_name("bench_monitor_results.json")
+PERTURBED = {"mu": 0.05, "E": 0.03, "R_m": 0.02, "K_e": 0.02, "K_t": 0.02, "D_m": 0.03, "J_m": 0.03, "mass": 0.03}
+RATES_HZ = (500.0, 1000.0, 2000.0)
+NOISE_A = 0.1
+SEED0 = 9000
+TOE_NOISE_M = 1e-4      # the toe B sensor of the one case that has it
+FAULT_CASES = (   # (name, class, structure, changes, voltage, signals beside the current)
+    ("obstruction 6 mm", "obstruction", None, {"obstruction_gap": 0.006}, 120.0, ()),
+    ("obstruction 9 mm", "obstruction", None, {"obstruction_gap": 0.009}, 120.0, ()),
+    ("dry chairs mu 0.35", "chair_friction", None, {"mu": 0.35}, 120.0, ()),
+    ("dry chairs mu 0.45", "chair_friction", None, {"mu": 0.45}, 120.0, ()),
+    ("toe bar lost", "stretcher_bar", Structure(bars=(15,)), {}, 120.0, ()),
+    ("toe bar lost, toe B measured", "stretcher_bar", Structure(bars=(15,)), {}, 120.0, ("toe_b",)),
+    ("weak supply 100 V", "supply", None, {}, 100.0, ()),
+    ("weak supply 90 V", "supply", None, {}, 90.0, ()),
+)
+
+
+def perturbed(base, rng):
+    return base.replace(**{k: getattr(base, k) * (1 + sd * rng.standard_normal()) for k, sd in PERTURBED.items()})
+
+
+def throw(model, params, voltage, rate, rng, t_end, extra=()):
+    """(recording: supply, noisy current and any ``extra`` toes with TOE_NOISE_M, simulation result)."""
+    res = simulate(model, voltage=voltage, t_step=0.3, t_end=t_end, dt=1.0 / rate, params=params)
+    n = len(res.t)
+    signals = {"supply_voltage": np.array(res["supply_voltage"], dtype=float),
+               "current": np.array(res["current"], dtype=float) + rng.normal(0.0, NOISE_A, n)}
+    signals.update({name: np.array(res[name], dtype=float) + rng.normal(0.0, TOE_NOISE_M, n) for name in extra})
+    return Recording(np.array(res.t), signals, {name: res.units[name] for name in signals}, "bench"), res
+
+
+def healthy_runs(monitor, model, n, rng):
+    rows, times = [], []
+    for k in range(n):
+        rate = RATES_HZ[k % len(RATES_HZ)]
+        params = perturbed(model.params, rng)
+        rec, res = throw(model, params, 120.0, rate, rng, 4.5)
+        out = monitor.replay(rec)
+        ev = res.events
+        travel = (res.t >= ev.switched_on_at) & (res.t <= (ev.detected_at or res.t[-1]))
+        err = {b: out[b] - res[b] for b in ("toe_a", "toe_b")}
+        cover = np.mean([np.abs(err[b][travel]) <= 2 * out[f"{b}_sd"][travel] for b in ("toe_a", "toe_b")])
+        rows.append({"rate_hz": rate, "toe_a_rms_mm": 1e3 * float(np.sqrt(np.mean(err["toe_a"][travel] ** 2))),
+                     "toe_b_rms_mm": 1e3 * float(np.sqrt(np.mean(err["toe_b"][travel] ** 2))),
+                     "coverage_2sd": float(cover), "alarm_at_s": out["alarm_at_s"], "alarm_fault": out["alarm_fault"],
+                     "p_healthy_end": float(out["p_healthy"][-1]),
+                     "params": {k: getattr(params, k) for k in PERTURBED}})
+        times.append((out["per_sample_s"], out["wall_s"]))
+        print(f"  healthy {k}: {rows[-1]['toe_a_rms_mm']:.2f} mm, cover {cover:.3f}, alarm {out['alarm_fault']}",
+              file=sys.stderr)
+    return rows, times
+
+
+def fault_runs(monitors, model, repeats, rng):
+    """monitors: {signals beside the current: Monitor}."""
+    rows, times = [], []
+    for c, (name, label, structure, changes, voltage, extra) in enumerate(FAULT_CASES):
+        plant = structure.build(model.params) if structure else model
+        for r in range(repeats):
+            rate = RATES_HZ[(c + r) % len(RATES_HZ)]
+            params = perturbed(model.params, rng).replace(**changes)
+            rec, res = throw(plant, params, voltage, rate, rng, 11.0 if label == "obstruction" else 5.0, extra)
+            out = monitors[extra].replay(rec)
+            ev = res.events
+            onset = ev.obstruction_contact_at if label == "obstruction" else ev.switched_on_at
+            at = out["alarm_at_s"]
+            rows.append({"case": name, "class": label, "rate_hz": rate, "alarm_at_s": at,
+                         "alarm_fault": out["alarm_fault"],
+                         "onset_s": onset, "motor_off_s": ev.motor_off_at, "off_reason": ev.off_reason,
+                         "right_class": out["alarm_fault"] == label,
+                         "before_cutoff": at is not None and ev.motor_off_at is not None and at < ev.motor_off_at,
+                         "latency_s": None if at is None or onset is None else at - onset})
+            if not extra:
+                times.append((out["per_sample_s"], out["wall_s"]))
+            print(f"  {name}: alarm {out['alarm_fault']} at {at}, onset {onset}, off {ev.motor_off_at}",
+                  file=sys.stderr)
+    return rows, times
+
+
+def reductions(model):
+    variants = {"default, normal": (model, "normal"), "default, reverse": (model, "reverse"),
+                "toe bar lost": (Structure(bars=(15,)).build(model.params), "normal"),
+                "rigid bars": (SwitchModel(model.params, bars=(StretcherBar(20, True), StretcherBar(15, True))),
+                               "normal"),
+                "two drives": (SwitchModel(model.params, actuators=(Actuator("A", 20), Actuator("B", 20))), "normal")}
+    out = {}
+    for name, (m, d) in variants.items():
+        out[name] = reduction_error(m, ReducedSwitch(m, d))
+        print(f"  reduction {name}: {out[name]}", file=sys.stderr)
+    return out
+
+
+def estimator_costs(monitor, rec):
+    """The per-sample time of the virtual machine on one recording, and the time of one model
+    evaluation (what an unscented filter needs 2n+1 of per filter and sample)."""
+    vm = Monitor(monitor.bank.model, monitor.bank.direction, compiled=False)
+    t0 = time.perf_counter()
+    out = vm.replay(Recording(rec.t[:400], {k: v[:400] for k, v in rec.signals.items()}, rec.units, "vm"))
+    vm_s = np.median(out["per_sample_s"])
+    f = monitor.bank.filters[0]
+    fun = ca.Function("f", [f.reduced.x, f.reduced.V], [ca.substitute(f.reduced.f, f.reduced.p, ca.DM(f.p_values))])
+    ekf, model, n = f.step.n_instructions(), fun.n_instructions(), f.nz
+    # an unscented step: 2n + 1 model evaluations, the Cholesky factor, the sigma points' covariance
+    ukf = (2 * n + 1) * model + n**3 // 3 + 2 * (2 * n + 1) * n * n
+    return {"vm_per_sample_us_median": 1e6 * float(vm_s), "filters": len(monitor.bank.filters), "filter_states": n,
+            "ekf_instructions": ekf, "model_instructions": model, "ukf_instructions_estimate": ukf,
+            "vm_wall_s": time.perf_counter() - t0}
+
+
+DRIVER = r"""
+#define _POSIX_C_SOURCE 199309L
+#include <stdio.h>
+#include <stdlib.h>
+#include <time.h>
+#include "switch_monitor.h"
+/* reads rows "t V current" from stdin, prints each step's time in ns */
+int main(void) {
+    double t, v, y[1], mask[1] = {1.0}, out[SWITCH_MONITOR_N_OUT];
+    int first = 1;
+    struct timespec a, b;
+    while (scanf("%lf %lf %lf", &t, &v, &y[0]) == 3) {
+        if (first) { switch_monitor_reset(t); first = 0; }
+        clock_gettime(CLOCK_THREAD_CPUTIME_ID, &a);
+        if (switch_monitor_step(t, v, y, mask, out)) return 1;
+        clock_gettime(CLOCK_THREAD_CPUTIME_ID, &b);
+        printf("%ld\n", (long)((b.tv_sec - a.tv_sec) * 1000000000L + (b.tv_nsec - a.tv_nsec)));
+    }
+    return 0;
+}
+"""
+
+
+def c_timing(monitor, rec) -> dict:
+    """The exported C step (export-controller monitor) alone: CPU time per step on one recording."""
+    import subprocess
+    import tempfile
+
+    from switch_casadi.monitor.export import C_FLAGS, export_monitor
+    with tempfile.TemporaryDirectory() as tmp:
+        exported = export_monitor(monitor.bank, tmp)
+        driver = Path(tmp) / "driver.c"
+        driver.write_text(DRIVER)
+        exe = Path(tmp) / "driver"
+        subprocess.run(["cc", *C_FLAGS, "-o", str(exe), str(driver), str(exported.files["api_source"]),
+                        str(exported.files["eval_source"]), "-lm"], check=True, capture_output=True)
+        rows = "\n".join(f"{t:.12g} {v:.12g} {i:.12g}" for t, v, i in zip(rec.t, rec["supply_voltage"], rec["current"],
+                                                                   strict=True))
+        ns = np.array(subprocess.run([str(exe)], input=rows, capture_output=True, text=True, check=True).stdout.split(),
+                      dtype=float)
+    return {"c_step_us_median": float(np.median(ns)) / 1e3, "c_step_us_max": float(np.max(ns)) / 1e3}
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--healthy", type=int, default=20)
+    ap.add_argument("--faults", type=int, default=2, help="recordings per fault case")
+    ap.add_argument("--out", default=str(RESULTS))
+    args = ap.parse_args(argv)
+    rng = np.random.default_rng(SEED0)
+    model = SwitchModel()
+    t0 = time.perf_counter()
+    monitor = Monitor(model, "normal")
+    build_s = time.perf_counter() - t0
+    healthy, times = healthy_runs(monitor, model, args.healthy, rng)
+    with_toe = Monitor(model, "normal", signals=("current", "toe_b"))
+    faults, fault_times = fault_runs({(): monitor, ("toe_b",): with_toe}, model, args.faults, rng)
+    allt = np.concatenate([cpu for cpu, _ in times + fault_times]) * 1e6
+    wall = np.concatenate([w for _, w in times + fault_times]) * 1e6
+    rec, _ = throw(model, model.params, 120.0, 1000.0, rng, 1.0)
+    costs = estimator_costs(monitor, rec)
+    costs.update(c_timing(monitor, throw(model, model.params, 120.0, 1000.0, rng, 4.5)[0]))
+    costs["ukf_per_sample_us_estimate"] = float(np.median(allt)) * costs["ukf_instructions_estimate"] / costs[
+        "ekf_instructions"]
+    settings = {"healthy": args.healthy, "faults_per_case": args.faults, "rates_hz": RATES_HZ, "noise_A": NOISE_A,
+                "perturbed_sd": PERTURBED, "seed0": SEED0, "elements": 20, "signals": ["supply_voltage", "current"]}
+    results = {"provenance": provenance(settings), "build_s": build_s, "healthy": healthy, "faults": faults,
+               "timing": {"per_sample_us_median": float(np.median(allt)),
+                          "per_sample_us_p99": float(np.percentile(allt, 99)),
+                          "per_sample_us_max": float(np.max(allt)), "samples": len(allt),
+                          "wall_us_median": float(np.median(wall)), "wall_us_max": float(np.max(wall)), **costs},
+               "reduction": reductions(model)}
+    write_results(args.out, results)
+    for name, table in markdown_tables(results).items():
+        print(f"\n## {name}\n\n{table}")
+    return 0
+
+
+def _load(results):
+    if results is None:
+        import json
+        results = json.loads(RESULTS.read_text())
+    return results
+
+
+def markdown_tables(results: dict | None = None) -> dict[str, str]:
+    """The stored results as Markdown tables (healthy accuracy, fault alarms, timing, reduction)."""
+    r = _load(results)
+    prov = provenance_line(r["provenance"])
+    h = r["healthy"]
+    rms = [max(row["toe_a_rms_mm"], row["toe_b_rms_mm"]) for row in h]
+    cover = [row["coverage_2sd"] for row in h]
+    alarms = sum(row["alarm_at_s"] is not None for row in h)
+    healthy = ("| healthy recordings | toe RMS error in travel, mm (all / median / worst) "
+               "| 2-sigma coverage (all / median / worst) | recordings with an alarm |\n|---|---|---|---|\n"
+               f"| {len(h)} | {np.sqrt(np.mean(np.square(rms))):.2f} / {np.median(rms):.2f} / {max(rms):.2f} "
+               f"| {np.mean(cover):.3f} / {np.median(cover):.3f} / {min(cover):.3f} | {alarms} |\n\n"
+               "*All: the recordings pooled (each weighted alike); a recording's error is the larger of its two toes'.*"
+               f"\n\n{prov}")
+    lines = ["| fault | rate, Hz | alarm class | alarm at, s | onset, s | latency, ms | motor off, s "
+             "| right class before cut-off |",
+             "|---|---|---|---|---|---|---|---|"]
+    for row in r["faults"]:
+        lat = "-" if row["latency_s"] is None else f"{1e3 * row['latency_s']:.0f}"
+        at = "-" if row["alarm_at_s"] is None else f"{row['alarm_at_s']:.3f}"
+        off = "-" if row["motor_off_s"] is None else f"{row['motor_off_s']:.3f}"
+        onset = "-" if row["onset_s"] is None else f"{row['onset_s']:.3f}"
+        lines.append(f"| {row['case']} | {row['rate_hz']:g} | {row['alarm_fault'] or 'none'} | {at} | {onset} | {lat} "
+                     f"| {off} | {'yes' if row['before_cutoff'] and row['right_class'] else 'no'} |")
+    faults = "\n".join(lines) + f"\n\n{prov}"
+    t = r["timing"]
+    timing = ("| step | CPU per sample, us (median) | p99 | max |\n|---|---|---|---|\n"
+              f"| compiled C, {t['filters']} filters of {t['filter_states']} states | {t['per_sample_us_median']:.0f} "
+              f"| {t['per_sample_us_p99']:.0f} | {t['per_sample_us_max']:.0f} |\n"
+              f"| same, wall clock (shared machine) | {t['wall_us_median']:.0f} | | {t['wall_us_max']:.0f} |\n"
+              f"| the exported C step alone (cc -O2) | {t['c_step_us_median']:.0f} | | {t['c_step_us_max']:.0f} |\n"
+              f"| CasADi virtual machine | {t['vm_per_sample_us_median']:.0f} | | |\n"
+              f"| unscented filter instead (estimate: {t['ukf_instructions_estimate']} instructions per filter "
+              f"against the EKF's {t['ekf_instructions']}) | {t['ukf_per_sample_us_estimate']:.0f} | | |\n\n{prov}")
+    lines = ["| switch | states (full / reduced) | toe A error, mm | toe B error, mm | current RMS / max error, A "
+             "| detection, full / reduced, s |", "|---|---|---|---|---|---|"]
+    for name, e in r["reduction"].items():
+        det = " / ".join("-" if v is None else f"{v:.3f}" for v in (e["detected_full_s"], e["detected_reduced_s"]))
+        lines.append(f"| {name} | {e['states_full']} / {e['states_reduced']} | {1e3 * e['toe_a_max_error_m']:.3f} "
+                     f"| {1e3 * e['toe_b_max_error_m']:.3f} "
+                     f"| {e['current_rms_error_A']:.3f} / {e['current_max_error_A']:.3f} "
+                     f"| {det} |")
+    reduction = "\n".join(lines) + f"\n\n{prov}"
+    return {"healthy": healthy, "faults": faults, "timing": timing, "reduction": reduction}
+
+
+if __name__ == "__main__":
+    sys.exit(main())
+

@@ -1,0 +1,95 @@
+"""The hypotheses the monitor weighs: healthy and each fault class of the library, on the user's switch.
+
+Each class of ``studies.faults`` becomes one or more hypotheses on the monitored machine's own
+structure: a parameter fault as a tracked parameter whose prior covers the library's severities
+(chair friction mu, blade stiffness E), an obstruction at each of a grid of gaps before the
+closing rail, a stretcher-bar fault as the model without that bar (loose bars, which lag, look
+like it), a failed drive (machines with several) as the model with that drive's
+supply lost. The supply and lock classes have no filter of their own (SHARED): the supply is an
+input, so its evidence is the recorded voltage's level (bank.py), and the lock brakes only a
+back-drive, which a throw's travel never is; both run on the healthy filter's dynamics.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..model import SwitchModel, as_direction
+from ..studies.faults import FAULTS
+from ..variants import FailedDriveModel
+from .filter import Prior
+
+OBSTRUCTION_GAPS_M = (0.004, 0.007, 0.011)   # stones before the closing rail, the monitor's grid
+# classes that share the healthy filter, with why: what tells them apart is not in the dynamics of a throw
+SHARED = {"supply": "weak supply",     # the supply is an input: its evidence is the recorded level (bank.py)
+          "lock": "weak lock"}         # the lock brakes only back-drive, after cut-off
+
+
+@dataclass(frozen=True)
+class Hypothesis:
+    """One way the throw could be going: its class label, a name, the model it runs on (None: the
+    monitored model), parameter changes from the baseline and the tracked parameters' prior."""
+
+    label: str
+    name: str
+    changes: dict = field(default_factory=dict)
+    prior: Prior = field(default_factory=Prior.healthy)
+    model: SwitchModel | None = None
+
+
+def classes(model: SwitchModel) -> list[str]:
+    """The class labels in the order the monitor reports them: healthy first."""
+    labels = list(dict.fromkeys(f.label for f in FAULTS.values()))
+    if len(model.actuators) < 2:
+        labels.remove("actuator")
+    return labels
+
+
+def hypotheses(model: SwitchModel, direction="normal") -> list[Hypothesis]:
+    """The bank for ``model`` throwing in ``direction`` (see the module docstring)."""
+    d = as_direction(direction)
+    out = [Hypothesis("healthy", "healthy")]
+    out.append(_tracked("chair_friction", "mu", model))
+    out.append(_tracked("blade_stiffness", "E", model))
+    out += [Hypothesis("obstruction", f"obstruction {1e3 * gap:g} mm", {d.obstruction: gap})
+            for gap in OBSTRUCTION_GAPS_M]
+    out += _bars_lost(model)
+    if len(model.actuators) > 1:
+        out += [Hypothesis("actuator", f"drive {j} failed", model=_failed(model, j))
+                for j in range(len(model.actuators))]
+    return out
+
+
+def _tracked(label: str, name: str, model: SwitchModel) -> Hypothesis:
+    """A parameter fault with the parameter tracked, its prior spanning the library's severities."""
+    levels = [level[name] for f in FAULTS.values() if f.label == label for level in f.levels]
+    base = getattr(model.params, name)
+    ratios = np.array(levels) / base
+    spread = max(float(np.std(ratios)), float(ratios.mean() - 1) / 2)
+    return Hypothesis(label, f"{label} ({name} tracked)", prior=Prior.healthy(**{name: (float(ratios.mean()), spread)}))
+
+
+def _bars_lost(model: SwitchModel) -> list[Hypothesis]:
+    """One hypothesis per stretcher bar: the model without it."""
+    bars = model.mesh.bars
+    out = []
+    for k, bar in enumerate(bars):
+        kept = bars[:k] + bars[k + 1:]
+        out.append(Hypothesis("stretcher_bar", f"bar at node {bar.node} lost", model=_rebuilt(model, bars=kept)))
+    return out
+
+
+def _rebuilt(model: SwitchModel, **changes) -> SwitchModel:
+    """The model with some of its structure changed (same class, parameters, mesh)."""
+    kwargs = {"actuators": model.actuators, "bars": model.mesh.bars, "tapered": model.mesh.tapered, **changes}
+    if isinstance(model, FailedDriveModel) and "failed" not in changes:
+        kwargs["failed"] = model.failed
+    cls = FailedDriveModel if "failed" in kwargs else type(model)
+    return cls(model.params, model.n_elements, **kwargs)
+
+
+def _failed(model: SwitchModel, j: int) -> SwitchModel:
+    return _rebuilt(model, failed=(j,))
+

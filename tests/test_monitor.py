@@ -1,0 +1,181 @@
+"""The online monitor: its reduced model against the full one, the bank's probabilities, alarms and bad input."""
+
+import math
+
+import numpy as np
+import pytest
+
+from switch_casadi import SwitchModel
+from switch_casadi.errors import ParameterError
+from switch_casadi.monitor import BankSettings, Monitor, ReducedSwitch, reduction_error
+from switch_casadi.monitor.hypotheses import SHARED, Hypothesis, hypotheses
+from switch_casadi.monitor.reduced import coarse_elements, static_shapes
+from switch_casadi.recording import Recording
+from switch_casadi.simulate import simulate
+
+
+@pytest.fixture(scope="module")
+def model():
+    return SwitchModel(n_elements=8, bars=None)
+
+
+def _recording(model, params=None, voltage=120.0, rate=250.0, t_end=1.2, seed=11):
+    res = simulate(model, voltage=voltage, t_step=0.1, t_end=t_end, dt=1.0 / rate, params=params)
+    rng = np.random.default_rng(seed)
+    current = np.array(res["current"]) + rng.normal(0.0, 0.1, len(res.t))
+    rec = Recording(np.array(res.t), {"supply_voltage": np.array(res["supply_voltage"]), "current": current},
+                    {"supply_voltage": "V", "current": "A"}, "test")
+    return rec, res
+
+
+@pytest.fixture(scope="module")
+def small_monitor(model):
+    """Healthy, one obstruction and the shared supply and lock hypotheses, in the virtual machine."""
+    bank = [Hypothesis("healthy", "healthy"), Hypothesis("obstruction", "stone 7 mm", {"obstruction_gap": 0.007})]
+    return Monitor(model, "normal", compiled=False, bank=bank)
+
+
+def test_static_shapes_are_mass_orthonormal_and_span_the_toe_loads(model):
+    import casadi as ca
+    phi = static_shapes(model)
+    M = np.array(ca.Function("M", [model.p], [model._M])(model.parameter_vector()))
+    K = np.array(ca.Function("K", [model.p], [model._K])(model.parameter_vector()))
+    np.testing.assert_allclose(phi.T @ M @ phi, np.eye(phi.shape[1]), atol=1e-10)
+    for bar in model.mesh.bars:                    # the bars as links, by a stiff penalty spring
+        d = np.zeros(model.mesh.n_dofs)
+        d[model.mesh.dof("A", bar.node)], d[model.mesh.dof("B", bar.node)] = 1.0, -1.0
+        K = K + 1e13 * np.outer(d, d)
+    for blade in ("A", "B"):                       # the static deflection under a toe load lies in the span
+        toe = np.zeros(model.mesh.n_dofs)
+        toe[model.mesh.dof(blade, model.n_elements)] = 1.0
+        w = np.linalg.solve(K, toe)
+        coeff = np.linalg.lstsq(phi, w, rcond=None)[0]
+        np.testing.assert_allclose(phi @ coeff, w, rtol=1e-6, atol=1e-6 * np.abs(w).max())
+    assert phi.shape[1] == 1                       # both toes tied by the toe bar: one shape
+
+
+def test_coarse_mesh_keeps_every_drive_and_bar_node():
+    assert coarse_elements(SwitchModel(n_elements=20)) == 4          # bars at 20 and 15: nodes 4 and 3 of 4
+    assert coarse_elements(SwitchModel(n_elements=8, bars=None)) == 4  # bars at 8 and 6
+    assert coarse_elements(SwitchModel(n_elements=7, bars=None)) == 7  # bar at 5 of 7: no coarser mesh has it
+
+
+def test_reduced_model_follows_the_full_throw(model):
+    err = reduction_error(model, ReducedSwitch(model), t_end=4.0, rate=1000.0)
+    assert err["states_reduced"] < err["states_full"] / 5
+    assert err["toe_a_max_error_m"] < 2e-4 and err["toe_b_max_error_m"] < 2e-4
+    assert err["current_rms_error_A"] < 0.05
+    assert abs(err["detected_reduced_s"] - err["detected_full_s"]) < 0.01
+
+
+def test_reduced_model_of_a_reverse_throw_starts_at_the_normal_end(model):
+    red = ReducedSwitch(model, "reverse")
+    y = np.asarray(red.output_function()(red.start_state(), 0.0)).ravel()
+    assert y[1] == pytest.approx(model.params.stroke, abs=1e-4)      # toe A on its rail
+
+
+def test_bank_for_the_default_switch_covers_every_class():
+    m = SwitchModel(n_elements=8)
+    labels = {h.label for h in hypotheses(m)} | set(SHARED)
+    assert labels == {"healthy", "chair_friction", "obstruction", "stretcher_bar", "lock", "supply", "blade_stiffness"}
+
+
+def test_healthy_throw_tracks_the_toe_with_no_alarm(small_monitor, model):
+    rec, res = _recording(model)
+    out = small_monitor.replay(rec)
+    p = np.column_stack([out[f"p_{c}"] for c in small_monitor.classes])
+    np.testing.assert_allclose(p.sum(axis=1), 1.0, atol=1e-9)
+    assert out["alarm_at_s"] is None and out["p_healthy"][-1] > 0.6
+    moving = res.t > 0.4
+    err = out["toe_a"][moving] - res["toe_a"][moving]
+    assert np.sqrt(np.mean(err**2)) < 2e-3
+    assert np.mean(np.abs(err) <= 2 * out["toe_a_sd"][moving]) > 0.9
+
+
+def test_weak_supply_is_flagged_soon_after_switch_on(small_monitor, model):
+    rec, _ = _recording(model, voltage=90.0, t_end=0.6)
+    out = small_monitor.replay(rec)
+    assert out["alarm_fault"] == "supply"
+    assert 0.1 < out["alarm_at_s"] < 0.1 + 0.1
+
+
+def test_obstruction_is_flagged_before_the_toe_would_reach_its_rail(model):
+    bank = [Hypothesis("healthy", "healthy"), Hypothesis("obstruction", "stone 9 mm", {"obstruction_gap": 0.009})]
+    monitor = Monitor(model, "normal", compiled=False, bank=bank)
+    rec, res = _recording(model, model.params.replace(obstruction_gap=0.009), t_end=4.5)
+    out = monitor.replay(rec)
+    assert out["alarm_fault"] == "obstruction"
+    assert res.events.obstruction_contact_at < out["alarm_at_s"] < res.events.obstruction_contact_at + 0.6
+    assert res.events.closed_at is None
+
+
+def test_update_refuses_bad_samples(small_monitor):
+    small_monitor.reset()
+    est = small_monitor.update(0.0, 0.0, 0.0)
+    assert sum(est.probabilities.values()) == pytest.approx(1.0)
+    assert est.alarm is False and est.alarm_class is None
+    with pytest.raises(ParameterError, match="increasing"):
+        small_monitor.update(0.0, 0.0, 0.0)
+    with pytest.raises(ParameterError, match="voltage = nan"):
+        small_monitor.update(0.01, math.nan, 0.0)
+    with pytest.raises(ParameterError, match="infinite"):
+        small_monitor.update(0.01, 0.0, math.inf)
+    with pytest.raises(ParameterError, match="toe_a"):
+        small_monitor.update(0.01, 0.0, 0.0, toe_a=0.0)       # built for the current alone
+    est = small_monitor.update(0.01, 0.0, math.nan)           # a missing current: a pure prediction
+    assert math.isfinite(est.toe_a)
+
+
+def test_settings_refuse_bad_values(model):
+    with pytest.raises(ParameterError, match="alarm_probability"):
+        BankSettings(alarm_probability=1.0)
+    with pytest.raises(ParameterError, match="signals"):
+        Monitor(model, compiled=False, bank=[Hypothesis("healthy", "healthy")], signals=("toe_a",))
+    with pytest.raises(ParameterError, match="unknown classes"):
+        Monitor(model, compiled=False, bank=[Hypothesis("healthy", "healthy"), Hypothesis("ice", "ice")])
+    with pytest.raises(ParameterError, match="needs supply_voltage and current"):
+        Monitor(model, compiled=False, bank=[Hypothesis("healthy", "healthy")]).replay(
+            Recording(np.arange(3.0), {"current": np.zeros(3)}, {"current": "A"}, "r"))
+
+
+@pytest.mark.slow
+def test_compiled_step_matches_the_virtual_machine(model):
+    bank = [Hypothesis("healthy", "healthy")]
+    fast, slow = Monitor(model, compiled=True, bank=bank), Monitor(model, compiled=False, bank=bank)
+    rec, _ = _recording(model, t_end=0.5)
+    a, b = fast.replay(rec), slow.replay(rec)
+    for name in ("toe_a", "toe_a_sd", "load", "p_healthy", "mu"):
+        np.testing.assert_allclose(a[name], b[name], rtol=1e-9, atol=1e-12)
+
+
+@pytest.mark.slow
+def test_cli_replays_a_recording_and_writes_the_timeline(tmp_path, capsys, model):
+    import json
+
+    from switch_casadi.cli import main
+    res = simulate(model, voltage=120.0, t_step=0.1, t_end=0.4, dt=1 / 200)
+    rec = tmp_path / "rec.csv"
+    res.to_csv(rec, signals=["supply_voltage", "current", "toe_a"])
+    out = tmp_path / "timeline.csv"
+    code = main(["monitor", str(rec), "--out", str(out), "--json", "--no-compile", "--elements", "8",
+                 "--plot", str(tmp_path / "t.png")])
+    assert code == 0
+    info = json.loads(capsys.readouterr().out)
+    assert info["alarm_at_s"] is None and info["alarm_fault"] is None and info["samples"] == len(res.t)
+    assert 0 < info["per_sample_us_median"] <= info["per_sample_us_max"]
+    header = out.read_text().splitlines()[0].split(",")
+    assert header[:7] == ["t [s]", "toe_a_est [m]", "toe_a_sd [m]", "toe_b_est [m]", "toe_b_sd [m]", "load_est [N]",
+                          "alarm"]
+    assert {"p_healthy", "p_obstruction", "p_supply", "p_chair_friction"} <= set(header[7:])
+    rows = np.loadtxt(out, delimiter=",", skiprows=1)
+    np.testing.assert_allclose(rows[:, 7:].sum(axis=1), 1.0, atol=1e-6)
+    assert (tmp_path / "t.png").stat().st_size > 0
+
+
+def test_cli_refuses_a_recording_without_current(tmp_path, capsys):
+    from switch_casadi.cli import main
+    rec = tmp_path / "rec.csv"
+    rec.write_text("t [s],supply_voltage [V]\n0,0\n0.01,120\n")
+    assert main(["monitor", str(rec), "--out", str(tmp_path / "x.csv"), "--no-compile"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "current" in err[0]

@@ -1,0 +1,79 @@
+"""The monitor's EKF step against a Kalman filter computed independently, on a linear system."""
+
+import casadi as ca
+import numpy as np
+import pytest
+
+from switch_casadi.errors import ParameterError
+from switch_casadi.monitor.filter import TRACKED, NoiseSettings, Prior, ekf_step_function
+
+# a damped oscillator driven by u, with one random-walk parameter b scaling the input
+A = np.array([[0.0, 1.0], [-40.0, -3.0]])
+B = np.array([0.0, 2.0])
+C = np.array([[1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
+Q = np.array([1e-4, 1e-2, 1e-6])
+R = np.array([1e-3, 4e-2])
+
+
+def _linear_step():
+    z, u = ca.SX.sym("z", 3), ca.SX.sym("u")
+    f = ca.mtimes(A, z[:2]) + B * 0.5 * u       # b does not enter: the filter is exactly linear
+    outputs = ca.mtimes(C, z)
+    return ekf_step_function(z, u, 2, f, outputs, z[0], Q, R)
+
+
+def _kalman(z, P, u, h, y, mask):
+    """The textbook filter for x+ = Phi (x + h B u), Phi = (I - h A)^-1, one joint update."""
+    Phi = np.eye(3)
+    Phi[:2, :2] = np.linalg.inv(np.eye(2) - h * A)
+    z_pred = Phi @ (z + h * np.r_[0.5 * B * u, 0.0])
+    P_pred = Phi @ P @ Phi.T + h * np.diag(Q)
+    rows = np.flatnonzero(mask)
+    H, Rm = C[rows], np.diag(R[rows])
+    S = H @ P_pred @ H.T + Rm
+    K = P_pred @ H.T @ np.linalg.inv(S)
+    nu = y[rows] - H @ z_pred
+    loglik = -0.5 * (nu @ np.linalg.solve(S, nu) + np.log(np.linalg.det(2 * np.pi * S)))
+    return z_pred + K @ nu, (np.eye(3) - K @ H) @ P_pred, loglik
+
+
+@pytest.mark.parametrize("mask", [(1.0, 1.0), (1.0, 0.0), (0.0, 1.0)])
+def test_ekf_step_is_the_kalman_filter_on_a_linear_system(mask):
+    step = _linear_step()
+    rng = np.random.default_rng(3)
+    z, P = np.array([0.1, -0.2, 1.0]), np.diag([0.01, 0.1, 0.04])
+    zr, Pr = z.copy(), P.copy()
+    mask = np.array(mask)
+    for k in range(25):
+        u, h, y = float(np.sin(k)), 1e-3 * (1 + k % 3), rng.normal(0, 0.3, 2)
+        z_next, P_next, ll, rep, sd = step(z, P, u, h, y, mask)
+        zr, Pr, llr = _kalman(zr, Pr, u, h, y, mask)
+        z, P = np.asarray(z_next).ravel(), np.asarray(P_next)
+        np.testing.assert_allclose(z, zr, rtol=1e-9, atol=1e-12)
+        np.testing.assert_allclose(P, Pr, rtol=1e-9, atol=1e-14)
+        assert float(ll) == pytest.approx(llr, rel=1e-9, abs=1e-9)
+        assert float(rep) == pytest.approx(zr[0], rel=1e-12)
+        assert float(sd) == pytest.approx(np.sqrt(Pr[0, 0]), rel=1e-9)
+
+
+def test_no_measurement_is_a_pure_prediction():
+    step = _linear_step()
+    z, P = np.array([0.1, -0.2, 1.0]), np.diag([0.01, 0.1, 0.04])
+    z_next, P_next, ll, _, _ = step(z, P, 2.0, 1e-3, np.zeros(2), np.zeros(2))
+    Phi = np.eye(3)
+    Phi[:2, :2] = np.linalg.inv(np.eye(2) - 1e-3 * A)
+    np.testing.assert_allclose(np.asarray(z_next).ravel(), Phi @ (z + 1e-3 * np.r_[B, 0.0]), rtol=1e-12)
+    np.testing.assert_allclose(np.asarray(P_next), Phi @ P @ Phi.T + 1e-3 * np.diag(Q), rtol=1e-12)
+    assert float(ll) == 0.0
+
+
+def test_noise_and_prior_settings_refuse_bad_values():
+    with pytest.raises(ParameterError, match="measurement"):
+        NoiseSettings(measurement=(0.1, 1e-4))
+    with pytest.raises(ParameterError, match="toe_start"):
+        NoiseSettings(toe_start=0.0)
+    prior = Prior.healthy(mu=(2.0, 0.5), E=(1.5, 0.3))
+    assert prior.names == ("mu", "E", *(n for n, _ in TRACKED))
+    assert prior.mean == (2.0, 1.5) + (1.0,) * len(TRACKED) and prior.sd == (0.5, 0.3, *(sd for _, sd in TRACKED))
+    with pytest.raises(ParameterError, match="tracked parameter 'L_m'"):
+        Prior.healthy(L_m=(1.0, 0.1))
