@@ -7,8 +7,10 @@ throws of 3 s) with the case limit lifted, in its own process group as a termina
 its first recorded part, lets it run 10 s more, reads the sweep process's resident memory, then sends
 SIGINT to the whole group (a terminal's Ctrl-C) and times the exit. Recorded per repeat: seconds to
 the first part, resident MB, seconds from SIGINT to exit, the exit status, the lines on stderr, and
-the processes of the group still alive 3 s after the exit. Also timed: the refusal of the same sweep
-at the default limit. Results: benchmarks/bench_sweep_interrupt_results.json.
+the processes of the group still alive 3 s after the exit. Each repeat also sends SIGINT as soon as
+the sweep's process has started a child (its Dask workers are starting) and records the same. Also
+timed: the refusal of the same sweep at the default limit.
+Results: benchmarks/bench_sweep_interrupt_results.json.
 """
 
 from __future__ import annotations
@@ -75,6 +77,30 @@ def interrupted_run(spec: Path, out: Path, grid: int, workers: int) -> dict:
             "parts": len(list((out / "results").glob("part-*.parquet")))}
 
 
+def _children(pid: int) -> list[str]:
+    return [c for listing in Path(f"/proc/{pid}/task").glob("*/children") for c in listing.read_text().split()]
+
+
+def early_interrupt(spec: Path, out: Path, grid: int, workers: int) -> dict:
+    """SIGINT to the group as soon as the sweep has a child process (its workers are starting)."""
+    shutil.rmtree(out, ignore_errors=True)
+    start = time.monotonic()
+    proc = _cli("sweep", str(spec), "--out", str(out), "--workers", str(workers), "--json",
+                "--max-cases", str(grid * grid))
+    while not _children(proc.pid):
+        if proc.poll() is not None or time.monotonic() - start > 300:
+            raise RuntimeError(f"the sweep ended or stalled before starting a worker: {proc.communicate()[1]}")
+        time.sleep(0.01)
+    sent = time.monotonic()
+    os.killpg(proc.pid, signal.SIGINT)
+    _, err = proc.communicate(timeout=120)
+    took = time.monotonic() - sent
+    time.sleep(3.0)
+    return {"sent_after_s": sent - start, "sigint_to_exit_s": took, "exit_status": proc.returncode,
+            "stderr_lines": len(err.strip().splitlines()), "stderr": err.strip(), "processes_left": _left(proc.pid),
+            "parts": len(list((out / "results").glob("part-*.parquet")))}
+
+
 def refusal(spec: Path, out: Path) -> dict:
     """The same sweep at the default limits (refused: it is above them)."""
     start = time.monotonic()
@@ -99,9 +125,11 @@ def main(argv=None) -> int:
         spec.write_text(spec_text(args.grid))
         refused = refusal(spec, Path(tmp) / "refused") if args.grid ** 2 > DEFAULT_MAX_CASES else None
         runs = [interrupted_run(spec, Path(tmp) / "out", args.grid, args.workers) for _ in range(args.repeats)]
+        early = [early_interrupt(spec, Path(tmp) / "early", args.grid, args.workers) for _ in range(args.repeats)]
     settings = {"grid": args.grid, "cases": args.grid ** 2, "repeats": args.repeats, "workers": args.workers,
                 "settle_s": SETTLE_S}
-    write_results(RESULTS, {"provenance": provenance(settings), "refusal": refused, "runs": runs})
+    write_results(RESULTS, {"provenance": provenance(settings), "refusal": refused, "runs": runs,
+                           "early": early})
     print(markdown_tables()["interrupt"])
     return 0
 
@@ -112,8 +140,8 @@ def markdown_tables() -> dict[str, str]:
     runs, settings = results["runs"], results["provenance"]["settings"]
     refused = results["refusal"]
 
-    def span(key: str, fmt: str) -> str:
-        values = [r[key] for r in runs]
+    def span(key: str, fmt: str, of=runs) -> str:
+        values = [r[key] for r in of]
         return f"{statistics.median(values):{fmt}} (max {max(values):{fmt}})"
     rows = ["| measured | value |", "|---|---|"]
     if refused:
@@ -130,7 +158,17 @@ def markdown_tables() -> dict[str, str]:
         f"{', '.join(sorted({str(r['exit_status']) for r in runs}))}; "
         f"{', '.join(sorted({str(r['stderr_lines']) for r in runs}))}; {max(r['processes_left'] for r in runs)} |",
     ]
-    note = f"{len(runs)} interrupted runs, median (max)."
+    early = results.get("early", [])
+    if early:
+        rows += [
+            f"| Ctrl-C while the workers start ({span('sent_after_s', '.2f', early)} s after launch) to exit | "
+            f"{span('sigint_to_exit_s', '.2f', early)} s |",
+            f"| its exit status; lines on stderr; parts recorded; processes left 3 s later | "
+            f"{', '.join(sorted({str(r['exit_status']) for r in early}))}; "
+            f"{', '.join(sorted({str(r['stderr_lines']) for r in early}))}; {max(r['parts'] for r in early)}; "
+            f"{max(r['processes_left'] for r in early)} |",
+        ]
+    note = f"{len(runs)} interrupted runs of each kind, median (max)."
     return {"interrupt": "\n".join(rows) + f"\n\n{note} " + provenance_line(results["provenance"])}
 
 

@@ -469,6 +469,34 @@ def test_sigint_ends_a_sweep_within_seconds_in_one_line_and_it_resumes(tmp_path,
     assert read_results(out)["case"].tolist() == list(range(10))   # nothing lost, nothing twice
 
 
+def _wait_for_worker_start(proc, timeout: float = 60.0) -> None:
+    """Until the sweep's process has started a child (its first Dask worker is starting)."""
+    deadline = time.monotonic() + timeout
+    while not _children([proc.pid]):
+        assert proc.poll() is None and time.monotonic() < deadline, "the sweep should be starting its workers"
+        time.sleep(0.01)
+
+
+@pytest.mark.slow
+def test_ctrl_c_while_the_workers_start_ends_the_sweep(tmp_path):
+    """Ctrl-C pressed while the local workers start is answered once they exist: nothing is run."""
+    out, spec_file = tmp_path / "early", tmp_path / "early.toml"
+    spec_file.write_text(TEN)
+    proc = _start_sweep(spec_file, out)
+    try:
+        _wait_for_worker_start(proc)
+        os.killpg(proc.pid, signal.SIGINT)
+        _, err = proc.communicate(timeout=60)
+    finally:
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(proc.pid, signal.SIGKILL)
+    assert proc.returncode == 130, err
+    assert re.fullmatch(r"switch-casadi: interrupted; 0 case\(s\) of this run recorded in .*/results/; run the "
+                        r"same command again to resume", err.strip()), err
+    assert _session_processes(proc.pid, wait=3.0) == [], "no worker outlives the sweep by 3 s"
+    assert not list((out / "results").glob("part-*.parquet"))
+
+
 ONE = FOUR.replace("values = [0.1, 0.2, 0.3, 0.4]", "values = [0.25]").replace("t_end = 1.0", "t_end = 3.0")
 
 

@@ -518,14 +518,15 @@ def dask_client(scheduler: str | None = None, workers: int | None = None, timeou
             yield client
         return
     n = workers or os.cpu_count() or 1
-    with _sigint_ignored():   # inherited by the worker processes started now (restarted ones: the preload)
+    with _sigint_held() as release:   # the workers started now inherit it held (restarted ones: the preload)
         cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=":0",
                                silence_logs=40, preload=[PRELOAD])
-    try:
-        client = Client(cluster)
-    except BaseException:
-        _abandon(cluster, None)
-        raise
+        try:
+            release()   # a Ctrl-C pressed while the workers started is answered here
+            client = Client(cluster)
+        except BaseException:
+            _abandon(cluster, None)
+            raise
     try:
         yield client
     except BaseException:
@@ -536,17 +537,27 @@ def dask_client(scheduler: str | None = None, workers: int | None = None, timeou
 
 
 @contextmanager
-def _sigint_ignored():
-    """SIGINT ignored meanwhile (in the main thread; elsewhere signals cannot be set): processes
-    started meanwhile inherit the ignored signal."""
+def _sigint_held():
+    """SIGINT blocked meanwhile, in this process and in the processes it starts (a blocked signal
+    stays blocked across fork and exec, where a Python handler does not survive), and left pending
+    until release() or the end: a Ctrl-C while the workers start then interrupts once they exist,
+    and reaches none of them. Yields release (unblock now; called again, it does nothing)."""
     if threading.current_thread() is not threading.main_thread():
-        yield
+        yield lambda: None
         return
-    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    previous = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+    released = False
+
+    def release() -> None:
+        nonlocal released
+        if not released:
+            released = True
+            signal.pthread_sigmask(signal.SIG_SETMASK, previous)
+
     try:
-        yield
+        yield release
     finally:
-        signal.signal(signal.SIGINT, previous)
+        release()
 
 
 def _abandon(cluster, client) -> None:
