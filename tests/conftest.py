@@ -7,9 +7,10 @@ called, and a session fixture calls the model's functions only while the first o
 Every test belongs to one part of the suite, marked as such at collection (``-m unit``, ``-m "not notebooks"``):
 notebooks (tests/test_notebooks.py), integration (the modules in INTEGRATION: the command line end to end,
 generated and compiled code, the paper's validation, the closed loop) and unit (the rest). At the end the
-run prints each part's test count and summed duration (setup, call and teardown).
+run prints each part's test count and summed duration (setup, call and teardown), and the wall time.
 """
 
+import time
 from collections import defaultdict
 from pathlib import Path
 
@@ -58,12 +59,17 @@ INTEGRATION = frozenset({
 })
 _durations: dict[str, float] = defaultdict(float)
 _counts: dict[str, int] = defaultdict(int)
+_started: list[float] = []
 
 
 def suite_part(where) -> str:
     """The part of the suite (PARTS) of a test module, by its path or a test's node id."""
     name = Path(str(where).split("::", 1)[0]).name
     return "notebooks" if name == "test_notebooks.py" else "integration" if name in INTEGRATION else "unit"
+
+
+def pytest_sessionstart(session):
+    _started.append(time.monotonic())
 
 
 def pytest_collection_modifyitems(items):
@@ -86,3 +92,6 @@ def pytest_terminal_summary(terminalreporter):
         if _counts[part]:
             terminalreporter.write_line(f"{part:12s} {_counts[part]:5d} tests {_durations[part]:9.1f} s")
     terminalreporter.write_line(f"{'all':12s} {sum(_counts.values()):5d} tests {sum(_durations.values()):9.1f} s")
+    workers = getattr(terminalreporter.config.option, "numprocesses", None) or 1
+    terminalreporter.write_line(f"{'wall':12s} {time.monotonic() - _started[0]:21.1f} s "
+                                f"on {workers} process{'es' if workers > 1 else ''}")

@@ -213,7 +213,7 @@ def test_huber_rescaling_sums_to_the_loss():
     e = np.array([-1e6, -4.0, -1.0, 0.0, 2.5, 3.0, 10.0, 1e300])
     rescaled, slope = huber(e)
     a = np.minimum(np.abs(e), FAR)                                       # constant beyond FAR
-    loss = np.where(a <= HUBER, e**2, 2 * HUBER * a - HUBER**2)
+    loss = np.where(a <= HUBER, a**2, 2 * HUBER * a - HUBER**2)
     assert rescaled**2 == pytest.approx(loss, rel=1e-12)
     h = 1e-6                                                             # the slope is d(rescaled)/de
     numeric = (huber(e + h)[0] - huber(e - h)[0]) / (2 * h)
