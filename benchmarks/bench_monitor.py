@@ -12,8 +12,15 @@ SEED0). The monitor sees the supply voltage and the current only and knows the d
 2. Faults (obstruction, dry chairs, a lost stretcher bar, a weak supply, at severities between the
    library's): the alarm's class and time against the fault's onset (switch-on; for an obstruction
    the toe meeting the stone) and against the motor's cut-off.
-3. The reduced model against the full one (reduction.py) on the default switch and its variants.
-4. Per-sample CPU time of the compiled step (every run above) and of the virtual machine (one run),
+3. What the current carries, from the full model alone (none of the monitor's code): for each fault
+   case, the current's difference from healthy during travel and the expected log-likelihood ratio
+   of one throw, with the machine's constants known and with them unknown (marginalised over the
+   recordings' own spread, PERTURBED, to first order: sensitivities by finite differences). For
+   the healthy recordings, the best estimate any estimator could make from the current, to first
+   order: the Bayes estimate of the constants from the whole throw under the same prior, and its
+   toe error and 2-sigma coverage (a smoother: it sees the throw's end, which a monitor cannot).
+4. The reduced model against the full one (reduction.py) on the default switch and its variants.
+5. Per-sample CPU time of the compiled step (every run above) and of the virtual machine (one run),
    and what an unscented filter would cost: 2n+1 model evaluations per filter and sample, with its
    covariance work, counted in CasADi instructions against the EKF step's and scaled by its time.
 """
@@ -55,6 +62,14 @@ FAULT_CASES = (   # (name, class, structure, changes, voltage, signals beside th
 )
 
 
+OBSERVED = (   # (name, class, structure, changes): the faults whose evidence the current carries is measured
+    ("toe bar lost", "stretcher_bar", Structure(bars=(15,)), {}),
+    ("back bar lost", "stretcher_bar", Structure(bars=(20,)), {}),
+    ("dry chairs mu 0.35", "chair_friction", None, {"mu": 0.35}),
+    ("dry chairs mu 0.45", "chair_friction", None, {"mu": 0.45}),
+)
+
+
 def perturbed(base, rng):
     return base.replace(**{k: getattr(base, k) * (1 + sd * rng.standard_normal()) for k, sd in PERTURBED.items()})
 
@@ -69,7 +84,82 @@ def throw(model, params, voltage, rate, rng, t_end, extra=()):
     return Recording(np.array(res.t), signals, {name: res.units[name] for name in signals}, "bench"), res
 
 
-def healthy_runs(monitor, model, n, rng):
+class Linearised:
+    """The full model's throw at the defaults and its first-order sensitivities to PERTURBED (one
+    standard deviation each), per sampling rate: what the current says about the constants."""
+
+    def __init__(self, model):
+        self.model, self.runs = model, {}
+
+    def at(self, rate):
+        if rate not in self.runs:
+            m = self.model
+            base = simulate(m, voltage=120.0, t_step=0.3, t_end=4.5, dt=1.0 / rate)
+            cols = {name: [] for name in ("current", "toe_a", "toe_b")}
+            for k, sd in PERTURBED.items():
+                res = simulate(m, voltage=120.0, t_step=0.3, t_end=4.5, dt=1.0 / rate,
+                               params=m.params.replace(**{k: getattr(m.params, k) * (1 + sd)}))
+                for name, col in cols.items():
+                    col.append(np.asarray(res[name]) - np.asarray(base[name]))
+            self.runs[rate] = (base, {name: np.array(col).T for name, col in cols.items()})
+        return self.runs[rate]
+
+    def travel(self, rate, other):
+        """Samples from switch-on to the earlier detection of the nominal throw and ``other``."""
+        base, _ = self.at(rate)
+        end = min(t for t in (base.events.detected_at, other.events.detected_at, base.t[-1]) if t is not None)
+        return (base.t >= base.events.switched_on_at) & (base.t <= end)
+
+    def evidence(self, rate, other):
+        """(RMS and largest current difference (A) of ``other`` from the nominal throw in travel, the
+        log-likelihood ratio of one throw with the constants known, and with them marginalised)."""
+        base, sens = self.at(rate)
+        w = self.travel(rate, other)
+        d = (np.asarray(other["current"]) - np.asarray(base["current"]))[w]
+        S = sens["current"][w]
+        known = 0.5 * d @ d / NOISE_A**2
+        small = NOISE_A**2 * np.eye(S.shape[1]) + S.T @ S          # Woodbury: (s^2 I + S S')^-1
+        unknown = 0.5 * (d @ d - d @ S @ np.linalg.solve(small, S.T @ d)) / NOISE_A**2
+        return float(np.sqrt(np.mean(d**2))), float(np.max(np.abs(d))), float(known), float(unknown)
+
+    def best_estimate(self, rate, rec, res):
+        """The first-order Bayes estimate of the constants (in prior standard deviations) from the
+        recorded current over travel; the toes it gives against the truth: (RMS error (m), 2-sigma coverage)."""
+        base, sens = self.at(rate)
+        w = self.travel(rate, res)
+        y = (np.asarray(rec["current"]) - np.asarray(base["current"]))[w]
+        S = sens["current"][w]
+        post = np.linalg.inv(np.eye(S.shape[1]) + S.T @ S / NOISE_A**2)
+        z = post @ S.T @ y / NOISE_A**2
+        rms, cover = [], []
+        for b in ("toe_a", "toe_b"):
+            T = sens[b][w]
+            err = np.asarray(base[b])[w] + T @ z - np.asarray(res[b])[w]
+            sd = np.sqrt(np.einsum("ij,jk,ik->i", T, post, T))
+            rms.append(float(np.sqrt(np.mean(err**2))))
+            cover.append(np.abs(err) <= 2 * sd)
+        return max(rms), float(np.mean(cover))
+
+
+def observability(lin, model, bank):
+    """The evidence each OBSERVED fault leaves in the current, per rate, and what the alarm needs."""
+    a = bank.settings.alarm_probability
+    prior = {c: sum(bank.prior[k] for k, h in enumerate(bank.members) if h.label == c) for c in bank.classes}
+    rows = []
+    for name, label, structure, changes in OBSERVED:
+        plant = structure.build(model.params) if structure else model
+        for rate in RATES_HZ:
+            res = simulate(plant, voltage=120.0, t_step=0.3, t_end=4.5, dt=1.0 / rate,
+                           params=model.params.replace(**changes))
+            rms, peak, known, unknown = lin.evidence(rate, res)
+            rows.append({"case": name, "class": label, "rate_hz": rate, "current_rms_mA": 1e3 * rms,
+                         "current_max_mA": 1e3 * peak, "evidence_known_nats": known, "evidence_nats": unknown,
+                         "needed_nats": float(np.log(a / (1 - a)) + np.log(prior["healthy"] / prior[label]))})
+            print(f"  observability {name} {rate:g} Hz: {rows[-1]}", file=sys.stderr)
+    return rows
+
+
+def healthy_runs(monitor, model, n, rng, lin):
     rows, times = [], []
     for k in range(n):
         rate = RATES_HZ[k % len(RATES_HZ)]
@@ -80,10 +170,12 @@ def healthy_runs(monitor, model, n, rng):
         travel = (res.t >= ev.switched_on_at) & (res.t <= (ev.detected_at or res.t[-1]))
         err = {b: out[b] - res[b] for b in ("toe_a", "toe_b")}
         cover = np.mean([np.abs(err[b][travel]) <= 2 * out[f"{b}_sd"][travel] for b in ("toe_a", "toe_b")])
+        best_rms, best_cover = lin.best_estimate(rate, rec, res)
         rows.append({"rate_hz": rate, "toe_a_rms_mm": 1e3 * float(np.sqrt(np.mean(err["toe_a"][travel] ** 2))),
                      "toe_b_rms_mm": 1e3 * float(np.sqrt(np.mean(err["toe_b"][travel] ** 2))),
                      "coverage_2sd": float(cover), "alarm_at_s": out["alarm_at_s"], "alarm_fault": out["alarm_fault"],
                      "p_healthy_end": float(out["p_healthy"][-1]),
+                     "best_rms_mm": 1e3 * best_rms, "best_coverage_2sd": best_cover,
                      "params": {k: getattr(params, k) for k in PERTURBED}})
         times.append((out["per_sample_s"], out["wall_s"]))
         print(f"  healthy {k}: {rows[-1]['toe_a_rms_mm']:.2f} mm, cover {cover:.3f}, alarm {out['alarm_fault']}",
@@ -201,7 +293,8 @@ def main(argv=None) -> int:
     t0 = time.perf_counter()
     monitor = Monitor(model, "normal")
     build_s = time.perf_counter() - t0
-    healthy, times = healthy_runs(monitor, model, args.healthy, rng)
+    lin = Linearised(model)
+    healthy, times = healthy_runs(monitor, model, args.healthy, rng, lin)
     with_toe = Monitor(model, "normal", signals=("current", "toe_b"))
     faults, fault_times = fault_runs({(): monitor, ("toe_b",): with_toe}, model, args.faults, rng)
     allt = np.concatenate([cpu for cpu, _ in times + fault_times]) * 1e6
@@ -218,6 +311,9 @@ def main(argv=None) -> int:
                           "per_sample_us_p99": float(np.percentile(allt, 99)),
                           "per_sample_us_max": float(np.max(allt)), "samples": len(allt),
                           "wall_us_median": float(np.median(wall)), "wall_us_max": float(np.max(wall)), **costs},
+               "observability": observability(lin, model, monitor.bank),
+               "ambiguous": {"current": list(monitor.bank.ambiguous), "current, toe_b": list(with_toe.bank.ambiguous)},
+               "separability_nats": {"current": monitor.bank.evidence, "current, toe_b": with_toe.bank.evidence},
                "reduction": reductions(model)}
     write_results(args.out, results)
     for name, table in markdown_tables(results).items():
@@ -237,15 +333,25 @@ def markdown_tables(results: dict | None = None) -> dict[str, str]:
     r = _load(results)
     prov = provenance_line(r["provenance"])
     h = r["healthy"]
+
+    def stats(rms, cover):
+        return (f"{np.sqrt(np.mean(np.square(rms))):.2f} / {np.median(rms):.2f} / {max(rms):.2f} "
+                f"| {np.mean(cover):.3f} / {np.median(cover):.3f} / {min(cover):.3f}")
+
     rms = [max(row["toe_a_rms_mm"], row["toe_b_rms_mm"]) for row in h]
-    cover = [row["coverage_2sd"] for row in h]
     alarms = sum(row["alarm_at_s"] is not None for row in h)
-    healthy = ("| healthy recordings | toe RMS error in travel, mm (all / median / worst) "
+    worst = int(np.argmax(rms))
+    healthy = ("| estimate | toe RMS error in travel, mm (all / median / worst) "
                "| 2-sigma coverage (all / median / worst) | recordings with an alarm |\n|---|---|---|---|\n"
-               f"| {len(h)} | {np.sqrt(np.mean(np.square(rms))):.2f} / {np.median(rms):.2f} / {max(rms):.2f} "
-               f"| {np.mean(cover):.3f} / {np.median(cover):.3f} / {min(cover):.3f} | {alarms} |\n\n"
-               "*All: the recordings pooled (each weighted alike); a recording's error is the larger of its two toes'.*"
-               f"\n\n{prov}")
+               f"| the monitor, {len(h)} recordings | {stats(rms, [row['coverage_2sd'] for row in h])} | {alarms} |\n"
+               f"| first-order Bayes estimate from the current, the same recordings "
+               f"| {stats([row['best_rms_mm'] for row in h], [row['best_coverage_2sd'] for row in h])} | |\n\n"
+               "*All: the recordings pooled (each weighted alike); a recording's error is the larger of its two toes'. "
+               "First-order Bayes estimate: the constants estimated from the whole throw's current, linearised "
+               "about the defaults, under the recordings' own prior (a reference computed from the full model alone). "
+               f"The monitor's worst recording ({h[worst]['rate_hz']:g} Hz): "
+               f"{rms[worst]:.2f} mm, coverage {h[worst]['coverage_2sd']:.3f}; the reference on it: "
+               f"{h[worst]['best_rms_mm']:.2f} mm, coverage {h[worst]['best_coverage_2sd']:.3f}.*\n\n{prov}")
     lines = ["| fault | rate, Hz | alarm class | alarm at, s | onset, s | latency, ms | motor off, s "
              "| right class before cut-off |",
              "|---|---|---|---|---|---|---|---|"]
@@ -275,7 +381,19 @@ def markdown_tables(results: dict | None = None) -> dict[str, str]:
                      f"| {e['current_rms_error_A']:.3f} / {e['current_max_error_A']:.3f} "
                      f"| {det} |")
     reduction = "\n".join(lines) + f"\n\n{prov}"
-    return {"healthy": healthy, "faults": faults, "timing": timing, "reduction": reduction}
+    lines = ["| fault | rate, Hz | current difference in travel, RMS / max, mA | evidence of one throw, "
+             "constants known, nats | the same, constants unknown, nats | the alarm needs, nats |",
+             "|---|---|---|---|---|---|"]
+    for row in r["observability"]:
+        lines.append(f"| {row['case']} | {row['rate_hz']:g} "
+                     f"| {row['current_rms_mA']:.1f} / {row['current_max_mA']:.1f} "
+                     f"| {row['evidence_known_nats']:.2f} | {row['evidence_nats']:.2f} | {row['needed_nats']:.1f} |")
+    amb = r["ambiguous"]
+    observability = ("\n".join(lines) + "\n\n*Ambiguous with healthy for the monitor (its own reckoning, "
+                     "separability.py): from the current alone " + (", ".join(amb["current"]) or "none")
+                     + "; with toe B measured " + (", ".join(amb["current, toe_b"]) or "none") + f".*\n\n{prov}")
+    return {"healthy": healthy, "faults": faults, "timing": timing, "reduction": reduction,
+            "observability": observability}
 
 
 if __name__ == "__main__":

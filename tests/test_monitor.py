@@ -7,7 +7,7 @@ import pytest
 
 from switch_casadi import SwitchModel
 from switch_casadi.errors import ParameterError
-from switch_casadi.monitor import BankSettings, Monitor, ReducedSwitch, reduction_error
+from switch_casadi.monitor import BankSettings, Monitor, NoiseSettings, ReducedSwitch, reduction_error
 from switch_casadi.monitor.hypotheses import SHARED, Hypothesis, hypotheses
 from switch_casadi.monitor.reduced import coarse_elements, static_shapes
 from switch_casadi.recording import Recording
@@ -78,6 +78,39 @@ def test_bank_for_the_default_switch_covers_every_class():
     m = SwitchModel(n_elements=8)
     labels = {h.label for h in hypotheses(m)} | set(SHARED)
     assert labels == {"healthy", "chair_friction", "obstruction", "stretcher_bar", "lock", "supply", "blade_stiffness"}
+
+
+def test_a_class_the_current_cannot_separate_is_ambiguous():
+    from switch_casadi.monitor import FilterBank
+    from switch_casadi.studies.faults import Structure
+    m = SwitchModel(n_elements=8)                       # bars at the toe (node 8) and node 6
+    small = [h for h in hypotheses(m) if h.label in ("healthy", "stretcher_bar") or h.name == "obstruction 11 mm"]
+    bank = FilterBank(m, bank=small)
+    assert bank.ambiguous == ("stretcher_bar", "lock")
+    assert bank.evidence["obstruction 11 mm"] > 50
+    # the same evidence from the full model: the toe bar's loss moves the current by a few mA, and the
+    # healthy machine's constants, unknown within the healthy filter's prior, take most of that up
+    healthy = bank.filters[0]
+
+    def current(model, **changes):
+        res = simulate(model, voltage=120.0, t_step=0.3, t_end=4.0, dt=2e-3, params=m.params.replace(**changes))
+        return res, np.asarray(res["current"])
+
+    base, i0 = current(m)
+    lost, i1 = current(Structure(bars=(6,), n_elements=8).build(m.params))
+    travel = (base.t >= 0.3) & (base.t <= min(base.events.detected_at, lost.events.detected_at))
+    S = np.array([current(m, **{n: getattr(m.params, n) * (1 + sd)})[1] - i0
+                  for n, sd in zip(healthy.prior.names, healthy.prior.sd, strict=True)]).T[travel]
+    d, r = (i1 - i0)[travel], bank.noise.variances()[0] / 4        # 2 kHz on a 500 Hz grid
+    full = 0.5 * d @ np.linalg.solve(r * np.eye(len(d)) + S @ S.T, d)
+    assert 0.1 < full < 1.0 and bank.evidence["bar at node 8 lost"] == pytest.approx(full, rel=0.5)
+    assert 0.5 * d @ d / r > 2 * full                 # with the constants known it would carry more
+    toe_b = ("current", "toe_b")
+    assert "stretcher_bar" not in FilterBank(m, signals=toe_b, bank=small).ambiguous      # a toe sensor does
+    fast = BankSettings(separation_rate_hz=1e6)
+    assert "stretcher_bar" in FilterBank(m, settings=fast, bank=small).ambiguous          # at any rate
+    fine = NoiseSettings(measurement=(1e-3, 1e-4, 1e-4, 1.0, 50.0), model_error=(0.0, 2e-4, 2e-4, 2.0, 100.0))
+    assert "stretcher_bar" not in FilterBank(m, noise=fine, bank=small).ambiguous         # a current 100x finer does
 
 
 def test_healthy_throw_tracks_the_toe_with_no_alarm(small_monitor, model):

@@ -1,4 +1,5 @@
-"""The monitor's EKF step against a Kalman filter computed independently, on a linear system."""
+"""The monitor's EKF step against a Kalman filter computed independently, on a linear system, and its
+step's order and stability on a scalar one."""
 
 import casadi as ca
 import numpy as np
@@ -22,11 +23,20 @@ def _linear_step():
     return ekf_step_function(z, u, 2, f, outputs, z[0], Q, R)
 
 
+def _transition(h):
+    """(Phi, G) of x+ = Phi x + G c for x' = A x + c with c held: the (1, 2) Pade approximant of
+    the exact step (e^{hA}, A^-1 (e^{hA} - I)), written out, not the module's phi(hJ) form."""
+    z = h * A
+    I = np.eye(2)
+    D_inv = np.linalg.inv(I - 2 * z / 3 + z @ z / 6)
+    return (I + z / 3) @ D_inv, h * (I - z / 6) @ D_inv
+
+
 def _kalman(z, P, u, h, y, mask):
-    """The textbook filter for x+ = Phi (x + h B u), Phi = (I - h A)^-1, one joint update."""
+    """The textbook filter for the step of _transition, one joint update."""
     Phi = np.eye(3)
-    Phi[:2, :2] = np.linalg.inv(np.eye(2) - h * A)
-    z_pred = Phi @ (z + h * np.r_[0.5 * B * u, 0.0])
+    Phi[:2, :2], G = _transition(h)
+    z_pred = Phi @ z + np.r_[G @ (0.5 * B * u), 0.0]
     P_pred = Phi @ P @ Phi.T + h * np.diag(Q)
     rows = np.flatnonzero(mask)
     H, Rm = C[rows], np.diag(R[rows])
@@ -61,8 +71,8 @@ def test_no_measurement_is_a_pure_prediction():
     z, P = np.array([0.1, -0.2, 1.0]), np.diag([0.01, 0.1, 0.04])
     z_next, P_next, ll, _, _ = step(z, P, 2.0, 1e-3, np.zeros(2), np.zeros(2))
     Phi = np.eye(3)
-    Phi[:2, :2] = np.linalg.inv(np.eye(2) - 1e-3 * A)
-    np.testing.assert_allclose(np.asarray(z_next).ravel(), Phi @ (z + 1e-3 * np.r_[B, 0.0]), rtol=1e-12)
+    Phi[:2, :2], G = _transition(1e-3)
+    np.testing.assert_allclose(np.asarray(z_next).ravel(), Phi @ z + np.r_[G @ B, 0.0], rtol=1e-12)
     np.testing.assert_allclose(np.asarray(P_next), Phi @ P @ Phi.T + 1e-3 * np.diag(Q), rtol=1e-12)
     assert float(ll) == 0.0
 
@@ -72,8 +82,22 @@ def test_noise_and_prior_settings_refuse_bad_values():
         NoiseSettings(measurement=(0.1, 1e-4))
     with pytest.raises(ParameterError, match="toe_start"):
         NoiseSettings(toe_start=0.0)
-    prior = Prior.healthy(mu=(2.0, 0.5), E=(1.5, 0.3))
-    assert prior.names == ("mu", "E", *(n for n, _ in TRACKED))
-    assert prior.mean == (2.0, 1.5) + (1.0,) * len(TRACKED) and prior.sd == (0.5, 0.3, *(sd for _, sd in TRACKED))
+    prior = Prior.healthy(mu=(2.0, 0.5), J_m=(1.5, 0.3))
+    table = dict(TRACKED)
+    assert prior.names == tuple(table)
+    assert prior.mean == tuple(2.0 if n == "mu" else 1.5 if n == "J_m" else 1.0 for n in table)
+    assert prior.sd == tuple(0.5 if n == "mu" else 0.3 if n == "J_m" else table[n] for n in table)
     with pytest.raises(ParameterError, match="tracked parameter 'L_m'"):
         Prior.healthy(L_m=(1.0, 0.1))
+
+
+def test_step_is_second_order_and_l_stable():
+    from switch_casadi.monitor.reduced import rosenbrock_step
+    x = ca.SX.sym("x")
+    errors = []
+    for h in (0.02, 0.01):              # x' = -x^2 from 1: x(h) = 1 / (1 + h)
+        step = ca.Function("s", [x], [rosenbrock_step(-x**2, x, h)[0]])
+        errors.append(abs(float(step(1.0)) - 1 / (1 + h)))
+    assert errors[0] / errors[1] == pytest.approx(8.0, rel=0.1)     # local error O(h^3)
+    stiff = ca.Function("s", [x], [rosenbrock_step(-1e9 * x, x, 1e-3)[0]])
+    assert abs(float(stiff(1.0))) < 1e-5                           # a stiff mode is damped in one step

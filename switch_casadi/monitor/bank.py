@@ -13,7 +13,9 @@ parameters are the probability-weighted mixture of the filters' (mean and varian
 
 The alarm is raised when, with the motor fed, a fault class's probability has stayed at or above
 ``alarm_probability`` for ``alarm_hold_s``, for the likeliest fault, and stays raised (with that class) until the
-monitor is reset.
+monitor is reset. A class the measured signals cannot tell from healthy (separability.py: a throw
+sampled at ``separation_rate_hz`` carries less evidence than the alarm needs) is ``ambiguous``: its
+probability is reported, its alarm never raised.
 """
 
 from __future__ import annotations
@@ -26,8 +28,9 @@ import numpy as np
 
 from ..errors import ParameterError
 from ..model import SwitchModel, as_direction
+from . import separability
 from .filter import PARAMETERS, REPORTED, HypothesisFilter, NoiseSettings, check_signals
-from .hypotheses import SHARED, Hypothesis, classes, hypotheses
+from .hypotheses import OWN_EVIDENCE, SHARED, Hypothesis, classes, hypotheses
 from .reduced import ReducedSwitch
 
 
@@ -35,16 +38,18 @@ from .reduced import ReducedSwitch
 class BankSettings:
     """Prior probability of the healthy class (the rest shared equally by the fault classes), the
     forgetting rate (1/s), the alarm's probability and hold time (s), the rated supply (V), its
-    regulation tolerance (fraction) and the weak supply's level and spread (fractions of the rating)."""
+    regulation tolerance (fraction), the weak supply's level and spread (fractions of the rating) and
+    the sampling rate (Hz) at which a class must be separable from healthy to raise an alarm."""
 
     prior_healthy: float = 0.8
-    forgetting_rate: float = 0.5
+    forgetting_rate: float = 0.1
     alarm_probability: float = 0.9
     alarm_hold_s: float = 0.03
     rated_voltage: float = 120.0
     supply_tolerance: float = 0.03
     weak_supply: float = 0.8
     weak_supply_spread: float = 0.1
+    separation_rate_hz: float = 2000.0
 
     def __post_init__(self):
         for name in ("prior_healthy", "alarm_probability"):
@@ -53,7 +58,7 @@ class BankSettings:
         for name in ("forgetting_rate", "alarm_hold_s"):
             if not (math.isfinite(getattr(self, name)) and getattr(self, name) >= 0):
                 raise ParameterError(f"{name} = {getattr(self, name)!r} must be a number >= 0")
-        for name in ("rated_voltage", "supply_tolerance", "weak_supply", "weak_supply_spread"):
+        for name in ("rated_voltage", "supply_tolerance", "weak_supply", "weak_supply_spread", "separation_rate_hz"):
             if not (math.isfinite(getattr(self, name)) and getattr(self, name) > 0):
                 raise ParameterError(f"{name} = {getattr(self, name)!r} must be a number > 0")
 
@@ -106,6 +111,9 @@ class FilterBank:
         self.members = self.hypotheses + [Hypothesis(label, name) for label, name in SHARED.items() if label in known]
         self.classes = [c for c in known if any(h.label == c for h in self.members)]
         self.prior = self._prior()
+        self.evidence = separability.evidence(self, self.direction.sign * self.settings.rated_voltage,
+                                              self.settings.separation_rate_hz)
+        self.ambiguous = self._ambiguous()
         self.layout = _Layout([f.nz for f in self.filters], len(self.members))
         self.output_names = (["toe_a", "toe_a_sd", "toe_b", "toe_b_sd", "load", "load_sd"]
                              + list(PARAMETERS) + [f"{n}_sd" for n in PARAMETERS]
@@ -120,6 +128,13 @@ class FilterBank:
                  for c in self.classes}
         counts = {c: sum(h.label == c for h in self.members) for c in self.classes}
         return np.array([share[h.label] / counts[h.label] for h in self.members])
+
+    def _ambiguous(self) -> tuple[str, ...]:
+        """The fault classes none of whose hypotheses the signals separate from healthy (separability.py);
+        the classes with evidence of their own (hypotheses.OWN_EVIDENCE) never are."""
+        return tuple(c for c in self.classes[1:] if c not in OWN_EVIDENCE
+                     and all(self.evidence.get(h.name, 0.0) < separability.needed(self, c)
+                             for h in self.members if h.label == c))
 
     def start(self, t0: float) -> np.ndarray:
         """The memory before the first sample (at t0): every filter at rest with its prior."""
@@ -169,7 +184,7 @@ class FilterBank:
         mix = _mixture(q, reported, sds)
         theta, theta_sd = _moments(q, ca.horzcat(*thetas), ca.horzcat(*theta_sds))
         p_class = ca.vertcat(*[sum(q[k] for k, h in enumerate(self.members) if h.label == c) for c in self.classes])
-        fault_p = p_class[1:]
+        fault_p = p_class[1:] * np.array([c not in self.ambiguous for c in self.classes[1:]], dtype=float)
         worst = ca.mmax(fault_p)
         new["above"] = ca.if_else(ca.logic_and(worst >= st.alarm_probability, fed), m["above"] + h, 0)
         raised = m["alarm_class"] > 0                       # latched: an alarm stays until reset

@@ -2,10 +2,10 @@
 
 The filter's state is the reduced model's (reduced.ReducedSwitch) augmented with the slowly
 varying parameters it tracks (``TRACKED``), each as its ratio theta to the baseline value, a
-random walk. Between samples (h seconds, the supply held at the last sample's value):
+random walk. Between samples (h seconds, the supply held at the sample's value) x steps by ROS2
+(reduced.rosenbrock_step) and the covariance by that step's Jacobian:
 
-    x+ = x + h W^-1 f(x, V, p(theta)),  W = I - h df/dx        (Rosenbrock-Euler, reduced.py)
-    F  = [[W^-1, h W^-1 df/dtheta], [0, I]],   P+ = F P F' + h Q
+    F  = [[dx+/dx, dx+/dtheta], [0, I]],   P+ = F P F' + h Q
 
 then each measured signal y_j (masked out when the sample has none) is taken in by a scalar
 update with its innovation nu_j, variance S_j = H_j P H_j' + R_j and log-likelihood
@@ -20,11 +20,11 @@ import casadi as ca
 import numpy as np
 
 from ..errors import ParameterError
-from .reduced import MEASURED, ReducedSwitch
+from .reduced import MEASURED, ReducedSwitch, rosenbrock_step
 
-# the parameters every filter tracks: (name, prior standard deviation as a fraction of the baseline);
-# a hypothesis may track more (PARAMETERS: every one the monitor reports)
-TRACKED = (("K_e", 0.03), ("K_t", 0.02), ("R_m", 0.03), ("J_m", 0.03))
+# the parameters every filter tracks: (name, prior standard deviation as a fraction of the baseline), a
+# healthy machine's spread about its file; a fault hypothesis widens its own (PARAMETERS: all the monitor reports)
+TRACKED = (("mu", 0.06), ("E", 0.03), ("K_e", 0.03), ("K_t", 0.02), ("R_m", 0.03), ("J_m", 0.03))
 PARAMETERS = ("mu", "E", "K_e", "K_t", "R_m", "J_m")
 # signals each filter reports with a standard deviation, and how they are named in the output vector
 REPORTED = ("toe_a", "toe_b", "actuator_force")
@@ -157,10 +157,9 @@ def ekf_step_function(z, u, nx: int, f, measured, reported, q, r, timing: float 
     P, h = ca.SX.sym("P", nz, nz), ca.SX.sym("h")
     y, mask = ca.SX.sym("y", measured.numel()), ca.SX.sym("mask", measured.numel())
     x, theta = z[:nx], z[nx:]
-    W_inv = ca.inv(ca.SX.eye(nx) - h * ca.jacobian(f, x))
-    F = ca.blockcat([[W_inv, h * ca.mtimes(W_inv, ca.jacobian(f, theta))],
-                     [ca.SX.zeros(nt, nx), ca.SX.eye(nt)]]) if nt else W_inv
-    z_pred = ca.vertcat(x + h * ca.mtimes(W_inv, f), theta)
+    x_next, F_x, F_theta = rosenbrock_step(f, x, h, theta)
+    F = ca.blockcat([[F_x, F_theta], [ca.SX.zeros(nt, nx), ca.SX.eye(nt)]]) if nt else F_x
+    z_pred = ca.vertcat(x_next, theta)
     P_pred = ca.mtimes([F, P, F.T]) + h * ca.diag(q)
     out = ca.Function("out", [z, u], [measured])
     H_all = ca.Function("H", [z, u], [ca.jacobian(measured, z)])

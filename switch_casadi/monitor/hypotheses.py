@@ -25,6 +25,7 @@ OBSTRUCTION_GAPS_M = (0.004, 0.007, 0.011)   # stones before the closing rail, t
 # classes that share the healthy filter, with why: what tells them apart is not in the dynamics of a throw
 SHARED = {"supply": "weak supply",     # the supply is an input: its evidence is the recorded level (bank.py)
           "lock": "weak lock"}         # the lock brakes only back-drive, after cut-off
+OWN_EVIDENCE = ("supply",)             # shared classes the bank weighs by evidence of their own
 
 
 @dataclass(frozen=True)

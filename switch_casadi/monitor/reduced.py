@@ -13,10 +13,17 @@ high blade modes (overdamped, docs/monitor.md) are dropped. Static shapes repres
 exactly under point loads (cubic Hermite elements), so the projection is done on the coarsest mesh
 of the same structure that has a node wherever a drive or a bar acts (``coarse_elements``).
 
-The step between samples is linearly implicit Euler (Rosenbrock-Euler),
-x+ = x + h (I - h J)^-1 f(x): L-stable, so the stiff parts (the bars' dampers, the friction and
-the screw lock near standstill, the stiff contacts) need no small steps; (I - h J)^-1 is also
-the step's Jacobian to first order in h, which the filter uses.
+The step between samples is exponential Rosenbrock-Euler (Hochbruck, Ostermann & Schweitzer, SIAM J
+Numer Anal 47, 2009), x+ = x + h phi(hJ) f(x), J = df/dx, with phi(z) = (e^z - 1)/z replaced by the
+rational function for which 1 + z phi(z) is the (1, 2) Pade approximant of e^z:
+
+    phi(hJ) = (I - hJ/6) (I - 2hJ/3 + (hJ)^2/6)^-1,
+
+second order and L-stable, so the stiff parts (the bars' dampers, the friction and the screw lock
+near standstill, the stiff contacts) need no small steps, and f is evaluated at x alone (a second
+stage could land in another friction or lock regime at switch-on). Linearly implicit Euler, first
+order, errs by tens of mA in the current's decay after switch-on at 1 kHz: a bias that the drive
+constants learnt from that decay take up.
 """
 
 from __future__ import annotations
@@ -102,8 +109,8 @@ class ReducedSwitch:
     supply voltage V (V, as recorded: signed in the throw direction) and the full parameter vector p.
 
     model: the SwitchModel (any variant); direction: the throw's; n_elements: the projection's mesh
-    (None: coarse_elements). ``f`` is x', ``outputs`` the MEASURED signals, ``step`` one Rosenbrock-Euler
-    step (x, V, p, h) -> x+ with its Jacobian (I - h J)^-1.
+    (None: coarse_elements). ``f`` is x', ``outputs`` the MEASURED signals; ``simulator`` steps it by
+    ``rosenbrock_step``.
     """
 
     def __init__(self, model: SwitchModel, direction="normal", n_elements: int | None = None):
@@ -148,23 +155,33 @@ class ReducedSwitch:
         """At rest at the end position the throw leaves (SwitchModel.end_state), reduced."""
         return self.reduce_state(self.model.end_state(self.direction.opposite, params))
 
-    def step_expressions(self, x, V, p, h):
-        """(x+, (I - h J)^-1) of one Rosenbrock-Euler step, as SX of the given symbols."""
-        f = ca.substitute(self.f, ca.vertcat(self.x, self.V, self.p), ca.vertcat(x, V, p))
-        J = ca.jacobian(f, x)
-        inverse = ca.inv(ca.SX.eye(self.nx) - h * J)
-        return x + h * ca.mtimes(inverse, f), inverse
-
     def simulator(self, params=None) -> ca.Function:
         """(x, V, h) -> x+ at fixed parameters (the model's own by default)."""
         x, V, h = ca.SX.sym("x", self.nx), ca.SX.sym("V"), ca.SX.sym("h")
-        nxt, _ = self.step_expressions(x, V, self.model.parameter_vector(params), h)
+        f = ca.substitute(self.f, ca.vertcat(self.x, self.V, self.p),
+                          ca.vertcat(x, V, ca.DM(self.model.parameter_vector(params))))
+        nxt, _, _ = rosenbrock_step(f, x, h)
         return ca.Function("reduced_step", [x, V, h], [nxt], ["x", "V", "h"], ["x_next"])
 
     def output_function(self, params=None) -> ca.Function:
         """(x, V) -> MEASURED at fixed parameters."""
         y = ca.substitute(self.outputs, self.p, ca.DM(self.model.parameter_vector(params)))
         return ca.Function("reduced_outputs", [self.x, self.V], [y], ["x", "V"], ["y"])
+
+
+def rosenbrock_step(f, x, h, theta=None):
+    """(x+, dx+/dx, dx+/dtheta) of one step (module docstring) of x' = f(x, theta), theta held, as SX;
+    the derivatives are those of the step with J and df/dtheta held over it, which is what a Kalman
+    filter propagates its covariance with."""
+    n = x.numel()
+    hJ = h * ca.jacobian(f, x)
+    eye = ca.SX.eye(n)
+    phi = ca.mtimes(eye - hJ / 6, ca.inv(eye - 2 * hJ / 3 + ca.mtimes(hJ, hJ) / 6))
+    x_next = x + h * ca.mtimes(phi, f)
+    F_x = eye + ca.mtimes(phi, hJ)
+    if theta is None or theta.numel() == 0:
+        return x_next, F_x, ca.SX.zeros(n, 0)
+    return x_next, F_x, h * ca.mtimes(phi, ca.jacobian(f, theta))
 
 
 def reduction_error(model: SwitchModel, reduced: ReducedSwitch | None = None, voltage: float = 120.0,
@@ -193,7 +210,7 @@ def reduction_error(model: SwitchModel, reduced: ReducedSwitch | None = None, vo
     travel = (res.t >= t_step + 0.05) & (res.t <= (closed if closed is not None else t_end))
     before = res.t <= (closed if closed is not None else t_end)
     err = {name: Y[:, k] - np.asarray(res[name]) for k, name in enumerate(MEASURED)}
-    gap_red = model.params.stroke - Y[:, 1] if d.sign > 0 else Y[:, 2]
+    gap_red = closing_gap(model, d, Y.T)
     return {"toe_a_max_error_m": float(np.max(np.abs(err["toe_a"][before]))),
             "toe_b_max_error_m": float(np.max(np.abs(err["toe_b"][before]))),
             "current_rms_error_A": float(np.sqrt(np.mean(err["current"][travel] ** 2))),
@@ -202,6 +219,13 @@ def reduction_error(model: SwitchModel, reduced: ReducedSwitch | None = None, vo
             "detected_full_s": closed, "detected_reduced_s": _first(res.t, gap_red <= model.params.detection_gap),
             "states_full": len(model.states), "states_reduced": reduced.nx,
             "elements_reduced": reduced.model.n_elements}
+
+
+def closing_gap(model: SwitchModel, direction, y) -> np.ndarray:
+    """The closing toe's gap to its stock rail from MEASURED outputs y (rows): toe A's for a normal
+    throw, toe B's for a reverse one."""
+    y = np.asarray(y)
+    return model.params.stroke - y[1] if as_direction(direction).sign > 0 else y[2]
 
 
 def _first(t, mask):
