@@ -195,6 +195,7 @@ def test_cli_replays_a_recording_and_writes_the_timeline(tmp_path, capsys, model
     assert code == 0
     info = json.loads(capsys.readouterr().out)
     assert info["alarm_at_s"] is None and info["alarm_fault"] is None and info["samples"] == len(res.t)
+    assert info["ambiguous_with_healthy"] == ["stretcher_bar", "lock"]
     assert 0 < info["per_sample_us_median"] <= info["per_sample_us_max"]
     header = out.read_text().splitlines()[0].split(",")
     assert header[:7] == ["t [s]", "toe_a_est [m]", "toe_a_sd [m]", "toe_b_est [m]", "toe_b_sd [m]", "load_est [N]",

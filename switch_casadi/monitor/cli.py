@@ -39,6 +39,7 @@ def timeline_csv(result: dict, classes: list[str]) -> str:
 def summary(result: dict) -> dict:
     per = np.asarray(result["per_sample_s"]) * 1e6
     return {"alarm_at_s": result["alarm_at_s"], "alarm_fault": result["alarm_fault"],
+            "ambiguous_with_healthy": result["ambiguous"],
             "per_sample_us_median": float(np.median(per)), "per_sample_us_max": float(np.max(per)),
             "samples": len(per)}
 
@@ -64,6 +65,8 @@ def cmd_monitor(args) -> int:
     else:
         at = info["alarm_at_s"]
         alarm = "no alarm" if at is None else f"alarm at {at:.3f} s: {info['alarm_fault']}"
+        if info["ambiguous_with_healthy"]:
+            alarm += f" (not told from healthy by these signals: {', '.join(info['ambiguous_with_healthy'])})"
         print(f"{alarm}; {info['samples']} samples, per sample {info['per_sample_us_median']:.0f} us median, "
               f"{info['per_sample_us_max']:.0f} us max; timeline in {args.out}")
     return code
@@ -86,5 +89,5 @@ def register(subparsers) -> None:
                      help="the throw's direction (default auto: the sign of the recorded supply)")
     par.add_argument("--no-compile", action="store_true", help="run CasADi's virtual machine instead of compiled C")
     par.add_argument("--json", action="store_true",
-                     help='print {"alarm_at_s", "alarm_fault", "per_sample_us_median", "per_sample_us_max", ...}')
+                     help='print {"alarm_at_s", "alarm_fault", "ambiguous_with_healthy", "per_sample_us_median", ...}')
     par.set_defaults(func=cmd_monitor)

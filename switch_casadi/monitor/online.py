@@ -60,6 +60,7 @@ class Monitor:
         self.bank = FilterBank(model, direction, noise, settings, params, n_elements, bank, signals)
         self.signals = self.bank.signals
         self.classes = self.bank.classes
+        self.ambiguous = self.bank.ambiguous       # classes these signals cannot tell from healthy: never alarmed
         self.step_function = self.bank.step
         self._runner = self._compile() if compiled else _VirtualMachine(self.step_function)
         self._names = self.bank.output_names
@@ -132,7 +133,7 @@ class Monitor:
     def replay(self, recording) -> dict:
         """Stream a Recording through the monitor from a fresh start: {"t", each output name: array,
         "per_sample_s": the CPU time of each update (this thread's), "wall_s": its wall time,
-        "alarm_at_s", "alarm_fault"}."""
+        "alarm_at_s", "alarm_fault", "ambiguous": the classes these signals cannot tell from healthy}."""
         if "supply_voltage" not in recording or "current" not in recording:
             raise ParameterError(f"{recording.source}: the monitor needs supply_voltage and current; "
                                  f"it has {', '.join(recording.names) or 'none'}")
@@ -159,6 +160,7 @@ class Monitor:
         hits = np.flatnonzero(rows[:, self._index["alarm"]] > 0.5)
         result["alarm_at_s"] = float(recording.t[hits[0]]) if len(hits) else None
         result["alarm_fault"] = self.classes[round(rows[hits[0], self._index["alarm_class"]])] if len(hits) else None
+        result["ambiguous"] = list(self.ambiguous)
         return result
 
 
