@@ -108,7 +108,8 @@ def stats(wall: np.ndarray, cpu: np.ndarray) -> dict:
     us = 1e6
     return {"wall_us_median": float(np.median(wall) * us), "wall_us_p99": float(np.percentile(wall, 99) * us),
             "wall_us_max": float(wall.max() * us), "cpu_us_median": float(np.median(cpu) * us),
-            "cpu_us_max": float(cpu.max() * us), "deadline_misses": int(np.sum(wall > PERIOD_S)),
+            "cpu_us_p99": float(np.percentile(cpu, 99) * us), "cpu_us_max": float(cpu.max() * us),
+            "deadline_misses": int(np.sum(wall > PERIOD_S)),
             "steps_over_2ms": int(np.sum(wall > TARGET_MAX_S))}
 
 
@@ -146,8 +147,9 @@ def main() -> None:
     ap.add_argument("--realtime", action="store_true", help="driver with mlockall and SCHED_FIFO (if permitted)")
     ap.add_argument("--keep", metavar="DIR", help="keep the sources, driver and recording here")
     ap.add_argument("--measurements", metavar="FILE", help="replay this recording (from --keep) instead of recording")
-    ap.add_argument("--out", metavar="FILE.json", help="also write the summary here, with its provenance "
-                    f"(the stored run: {RESULTS.relative_to(RESULTS.parents[1])})")
+    ap.add_argument("--out", metavar="FILE.json", default=str(RESULTS),
+                    help="store the summary with its provenance in this file, under the run's kind (back to back "
+                         f"or paced, with or without SCHED_FIFO); default {RESULTS.relative_to(RESULTS.parents[1])}")
     args = ap.parse_args()
     prov = provenance({k: getattr(args, k) for k in ("steps", "elements", "paced", "realtime")})   # before the run
     model = SwitchModel(n_elements=args.elements)
@@ -172,7 +174,7 @@ def main() -> None:
     py_stats = stats(py["wall"], py["cpu"])
     summary = {"steps": c["steps"], "throws": len(throws), "export_and_compile_s": build_s,
                "c": {k: c[k] for k in ("wall_us_median", "wall_us_p99", "wall_us_max", "cpu_us_median",
-                                       "cpu_us_max", "deadline_misses", "steps_over_2ms", "failed_steps",
+                                       "cpu_us_p99", "cpu_us_max", "deadline_misses", "steps_over_2ms", "failed_steps",
                                        "paced", "memory_locked", "sched_fifo")}, "steal_s": steal,
                "python": py_stats, "sqp": py["sqp"],
                "median_cpu_ratio_python_to_c": py_stats["cpu_us_median"] / c["cpu_us_median"],
@@ -183,55 +185,66 @@ def main() -> None:
                "c_jitter": jitter_source(c, steal), "python_jitter": jitter_source(py_stats),
                "load_average": os.getloadavg()[0], "cores": os.cpu_count()}
     print(json.dumps(summary, indent=2))
-    if args.out:
-        write_results(args.out, {"provenance": prov, "back_to_back": summary})
+    out = Path(args.out)
+    stored = json.loads(out.read_text(encoding="utf-8")) if out.exists() else {}
+    stored.setdefault("runs", {})[run_key(args.paced, args.realtime)] = {"provenance": prov, **summary}
+    write_results(out, stored)
 
 
-def mpc_steps_table(r: dict) -> str:
-    """The stored step times (RESULTS, written with --out) as a Markdown table (docs/performance.md)."""
-    s = r["back_to_back"]
-    rows = ["| MPC step | median us (wall / CPU) | p99 us (wall) | max us (wall / CPU) | target |",
-            "|---|---|---|---|---|"]
-    for name, target in (("c", f"median <= {TARGET_C_MEDIAN_US:g}, p99 <= {TARGET_C_P99_US:g}"), ("python", "")):
-        t = s[name]
-        rows.append(f"| {'generated C' if name == 'c' else 'Python (CasADi VM)'} | {t['wall_us_median']:.0f} / "
-                    f"{t['cpu_us_median']:.0f} | {t['wall_us_p99']:.0f} | {t['wall_us_max']:.0f} / "
-                    f"{t['cpu_us_max']:.0f} | {target} |")
-    sqp = s["sqp"]
-    rows += ["", f"{s['steps']} recorded steps ({s['throws']} closed-loop throws); the SQP stopped at its limit of "
-             f"{sqp['iteration_limit']} iterations in {sqp['steps_at_iteration_limit']} of them (mean "
-             f"{sqp['mean_iterations']:.2f} iterations); load average {s['load_average']:.1f} on {s['cores']} cores.",
-             "", provenance_line(r.get("provenance"))]
-    return "\n".join(rows)
+def run_key(paced: bool, realtime: bool) -> str:
+    """The stored run's name: how the driver released the steps and on what scheduling."""
+    return ("paced_100Hz" if paced else "back_to_back") + ("_sched_fifo" if realtime else "")
 
 
-TIMING_RESULTS = Path(__file__).with_name("bench_controller_c_results.json")   # the harness's timing runs
 RUNS = {"back_to_back": "back to back", "back_to_back_sched_fifo": "back to back, SCHED_FIFO, locked memory",
-        "paced_100Hz_sched_fifo": "paced at 100 Hz, SCHED_FIFO, locked memory"}
+        "paced_100Hz": "paced at 100 Hz", "paced_100Hz_sched_fifo": "paced at 100 Hz, SCHED_FIFO, locked memory"}
+
+
+def mpc_steps_table(results: dict) -> str:
+    """The C step against its targets, and the Python step, per stored run (docs/performance.md)."""
+    rows = ["| run | MPC step | median us (wall / CPU) | p99 us (wall / CPU) | max us (wall / CPU) | target |",
+            "|---|---|---|---|---|---|"]
+    notes = []
+    for key, run in _runs(results):
+        for name, target in (("c", f"median <= {TARGET_C_MEDIAN_US:g}, p99 <= {TARGET_C_P99_US:g}"),
+                             ("python", "")):
+            t = run[name]
+            rows.append(f"| {RUNS[key]} | {'generated C' if name == 'c' else 'Python (CasADi VM)'} | "
+                        f"{t['wall_us_median']:.0f} / {t['cpu_us_median']:.0f} | "
+                        f"{t['wall_us_p99']:.0f} / {t['cpu_us_p99']:.0f} | "
+                        f"{t['wall_us_max']:.0f} / {t['cpu_us_max']:.0f} | {target} |")
+        sqp = run["sqp"]
+        notes.append(f"*{RUNS[key]}*: {run['steps']} recorded steps ({run['throws']} closed-loop throws); the SQP "
+                     f"stopped at its limit of {sqp['iteration_limit']} iterations in {sqp['steps_at_iteration_limit']}"
+                     f" of them (mean {sqp['mean_iterations']:.2f} iterations); load average "
+                     f"{run['load_average']:.1f} on {run['cores']} cores. {provenance_line(run['provenance'])}")
+    return "\n".join(rows) + "\n\n" + "\n\n".join(notes)
 
 
 def step_table(results: dict) -> str:
-    """One row per stored run: the C step's time against the Python controller's (docs/controllers_c.md)."""
+    """One row per stored run: the C step's time against the Python controller's (docs/guide/export.md)."""
     lines = ["| run | steps | C step, median (wall / CPU) | C max (wall / CPU) | deadline misses (> 10 ms) | "
              "steps > 2 ms (wall) | Python median (wall) | Python / C (CPU) | largest voltage difference |",
              "|---|---|---|---|---|---|---|---|---|"]
-    for key, run in results.items():
-        if not isinstance(run, dict) or "c" not in run:
-            continue
+    for key, run in _runs(results):
         c, py = run["c"], run["python"]
-        lines.append(f"| {RUNS.get(key, key)} | {run['steps']} | "
+        lines.append(f"| {RUNS[key]} | {run['steps']} | "
                      f"{c['wall_us_median']:.0f} / {c['cpu_us_median']:.0f} µs | "
                      f"{c['wall_us_max'] / 1e3:.1f} / {c['cpu_us_max'] / 1e3:.2f} ms | {c['deadline_misses']} | "
                      f"{c['steps_over_2ms']} | {py['wall_us_median'] / 1e3:.2f} ms | "
                      f"{run['median_cpu_ratio_python_to_c']:.1f}× | {run['max_voltage_difference_V']:.1g} V |")
-    return "\n".join(lines)
+    dates = sorted({provenance_line(run["provenance"]) for _, run in _runs(results)})
+    return "\n".join(lines) + "\n\n" + "\n\n".join(dates)
+
+
+def _runs(results: dict) -> list[tuple[str, dict]]:
+    return [(key, results["runs"][key]) for key in RUNS if key in results.get("runs", {})]
 
 
 def markdown_tables() -> dict[str, str]:
     """The docs' tables of the stored runs (benchmarks/readme_numbers.py)."""
-    timing = json.loads(TIMING_RESULTS.read_text(encoding="utf-8"))
-    return {"steps": f"{step_table(timing)}\n\n{provenance_line(timing.get('provenance'))}",
-            "mpc_steps": mpc_steps_table(json.loads(RESULTS.read_text(encoding="utf-8")))}
+    results = json.loads(RESULTS.read_text(encoding="utf-8"))
+    return {"steps": step_table(results), "mpc_steps": mpc_steps_table(results)}
 
 
 if __name__ == "__main__":
