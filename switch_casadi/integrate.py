@@ -71,6 +71,7 @@ import casadi as ca
 import numpy as np
 
 from . import compiled as compiled_code
+from . import model_cache
 from .errors import ParameterError, SimulationError
 
 if TYPE_CHECKING:
@@ -97,7 +98,7 @@ EVENT_ACCEPT = 2e-5      # s: a correction this small from the step's own state 
 _TIMERS = {"n_call_daeF": "residual_evals", "t_wall_daeF": "residual_s",
            "n_call_jacF": "jacobian_evals", "t_wall_jacF": "jacobian_s"}
 _EVALUATORS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
-_LIBRARY_VERSION = "daeF-jacF-quadF-points-3"   # bump when compiled_dae changes what it generates
+_LIBRARY_VERSION = "daeF-jacF-quadF-points-4"   # bump when compiled_dae changes what it generates
 
 
 def _serialised(method):
@@ -163,6 +164,8 @@ class Integrator:
         self._lock = threading.RLock()
         self._cache: dict[int, _Call] = {}
         self._absolute_tolerances = None   # computed on first use, once (it differentiates the equations)
+        self._rounding = None   # the accelerations' rounding errors, where the DAE's cache entry holds them
+        self._dae_key = None   # the digest of that entry (idas), which names the compiled library too
         self._scaled = self._scaled_dae()
         self._scratch = np.zeros((0, len(model.powers)))
         # compiled: the DAE as generated C (idas only), built once per model structure and cached
@@ -174,7 +177,7 @@ class Integrator:
         elif compiled:
             start = time.perf_counter()
             points = (_renamed(residual, "point_residual"), _renamed(accelerations, "point_accelerations"))
-            library, self.compile_status = compiled_dae(self._scaled, points)
+            library, self.compile_status = compiled_dae(self._scaled, self._dae_key, points)
             self.compile_s = time.perf_counter() - start
             if library is not None:
                 self._cache.clear()   # integrators built on the virtual machine's DAE
@@ -202,14 +205,16 @@ class Integrator:
         m = self.model
         tau, h = ca.SX.sym("tau"), ca.SX.sym("h")
         if self.solver == "idas":
-            ode, alg = m.dae_function(h * tau, m.x, m.z, m.u, m.p)
-            out = {"t": tau, "x": m.x, "z": m.z, "u": m.u, "p": ca.vertcat(m.p, h), "ode": h * ode,
-                   "alg": alg * ca.DM(_row_scales(m))}
-            if self.energy:
-                out["quad"] = h * m.power_function(h * tau, m.x, m.z, m.u, m.p)
-            # the element matrices' parameter expressions recur across rows and terms: merged once,
-            # the residuals take 44 % fewer operations and the energy terms 33 % (the same values)
-            return {k: ca.cse(v) if k in ("ode", "alg", "quad") else v for k, v in out.items()}
+            pe = ca.vertcat(m.p, h)
+            # the derived DAE and its row scales come from the cache beside the compiled code (model_cache):
+            # derived again only for a new model structure, code or default parameters (the scales' point)
+            key = model_cache.structure_key(f"{m.cache_key} energy={self.energy} p={m.parameter_vector().tolist()}",
+                                            ("integrate.py",))
+            self._dae_key = key
+            dae, extra = model_cache.expressions("switch_dae", key, (tau, m.x, m.z, m.u, pe),
+                                               lambda: self._derive_dae(tau, h))
+            self._rounding = np.array(extra["rounding_errors"])
+            return {"t": tau, "x": m.x, "z": m.z, "u": m.u, "p": pe, **dae}
         d = m.ode(quadratures=self.energy)
         hm, taum = ca.MX.sym("h"), ca.MX.sym("tau")
         out = {"t": taum, "x": d["x"], "u": d["u"], "p": ca.vertcat(d["p"], hm)}
@@ -218,6 +223,18 @@ class Integrator:
                 out[key] = hm * ca.substitute(d[key], d["t"], hm * taum)
         return out
 
+    def _derive_dae(self, tau: ca.SX, h: ca.SX) -> tuple[dict, dict]:
+        """IDAS's DAE in normalised time tau with the interval length h as the last parameter, its
+        algebraic rows scaled (_row_scales); and each acceleration's rounding error (_rounding_errors)."""
+        m = self.model
+        ode, alg = m.dae_function(h * tau, m.x, m.z, m.u, m.p)
+        out = {"ode": h * ode, "alg": alg * ca.DM(_row_scales(m))}
+        if self.energy:
+            out["quad"] = h * m.power_function(h * tau, m.x, m.z, m.u, m.p)
+        # the element matrices' parameter expressions recur across rows and terms: merged once,
+        # the residuals take 44 % fewer operations and the energy terms 33 % (the same values)
+        return {k: ca.cse(v) for k, v in out.items()}, {"rounding_errors": _rounding_errors(m).tolist()}
+
     def absolute_tolerances(self) -> np.ndarray:
         """Per-variable absolute tolerances of (x, z): atol times each nominal size, and for each
         acceleration at least ROUNDING_MARGIN times the rounding error of its equation (module doc).
@@ -225,7 +242,7 @@ class Integrator:
         differentiates the equations (the larger part of a warm build's first throw when redone per size)."""
         if self._absolute_tolerances is None:
             x_nom, z_nom = self.model.nominal_magnitudes()
-            rounding = ROUNDING_MARGIN * _rounding_errors(self.model)
+            rounding = ROUNDING_MARGIN * (_rounding_errors(self.model) if self._rounding is None else self._rounding)
             self._absolute_tolerances = np.r_[self.atol * x_nom, np.maximum(self.atol * z_nom, rounding)]
         return self._absolute_tolerances.copy()
 
@@ -608,7 +625,7 @@ class AffineEvaluator:
         C = ca.jacobian(y, x)
         if ca.depends_on(C, x) or any(ca.depends_on(y, v) for v in others if v.numel()):
             return None
-        cols = np.unique(np.array(C.sparsity().get_triplet()[1], dtype=int))
+        cols = np.array(sorted(set(C.sparsity().get_triplet()[1])), dtype=int)
         d = ca.substitute(y, x, ca.SX.zeros(x.shape))
         coefficients = ca.Function(f"{f.name()}_affine", [p], [ca.densify(C[:, list(cols)]), ca.densify(d)])
         return cls(f, cols, coefficients)
@@ -645,7 +662,7 @@ def sample_evaluator(model, function: str, per_sample: tuple[bool, ...],
         return cache[key]
 
 
-def compiled_dae(dae: dict, point_functions: tuple[ca.Function, ...] = ()) -> tuple[dict | None, str]:
+def compiled_dae(dae: dict, key: str, point_functions: tuple[ca.Function, ...] = ()) -> tuple[dict | None, str]:
     """The DAE and the functions IDAS calls, compiled into one CasADi external library, as
     {name: Function} ("switch_dae" and each of point_functions by name), or (None, why not).
 
@@ -657,21 +674,22 @@ def compiled_dae(dae: dict, point_functions: tuple[ca.Function, ...] = ()) -> tu
     evaluated between calls (accelerations at restarts, the steady-state test), compiled too.
     A compiled integrator gives no parameter sensitivities.
 
-    The library is keyed by the serialised functions (their whole structure; parameters are
-    inputs, not constants) and this code's version, so a second process, or another
-    Integrator of the same model structure, loads it from the cache (compiled.py) instead of
-    generating and compiling C again.
+    key: the digest of the DAE's cache entry (model_cache: the model's structure and code, the
+    energy terms, the default parameters its rows are scaled at; parameters are inputs, not
+    constants), which with this code's version names the library, so a second process, or
+    another Integrator of the same model, loads it from the cache (compiled.py) instead of
+    generating and compiling C again, and without serialising the functions to find it.
     """
     oracle = ca.Function("switch_dae", [dae[k] for k in ca.dyn_in()],
                          [dae.get(k, ca.SX(0, 1)) for k in ca.dyn_out()], ca.dyn_in(), ca.dyn_out())
-    key = f"{_LIBRARY_VERSION} ".encode() + b"".join(f.serialize().encode() for f in (oracle, *point_functions))
 
     def functions():
         probe = ca.integrator("switch_dae_probe", "idas", dae, 0.0, [1.0], {"calc_ic": False})
         quad = (probe.get_function("quadF"),) if dae.get("quad") is not None else ()   # the energy terms
         return (oracle, probe.get_function("daeF"), probe.get_function("jacF"), *quad, *point_functions)
 
-    return compiled_code.library("switch_dae", key, functions, [oracle.name(), *(f.name() for f in point_functions)])
+    return compiled_code.library("switch_dae", f"{_LIBRARY_VERSION} {key}".encode(), functions,
+                                 [oracle.name(), *(f.name() for f in point_functions)])
 
 
 def _renamed(f: ca.Function, name: str) -> ca.Function:

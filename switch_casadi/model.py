@@ -35,6 +35,7 @@ from types import SimpleNamespace
 import casadi as ca
 import numpy as np
 
+from . import model_cache
 from . import parameters as params_mod
 from .blade import BLADES, BladeMesh, StretcherBar, check_elements, element_sections
 from .contact import contact_damping_power, contact_force, contact_potential, friction_loads, friction_power
@@ -52,6 +53,9 @@ POWERS = (*DRIVE_POWERS, "friction", "rayleigh_damping", "bar_dampers", "contact
 STORED = (*DRIVE_STORED, "kinetic_blades", "elastic_blades", "elastic_bars", "contact_springs")
 # signals whose level crossings are events, with their first and second time derivatives (event_function)
 EVENT_SIGNALS = ("gap_a", "gap_b", "current")
+# the expressions a model is made of (SwitchModel._derive), in the order the model cache keeps them
+EXPRESSIONS = ("ode", "alg", "mass", "rhs", "stiffness", "powers", "stored", "outputs", "events",
+               "deflection_A", "deflection_B")
 
 
 @dataclass(frozen=True)
@@ -192,19 +196,63 @@ class SwitchModel:
 
     # ------------------------------------------------------------------ build
     def _build(self):
-        mesh = self.mesh
-        n = mesh.n_dofs
+        """The model's expressions, from the on-disk model cache where a model of this structure was built
+        before (model_cache.py), else derived here and stored there; names and units beside them."""
+        mesh, n_act = self.mesh, len(self.actuators)
         pnames = params_mod.names()
-        self.p = ca.SX.sym("p", len(pnames))
-        pv = SimpleNamespace(**{name: self.p[i] for i, name in enumerate(pnames)})
         self.parameters = Names(pnames, [row["unit"] for row in params_mod.describe()])
+        self.powers = Names(POWERS, ["W"] * len(POWERS))
+        self.stored = Names(STORED, ["J"] * len(STORED))
+        self.states = Names(
+            mesh.dof_names + [f"{d}_dot" for d in mesh.dof_names]
+            + [f"act{j}.{s}" for j in range(n_act) for s, _ in DRIVE_STATES],
+            ["m" if ".w" in d else "rad" for d in mesh.dof_names]
+            + ["m/s" if ".w" in d else "rad/s" for d in mesh.dof_names]
+            + [unit for _ in range(n_act) for _, unit in DRIVE_STATES])
+        self.algebraics = Names([f"{d}_ddot" for d in mesh.dof_names],
+                                ["m/s^2" if ".w" in d else "rad/s^2" for d in mesh.dof_names])
+        self.inputs = Names(
+            [f"act{j}.{s}" for j in range(n_act) for s, _ in DRIVE_INPUTS]
+            + [f"F_{b}{k}" for b, k in self.load_points],
+            [unit for _ in range(n_act) for _, unit in DRIVE_INPUTS] + ["N"] * len(self.load_points))
+        self._voltages = [self.inputs.index(f"act{j}.voltage") for j in range(n_act)]
+        self._voltage_rates = [self.inputs.index(f"act{j}.voltage_rate") for j in range(n_act)]
+        self.t, self.x, self.z, self.u, self.p = self._symbols()
+        self.cache_key = model_cache.structure_key(self._structure())
+        expressions, outputs = model_cache.expressions("switch_model", self.cache_key,
+                                                       (self.t, self.x, self.z, self.u, self.p), self._derive)
+        (self._ode, self._alg, self._M, self._rhs, self._K, self._powers, self._stored, self._y,
+         self._events, deflection_a, deflection_b) = (expressions[name] for name in EXPRESSIONS)
+        self._deflection = {"A": deflection_a, "B": deflection_b}
+        self.outputs = Names(*outputs)
+        # outputs that are a state as it is (toe positions, current, ...): read, never evaluated
+        state_of = {self.x[i].element_hash(): i for i in range(self.x.numel())}
+        self.output_states = {name: state_of[self._y[k].element_hash()] for k, name in enumerate(self.outputs)
+                              if self._y[k].is_symbolic() and self._y[k].element_hash() in state_of}
+        self.event_signals = Names(EVENT_SIGNALS, [self.outputs.units[name] for name in EVENT_SIGNALS])
+        self._functions()
 
-        q, v, a = ca.SX.sym("q", n), ca.SX.sym("v", n), ca.SX.sym("a", n)
-        n_act = len(self.actuators)
+    def _structure(self) -> str:
+        """What the expressions depend on besides the code: the mesh, the drives, the load points and the
+        parameters' names (their values are symbolic inputs, not part of the expressions)."""
+        return repr((self.n_elements, self.mesh.bars, self.mesh.tapered, self.actuators, self.load_points,
+                     params_mod.names()))
+
+    def _symbols(self) -> tuple[ca.SX, ...]:
+        """Fresh symbols (t, x, z, u, p): x = (q, v, drive states), z = the accelerations a."""
+        n, n_act = self.mesh.n_dofs, len(self.actuators)
+        q, v = ca.SX.sym("q", n), ca.SX.sym("v", n)
         xd = ca.SX.sym("xd", len(DRIVE_STATES) * n_act)
         u = ca.SX.sym("u", len(DRIVE_INPUTS) * n_act + len(self.load_points))
-        t = ca.SX.sym("t")
-        self.t, self.x, self.z, self.u = t, ca.vertcat(q, v, xd), a, u
+        return ca.SX.sym("t"), ca.vertcat(q, v, xd), ca.SX.sym("a", n), u, ca.SX.sym("p", len(params_mod.names()))
+
+    def _derive(self) -> tuple[dict, list[list[str]]]:
+        """The model's expressions (EXPRESSIONS) in its own symbols, and the outputs' names and units."""
+        mesh = self.mesh
+        n = mesh.n_dofs
+        t, x, a, u, p = self.t, self.x, self.z, self.u, self.p
+        q, v, xd = x[:n], x[n:2 * n], x[2 * n:]
+        pv = SimpleNamespace(**{name: p[i] for i, name in enumerate(self.parameters)})
 
         M, K_blades, K_bars, C_bars = mesh.matrices(pv)
         K = K_blades + K_bars
@@ -212,6 +260,7 @@ class SwitchModel:
 
         loads = [0] * n
         drives = []
+        n_act = len(self.actuators)
         for j, act in enumerate(self.actuators):
             i_dof = mesh.dof(act.blade, act.node)
             xs = xd[len(DRIVE_STATES) * j: len(DRIVE_STATES) * (j + 1)]
@@ -234,10 +283,8 @@ class SwitchModel:
         F = ca.vertcat(*loads)
 
         residual = ca.mtimes(M, a) + ca.mtimes(C, v) + ca.mtimes(K, q) - F  # eq 25
-        self._ode = ca.vertcat(v, a, *[d.derivatives for d in drives])
-        self._alg = residual
-        self._M, self._rhs = M, F - ca.mtimes(C, v) - ca.mtimes(K, q)
-        self._K = K
+        out = {"ode": ca.vertcat(v, a, *[d.derivatives for d in drives]), "alg": residual,
+               "mass": M, "rhs": F - ca.mtimes(C, v) - ca.mtimes(K, q), "stiffness": K}
 
         # the energy balance (module docstring): the drives' terms, then the blades'
         powers = {name: sum(d.powers[name] for d in drives) for name in DRIVE_POWERS}
@@ -248,25 +295,8 @@ class SwitchModel:
         stored = {name: sum(d.stored[name] for d in drives) for name in DRIVE_STORED}
         stored.update(kinetic_blades=ca.bilin(M, v, v) / 2, elastic_blades=ca.bilin(K_blades, q, q) / 2,
                       elastic_bars=ca.bilin(K_bars, q, q) / 2, contact_springs=rails.potential)
-        self.powers = Names(POWERS, ["W"] * len(POWERS))
-        self.stored = Names(STORED, ["J"] * len(STORED))
-        self._powers = ca.vertcat(*[powers[name] for name in POWERS])
-        self._stored = ca.vertcat(*[stored[name] for name in STORED])
-
-        self.states = Names(
-            mesh.dof_names + [f"{d}_dot" for d in mesh.dof_names]
-            + [f"act{j}.{s}" for j in range(n_act) for s, _ in DRIVE_STATES],
-            ["m" if ".w" in d else "rad" for d in mesh.dof_names]
-            + ["m/s" if ".w" in d else "rad/s" for d in mesh.dof_names]
-            + [unit for _ in range(n_act) for _, unit in DRIVE_STATES])
-        self.algebraics = Names([f"{d}_ddot" for d in mesh.dof_names],
-                                ["m/s^2" if ".w" in d else "rad/s^2" for d in mesh.dof_names])
-        self.inputs = Names(
-            [f"act{j}.{s}" for j in range(n_act) for s, _ in DRIVE_INPUTS]
-            + [f"F_{b}{k}" for b, k in self.load_points],
-            [unit for _ in range(n_act) for _, unit in DRIVE_INPUTS] + ["N"] * len(self.load_points))
-        self._voltages = [self.inputs.index(f"act{j}.voltage") for j in range(n_act)]
-        self._voltage_rates = [self.inputs.index(f"act{j}.voltage_rate") for j in range(n_act)]
+        out["powers"] = ca.vertcat(*[powers[name] for name in POWERS])
+        out["stored"] = ca.vertcat(*[stored[name] for name in STORED])
 
         currents = [xd[len(DRIVE_STATES) * j] for j in range(n_act)]
         forces = [d.force for d in drives]
@@ -285,18 +315,12 @@ class SwitchModel:
         ]
         if n_act > 1:
             outputs += [(f"act{j}.force", "N", f) for j, f in enumerate(forces)]
-        self.outputs = Names([o[0] for o in outputs], [o[1] for o in outputs])
-        self._y = ca.vertcat(*[o[2] for o in outputs])
-        # outputs that are a state as it is (toe positions, current, ...): read, never evaluated
-        state_of = {self.x[i].element_hash(): i for i in range(self.x.numel())}
-        self.output_states = {name: state_of[expr.element_hash()] for name, _, expr in outputs
-                              if expr.is_symbolic() and expr.element_hash() in state_of}
+        out["outputs"] = ca.vertcat(*[o[2] for o in outputs])
         by_name = {name: expr for name, _, expr in outputs}
-        self.event_signals = Names(EVENT_SIGNALS, [self.outputs.units[name] for name in EVENT_SIGNALS])
-        self._events = ca.vertcat(*[by_name[name] for name in EVENT_SIGNALS])
-        self._deflection = {b: ca.vertcat(0, *[q[mesh.dof(b, k)] for k in range(1, self.n_elements + 1)])
-                            for b in BLADES}
-        self._functions()
+        out["events"] = ca.vertcat(*[by_name[name] for name in EVENT_SIGNALS])
+        for b in BLADES:
+            out[f"deflection_{b}"] = ca.vertcat(0, *[q[mesh.dof(b, k)] for k in range(1, self.n_elements + 1)])
+        return out, [[o[0] for o in outputs], [o[1] for o in outputs]]
 
     def _functions(self):
         t, x, z, u, p = self.t, self.x, self.z, self.u, self.p

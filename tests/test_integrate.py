@@ -404,10 +404,12 @@ def test_threads_on_one_model_give_the_serial_results(shared):
     assert serial[0].events.closed_at != serial[1].events.closed_at   # the two cases differ
 
 
-def test_absolute_tolerances_are_computed_once_per_integrator(monkeypatch):
+def test_absolute_tolerances_are_computed_once_per_integrator(monkeypatch, tmp_path):
     """Every integrator size a throw builds needs the tolerances; the equations are differentiated for them
-    once (the first throw of a warm build paid for it at every size), and callers get copies."""
+    once (the first throw of a warm build paid for it at every size), and callers get copies. An empty
+    cache: with the DAE's entry cached they are not differentiated at all."""
     import switch_casadi.integrate as integrate
+    monkeypatch.setenv("SWITCH_CASADI_CACHE", str(tmp_path))
     model = SwitchModel(n_elements=4)
     calls = []
     original = integrate._rounding_errors

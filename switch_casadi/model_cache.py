@@ -1,0 +1,80 @@
+"""The model's expressions kept on disk beside the compiled code, so that a new process loads them
+instead of deriving them again (most of a warm build's time: the element matrices, the contact and
+drive equations).
+
+An entry is one serialised CasADi Function whose outputs are the expressions, with values derived
+beside them (the outputs' names and units of a model; the row scales of an integrator's DAE), in
+``cache_dir()/<kind>_<digest>.json``: kind "switch_model" for a model's expressions in (t, x, z, u,
+p), "switch_dae" for the scaled DAE an Integrator hands IDAS. A model's
+digest covers its structure (mesh, drives, load points, the parameters' names: their values are
+symbolic inputs, not part of the expressions), the source of the modules that derive the
+expressions, this file's format and the CasADi version. A freshly derived model goes through the
+same serialised form as a loaded one, so both hold the same expressions, and the DAE the
+compiled-code cache is keyed by is the same in either. An entry that does not load (truncated,
+another format) is derived again and replaced; a cache folder that takes no files only costs the
+next process the derivation.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import logging
+from collections.abc import Callable
+from pathlib import Path
+
+import casadi as ca
+
+from .compiled import cache_dir
+from .io import write_text_atomic
+
+log = logging.getLogger(__name__)
+
+_FORMAT = "model-functions-1"   # bump when an entry's layout changes
+# the modules whose code decides the expressions
+_SOURCES = ("model.py", "blade.py", "contact.py", "drivetrain.py", "parameters.py", "model_cache.py")
+
+
+def structure_key(structure: str, sources=_SOURCES) -> str:
+    """The digest an entry is kept under: the structure, the deriving code (``sources``, files of this
+    package), the format, CasADi."""
+    h = hashlib.sha256(f"{_FORMAT}\0{ca.__version__}\0{structure}\0".encode())
+    here = Path(__file__).parent
+    for name in sources:
+        h.update((here / name).read_bytes())
+    return h.hexdigest()[:24]
+
+
+def entry_path(kind: str, key: str) -> Path:
+    return cache_dir() / f"{kind}_{key}.json"
+
+
+def expressions(kind: str, key: str, symbols, derive: Callable[[], tuple[dict, dict]]) -> tuple[dict, dict]:
+    """({name: expression in symbols}, extra) of the entry ``kind`` under key, derived (derive() gives
+    both; extra: JSON values) and stored first if there is no entry that loads. Derived or loaded, the
+    expressions come out of the same serialised Function."""
+    path = entry_path(kind, key)
+    try:
+        entry = json.loads(path.read_text(encoding="utf-8"))
+        if entry.get("format") != _FORMAT:
+            raise ValueError(f"format {entry.get('format')!r}")
+        return _evaluate(ca.Function.deserialize(entry["function"]), entry["expressions"], symbols), entry["extra"]
+    except FileNotFoundError:
+        pass
+    except (OSError, ValueError, KeyError, TypeError, RuntimeError) as exc:
+        log.warning("cache entry %s does not load (%s): deriving it again", path, exc)
+    derived, extra = derive()
+    names = list(derived)
+    text = ca.Function(kind, list(symbols), [derived[n] for n in names]).serialize()
+    entry = {"format": _FORMAT, "expressions": names, "extra": extra, "function": text}
+    try:
+        write_text_atomic(path, json.dumps(entry))
+    except OSError as exc:
+        log.info("cache entry %s not written (%s): the next process derives it again", path, exc)
+    return _evaluate(ca.Function.deserialize(text), names, symbols), extra
+
+
+def _evaluate(f: ca.Function, names, symbols) -> dict:
+    if f.n_in() != len(symbols) or f.n_out() != len(names):
+        raise ValueError(f"{f.n_in()} inputs and {f.n_out()} outputs, expected {len(symbols)} and {len(names)}")
+    return dict(zip(names, f.call(list(symbols)), strict=True))

@@ -1,0 +1,85 @@
+"""The model cache: a model loaded from it computes what the model's own derivation gives."""
+
+import logging
+
+import casadi as ca
+import numpy as np
+import pytest
+
+from switch_casadi import Integrator, SwitchModel, simulate
+from switch_casadi.model import EXPRESSIONS
+
+POINTS = 3
+
+
+@pytest.fixture
+def cache(tmp_path, monkeypatch):
+    monkeypatch.setenv("SWITCH_CASADI_CACHE", str(tmp_path))
+    return tmp_path
+
+
+def _raw_function(model):
+    """The expressions as _derive gives them, never serialised: the reference for the cached ones."""
+    derived, _ = model._derive()
+    return ca.Function("raw", [model.t, model.x, model.z, model.u, model.p], [derived[n] for n in EXPRESSIONS])
+
+
+def _values(f, model, seed=0):
+    rng = np.random.default_rng(seed)
+    p = model.parameter_vector()
+    out = []
+    for _ in range(POINTS):
+        args = (rng.uniform(0, 2), rng.normal(0, 0.01, len(model.states)), rng.normal(0, 1, len(model.algebraics)),
+                model.input_vector(rng.uniform(0, 120)), p)
+        out.append([np.array(v).ravel() for v in f(*args)])
+    return out
+
+
+def _cached_function(model):
+    return ca.Function("cached", [model.t, model.x, model.z, model.u, model.p],
+                       [model._ode, model._alg, model._M, model._rhs, model._K, model._powers, model._stored,
+                        model._y, model._events, model._deflection["A"], model._deflection["B"]])
+
+
+def test_a_model_from_the_cache_computes_what_its_derivation_gives(cache):
+    first = SwitchModel(n_elements=4)               # derives and stores
+    entries = sorted(p.name for p in cache.glob("switch_model_*.json"))
+    assert len(entries) == 1
+    second = SwitchModel(n_elements=4)              # loads
+    reference = _values(_raw_function(SwitchModel(n_elements=4)), first)
+    for m in (first, second):
+        for got, want in zip(_values(_cached_function(m), m), reference, strict=True):
+            for g, w in zip(got, want, strict=True):
+                np.testing.assert_allclose(g, w, rtol=1e-12, atol=1e-12)
+    assert second.outputs.names == first.outputs.names and second.output_states == first.output_states
+    assert second.output_states["toe_a"] == second.states.index("A.w4")
+
+
+def test_the_cache_keeps_one_entry_per_structure(cache):
+    SwitchModel(n_elements=4)
+    SwitchModel(n_elements=5)
+    SwitchModel(n_elements=4, tapered=False)
+    assert len(list(cache.glob("switch_model_*.json"))) == 3
+
+
+def test_a_damaged_entry_is_derived_again(cache, caplog):
+    model = SwitchModel(n_elements=4)
+    reference = _values(_cached_function(model), model)
+    (entry,) = cache.glob("switch_model_*.json")
+    entry.write_text(entry.read_text()[:1000])   # a truncated write
+    with caplog.at_level(logging.WARNING, logger="switch_casadi.model_cache"):
+        again = SwitchModel(n_elements=4)
+    assert "does not load" in caplog.text
+    for got, want in zip(_values(_cached_function(again), again), reference, strict=True):
+        for g, w in zip(got, want, strict=True):
+            np.testing.assert_array_equal(g, w)
+    assert len(entry.read_text()) > 1000   # replaced by a sound entry
+
+
+def test_a_throw_on_a_cached_model_is_the_derived_models_throw(cache):
+    derived = simulate(SwitchModel(n_elements=4), t_end=2.0, rtol=1e-5, atol=1e-5)
+    loaded_model = SwitchModel(n_elements=4)
+    integ = Integrator(loaded_model, rtol=1e-5, atol=1e-5)
+    assert len(list(cache.glob("switch_dae_*.json"))) == 1   # the second integrator's DAE came from the cache
+    loaded = simulate(loaded_model, t_end=2.0, integrator=integ)
+    np.testing.assert_array_equal(loaded.X, derived.X)
