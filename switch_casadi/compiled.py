@@ -28,7 +28,6 @@ import logging
 import os
 import platform
 import shutil
-import subprocess
 import sys
 import tempfile
 import time
@@ -208,6 +207,8 @@ def _build(folder: Path, name: str, functions, compiler: str) -> None:
 def _compile(compiler: str, source: Path, target: Path) -> None:
     """Run the C compiler, with a status line every STATUS_EVERY_S; the compiler is stopped if
     this process is interrupted."""
+    # imported here: only compiling needs it, not every process that loads a library
+    import subprocess
     log.info("compiling %s with %s %s", source.name, compiler, " ".join(COMPILE_FLAGS))
     start = time.monotonic()
     try:
@@ -233,6 +234,7 @@ def _compile(compiler: str, source: Path, target: Path) -> None:
 
 def _probe(library: Path) -> None:
     """Load the library in a child process: a library that crashes its loader crashes only the child."""
+    import subprocess
     if not sys.executable:   # an embedded interpreter: no Python to start
         return
     done = subprocess.run([sys.executable, "-I", "-S", "-c", _PROBE, str(library)], capture_output=True,

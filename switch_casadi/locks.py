@@ -11,7 +11,6 @@ from __future__ import annotations
 import json
 import logging
 import os
-import socket
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from datetime import datetime
@@ -52,6 +51,7 @@ def held(path: Path, wait: bool = True, on_wait: Callable[[dict], None] | None =
     try:
         locked = _acquire(fd, Path(path), wait, on_wait)
         if locked:
+            import socket  # imported here: only a lock taken (a compilation) needs it, not every import
             _write(fd, {"pid": os.getpid(), "host": socket.gethostname(),
                         "started": datetime.now().astimezone().isoformat(timespec="seconds")})
         try:

@@ -4,7 +4,7 @@ drive equations).
 
 An entry is one serialised CasADi Function whose outputs are the expressions, with values derived
 beside them (the outputs' names and units of a model; the row scales of an integrator's DAE), in
-``cache_dir()/<kind>_<digest>.json``: kind "switch_model" for a model's expressions in (t, x, z, u,
+``cache_dir()/expressions_<kind>_<digest>.json``: kind "switch_model" for a model's expressions in (t, x, z, u,
 p), "switch_dae" for the scaled DAE an Integrator hands IDAS. A model's
 digest covers its structure (mesh, drives, load points, the parameters' names: their values are
 symbolic inputs, not part of the expressions), the source of the modules that derive the
@@ -46,7 +46,7 @@ def structure_key(structure: str, sources=_SOURCES) -> str:
 
 
 def entry_path(kind: str, key: str) -> Path:
-    return cache_dir() / f"{kind}_{key}.json"
+    return cache_dir() / f"expressions_{kind}_{key}.json"
 
 
 def expressions(kind: str, key: str, symbols, derive: Callable[[], tuple[dict, dict]]) -> tuple[dict, dict]:
@@ -59,7 +59,7 @@ def expressions(kind: str, key: str, symbols, derive: Callable[[], tuple[dict, d
         if entry.get("format") != _FORMAT:
             raise ValueError(f"format {entry.get('format')!r}")
         return _evaluate(ca.Function.deserialize(entry["function"]), entry["expressions"], symbols), entry["extra"]
-    except FileNotFoundError:
+    except (FileNotFoundError, NotADirectoryError):   # none yet, or a cache "folder" that is a file
         pass
     except (OSError, ValueError, KeyError, TypeError, RuntimeError) as exc:
         log.warning("cache entry %s does not load (%s): deriving it again", path, exc)

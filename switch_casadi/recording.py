@@ -18,7 +18,6 @@ Parquet files carry theirs in the schema metadata under the key ``switch_casadi`
 
 from __future__ import annotations
 
-import csv
 import io
 import json
 import math
@@ -305,6 +304,8 @@ def _sampling(t) -> dict:
 
 # --------------------------------------------------------------------------- CSV
 def _read_csv(path: Path, source: str):
+    import csv  # imported here: only reading a recording needs it, not every simulate()
+
     try:
         text = path.read_text(encoding="utf-8-sig")
     except UnicodeDecodeError as exc:
@@ -348,6 +349,8 @@ def _delimiter(header: str) -> str:
 
 def _parse_rows(body, headers, delimiter, source) -> np.ndarray:
     """The data rows as a float array; an empty cell is NaN, text or a short row an error."""
+    import csv
+
     n = len(headers)
     if not body:
         return np.empty((0, n))

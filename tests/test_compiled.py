@@ -221,8 +221,11 @@ def test_processes_building_into_one_empty_cache_agree_and_compile_once(tmp_path
     assert all(r["compiled"] for r in results) and results[0]["toe"] == results[1]["toe"] == results[2]["toe"]
     lib = _library(cache)
     assert compiled_code._problem(lib) is None
-    assert sorted(p.name for p in cache.iterdir()) == sorted([lib.name, lib.name + ".sha256",
-                                                              lib.name[:-3] + ".lock"])
+    kept = sorted(p.name for p in cache.iterdir() if not p.name.startswith("expressions_"))
+    assert kept == sorted([lib.name, lib.name + ".sha256", lib.name[:-3] + ".lock"])
+    # and the model's and the DAE's expressions (model_cache), once each
+    assert sorted(p.name.rsplit("_", 1)[0] for p in cache.glob("expressions_*.json")) == [
+        "expressions_switch_dae", "expressions_switch_model"]
 
 
 def test_a_first_build_reports_its_progress_on_stderr(tmp_path, monkeypatch, capsys):

@@ -43,7 +43,7 @@ def _cached_function(model):
 
 def test_a_model_from_the_cache_computes_what_its_derivation_gives(cache):
     first = SwitchModel(n_elements=4)               # derives and stores
-    entries = sorted(p.name for p in cache.glob("switch_model_*.json"))
+    entries = sorted(p.name for p in cache.glob("expressions_switch_model_*.json"))
     assert len(entries) == 1
     second = SwitchModel(n_elements=4)              # loads
     reference = _values(_raw_function(SwitchModel(n_elements=4)), first)
@@ -59,13 +59,13 @@ def test_the_cache_keeps_one_entry_per_structure(cache):
     SwitchModel(n_elements=4)
     SwitchModel(n_elements=5)
     SwitchModel(n_elements=4, tapered=False)
-    assert len(list(cache.glob("switch_model_*.json"))) == 3
+    assert len(list(cache.glob("expressions_switch_model_*.json"))) == 3
 
 
 def test_a_damaged_entry_is_derived_again(cache, caplog):
     model = SwitchModel(n_elements=4)
     reference = _values(_cached_function(model), model)
-    (entry,) = cache.glob("switch_model_*.json")
+    (entry,) = cache.glob("expressions_switch_model_*.json")
     entry.write_text(entry.read_text()[:1000])   # a truncated write
     with caplog.at_level(logging.WARNING, logger="switch_casadi.model_cache"):
         again = SwitchModel(n_elements=4)
@@ -80,6 +80,7 @@ def test_a_throw_on_a_cached_model_is_the_derived_models_throw(cache):
     derived = simulate(SwitchModel(n_elements=4), t_end=2.0, rtol=1e-5, atol=1e-5)
     loaded_model = SwitchModel(n_elements=4)
     integ = Integrator(loaded_model, rtol=1e-5, atol=1e-5)
-    assert len(list(cache.glob("switch_dae_*.json"))) == 1   # the second integrator's DAE came from the cache
+    # the second integrator's DAE came from the cache
+    assert len(list(cache.glob("expressions_switch_dae_*.json"))) == 1
     loaded = simulate(loaded_model, t_end=2.0, integrator=integ)
     np.testing.assert_array_equal(loaded.X, derived.X)
