@@ -1,21 +1,35 @@
 """Benchmark of the simulation speed, runnable by anyone from a checkout.
 
     python benchmarks/bench_throw.py [--quick] [--json]
+    python benchmarks/bench_throw.py --requirements [--elements 20 80] [--rtol 1e-3 1e-6] [--rounds 7]
 
 is ``switch-casadi bench``: the default throw with the fastest configuration, scipy's
 solve_ivp (BDF, Radau, LSODA) on the same equations, a mesh sweep 10-160 elements per
 blade, a batch of throws on one and two cores, and model build times; medians over
 repeats, ratios measured in the same run. The measurements live in switch_casadi/bench.py.
 ``markdown_tables()`` gives the docs' tables of the stored run (benchmarks/readme_numbers.py).
+
+--requirements measures the two performance targets on their own, into REQUIREMENTS (with the
+provenance: commit, date, load): the whole default throw against its motor-on phase (process CPU
+time in interleaved rounds, the per-round ratios and their median, steps, and when the motion after
+the cut-off has settled to within the tolerance; bench.bench_whole_throw), and the warm build in
+fresh processes with the compiled-code and model caches present ($SWITCH_CASADI_CACHE; medians of
+its parts; bench.bench_warm_build). Thread pools are pinned to one thread (the script runs itself
+again with OMP, OpenBLAS and MKL set to 1).
 """
 
+import argparse
 import json
+import os
 import sys
 from pathlib import Path
 
-from provenance import provenance_line
+from provenance import provenance, provenance_line, write_results
 
 RESULTS = Path(__file__).with_name("bench_throw_results.json")
+REQUIREMENTS = Path(__file__).with_name("bench_throw_requirements_results.json")
+WHOLE_TARGET, WARM_BUILD_TARGET_S = 1.3, 0.5
+PINNED = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
 
 # (label, key, format of the value): the headline figures; a key the stored run lacks is left out
 HEADLINE = (
@@ -34,8 +48,8 @@ HEADLINE = (
 )
 
 
-def _load() -> dict:
-    return json.loads(RESULTS.read_text(encoding="utf-8")) if RESULTS.exists() else {}
+def _load(path: Path = RESULTS) -> dict:
+    return json.loads(path.read_text(encoding="utf-8")) if path.exists() else {}
 
 
 def _number(value) -> float | None:
@@ -69,13 +83,76 @@ def mesh_table(results: dict) -> str:
     return "\n".join(lines)
 
 
+def whole_throw_table(results: dict) -> str:
+    lines = ["| elements | rtol | motor-on phase CPU ms | whole throw CPU ms | whole / phase (rounds) | median "
+             "| target | steps phase / whole | cut-off at s | settled to the tolerance at s |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
+    for r in results.get("whole_throw") or []:
+        rounds = ", ".join(f"{x:.2f}" for x in r["ratio_runs"])
+        lines.append(f"| {r['elements']} | {r['rtol']:g} | {r['phase_cpu_s'] * 1e3:.1f} | {r['whole_cpu_s'] * 1e3:.1f} "
+                     f"| {rounds} | {r['ratio']:.2f} | {WHOLE_TARGET} | {r['phase_steps']} / {r['whole_steps']} "
+                     f"| {r['motor_off_at_s']:.3f} | {r['settled_at_s']:.3f} |")
+    return "\n".join(lines)
+
+
+def warm_build_table(results: dict) -> str:
+    b = results.get("warm_build")
+    if not b:
+        return "| warm build | not measured |\n|---|---|"
+    runs = ", ".join(f"{x:.2f}" for x in b["build_s_runs"])
+    return "\n".join([
+        "| warm build (fresh process, caches present) | s | target |", "|---|---|---|",
+        f"| whole build, median of runs ({runs}) | {b['build_s']:.3f} | <= {WARM_BUILD_TARGET_S} |",
+        f"| of which imports | {b['import_s']:.3f} | |",
+        f"| model (SwitchModel) | {b['model_s']:.3f} | |",
+        f"| integrator (Integrator, compiled library loaded) | {b['integrator_s']:.3f} | |",
+        f"| first throw over a warm one (CasADi's integrators built) | {b['first_throw_extra_s']:.3f} | |"])
+
+
 def markdown_tables() -> dict[str, str]:
     results = _load()
     line = provenance_line(results.get("provenance"))
-    return {name: f"{table(results)}\n\n{line}"
-            for name, table in (("headline", headline_table), ("accuracy", accuracy_table), ("mesh", mesh_table))}
+    tables = {name: f"{table(results)}\n\n{line}"
+              for name, table in (("headline", headline_table), ("accuracy", accuracy_table), ("mesh", mesh_table))}
+    required = _load(REQUIREMENTS)
+    line = provenance_line(required.get("provenance"))
+    tables.update({name: f"{table(required)}\n\n{line}"
+                   for name, table in (("whole_throw", whole_throw_table), ("warm_build", warm_build_table))})
+    return tables
+
+
+def requirements(argv) -> int:
+    if any(os.environ.get(name) != "1" for name in PINNED):
+        os.execve(sys.executable, [sys.executable, *sys.argv], {**os.environ, **dict.fromkeys(PINNED, "1")})
+    from switch_casadi.bench import Sizes, bench_warm_build, bench_whole_throw
+    from switch_casadi.compiled import cache_dir
+    from switch_casadi.model import SwitchModel
+    ap = argparse.ArgumentParser(description="the whole throw against its motor-on phase, and the warm build")
+    ap.add_argument("--requirements", action="store_true")
+    ap.add_argument("--elements", type=int, nargs="+", default=[20, 80])
+    ap.add_argument("--rtol", type=float, nargs="+", default=[1e-3, 1e-6])
+    ap.add_argument("--rounds", type=int, default=7)
+    ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--builds", type=int, default=7, help="fresh processes timed for the warm build")
+    ap.add_argument("--out", type=Path, default=REQUIREMENTS)
+    args = ap.parse_args(argv)
+    settings = {k: v for k, v in vars(args).items() if k not in ("requirements", "out")}
+    start = provenance(settings)
+    out = {"whole_throw": []}
+    for n in args.elements:
+        model = SwitchModel(n_elements=n)
+        for rtol in args.rtol:
+            out["whole_throw"].append(bench_whole_throw(model, rtol, args.rounds, args.repeats))
+            print(json.dumps(out["whole_throw"][-1]), flush=True)
+    out["warm_build"] = bench_warm_build(Sizes(elements=args.elements[0]), str(cache_dir()), args.builds)
+    print(json.dumps(out["warm_build"]), flush=True)
+    out["provenance"] = {**provenance(settings), "load_average_at_start": start["load_average_1_5_15"]}
+    write_results(args.out, out)
+    return 0
 
 
 if __name__ == "__main__":
+    if "--requirements" in sys.argv[1:]:
+        sys.exit(requirements(sys.argv[1:]))
     from switch_casadi.cli import main
     sys.exit(main(["bench", *sys.argv[1:]]))

@@ -374,14 +374,16 @@ from switch_casadi import SwitchModel, simulate
 from switch_casadi.integrate import Integrator
 t1 = time.perf_counter()
 model = SwitchModel(n_elements={n})
+tm = time.perf_counter()
 integ = Integrator(model, rtol={rtol}, atol={atol}, compiled={compiled}, energy="{energy}")
 t2 = time.perf_counter()
 simulate(model, integrator=integ)
 t3 = time.perf_counter()
 simulate(model, integrator=integ)
 t4 = time.perf_counter()
-print(json.dumps({{"import_s": t1 - t0, "setup_s": t2 - t1, "compile_s": integ.compile_s, "first_s": t3 - t2,
-                  "warm_throw_s": t4 - t3, "compiled": integ.compiled, "status": integ.compile_status}}))
+print(json.dumps({{"import_s": t1 - t0, "setup_s": t2 - t1, "model_s": tm - t1, "integrator_s": t2 - tm,
+                  "compile_s": integ.compile_s, "first_s": t3 - t2, "warm_throw_s": t4 - t3,
+                  "compiled": integ.compiled, "status": integ.compile_status}}))
 """
 
 
@@ -410,6 +412,86 @@ def bench_build(sizes: Sizes) -> dict:
             "cold_compile_s": med(c["compile_s"] for c in cold), "warm_compile_s": med(w["compile_s"] for w in warm),
             "import_s": med(c["import_s"] for c in cold + warm), "compiled": all(c["compiled"] for c in cold),
             "compile_status": cold[-1]["status"]}
+
+
+def bench_warm_build(sizes: Sizes, cache: str, repeats: int = 7) -> dict:
+    """The warm build (model, integrator, the first throw's extra over a warm one, imports) in fresh
+    processes that find the cache at ``cache`` (filled first if empty): medians and each part's."""
+    build_in_fresh_process(sizes.elements, cache)   # fills the cache if it is empty (compiles)
+    rows = [build_in_fresh_process(sizes.elements, cache) for _ in range(repeats)]
+    med = {k: statistics.median(r[k] for r in rows) for k in ("build_s", "import_s", "model_s", "integrator_s")}
+    med["first_throw_extra_s"] = statistics.median(r["first_s"] - r["warm_throw_s"] for r in rows)
+    return {**med, "build_s_runs": [r["build_s"] for r in rows], "compiled": all(r["compiled"] for r in rows)}
+
+
+def motor_on_phase(model, integ, voltage: float = 120.0, t_on: float = 1.0, dt: float = 1e-3):
+    """run() of the default throw's motor-on phase: from rest, ``voltage`` from t_on, on simulate()'s
+    output grid up to the last sample before the cut-off the default throw finds (the event search
+    left out); it returns the number of samples."""
+    x0, p, u = model.rest_state(), model.parameter_vector(), model.input_vector(voltage)
+    z0 = model.consistent_algebraics(x0, u, p)
+    off = simulate(model, voltage, t_on, dt=dt, integrator=integ).events.motor_off_at
+    t_end = t_on + dt * np.floor((off - t_on) / dt + 1e-9)
+
+    def run():
+        return sum(len(t) for t, *_ in integ.chunks(x0, z0, u, p, t_on, t_end, dt))
+    return run
+
+
+def settled_at(res, integ) -> float:
+    """The first time after the motor's cut-off from which every state's rate, held to the end, would
+    move it less than its error weight (rtol |x| + its absolute tolerance): where filling the rest
+    of a run with the state (a steady state) would be within the tolerance; the run's end if never."""
+    m, p = integ.model, integ.model.parameter_vector()
+    nx = len(m.states)
+    k0 = int(np.searchsorted(res.t, res.events.motor_off_at))
+    rates = m.dae_function.map(len(res.t) - k0)
+    ode, _ = rates(res.t[k0:], res.X[k0:].T, res.Z[k0:].T, res.U[k0:].T, p)
+    weights = integ.rtol * np.abs(res.X[k0:]) + integ.absolute_tolerances()[:nx]
+    drift = np.max(np.abs(np.array(ode).T) * (res.t[-1] - res.t[k0:, None]) / weights, axis=1)
+    above = np.flatnonzero(drift > 1.0)
+    return float(res.t[k0 + above[-1] + 1]) if len(above) and above[-1] + 1 < len(drift) else float(res.t[-1])
+
+
+def bench_whole_throw(model, rtol: float, rounds: int = 7, repeats: int = 3) -> dict:
+    """The whole default throw (simulate(), 6 s: rest, the motor-on phase, the cut-off located, the
+    blades settling after it) against its motor-on phase alone (motor_on_phase), on one compiled
+    integrator with the default energy balance: interleaved rounds of process CPU time (each a
+    median of repeats), the per-round ratios and their median; steps of each, and when the motion
+    after the cut-off has settled to within the tolerance (settled_at)."""
+    integ = Integrator(model, rtol=rtol, atol=rtol, compiled=True)
+    phase = motor_on_phase(model, integ)
+
+    def whole():
+        return simulate(model, integrator=integ)
+
+    def cpu(run):
+        times = []
+        for _ in range(repeats):
+            start = time.process_time()
+            run()
+            times.append(time.process_time() - start)
+        return statistics.median(times)
+
+    def steps(run):
+        before = integ.stats["steps"]
+        out = run()
+        return integ.stats["steps"] - before, out
+    for _ in range(WARM_UPS):
+        phase(), whole()
+    rows = []
+    for k in range(rounds):
+        pair = (phase, whole) if k % 2 == 0 else (whole, phase)
+        t = {run: cpu(run) for run in pair}
+        rows.append((t[phase], t[whole]))
+    phase_steps, _ = steps(phase)
+    whole_steps, res = steps(whole)
+    ratios = [w / p for p, w in rows]
+    return {"rtol": rtol, "elements": model.n_elements, "compiled": integ.compiled,
+            "phase_cpu_s": statistics.median(p for p, _ in rows), "whole_cpu_s": statistics.median(w for _, w in rows),
+            "ratio_runs": ratios, "ratio": statistics.median(ratios), "phase_steps": phase_steps,
+            "whole_steps": whole_steps, "motor_off_at_s": res.events.motor_off_at,
+            "settled_at_s": settled_at(res, integ), "t_end_s": float(res.t[-1])}
 
 
 # ---------------------------------------------------------------- all of it

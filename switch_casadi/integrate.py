@@ -165,7 +165,7 @@ class Integrator:
         self._cache: dict[int, _Call] = {}
         self._absolute_tolerances = None   # computed on first use, once (it differentiates the equations)
         self._rounding = None   # the accelerations' rounding errors, where the DAE's cache entry holds them
-        self._dae_key = None   # the digest of that entry (idas), which names the compiled library too
+        self._dae_key = None   # the content digests of that entry and the model's (idas): what names the library
         self._scaled = self._scaled_dae()
         self._scratch = np.zeros((0, len(model.powers)))
         # compiled: the DAE as generated C (idas only), built once per model structure and cached
@@ -210,10 +210,10 @@ class Integrator:
             # derived again only for a new model structure, code or default parameters (the scales' point)
             key = model_cache.structure_key(f"{m.cache_key} energy={self.energy} p={m.parameter_vector().tolist()}",
                                             ("integrate.py",))
-            self._dae_key = key
-            dae, extra = model_cache.expressions("switch_dae", key, (tau, m.x, m.z, m.u, pe),
+            dae, extra, digest = model_cache.expressions("switch_dae", key, (tau, m.x, m.z, m.u, pe),
                                                lambda: self._derive_dae(tau, h))
             self._rounding = np.array(extra["rounding_errors"])
+            self._dae_key = f"{digest} {m.functions_digest}"   # what compiled_dae compiles
             return {"t": tau, "x": m.x, "z": m.z, "u": m.u, "p": pe, **dae}
         d = m.ode(quadratures=self.energy)
         hm, taum = ca.MX.sym("h"), ca.MX.sym("tau")
@@ -674,11 +674,11 @@ def compiled_dae(dae: dict, key: str, point_functions: tuple[ca.Function, ...] =
     evaluated between calls (accelerations at restarts, the steady-state test), compiled too.
     A compiled integrator gives no parameter sensitivities.
 
-    key: the digest of the DAE's cache entry (model_cache: the model's structure and code, the
-    energy terms, the default parameters its rows are scaled at; parameters are inputs, not
-    constants), which with this code's version names the library, so a second process, or
+    key: the content digests of the DAE's and the model's cache entries (model_cache: the
+    serialised expressions the DAE and the point functions are made of; parameters are inputs,
+    not constants), which with this code's version name the library, so a second process, or
     another Integrator of the same model, loads it from the cache (compiled.py) instead of
-    generating and compiling C again, and without serialising the functions to find it.
+    generating and compiling C again, without serialising the functions to find it.
     """
     oracle = ca.Function("switch_dae", [dae[k] for k in ca.dyn_in()],
                          [dae.get(k, ca.SX(0, 1)) for k in ca.dyn_out()], ca.dyn_in(), ca.dyn_out())

@@ -30,7 +30,7 @@ from .io import write_text_atomic
 
 log = logging.getLogger(__name__)
 
-_FORMAT = "model-functions-1"   # bump when an entry's layout changes
+_FORMAT = "model-functions-2"   # bump when an entry's layout changes
 # the modules whose code decides the expressions
 _SOURCES = ("model.py", "blade.py", "contact.py", "drivetrain.py", "parameters.py", "model_cache.py")
 
@@ -49,16 +49,19 @@ def entry_path(kind: str, key: str) -> Path:
     return cache_dir() / f"expressions_{kind}_{key}.json"
 
 
-def expressions(kind: str, key: str, symbols, derive: Callable[[], tuple[dict, dict]]) -> tuple[dict, dict]:
-    """({name: expression in symbols}, extra) of the entry ``kind`` under key, derived (derive() gives
-    both; extra: JSON values) and stored first if there is no entry that loads. Derived or loaded, the
-    expressions come out of the same serialised Function."""
+def expressions(kind: str, key: str, symbols, derive: Callable[[], tuple[dict, dict]]) -> tuple[dict, dict, str]:
+    """({name: expression in symbols}, extra, content digest) of the entry ``kind`` under key, derived
+    (derive() gives both; extra: JSON values) and stored first if there is no entry that loads. Derived
+    or loaded, the expressions come out of the same serialised Function; the content digest is that
+    Function's (unlike key it stays when only the code's text changes, so what is compiled from the
+    expressions is named by it)."""
     path = entry_path(kind, key)
     try:
         entry = json.loads(path.read_text(encoding="utf-8"))
         if entry.get("format") != _FORMAT:
             raise ValueError(f"format {entry.get('format')!r}")
-        return _evaluate(ca.Function.deserialize(entry["function"]), entry["expressions"], symbols), entry["extra"]
+        f = ca.Function.deserialize(entry["function"])
+        return _evaluate(f, entry["expressions"], symbols), entry["extra"], entry["digest"]
     except (FileNotFoundError, NotADirectoryError):   # none yet, or a cache "folder" that is a file
         pass
     except (OSError, ValueError, KeyError, TypeError, RuntimeError) as exc:
@@ -66,12 +69,13 @@ def expressions(kind: str, key: str, symbols, derive: Callable[[], tuple[dict, d
     derived, extra = derive()
     names = list(derived)
     text = ca.Function(kind, list(symbols), [derived[n] for n in names]).serialize()
-    entry = {"format": _FORMAT, "expressions": names, "extra": extra, "function": text}
+    digest = hashlib.sha256(text.encode()).hexdigest()[:24]
+    entry = {"format": _FORMAT, "expressions": names, "extra": extra, "digest": digest, "function": text}
     try:
         write_text_atomic(path, json.dumps(entry))
     except OSError as exc:
         log.info("cache entry %s not written (%s): the next process derives it again", path, exc)
-    return _evaluate(ca.Function.deserialize(text), names, symbols), extra
+    return _evaluate(ca.Function.deserialize(text), names, symbols), extra, digest
 
 
 def _evaluate(f: ca.Function, names, symbols) -> dict:

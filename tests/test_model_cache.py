@@ -84,3 +84,16 @@ def test_a_throw_on_a_cached_model_is_the_derived_models_throw(cache):
     assert len(list(cache.glob("expressions_switch_dae_*.json"))) == 1
     loaded = simulate(loaded_model, t_end=2.0, integrator=integ)
     np.testing.assert_array_equal(loaded.X, derived.X)
+
+
+def test_expressions_derived_again_find_the_compiled_library(cache):
+    """The compiled library is named by what the expressions are, not by the code's text: entries
+    derived again (deleted here, as a change to a docstring would re-key them) load it, no compiling."""
+    first = Integrator(SwitchModel(n_elements=2), rtol=1e-4, atol=1e-4, compiled=True)
+    assert first.compile_status.startswith("compiled")
+    for entry in cache.glob("expressions_*.json"):
+        entry.unlink()
+    again = Integrator(SwitchModel(n_elements=2), rtol=1e-4, atol=1e-4, compiled=True)
+    assert again.compile_status.startswith("loaded") and len(list(cache.glob("*.so"))) == 1
+    other = Integrator(SwitchModel(n_elements=3), rtol=1e-4, atol=1e-4, compiled=True)
+    assert other.compile_status.startswith("compiled") and len(list(cache.glob("*.so"))) == 2
