@@ -97,3 +97,17 @@ def test_expressions_derived_again_find_the_compiled_library(cache):
     assert again.compile_status.startswith("loaded") and len(list(cache.glob("*.so"))) == 1
     other = Integrator(SwitchModel(n_elements=3), rtol=1e-4, atol=1e-4, compiled=True)
     assert other.compile_status.startswith("compiled") and len(list(cache.glob("*.so"))) == 2
+
+
+def test_a_model_built_with_other_event_signals_keeps_its_own_entry(cache, monkeypatch):
+    """The module's signal names are part of the entry's key: a model refused under other names (the
+    test in test_model.py) leaves nothing that a later model of the same mesh would load."""
+    import switch_casadi.model as model_module
+    original = model_module.EVENT_SIGNALS
+    monkeypatch.setattr(model_module, "EVENT_SIGNALS", ("gap_a", "toe_a_velocity"))
+    with pytest.raises(ValueError, match="rate depends on the accelerations"):
+        SwitchModel(n_elements=2)
+    monkeypatch.setattr(model_module, "EVENT_SIGNALS", original)
+    model = SwitchModel(n_elements=2)
+    assert model.event_signals.names == list(original)
+    assert len(list(cache.glob("expressions_switch_model_*.json"))) == 2
