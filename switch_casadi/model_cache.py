@@ -13,6 +13,10 @@ same serialised form as a loaded one, so both hold the same expressions, and the
 compiled-code cache is keyed by is the same in either. An entry that does not load (truncated,
 another format) is derived again and replaced; a cache folder that takes no files only costs the
 next process the derivation.
+
+SWITCH_CASADI_MODEL_CACHE=off derives every time and keeps nothing; so does a mutation-testing run
+(mutmut's MUTANT_UNDER_TEST set), whose mutants share one source text and would otherwise share
+the first one's entry.
 """
 
 from __future__ import annotations
@@ -20,6 +24,7 @@ from __future__ import annotations
 import hashlib
 import json
 import logging
+import os
 from collections.abc import Callable
 from pathlib import Path
 
@@ -56,26 +61,33 @@ def expressions(kind: str, key: str, symbols, derive: Callable[[], tuple[dict, d
     Function's (unlike key it stays when only the code's text changes, so what is compiled from the
     expressions is named by it)."""
     path = entry_path(kind, key)
-    try:
-        entry = json.loads(path.read_text(encoding="utf-8"))
-        if entry.get("format") != _FORMAT:
-            raise ValueError(f"format {entry.get('format')!r}")
-        f = ca.Function.deserialize(entry["function"])
-        return _evaluate(f, entry["expressions"], symbols), entry["extra"], entry["digest"]
-    except (FileNotFoundError, NotADirectoryError):   # none yet, or a cache "folder" that is a file
-        pass
-    except (OSError, ValueError, KeyError, TypeError, RuntimeError) as exc:
-        log.warning("cache entry %s does not load (%s): deriving it again", path, exc)
+    if enabled():
+        try:
+            entry = json.loads(path.read_text(encoding="utf-8"))
+            if entry.get("format") != _FORMAT:
+                raise ValueError(f"format {entry.get('format')!r}")
+            f = ca.Function.deserialize(entry["function"])
+            return _evaluate(f, entry["expressions"], symbols), entry["extra"], entry["digest"]
+        except (FileNotFoundError, NotADirectoryError):   # none yet, or a cache "folder" that is a file
+            pass
+        except (OSError, ValueError, KeyError, TypeError, RuntimeError) as exc:
+            log.warning("cache entry %s does not load (%s): deriving it again", path, exc)
     derived, extra = derive()
     names = list(derived)
     text = ca.Function(kind, list(symbols), [derived[n] for n in names]).serialize()
     digest = hashlib.sha256(text.encode()).hexdigest()[:24]
-    entry = {"format": _FORMAT, "expressions": names, "extra": extra, "digest": digest, "function": text}
-    try:
-        write_text_atomic(path, json.dumps(entry))
-    except OSError as exc:
-        log.info("cache entry %s not written (%s): the next process derives it again", path, exc)
+    if enabled():
+        entry = {"format": _FORMAT, "expressions": names, "extra": extra, "digest": digest, "function": text}
+        try:
+            write_text_atomic(path, json.dumps(entry))
+        except OSError as exc:
+            log.info("cache entry %s not written (%s): the next process derives it again", path, exc)
     return _evaluate(ca.Function.deserialize(text), names, symbols), extra, digest
+
+
+def enabled() -> bool:
+    """False where entries are neither loaded nor kept (module doc)."""
+    return os.environ.get("SWITCH_CASADI_MODEL_CACHE", "").lower() != "off" and "MUTANT_UNDER_TEST" not in os.environ
 
 
 def _evaluate(f: ca.Function, names, symbols) -> dict:

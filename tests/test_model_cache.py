@@ -111,3 +111,15 @@ def test_a_model_built_with_other_event_signals_keeps_its_own_entry(cache, monke
     model = SwitchModel(n_elements=2)
     assert model.event_signals.names == list(original)
     assert len(list(cache.glob("expressions_switch_model_*.json"))) == 2
+
+
+@pytest.mark.parametrize("env", [{"SWITCH_CASADI_MODEL_CACHE": "off"}, {"MUTANT_UNDER_TEST": "switch_casadi.x"}])
+def test_switched_off_the_cache_neither_loads_nor_keeps(cache, monkeypatch, env):
+    """Off (or under mutation testing, where every mutant has the same source text) each model is derived."""
+    model = SwitchModel(n_elements=3)
+    (entry,) = cache.glob("expressions_switch_model_*.json")
+    entry.write_text("not an entry")   # would be reported (and replaced) if it were read
+    for name, value in env.items():
+        monkeypatch.setenv(name, value)
+    again = SwitchModel(n_elements=3)
+    assert entry.read_text() == "not an entry" and again.functions_digest == model.functions_digest
