@@ -57,6 +57,7 @@ solution's accuracy depends on: the differential states keep atol times their no
 from __future__ import annotations
 
 import functools
+import hashlib
 import logging
 import math
 import re
@@ -98,7 +99,6 @@ EVENT_ACCEPT = 2e-5      # s: a correction this small from the step's own state 
 _TIMERS = {"n_call_daeF": "residual_evals", "t_wall_daeF": "residual_s",
            "n_call_jacF": "jacobian_evals", "t_wall_jacF": "jacobian_s"}
 _EVALUATORS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
-_LIBRARY_VERSION = "daeF-jacF-quadF-points-4"   # bump when compiled_dae changes what it generates
 
 
 def _serialised(method):
@@ -213,7 +213,8 @@ class Integrator:
             dae, extra, digest = model_cache.expressions("switch_dae", key, (tau, m.x, m.z, m.u, pe),
                                                lambda: self._derive_dae(tau, h))
             self._rounding = np.array(extra["rounding_errors"])
-            self._dae_key = f"{digest} {m.functions_digest}"   # what compiled_dae compiles
+            # what compiled_dae compiles: the DAE's content, the model's functions and this code generating them
+            self._dae_key = model_cache.structure_key(f"{digest} {m.functions_digest}", ("integrate.py",))
             return {"t": tau, "x": m.x, "z": m.z, "u": m.u, "p": pe, **dae}
         d = m.ode(quadratures=self.energy)
         hm, taum = ca.MX.sym("h"), ca.MX.sym("tau")
@@ -676,7 +677,8 @@ def compiled_dae(dae: dict, key: str, point_functions: tuple[ca.Function, ...] =
 
     key: the content digests of the DAE's and the model's cache entries (model_cache: the
     serialised expressions the DAE and the point functions are made of; parameters are inputs,
-    not constants), which with this code's version name the library, so a second process, or
+    not constants) with the text of the code that makes functions of them (model.py, this file):
+    it names the library, so a second process, or
     another Integrator of the same model, loads it from the cache (compiled.py) instead of
     generating and compiling C again, without serialising the functions to find it.
     """
@@ -688,7 +690,9 @@ def compiled_dae(dae: dict, key: str, point_functions: tuple[ca.Function, ...] =
         quad = (probe.get_function("quadF"),) if dae.get("quad") is not None else ()   # the energy terms
         return (oracle, probe.get_function("daeF"), probe.get_function("jacF"), *quad, *point_functions)
 
-    return compiled_code.library("switch_dae", f"{_LIBRARY_VERSION} {key}".encode(), functions,
+    if not model_cache.enabled():   # no entries (a mutation run: one source text, many mutants): the functions name it
+        key += " " + hashlib.sha256("".join(f.serialize() for f in (oracle, *point_functions)).encode()).hexdigest()
+    return compiled_code.library("switch_dae", key.encode(), functions,
                                  [oracle.name(), *(f.name() for f in point_functions)])
 
 

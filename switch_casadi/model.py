@@ -53,7 +53,6 @@ POWERS = (*DRIVE_POWERS, "friction", "rayleigh_damping", "bar_dampers", "contact
 STORED = (*DRIVE_STORED, "kinetic_blades", "elastic_blades", "elastic_bars", "contact_springs")
 # signals whose level crossings are events, with their first and second time derivatives (event_function)
 EVENT_SIGNALS = ("gap_a", "gap_b", "current")
-FUNCTIONS_VERSION = "1"   # bump when _functions() changes what the functions compute from the expressions
 # the expressions a model is made of (SwitchModel._derive), in the order the model cache keeps them
 EXPRESSIONS = ("ode", "alg", "mass", "rhs", "stiffness", "powers", "stored", "outputs", "events",
                "deflection_A", "deflection_B")
@@ -222,8 +221,8 @@ class SwitchModel:
         self.cache_key = model_cache.structure_key(self._structure())
         expressions, outputs, digest = model_cache.expressions("switch_model", self.cache_key,
                                                                (self.t, self.x, self.z, self.u, self.p), self._derive)
-        # what the model's functions compute: its expressions' content and how _functions() combines them
-        self.functions_digest = f"{digest}-{FUNCTIONS_VERSION}"
+        # what the model's functions compute: its expressions' content and the code (_functions) combining them
+        self.functions_digest = model_cache.structure_key(digest, ("model.py",))
         (self._ode, self._alg, self._M, self._rhs, self._K, self._powers, self._stored, self._y,
          self._events, deflection_a, deflection_b) = (expressions[name] for name in EXPRESSIONS)
         self._deflection = {"A": deflection_a, "B": deflection_b}

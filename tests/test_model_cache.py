@@ -123,3 +123,18 @@ def test_switched_off_the_cache_neither_loads_nor_keeps(cache, monkeypatch, env)
         monkeypatch.setenv(name, value)
     again = SwitchModel(n_elements=3)
     assert entry.read_text() == "not an entry" and again.functions_digest == model.functions_digest
+
+
+@pytest.mark.parametrize("cache_on", [True, False], ids=["cache", "no-cache"])
+def test_the_compiled_library_is_named_by_its_functions_where_no_entry_names_them(monkeypatch, cache_on):
+    """Without entries (a mutation run: every mutant has the same source text) two different point
+    functions under one key must not share a library; with entries the key alone names it."""
+    from switch_casadi import integrate
+    monkeypatch.setenv("SWITCH_CASADI_MODEL_CACHE", "on" if cache_on else "off")
+    names = []
+    monkeypatch.setattr(integrate.compiled_code, "library", lambda kind, key, *rest: (names.append(key), "")[::-1])
+    t, x, z, u, p = (ca.SX.sym(name) for name in "txzup")
+    dae = {"t": t, "x": x, "z": z, "u": u, "p": p, "ode": -x, "alg": z - x}
+    for scale in (1.0, 2.0):
+        integrate.compiled_dae(dae, "same key", (ca.Function("point_residual", [x], [scale * x]),))
+    assert (names[0] == names[1]) is cache_on
