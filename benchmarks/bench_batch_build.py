@@ -23,7 +23,7 @@ from switch_casadi.bench import FULL, bench_batch, bench_build
 from switch_casadi.model import SwitchModel
 
 RESULTS = Path(__file__).resolve().parent / "bench_batch_build_results.json"
-TARGET_BATCH_SPEEDUP, TARGET_WARM_BUILD_S = 1.7, 0.5
+TARGET_BATCH_SPEEDUP = 1.7   # the warm build's target is bench_throw.py's (--requirements)
 
 
 def markdown_tables(results: dict | None = None) -> dict[str, str]:
@@ -37,8 +37,6 @@ def markdown_tables(results: dict | None = None) -> dict[str, str]:
             f"| load average during the batch (1 min, before / after) | {r['load_before'][0]:.1f} / "
             f"{r['load_after_batch'][0]:.1f} | |",
             f"| cold build (empty cache: compiles) | {d['build_cold_s']:.2f} s | |",
-            f"| warm build (cache present) | {d['build_warm_s']:.2f} s | <= {TARGET_WARM_BUILD_S} s |",
-            f"| of which imports | {d['import_s']:.2f} s | |",
             "", provenance_line(r.get("provenance"))]
     return {"batch_build": "\n".join(rows)}
 
