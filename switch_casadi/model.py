@@ -170,6 +170,8 @@ class SwitchModel:
     load_points: (blade, node) pairs that get an external lateral force input "F_<blade><node>".
     """
 
+    failed: tuple[int, ...] = ()        # drives without supply (``variants.FailedDriveModel``)
+
     def __init__(self, params: SwitchParameters | None = None, n_elements: int = 20,
                  actuators: tuple[Actuator, ...] = (Actuator(),), bars: tuple[StretcherBar, ...] | None = None,
                  tapered: bool = True, load_points: tuple[tuple[str, int], ...] = ()):
@@ -269,13 +271,15 @@ class SwitchModel:
         self._voltage_rates = [self.inputs.index(f"act{j}.voltage_rate") for j in range(n_act)]
 
         currents = [xd[len(DRIVE_STATES) * j] for j in range(n_act)]
+        # the supply the machine is fed, as a logger at its terminals records it: a supplied drive's
+        fed = next((j for j in range(n_act) if j not in self.failed), 0)
         forces = [d.force for d in drives]
         outputs = [
             ("toe_a", "m", q[toe["A"]]), ("toe_b", "m", q[toe["B"]]),
             ("toe_a_velocity", "m/s", v[toe["A"]]), ("toe_b_velocity", "m/s", v[toe["B"]]),
             ("gap_a", "m", pv.stroke - q[toe["A"]]), ("gap_b", "m", q[toe["B"]]),
             ("current", "A", sum(currents)),
-            ("supply_voltage", "V", drives[0].supply),
+            ("supply_voltage", "V", drives[fed].supply),
             ("motor_speed", "rad/s", xd[1]),
             ("actuator_force", "N", sum(forces)),
             ("power", "W", powers["supply"]),

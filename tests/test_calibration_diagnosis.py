@@ -143,3 +143,18 @@ def test_in_a_reverse_throw_the_obstacle_sits_in_blade_bs_gap():
     assert reverse.fit == ("obstruction_gap_b",)
     assert [dict(s) for s in reverse.starts] == [{"obstruction_gap_b": v} for v in (0.002, 0.005, 0.01)]
     assert in_direction(obstruction, "normal") is obstruction
+
+
+def test_the_supply_a_machine_with_a_failed_drive_records_is_the_feed():
+    """With drive 0 failed the logger at the machine's terminals records the 120 V feed, not the dead
+    drive's 0 V; the current column is both drives' sum, so its range is twice one stall current."""
+    from switch_casadi.calibration import measured_throw
+    from switch_casadi.calibration.replay import physical_ranges
+    params = SwitchParameters()
+    failed = Structure(None, (("A", 4), ("B", 4)), (0,), 4).build(params)
+    rec = synthetic_recording(failed, params, t_step=0.1, t_end=0.6, seed=25)
+    assert float(max(rec["supply_voltage"])) == pytest.approx(120.0, abs=1.0)
+    lo, hi, _ = physical_ranges(failed, rec)["current"]
+    assert hi == pytest.approx(2 * float(max(rec["supply_voltage"])) / params.R_m) and lo == -hi
+    throw = measured_throw(rec, failed)                 # refused before: 17 A beyond the stall at 0.8 V
+    assert throw.supply.values.max() == pytest.approx(120.0, abs=0.5)

@@ -3,6 +3,7 @@ trajectory sensitivities against simulate() (the Integrator and the supervisor's
 differenced at a much tighter tolerance."""
 
 import re
+from statistics import NormalDist
 
 import numpy as np
 import pytest
@@ -54,8 +55,9 @@ def test_a_noisy_sag_compresses_within_its_tolerance():
     v = np.where(t > 0.5, 120.0 - 8.0 * np.exp(-(t - 0.5) / 0.3) - 2.0 * (t - 0.5), 0.0)
     noisy = v + np.random.default_rng(1).normal(0, 0.2, len(t))
     supply = compress_supply(t, noisy)
-    # three noise levels of an 11-sample mean, estimated: an input error shows in the current as dV / R_m
-    assert supply.tolerance == pytest.approx(3 * 0.2 / np.sqrt(11), rel=0.1)
+    # the level the largest of the 3000 / 11 independent 11-sample means of the noise passes at 1 %
+    reached = NormalDist().inv_cdf(1 - 0.01 / (2 * 3000 / 11))           # 4.1
+    assert supply.tolerance == pytest.approx(reached * 0.2 / np.sqrt(11), rel=0.1)
     clean = np.sqrt(np.mean((supply.sampled(t) - v) ** 2))               # the line's own error
     assert clean < 0.06
     assert 0.19 < supply.rms_error < np.hypot(0.2, clean) + 0.01          # against the raw samples: noise too

@@ -92,3 +92,19 @@ def test_a_noisy_rounded_pre_trigger_is_zero_up_to_the_switch_on():
     supply = compress_supply(t, v)
     assert list(supply.times[:3]) == pytest.approx([0.0, 0.2, 0.2]) and list(supply.values[:2]) == [0.0, 0.0]
     assert supply.values[2] == pytest.approx(120.0, abs=0.2)
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_a_constant_supply_recorded_with_noise_replays_as_one_level(seed):
+    """A logger's 0.2 V noise on a steady 100 V supply: a level or two while on (the noise's peaks
+    are no knots; a chord through them made 80), each within 0.03 V: ten noise levels of the mean
+    of 3900 samples, a tenth of the 0.3 V of 50-sample pieces."""
+    rng = np.random.default_rng(seed)
+    t = np.arange(4500) * 1e-3
+    on = (t > 0.2) & (t < 4.1)
+    v = np.where(on, 100.0, 0.0) + 0.2 * rng.standard_normal(len(t))
+    v = np.round(v / 0.0977) * 0.0977                             # 12 bits over +-200 V
+    profile = compress_supply(t, v)
+    level = profile.values[profile.values > 50.0]
+    assert len(level) <= 4
+    assert np.all(np.abs(level - 100.0) < 0.03)

@@ -13,6 +13,7 @@ import dataclasses
 import functools
 import itertools
 from dataclasses import dataclass
+from statistics import NormalDist
 
 import numpy as np
 
@@ -23,6 +24,8 @@ from .noise import noise_level
 
 SMOOTHING = 11                      # samples of the moving average the supply's knots are chosen on
 ZERO_BAND = 6.0                     # a stretch within this many smoothed noise levels of zero is zero
+WINDOWS = (1, 3, SMOOTHING, 3 * SMOOTHING, 9 * SMOOTHING)    # samples of the means the line's bias is tested on
+FALSE_KNOT = 0.01                   # chance that the noise alone adds a knot anywhere in a recording
 SWITCH_ON_POINTS = 400              # samples of the model's switch-on current (and of tau) per sample interval
 
 # ----------------------------------------------------------------------------- the supply
@@ -75,19 +78,24 @@ class SupplyProfile:
 def compress_supply(t: np.ndarray, v: np.ndarray, tolerance: float | None = None) -> SupplyProfile:
     """A few linear pieces through a measured supply voltage, within ``tolerance`` of it smoothed.
 
-    tolerance [V]: default three times the noise of a SMOOTHING-sample mean of the voltage
-    (``noise_level`` / sqrt(SMOOTHING)) and at least 0.1 % of its largest value: an error of the
-    replayed input shows in the current as dV / R_m, so it must stay well below the current's
-    noise. Jumps (a change of more than ten tolerances and 5 % of the largest value from one
-    sample to the next) are kept as jumps at the last sample that shows the old
-    level (where simulate() puts them). Each stretch between jumps is smoothed by a centred
-    moving average of SMOOTHING samples (noise falls by its square root), its knots chosen by
-    Douglas-Peucker on the smoothed samples, the knot values fitted by least squares to the raw
-    samples, and knots added until the line's residual, smoothed, is within the tolerance
-    everywhere (smoothing the residual, not the voltage, so a fast sag at switch-on is followed
-    rather than blurred). A stretch within the tolerance (and ZERO_BAND smoothed noise levels)
-    of zero is exactly zero, from its first sample to its last. The motor circuit opens at the start of the last zero
-    stretch after switch-on. The profile's max_error and rms_error are against the raw samples.
+    tolerance [V]: default the level the noise of a SMOOTHING-sample mean of the voltage
+    (``noise_level`` / sqrt(SMOOTHING)) reaches anywhere in the recording with probability
+    FALSE_KNOT only (the Gaussian quantile for its len / SMOOTHING independent means: 4.2 of
+    those noise levels for 4000 samples), and at least 0.1 % of its largest value. A tolerance
+    the noise does reach puts knots on its peaks, each piece's level then carries the noise of
+    its few samples, and those steps of the input show in the current as a slow residual of
+    dV / R_m that the whiteness test reads as a misfit (a constant supply recorded with noise
+    must replay as one level). Jumps (a change of more than ten tolerances and 5 % of the largest
+    value from one sample to the next) are kept as jumps at the last sample that shows the old
+    level (where simulate() puts them). Each stretch between jumps is a continuous line of a few
+    pieces: knots chosen by Douglas-Peucker on a centred moving average of SMOOTHING samples, the
+    knot values fitted by least squares to the raw samples, knots added until the line's residual,
+    smoothed (``_line``: over WINDOWS), is within the tolerance everywhere (smoothing the residual,
+    not the voltage, so a fast sag at switch-on is followed rather than blurred), and the knots it
+    does without dropped. A stretch within the tolerance (and ZERO_BAND smoothed noise levels) of
+    zero is exactly zero, from its first sample to its last. The motor circuit opens at the start
+    of the last zero stretch after switch-on. The profile's max_error and rms_error are against
+    the raw samples.
     A single-sample outlier (more than a jump off both neighbours, which agree) is left out first.
     """
     ok = ~np.isnan(v)
@@ -97,7 +105,7 @@ def compress_supply(t: np.ndarray, v: np.ndarray, tolerance: float | None = None
     peak = float(np.max(np.abs(v)))
     smoothed_noise = noise_level(t, v) / np.sqrt(SMOOTHING)
     if tolerance is None:
-        tolerance = max(3.0 * smoothed_noise, 1e-3 * peak, 1e-9)
+        tolerance = max(_reached(len(t) / SMOOTHING) * smoothed_noise, 1e-3 * peak, 1e-9)
     elif not (isinstance(tolerance, int | float) and tolerance > 0):
         raise ParameterError(f"supply tolerance = {tolerance!r} V must be > 0")
     zero_band = max(tolerance, ZERO_BAND * smoothed_noise)       # no smoothed noise sample reaches it
@@ -165,19 +173,55 @@ def _smoothed(v: np.ndarray, window: int | None = None) -> np.ndarray:
 
 
 def _fit_stretch(t: np.ndarray, v: np.ndarray, tol: float) -> tuple[np.ndarray, np.ndarray]:
-    """Knots of a continuous piecewise-linear least-squares fit within tol of every smoothed sample."""
+    """Knots of a continuous piecewise-linear least-squares fit within tol of every smoothed sample:
+    Douglas-Peucker's on the smoothed samples, a knot added where the line's local bias exceeds tol,
+    then every knot the line does without dropped (a chord of Douglas-Peucker's ends on single noisy
+    samples, so on a noisy constant it splits at the noise's peaks; those knots are not needed)."""
     if len(t) == 1:
         return t.copy(), v.copy()
-    smooth = _smoothed(v)
-    knots = sorted(douglas_peucker(t, smooth, tol))
+    knots = sorted(douglas_peucker(t, _smoothed(v), tol))
     while True:
-        idx = np.array(knots)
-        values = _least_squares_knots(t, v, idx)
-        error = np.abs(_smoothed(np.interp(t, t[idx], values) - v))     # the line's local bias, not the blur
-        worst = int(np.argmax(error))
-        if error[worst] <= tol or worst in knots:
-            return t[idx], values
+        values, error = _line(t, v, knots)
+        worst = int(np.argmax(np.where(np.isin(np.arange(len(t)), knots), 0.0, error)))
+        if error[worst] <= tol:
+            break
         knots = sorted({*knots, worst})
+    allowed = np.maximum(tol, error)            # a knot's own sample may stay beyond tol, no worse
+    k = 1
+    while k < len(knots) - 1:
+        trial = knots[:k] + knots[k + 1:]
+        fitted, error = _line(t, v, trial)
+        if np.all(error <= allowed):
+            knots, values = trial, fitted
+        else:
+            k += 1
+    return t[np.array(knots)], values
+
+
+def _line(t: np.ndarray, v: np.ndarray, knots: list[int]) -> tuple[np.ndarray, np.ndarray]:
+    """The least-squares knot values and the line's local bias: its residual's moving averages over
+    WINDOWS samples (a sag at switch-on lasts a few samples, a slow one's bias shows below the noise
+    of a short mean), each scaled to the noise of a SMOOTHING-sample mean by the samples it averages
+    (fewer near the stretch's ends) and to the level its noise reaches as often (fewer independent
+    means for a longer window), the largest of them."""
+    idx = np.array(knots)
+    values = _least_squares_knots(t, v, idx)
+    residual = np.interp(t, t[idx], values) - v
+    i = np.arange(len(t))
+    bias = np.zeros(len(t))
+    for window in WINDOWS:
+        if window > len(t) and window > 1:
+            break
+        averaged = 2 * np.minimum(np.minimum(i, len(t) - 1 - i), min(window // 2, (len(t) - 1) // 2)) + 1
+        level = _reached(len(t) / window) / _reached(len(t) / SMOOTHING)
+        bias = np.maximum(bias, np.abs(_smoothed(residual, window)) * np.sqrt(averaged / SMOOTHING) / level)
+    return values, bias
+
+
+def _reached(means: float) -> float:
+    """The level (in its noise) that the largest of ``means`` independent Gaussian means passes with
+    probability FALSE_KNOT."""
+    return NormalDist().inv_cdf(1.0 - FALSE_KNOT / (2.0 * max(means, 1.0)))
 
 
 def douglas_peucker(t, v, tol) -> set[int]:

@@ -61,7 +61,7 @@ _OUTPUT_TEXT = {
     "gap_a": "gap between blade A's toe and its stock rail (stroke - toe_a): closes in a normal throw",
     "gap_b": "gap between blade B's toe and its stock rail (toe_b): closes in a reverse throw",
     "current": "motor current, summed over the drives",
-    "supply_voltage": "armature supply of drive 0: relay sign * on * act0.voltage (negative in a reverse throw)",
+    "supply_voltage": "supply of the first supplied drive: relay sign * on * its voltage (negative in a reverse throw)",
     "motor_speed": "motor speed of drive 0", "actuator_force": "force of the drives on the blades (eq 8)",
     "power": "electrical power supplied", "contact_force_a": "stock-rail contact force on blade A (eq 9)",
     "contact_force_b": "stock-rail contact force on blade B (eq 9)",
