@@ -158,3 +158,27 @@ def test_the_supply_a_machine_with_a_failed_drive_records_is_the_feed():
     assert hi == pytest.approx(2 * float(max(rec["supply_voltage"])) / params.R_m) and lo == -hi
     throw = measured_throw(rec, failed)                 # refused before: 17 A beyond the stall at 0.8 V
     assert throw.supply.values.max() == pytest.approx(120.0, abs=0.5)
+
+
+def test_the_true_model_explains_a_logger_recording_of_a_low_supply():
+    """The machine's own model at its true parameters, replayed with the recorded (noisy, rounded)
+    100 V supply, explains the logger's current and toe: the replayed input's errors leave no slow
+    residual the whiteness test would read as a misfit (before: 84 knots, current p = 4e-4)."""
+    import numpy as np
+
+    from switch_casadi import simulate
+    from switch_casadi.calibration import measured_throw
+    from switch_casadi.calibration.adequacy import adequacy
+    from switch_casadi.calibration.estimate import Problem
+    from switch_casadi.calibration.synthetic import degrade
+    params = SwitchParameters()
+    model = BASE.build(params)
+    res = simulate(model, voltage=100.0, t_step=0.5, t_end=4.5, dt=5e-4, rtol=1e-8, atol=1e-8)
+    rec = degrade(res, rate_hz=1000.0, current_noise=0.1, toe_noise=1e-4, voltage_noise=0.2, pre_trigger_s=0.2,
+                  seed=521, signals=("supply_voltage", "current", "toe_a"))
+    throw = measured_throw(rec, model)
+    assert len(throw.supply.times) <= 8                 # off, on, a level or two, off again
+    problem = Problem(model, [throw], [], params)
+    channels = adequacy(problem.residuals(np.zeros(0)).residuals_by_channel(), problem.noise, problem.resolution)
+    assert all(c.adequate for c in channels.values()), channels
+    assert channels["current"].p_value > 0.01
