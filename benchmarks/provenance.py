@@ -46,7 +46,9 @@ def provenance(settings: dict | None = None) -> dict:
     load = os.getloadavg() if hasattr(os, "getloadavg") else (float("nan"),) * 3
     return {
         "commit": _git("rev-parse", "--short=12", "HEAD") or "unknown",
-        "dirty": bool(_git("status", "--porcelain", "--untracked-files=no")),
+        # changes to the measured code: not the stored results nor the pages written from them
+        "dirty": bool(_git("status", "--porcelain", "--untracked-files=no", "--", ".",
+                           ":(exclude,glob)**/*_results.json", ":(exclude,glob)**/*.md")),
         "date_utc": _dt.datetime.now(_dt.UTC).strftime("%Y-%m-%dT%H:%M:%SZ"),
         "machine": {
             "cpus": os.cpu_count(),
