@@ -25,7 +25,8 @@ terminal voltage is the replayed input):
   faults on healthy recordings (target none), "none" or ambiguous on the faults outside the
   library;
 * timing: the time per diagnosis of TIMED cases at --timing-elements (target <= 30 s at 20
-  elements): wall time under the machine's load at the time, and CPU seconds of all processes.
+  elements, median and max): wall time under the machine's load at the time (the load average
+  is in the provenance), and CPU seconds of all processes.
 
 Results go to --out (each part with its provenance, written after every batch, so an interrupted
 run keeps what it measured); ``markdown_tables()`` renders them.
@@ -262,7 +263,7 @@ def diagnosis(args, results: dict, part: str = "diagnosis", elements: int | None
         write_results(args.out, results)
 
 
-TIMED = (0, 8)                  # healthy, friction
+TIMED = (0, 8, 11, 17)          # healthy, chair friction, an obstruction, a worn lock
 
 
 def timing(args, results: dict) -> None:

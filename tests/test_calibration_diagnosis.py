@@ -143,3 +143,20 @@ def test_in_a_reverse_throw_the_obstacle_sits_in_blade_bs_gap():
     assert reverse.fit == ("obstruction_gap_b",)
     assert [dict(s) for s in reverse.starts] == [{"obstruction_gap_b": v} for v in (0.002, 0.005, 0.01)]
     assert in_direction(obstruction, "normal") is obstruction
+
+
+def test_a_search_is_given_up_only_when_clearly_worse_than_the_best():
+    """_clearly_worse against the bound worked by hand: best chi^2 1000 over 1000 samples allows an
+    over-dispersion of 1.5, so a class is given up beyond 1000 + 1.5 (margin + CLEARLY_WORSE + slack)
+    plus twice its promised gain, and never before a first class is fitted."""
+    from multiprocessing import Value
+
+    from switch_casadi.calibration.diagnosis import CLEARLY_WORSE, _clearly_worse
+    best = Value("d", math.inf)
+    stop = _clearly_worse(best, 1000, 6.0, 9.0)
+    assert not stop(1e9, 0.0)                              # nothing to compare with yet
+    best.value = 1000.0
+    edge = 1000.0 + 1.5 * (6.0 + CLEARLY_WORSE + 9.0) + 2 * 40.0
+    assert stop(edge + 1e-6, 40.0) and not stop(edge - 1e-6, 40.0)
+    best.value = 100.0                                     # chi^2 below N: no over-dispersion below 1
+    assert stop(100.0 + 6.0 + CLEARLY_WORSE + 9.0 + 1e-6, 0.0)

@@ -228,3 +228,17 @@ def test_a_strongly_correlated_pair_is_reported_as_what_the_data_fix(small):
     assert pair["value"] == pytest.approx(fit.estimates["E"] * fit.estimates["I"], rel=1e-9)
     lo, hi = pair["ci95"]
     assert lo < pair["value"] < hi and hi / lo < 1.5                     # known well, unlike E or I alone
+
+
+def test_chi2_without_sensitivities_matches_the_full_evaluation(small, throws):
+    """A search's trial steps are judged by chi^2 from replays without sensitivities: the same chi^2
+    as the evaluation with them (to the integration tolerance); the model parameters' columns of the
+    Jacobian are zero, the sensor offset's (no integration) as with them."""
+    from switch_casadi.calibration.estimate import Problem
+    problem = Problem(small, throws[:1], ["R_m", "mu", "offset:current"])
+    phi = problem.phi0() + np.array([0.05, -0.1, 0.5])
+    full, plain = problem.residuals(phi), problem.residuals(phi, jacobian=False)
+    assert abs(plain.chi2 - full.chi2) < 1e-3 * full.chi2
+    assert np.max(np.abs(plain.e - full.e)) < 0.05           # noise levels
+    assert not np.any(plain.J[:, :2]) and np.all(np.linalg.norm(full.J[:, :2], axis=0) > 0)
+    assert np.allclose(plain.J[:, 2], full.J[:, 2], rtol=0, atol=1e-3)      # Huber's slope at either e

@@ -241,3 +241,36 @@ def test_times_in_ms_under_a_seconds_header_are_refused(small, recording):
     slow = Recording(1e3 * recording.t, recording.signals, recording.units, "ms.csv")
     with pytest.raises(ParameterError, match=r"ms.csv: samples every 1 s \(1 Hz\); a throw needs at least 50 Hz"):
         measured_throw(slow, small)
+
+
+def test_samples_on_the_grid_read_it_and_others_a_cubic():
+    from switch_casadi.calibration.replay import _reading
+    times = np.arange(11) * 0.1
+    t = np.array([0.3 + 1e-13, 0.3 - 1e-13, 0.55, 0.25, 0.05, 0.97])  # rounding either side of 0.3; off the grid
+    rows, weights = _reading(t, times, np.array([0.0]))
+    assert rows[0, 0] == rows[1, 0] == 3 and weights[0, 0] == weights[1, 0] == 1.0
+    assert not np.any(weights[:2, 1:])
+
+    def cubic(x):
+        return 2 * x**3 - x**2 + 0.5 * x + 1
+
+    def quadratic(x):
+        return -x**2 + 0.5 * x + 1
+    inside, ends = slice(2, 4), slice(4, 6)           # four grid times around it; three near the grid's ends
+    assert np.allclose(np.sum(weights * cubic(times)[rows], axis=1)[inside], cubic(t[inside]), rtol=0, atol=1e-12)
+    assert np.allclose(np.sum(weights * quadratic(times)[rows], axis=1)[ends], quadratic(t[ends]), rtol=0,
+                       atol=1e-12)
+
+
+def test_a_replay_balanced_from_known_sizes_gives_the_same_sensitivities(small, replayed):
+    throw, replay, (Y, dY) = replayed
+    p = small.parameter_vector()
+    seeds = np.zeros((len(p), len(NAMES)))
+    for j, name in enumerate(NAMES):
+        i = small.parameters.index(name)
+        seeds[i, j] = p[i]
+    again = Replay(small, throw, replay.integ, replay.grid, sizes=replay.sizes)
+    Y2, dY2 = again.evaluate(p, seeds)
+    assert np.max(np.abs(Y2 - Y)) < 1e-6 * np.max(np.abs(Y))
+    for j in range(len(NAMES)):
+        assert np.max(np.abs(dY2[..., j] - dY[..., j])) < 1e-4 * np.max(np.abs(dY[..., j])), NAMES[j]

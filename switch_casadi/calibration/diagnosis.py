@@ -45,6 +45,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import multiprocessing
 import time
 from dataclasses import dataclass, field
 
@@ -68,6 +69,10 @@ BASELINE = ("R_m", "K_e", "K_t")   # motor constants a healthy machine may have 
 BASELINE_TOLERANCE = 0.05     # their standard deviation about the file, relative (a motor's rating tolerance)
 PRIOR_LIMIT = 3.0             # beyond this many tolerances off the file, a fit does not explain the machine
 HEALTHY_SPREAD = 0.15         # a fault severity within this (relative) of the healthy value is a healthy one
+# a class still being fitted whose criterion, even after twice the gain a Gauss-Newton step promises, stays this
+# far beyond the margin above the best class fitted so far is given up: it cannot become a candidate
+CLEARLY_WORSE = 10 * MARGIN
+DISPERSION_BOUND = 1.5        # the over-dispersion is at most this times the best chi^2 / N (outliers, Huber's loss)
 
 
 @dataclass(frozen=True)
@@ -239,13 +244,17 @@ def diagnose(recording, baseline: SwitchParameters | None = None, base: Structur
     noise = {s: recorded_noise([throw], s) for s in throw.signals}
     settings = dataclasses.replace(settings, chi2_tol=max(settings.chi2_tol, CHI2_TOL))
     told = progress or (lambda text: None)
+    n_data = int(sum(np.sum(~np.isnan(y)) for y in throw.signals.values()))
+    # the lowest chi^2 fitted so far, shared with forked workers, and how a search compares with it
+    best = multiprocessing.get_context("fork").Value("d", math.inf)
+    bound = (best, n_data, margin, max(len(h.fit) for h in candidates) * math.log(n_data))
 
     def fit(task) -> Ranked:
         ranked = _fit_hypothesis(task)
         told(f"{ranked.label} ({ranked.variant}): chi2 {ranked.chi2:.6g}")
         return ranked
-    healthy = fit((candidates[0], throw, baseline, noise, settings, tolerance, {}))
-    tasks = [(h, throw, baseline, noise, settings, tolerance, healthy.nuisance) for h in candidates[1:]]
+    healthy = fit((candidates[0], throw, baseline, noise, settings, tolerance, {}, bound))
+    tasks = [(h, throw, baseline, noise, settings, tolerance, healthy.nuisance, bound) for h in candidates[1:]]
     if settings.workers > 1:
         from .parallel import fork_map
         told(f"fitting {len(tasks)} more hypotheses on {settings.workers} processes")
@@ -253,7 +262,6 @@ def diagnose(recording, baseline: SwitchParameters | None = None, base: Structur
     else:
         fitted = [fit(task) for task in tasks]
     fitted.insert(0, healthy)
-    n_data = int(sum(np.sum(~np.isnan(y)) for y in throw.signals.values()))
     n_current = int(np.sum(~np.isnan(throw.signals["current"])))
     supply_chi2 = _supply_chi2(throw, rated_voltage, supply_tolerance)
     if supply_chi2 is None:
@@ -305,8 +313,9 @@ def _fit_hypothesis(task) -> Ranked:
     """Fit one hypothesis with the nuisance terms (sensor offsets, the baseline's motor constants
     within their tolerance), these started from ``warm`` (the healthy fit's values): every starting
     value of its fault parameters simulated (without sensitivities), the best refined by
-    Levenberg-Marquardt."""
-    hyp, throw, baseline, noise, settings, tolerance, warm = task
+    Levenberg-Marquardt, which gives up once the class is clearly worse than the best so far
+    (``_clearly_worse``)."""
+    hyp, throw, baseline, noise, settings, tolerance, warm, bound = task
     model = _model(hyp.structure, baseline)
     nuisance = [*BASELINE, *(f"offset:{s}" for s in throw.signals)]
     priors = dict.fromkeys(BASELINE, math.log1p(tolerance))
@@ -320,9 +329,29 @@ def _fit_hypothesis(task) -> Ranked:
         phi = _best_start(hyp, problem, _model_probe(model, throw, baseline, noise, settings), phi)
     first = problem.residuals(phi)
     free = np.linalg.norm(first.J, axis=0) > 0          # a fault parameter that does not reach the data is held
-    search = levenberg_marquardt(problem, phi, free, first=first)
+    search = levenberg_marquardt(problem, phi, free, first=first, stop=_clearly_worse(*bound))
+    best = bound[0]
+    with best.get_lock():
+        best.value = min(best.value, search.at.chi2)
     note = "" if free.all() else "no influence at its best start"
+    if search.stopped:
+        note = "; ".join(filter(None, [note, f"search given up at chi2 {search.at.chi2:.6g}: clearly worse than "
+                                             f"the best class ({best.value:.6g})"]))
     return _ranked(hyp, problem, search, note)
+
+
+def _clearly_worse(best, n_data: int, margin: float, slack: float):
+    """stop(chi2, gain) for a class's search: whether, even with twice the gain a Gauss-Newton step
+    promises, its criterion stays more than margin + CLEARLY_WORSE above that of the best chi^2
+    fitted so far (best.value), under the largest over-dispersion that chi^2 allows and with the
+    best class given the largest penalty of any (slack: in chi^2 / dispersion units)."""
+    def stop(chi2: float, gain: float) -> bool:
+        reference = best.value
+        if not math.isfinite(reference):
+            return False
+        dispersion = max(1.0, DISPERSION_BOUND * reference / n_data)
+        return (chi2 - 2 * gain - reference) / dispersion - slack > margin + CLEARLY_WORSE
+    return stop
 
 
 def _model_probe(model, throw, baseline, noise, settings) -> Problem:

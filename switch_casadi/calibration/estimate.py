@@ -300,6 +300,13 @@ def sensitivity_integrator(model, directions: int, rtol: float, atol: float) -> 
     return cache[key]
 
 
+def _known_sizes(throw: MeasuredThrow, names: list[str]) -> np.ndarray | None:
+    """The sizes of the directions of ``names`` in an earlier replay of the throw, if all are known."""
+    if not names or any(n not in throw.direction_sizes for n in names):
+        return None
+    return np.array([throw.direction_sizes[n] for n in names])
+
+
 def recorded_noise(throws: list[MeasuredThrow], signal: str) -> float:
     """A channel's noise level over the recordings: the root mean square of each recording's own
     (``noise.noise_level``), at least 1e-9 of the channel's typical size (a noiseless channel)."""
@@ -345,7 +352,9 @@ class Problem:
             self.noise[PRIOR + name] = float(sd)
         self._integrator = sensitivity_integrator(model, len(self._physical), settings.rtol, settings.atol) \
             if self.throws else None
-        self.replays = [Replay(model, th, self._integrator) for th in self.throws]
+        physical = [self.unknowns[j].name for j in self._physical]
+        self.replays = [Replay(model, th, self._integrator, sizes=_known_sizes(th, physical)) for th in self.throws]
+        self._plain: list[Replay] | None = None      # the same replays without sensitivities (built on first use)
         self._stiffness = PairStiffness(model.n_elements, model.mesh.bars, model.mesh.tapered) if static else None
         self._pool = None
         self.evaluations = 0
@@ -379,14 +388,18 @@ class Problem:
         offset = self.unknowns[jo].to_theta(phi[jo]) if jo is not None else 0.0
         return gain, offset, jg, jo
 
-    def raw(self, phi: np.ndarray) -> tuple[list[Block], list[dict[str, np.ndarray]], float | None]:
+    def raw(self, phi: np.ndarray, jacobian: bool = True) -> tuple[list[Block], list[dict[str, np.ndarray]],
+                                                                   float | None]:
         """Residual blocks over valid samples, unweighted; the model of each recorded signal (the
-        sensor's gain and offset applied) at every sample; the pair's static stiffness (or None)."""
+        sensor's gain and offset applied) at every sample; the pair's static stiffness (or None).
+        jacobian=False: the throws integrated without sensitivities (the model parameters' columns of
+        their Jacobians zero)."""
         p, S = self.parameters(phi), self.seeds(phi)
         self.evaluations += 1
         n = len(self.unknowns)
         blocks, outputs, stiffness = [], [], None
-        for th, (Y, dY) in zip(self.throws, self._replays(p, S), strict=True):
+        for th, (Y, dY) in zip(self.throws, self._replays(p, S) if jacobian else self._plain_replays(p, S),
+                               strict=True):
             recorded = {}
             for j, name in enumerate(th.signals):
                 gain, offset, jg, jo = self._sensor_values(phi, name)
@@ -418,11 +431,31 @@ class Problem:
     def _replays(self, p, S):
         if self._pool is not None:
             return self._pool.evaluate(p, S)
-        return [r.evaluate(p, S) for r in self.replays]
+        out = [r.evaluate(p, S) for r in self.replays]
+        names = [self.unknowns[j].name for j in self._physical]
+        for th, r in zip(self.throws, self.replays, strict=True):
+            th.direction_sizes.update(zip(names, r.sizes, strict=True))
+        return out
 
-    def residuals(self, phi: np.ndarray, noise: dict | None = None) -> Evaluation:
-        """The weighted residuals e and their Jacobian J at phi (with everything raw() gives)."""
-        return Evaluation(*self.raw(phi)).weighted(self.noise if noise is None else noise)
+    def _plain_replays(self, p, S):
+        """The throws' outputs without sensitivities (several times cheaper), with zero derivatives."""
+        if self._pool is not None:                   # the workers hold integrators with sensitivities only
+            return self._replays(p, S)
+        if self._plain is None:
+            plain = sensitivity_integrator(self.model, 0, self.settings.rtol, self.settings.atol)
+            self._plain = [Replay(self.model, th, plain, r.grid) for th, r in zip(self.throws, self.replays,
+                                                                                 strict=True)]
+        out = []
+        for r in self._plain:
+            Y, _ = r.evaluate(p, S[:, :0])
+            out.append((Y, np.zeros((*Y.shape, S.shape[1]))))
+        return out
+
+    def residuals(self, phi: np.ndarray, noise: dict | None = None, jacobian: bool = True) -> Evaluation:
+        """The weighted residuals e and their Jacobian J at phi (with everything raw() gives);
+        jacobian=False: the throws integrated without sensitivities, for chi^2 (J's model-parameter
+        columns zero)."""
+        return Evaluation(*self.raw(phi, jacobian)).weighted(self.noise if noise is None else noise)
 
     def start_workers(self) -> None:
         """Spread the recordings over settings.workers processes (after the integrators are built)."""
@@ -443,13 +476,17 @@ class _Search:
     at: Evaluation
     iterations: int = 0          # accepted steps
     converged: bool = False
+    stopped: bool = False        # ended by ``stop`` before converging
 
 
 def levenberg_marquardt(problem: Problem, phi: np.ndarray, free: np.ndarray | None = None,
-                        noise: dict | None = None, first: Evaluation | None = None, progress=None) -> _Search:
+                        noise: dict | None = None, first: Evaluation | None = None, progress=None,
+                        stop=None) -> _Search:
     """Minimise |e(phi)|^2 over the free components of phi (others held), projected onto the bounds.
 
-    first: the evaluation at phi if already made; progress(text): told of each accepted step."""
+    first: the evaluation at phi if already made; progress(text): told of each accepted step;
+    stop(chi2, gain): whether to end the search where it stands (gain: what a full Gauss-Newton
+    step would lower chi^2 by), asked before each step."""
     s = problem.settings
     free = np.ones(len(phi), bool) if free is None else free
     lo, hi = np.array([u.lo for u in problem.unknowns]), np.array([u.hi for u in problem.unknowns])
@@ -458,8 +495,12 @@ def levenberg_marquardt(problem: Problem, phi: np.ndarray, free: np.ndarray | No
     for _ in range(s.max_iterations):
         Jf = search.at.J[:, free]
         g, H = Jf.T @ search.at.e, Jf.T @ Jf
-        if float(g @ (np.linalg.pinv(H) @ g)) < s.chi2_tol:     # a full Gauss-Newton step would gain nothing
+        gain = float(g @ (np.linalg.pinv(H) @ g))
+        if gain < s.chi2_tol:                   # a full Gauss-Newton step would gain nothing
             search.converged = True
+            return search
+        if stop is not None and stop(cost, gain):
+            search.stopped = True
             return search
         D = np.diag(np.maximum(np.diag(H), 1e-12 * max(float(np.max(np.diag(H))), 1e-300)))
         while True:
@@ -472,14 +513,15 @@ def levenberg_marquardt(problem: Problem, phi: np.ndarray, free: np.ndarray | No
             if not np.any(taken) or predicted <= 0:      # held by the bounds
                 search.converged = True
                 return search
-            try:
-                at = problem.residuals(trial, noise)
-                cost_t = at.chi2
+            try:                       # a trial's chi^2 needs no sensitivities: only an accepted step's does
+                cost_t = problem.residuals(trial, noise, jacobian=False).chi2
+                rho = (cost - cost_t) / predicted
+                if rho > 1e-4:
+                    at = problem.residuals(trial, noise)
+                    cost_t = at.chi2
+                    break
             except SimulationError:
-                cost_t = math.inf
-            rho = (cost - cost_t) / predicted
-            if rho > 1e-4:
-                break
+                pass
             lam, nu = lam * nu, nu * 2
             if lam > 1e16:
                 return search

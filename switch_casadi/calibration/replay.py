@@ -39,7 +39,7 @@ PHYSICAL_LIMIT = 10.0               # a sample further than this many ranges out
 STALL_VOLTAGE = SUPPLY_LIMIT_V      # V: the stall current's voltage when no supply is recorded
 MAX_SAMPLE_INTERVAL = 0.02          # s: a recording sampled more slowly than 50 Hz cannot show a throw
 REST_TOLERANCE = 0.1                # a toe within this fraction of the stroke of its start counts as at rest
-CALL_SIZES = (256, 1024, 2048)      # intervals per integrator call (each size is built once)
+CALL_SIZE = 2048                    # intervals per integrator call: one size, so one integrator is built
 END_STATE_STEP = 1e-6              # relative step of the end state's central differences
 ON_GRID = 1e-6                      # a time within this fraction of the interval of a grid time is on it
 
@@ -62,6 +62,9 @@ class MeasuredThrow:
     units: dict[str, str] = field(default_factory=dict)
     metadata: dict = field(default_factory=dict)
     direction: str = "normal"
+    # {parameter: the size of its sensitivity direction in the last replay}: how a new replay of this
+    # throw balances its directions from its first call on (``Replay``)
+    direction_sizes: dict[str, float] = field(default_factory=dict, repr=False, compare=False)
 
     @property
     def t_end(self) -> float:
@@ -245,8 +248,8 @@ def _grid(model, throw: MeasuredThrow) -> _Grid:
         times[np.argmin(np.abs(times - k))] = k
     starts_of = np.array([a for a, *_ in pieces])
     piece = np.clip(np.searchsorted(starts_of, times[:-1], side="right") - 1, 0, len(pieces) - 1)
-    U = np.array([model.input_vector(pieces[j][2], pieces[j][3], on=pieces[j][4], direction=throw.direction)
-                  for j in piece])
+    U = np.array([model.input_vector(v, slope, on=on, direction=throw.direction)
+                  for _, _, v, slope, on in pieces])[piece]
     starts = starts_of[piece]
     local = np.r_[0.0, times[1:] - starts]
     rows, weights = _reading(t, times, starts_of)
@@ -260,11 +263,13 @@ def _reading(t: np.ndarray, times: np.ndarray, piece_starts: np.ndarray):
     rows, weights = np.zeros((n, 4), dtype=int), np.zeros((n, 4))
     spacing = np.median(np.diff(times))
     piece_ends = np.r_[piece_starts[1:], times[-1]]
-    for i, ti in enumerate(t):
-        k = min(int(np.searchsorted(times, ti)), len(times) - 1)
-        if abs(times[k] - ti) <= ON_GRID * spacing:
-            rows[i, 0], weights[i, 0] = k, 1.0
-            continue
+    after = np.minimum(np.searchsorted(times, t), len(times) - 1)
+    before = np.maximum(after - 1, 0)
+    nearest = np.where(np.abs(times[before] - t) < np.abs(times[after] - t), before, after)
+    on = np.abs(times[nearest] - t) <= ON_GRID * spacing
+    rows[on, 0], weights[on, 0] = nearest[on], 1.0
+    for i in np.flatnonzero(~on):            # off the grid: irregular sampling (the loop only for these)
+        ti, k = t[i], int(after[i])
         j = max(int(np.searchsorted(piece_starts, ti, side="right")) - 1, 0)
         near = [c for c in range(k - 2, k + 2) if 0 <= c < len(times) and piece_starts[j] <= times[c] <= piece_ends[j]]
         nodes = times[near]
@@ -279,24 +284,27 @@ class Replay:
     sensitivities by the directions given as seeds.
 
     integrator: a SensitivityIntegrator of this model with as many directions as the seeds have
-    columns (shared between replays; its integrators are built once per call size).
+    columns (shared between replays; its CasADi integrator is built once, of CALL_SIZE intervals).
+    grid: another replay's of the same model and throw (it is made otherwise). sizes: each seed
+    column's sensitivity size if known (``balanced_seeds``; else the first call is unbalanced).
     """
 
-    def __init__(self, model, throw: MeasuredThrow, integrator: SensitivityIntegrator):
+    def __init__(self, model, throw: MeasuredThrow, integrator: SensitivityIntegrator, grid: _Grid | None = None,
+                 sizes: np.ndarray | None = None):
         if integrator.model is not model:
             raise ParameterError("integrator was built for another model")
         self.model, self.throw, self.integ = model, throw, integrator
         self.names = list(throw.signals)
-        self.grid = _grid(model, throw)
+        self.grid = _grid(model, throw) if grid is None else grid
         self._outputs = OutputSensitivities(model, self.names, integrator.k)
-        self._sizes: np.ndarray | None = None     # each direction's sensitivity size at the last call
+        self.sizes = sizes                        # each direction's sensitivity size at the last call
 
     def evaluate(self, p: np.ndarray, seeds: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Y (n, m): the fitted signals at the samples; dY (n, m, k): their derivatives along the
-        seeds (n_p, k). Directions are balanced by the sizes of the previous call (or unbalanced
-        the first time): their accuracy is then each relative to its own size."""
+        seeds (n_p, k). Directions are balanced by the sizes of the previous call (or those given,
+        else unbalanced the first time): their accuracy is then each relative to its own size."""
         k = self.integ.k
-        balanced, factors = balanced_seeds(seeds, self._sizes) if self._sizes is not None else (seeds, np.ones(k))
+        balanced, factors = balanced_seeds(seeds, self.sizes) if self.sizes is not None else (seeds, np.ones(k))
         Ym, dYm = self._model_times(p, balanced)
         g = self.grid
         Y = np.einsum("nr,nrm->nm", g.weights, Ym[g.rows])
@@ -333,11 +341,10 @@ class Replay:
         sizes = np.zeros(k)
         j = 0
         while j < M:
-            remaining = M - j
-            n = next((s for s in CALL_SIZES if s >= remaining), CALL_SIZES[-1])
-            used = min(n, remaining)
+            n = CALL_SIZE
+            used = min(n, M - j)
             times, U, starts = g.times[j + 1:j + 1 + used], g.U[j:j + used], g.starts[j:j + used]
-            if used < n:                                   # past the end: the last inputs held
+            if used < n:            # past the end: the last inputs held (the switch at rest: few steps)
                 extra = g.times[-1] + (g.times[-1] - g.times[-2]) * np.arange(1, n - used + 1)
                 times = np.r_[times, extra]
                 U, starts = np.r_[U, np.repeat(U[-1:], n - used, 0)], np.r_[starts, np.repeat(starts[-1], n - used)]
@@ -348,5 +355,5 @@ class Replay:
             sizes = np.maximum(sizes, sensitivity_size(m, traj.XS[:used]))
             x, Xs = traj.X[used - 1], traj.XS[used - 1]
             j += used
-        self._sizes = sizes
+        self.sizes = sizes
         return Y, dY
