@@ -104,8 +104,10 @@ class SensitivityIntegrator:
         wrt = ca.vertcat(x, z, p)
         ode = [dae["ode"]] + [ca.jtimes(dae["ode"], wrt, ca.vertcat(X[:, j], Z[:, j], S[:, j])) for j in range(k)]
         alg = [dae["alg"]] + [ca.jtimes(dae["alg"], wrt, ca.vertcat(X[:, j], Z[:, j], S[:, j])) for j in range(k)]
+        # the directions repeat the DAE's partial derivatives: common subexpressions shared (the same
+        # arithmetic, about half the instructions)
         return {"t": dae["t"], "x": ca.vertcat(x, ca.vec(X)), "z": ca.vertcat(z, ca.vec(Z)), "u": dae["u"],
-                "p": ca.vertcat(p, ca.vec(S)), "ode": ca.vertcat(*ode), "alg": ca.vertcat(*alg)}
+                "p": ca.vertcat(p, ca.vec(S)), "ode": ca.cse(ca.vertcat(*ode)), "alg": ca.cse(ca.vertcat(*alg))}
 
     def _start_function(self) -> ca.Function:
         """(t, x, u, p, X_s, S) -> (z, Z_s): accelerations consistent with x and their sensitivities."""

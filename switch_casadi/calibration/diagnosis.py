@@ -6,7 +6,9 @@ fitted (chair friction mu, obstruction gap, bar stiffness and damping, lock brak
 E), or a change of structure (a stretcher bar lost, one of several drives without supply), or
 nothing (healthy). Each is fitted by the same robust least squares as a calibration, with the
 noise levels of the recording itself (``noise``: never rescaled to a fit), from several starting
-values (the baseline and the library's severities, the best of them refined).
+values (the baseline and the library's severities, the best of them refined); a class's search is
+given up once it is clearly worse than the best class fitted so far (CLEARLY_WORSE), as it can
+then be no candidate.
 
 Every class, healthy included, is fitted with the same nuisance terms: each channel's sensor
 offset, and the motor constants BASELINE allowed off the baseline file by ``tolerance`` (a
@@ -202,8 +204,8 @@ class Diagnosis:
         return {"most_likely": self.most_likely, "ambiguous": self.ambiguous, "candidates": self.candidates,
                 "explained": self.explained, "probabilities": self.probabilities, "dispersion": self.dispersion,
                 "ranking": [{"fault": r.label, "severity": r.severity, "criterion": r.criterion, "variant": r.variant,
-                             "chi2": r.chi2, "parameters": r.k, "converged": r.converged, "explains": r.explained,
-                             "at_healthy_severity": r.at_healthy, "nuisance": r.nuisance,
+                             "chi2": r.chi2, "parameters": r.k, "converged": r.converged, "note": r.note,
+                             "explains": r.explained, "at_healthy_severity": r.at_healthy, "nuisance": r.nuisance,
                              "adequacy": {s: {k: v for k, v in c.to_json().items() if k != "outlier_times"}
                                           for s, c in r.adequacy.items()}}
                             for r in self.ranking],
