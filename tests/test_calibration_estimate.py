@@ -242,3 +242,29 @@ def test_chi2_without_sensitivities_matches_the_full_evaluation(small, throws):
     assert np.max(np.abs(plain.e - full.e)) < 0.05           # noise levels
     assert not np.any(plain.J[:, :2]) and np.all(np.linalg.norm(full.J[:, :2], axis=0) > 0)
     assert np.allclose(plain.J[:, 2], full.J[:, 2], rtol=0, atol=1e-3)      # Huber's slope at either e
+
+
+def test_an_accepted_steps_jacobian_at_a_looser_tolerance_keeps_its_residuals(small, throws):
+    """With jacobian_tol, the evaluation at a point just replayed without sensitivities keeps that
+    replay's residuals exactly and takes its Jacobian from the looser integration: each column
+    within 1 % (in norm) of the one at the fit's own tolerance, the Gauss-Newton step and its gain
+    (the convergence test) within 0.1 %."""
+    import dataclasses
+
+    from switch_casadi.calibration.estimate import Problem
+    names = ["R_m", "mu", "offset:current"]
+    exact = Problem(small, throws[:1], names)
+    loose = Problem(small, throws[:1], names, settings=dataclasses.replace(Settings(), jacobian_tol=1e-5))
+    phi = exact.phi0() + np.array([0.05, -0.1, 0.5])
+    reference = exact.residuals(phi)
+    plain = loose.residuals(phi, jacobian=False)
+    at = loose.residuals(phi)
+    assert np.array_equal(at.e, plain.e)
+    for j in range(2):
+        error = np.linalg.norm(at.J[:, j] - reference.J[:, j])
+        assert error < 1e-2 * np.linalg.norm(reference.J[:, j]), names[j]
+    steps = [np.linalg.solve(ev.J.T @ ev.J, -ev.J.T @ ev.e) for ev in (reference, at)]
+    assert np.allclose(steps[1], steps[0], rtol=1e-3, atol=1e-6)
+    gains = [float(ev.e @ ev.J @ -step) for ev, step in zip((reference, at), steps, strict=True)]
+    assert gains[1] == pytest.approx(gains[0], rel=1e-3)
+    assert loose.residuals(phi + 0.01).chi2 == pytest.approx(exact.residuals(phi + 0.01).chi2, rel=1e-4)

@@ -62,6 +62,10 @@ from .replay import MeasuredThrow, measured_throw
 
 CRITERIA = ("bic", "aic")
 CHI2_TOL = 0.05               # a class's fit is done when a step would gain less (its evidence margin is 6)
+# the sensitivities' tolerance at a search's accepted steps (the residuals stay at the fit's): a Jacobian a
+# few 1e-4 off moves the Gauss-Newton step as little, and the convergence test by ~1e-7 chi^2, below CHI2_TOL
+# but for a class misfitting by tens of thousands (no candidate)
+JACOBIAN_TOL = 1e-5
 # criterion difference below which two classes are not told apart: 6 is "strong evidence" for a BIC
 # difference (Kass & Raftery 1995); it must stay below BIC's penalty ln N of one parameter (9.2 for
 # 10^4 samples), or a healthy throw could never be told from a fault fitted at its healthy value
@@ -244,7 +248,8 @@ def diagnose(recording, baseline: SwitchParameters | None = None, base: Structur
     throw = measured_throw(recording, reference, voltage=voltage, t_step=t_step, t_off=t_off)
     candidates = [in_direction(h, throw.direction) for h in candidates]
     noise = {s: recorded_noise([throw], s) for s in throw.signals}
-    settings = dataclasses.replace(settings, chi2_tol=max(settings.chi2_tol, CHI2_TOL))
+    settings = dataclasses.replace(settings, chi2_tol=max(settings.chi2_tol, CHI2_TOL),
+                                   jacobian_tol=settings.jacobian_tol or JACOBIAN_TOL)
     told = progress or (lambda text: None)
     n_data = int(sum(np.sum(~np.isnan(y)) for y in throw.signals.values()))
     # the lowest chi^2 fitted so far, shared with forked workers, and how a search compares with it

@@ -81,7 +81,9 @@ class Settings:
     more than this (relative); workers: processes for the recordings (1: in this process);
     staged: whether a search that ends at a bound or without explaining the data is followed by a
     staged one (``best_search``); chi2_tol: converged when a full Gauss-Newton step would lower
-    chi^2 by less than this."""
+    chi^2 by less than this; jacobian_tol: rtol and atol of the sensitivities at a point whose
+    outputs are already known from an integration without them (a search's accepted step: the
+    residuals stay those of rtol, atol; the Jacobian only guides the next step), None: rtol, atol."""
 
     rtol: float = 1e-6
     atol: float = 1e-6
@@ -90,6 +92,7 @@ class Settings:
     workers: int = 1
     staged: bool = True
     chi2_tol: float = 1e-3
+    jacobian_tol: float | None = None
 
 
 @dataclass(frozen=True)
@@ -355,6 +358,8 @@ class Problem:
         physical = [self.unknowns[j].name for j in self._physical]
         self.replays = [Replay(model, th, self._integrator, sizes=_known_sizes(th, physical)) for th in self.throws]
         self._plain: list[Replay] | None = None      # the same replays without sensitivities (built on first use)
+        self._loose: list[Replay] | None = None      # and with them at settings.jacobian_tol
+        self._known: tuple[bytes, list[np.ndarray]] | None = None   # the last plain replays' p and outputs
         self._stiffness = PairStiffness(model.n_elements, model.mesh.bars, model.mesh.tapered) if static else None
         self._pool = None
         self.evaluations = 0
@@ -431,9 +436,20 @@ class Problem:
     def _replays(self, p, S):
         if self._pool is not None:
             return self._pool.evaluate(p, S)
-        out = [r.evaluate(p, S) for r in self.replays]
+        tol = self.settings.jacobian_tol
+        if tol is not None and self._known is not None and self._known[0] == p.tobytes():
+            if self._loose is None:
+                names = [self.unknowns[j].name for j in self._physical]
+                loose = sensitivity_integrator(self.model, len(self._physical), tol, tol)
+                self._loose = [Replay(self.model, th, loose, r.grid, _known_sizes(th, names))
+                               for th, r in zip(self.throws, self.replays, strict=True)]
+            replays = self._loose
+            out = [(Y, r.evaluate(p, S)[1]) for Y, r in zip(self._known[1], replays, strict=True)]
+        else:
+            replays = self.replays
+            out = [r.evaluate(p, S) for r in replays]
         names = [self.unknowns[j].name for j in self._physical]
-        for th, r in zip(self.throws, self.replays, strict=True):
+        for th, r in zip(self.throws, replays, strict=True):
             th.direction_sizes.update(zip(names, r.sizes, strict=True))
         return out
 
@@ -445,11 +461,9 @@ class Problem:
             plain = sensitivity_integrator(self.model, 0, self.settings.rtol, self.settings.atol)
             self._plain = [Replay(self.model, th, plain, r.grid) for th, r in zip(self.throws, self.replays,
                                                                                  strict=True)]
-        out = []
-        for r in self._plain:
-            Y, _ = r.evaluate(p, S[:, :0])
-            out.append((Y, np.zeros((*Y.shape, S.shape[1]))))
-        return out
+        outputs = [r.evaluate(p, S[:, :0])[0] for r in self._plain]
+        self._known = (p.tobytes(), outputs)
+        return [(Y, np.zeros((*Y.shape, S.shape[1]))) for Y in outputs]
 
     def residuals(self, phi: np.ndarray, noise: dict | None = None, jacobian: bool = True) -> Evaluation:
         """The weighted residuals e and their Jacobian J at phi (with everything raw() gives);
