@@ -237,11 +237,16 @@ class SwitchModel:
         self._functions()
 
     def _structure(self) -> str:
-        """What the expressions depend on besides the code's text: the mesh, the drives, the load points, the
-        parameters' names (their values are symbolic inputs, not part of the expressions) and the names of
-        the energy terms and event signals as this module holds them (a test may change them)."""
-        return repr((self.n_elements, self.mesh.bars, self.mesh.tapered, self.actuators, self.load_points,
-                     params_mod.names(), POWERS, STORED, EVENT_SIGNALS))
+        """What the expressions depend on besides this package's code: the model's class (a subclass
+        outside the package by its module's text), the mesh, the drives and which have failed, the load
+        points, the parameters' names (their values are symbolic inputs, not part of the expressions)
+        and the names of the energy terms and event signals as this module holds them (a test may
+        change them)."""
+        cls = type(self)
+        foreign = "" if cls.__module__.startswith(__package__ + ".") else model_cache.source_digest(cls)
+        return repr((f"{cls.__module__}.{cls.__qualname__}", foreign, self.failed, self.n_elements, self.mesh.bars,
+                     self.mesh.tapered, self.actuators, self.load_points, params_mod.names(), POWERS, STORED,
+                     EVENT_SIGNALS))
 
     def _symbols(self) -> tuple[ca.SX, ...]:
         """Fresh symbols (t, x, z, u, p): x = (q, v, drive states), z = the accelerations a."""

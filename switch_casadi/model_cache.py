@@ -37,7 +37,7 @@ log = logging.getLogger(__name__)
 
 _FORMAT = "model-functions-2"   # bump when an entry's layout changes
 # the modules whose code decides the expressions
-_SOURCES = ("model.py", "blade.py", "contact.py", "drivetrain.py", "parameters.py", "model_cache.py")
+_SOURCES = ("model.py", "variants.py", "blade.py", "contact.py", "drivetrain.py", "parameters.py", "model_cache.py")
 
 
 def structure_key(structure: str, sources=_SOURCES) -> str:
@@ -48,6 +48,17 @@ def structure_key(structure: str, sources=_SOURCES) -> str:
     for name in sources:
         h.update((here / name).read_bytes())
     return h.hexdigest()[:24]
+
+
+def source_digest(cls: type) -> str:
+    """The digest of the text of the module defining ``cls`` (a model class outside this package),
+    or of its name where the text cannot be read (then every process derives it again)."""
+    import inspect
+    try:
+        text = inspect.getsource(inspect.getmodule(cls))
+    except (OSError, TypeError):
+        return f"unreadable {os.getpid()} {id(cls)}"
+    return hashlib.sha256(text.encode()).hexdigest()[:24]
 
 
 def entry_path(kind: str, key: str) -> Path:

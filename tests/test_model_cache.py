@@ -138,3 +138,15 @@ def test_the_compiled_library_is_named_by_its_functions_where_no_entry_names_the
     for scale in (1.0, 2.0):
         integrate.compiled_dae(dae, "same key", (ca.Function("point_residual", [x], [scale * x]),))
     assert (names[0] == names[1]) is cache_on
+
+
+def test_models_differing_only_in_which_drive_failed_do_not_share_an_entry(cache):
+    """The recorded supply of a machine with a failed drive is a supplied drive's: a model loaded from
+    the entry of the other failed drive would record the dead drive's 0 V."""
+    from switch_casadi.studies.faults import Structure
+    for failed in ((1,), (0,), (1,)):
+        model = Structure(None, (("A", 3), ("B", 3)), failed, 3).build(SwitchModel(n_elements=3).params)
+        u = model.input_vector(120.0)
+        x, p = model.rest_state(), model.parameter_vector()
+        y = np.asarray(model.output_function(0.0, x, model.consistent_algebraics(x, u, p), u, p)).ravel()
+        assert y[model.outputs.index("supply_voltage")] == pytest.approx(120.0), failed
