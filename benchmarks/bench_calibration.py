@@ -49,6 +49,7 @@ from switch_casadi.calibration import Settings, calibrate, measured_throw
 from switch_casadi.calibration.diagnosis import diagnose
 from switch_casadi.calibration.estimate import Problem
 from switch_casadi.calibration.parallel import fork_map
+from switch_casadi.calibration.replay import EVENTS, event_times
 from switch_casadi.calibration.synthetic import degrade, sagging_supply_throw
 from switch_casadi.parameters import SwitchParameters
 from switch_casadi.simulate import simulate
@@ -98,8 +99,9 @@ def _replica(task) -> dict:
     except Exception as exc:                        # a failed replica is a result too
         return {"seed": seed, "failed": f"{type(exc).__name__}: {exc}"}
     wall = time.perf_counter() - start
-    true = {**{n: getattr(truth(), n) for n in FACTORS}, **{f"offset:{c}": v for c, v in OFFSETS.items()}}
-    problem = Problem(model, throws, FIT)
+    true = {**{n: getattr(truth(), n) for n in FACTORS}, **{f"offset:{c}": v for c, v in OFFSETS.items()},
+            **_event_shifts(throws, clean)}
+    problem = Problem(model, throws, result.names)
     phi_true = np.array([u.to_phi(true[u.name]) for u in problem.unknowns])
     chi2_truth = problem.residuals(phi_true).chi2
     return {"seed": seed, "wall_s": wall, "iterations": result.iterations, "adequate": result.adequate,
@@ -109,9 +111,22 @@ def _replica(task) -> dict:
             "covered": {n: bool(result.ci95[n][0] <= true[n] <= result.ci95[n][1]) for n in FIT},
             "z": {n: (result.estimates[n] - true[n]) / result.std_errors[n] if result.std_errors[n] else None
                   for n in FIT},
+            "event_z": {n: (result.estimates[n] - true[n]) / result.std_errors[n] for n in result.names
+                        if n not in FIT and result.std_errors[n]},
             "noise": result.noise, "searches": result.searches,
             "outliers": {c: v["count"] for c, v in result.outliers.items()},
             "ratios": {c: a.ratio for c, a in result.adequacy.items()}}
+
+
+def _event_shifts(throws, clean) -> dict[str, float]:
+    """The fitted events' true shifts [s]: the simulated switch-on and cut-off minus where the supply put them."""
+    out = {}
+    for r, (th, res) in enumerate(zip(throws, clean, strict=True)):
+        for name, located, true in zip(EVENTS, event_times(th.supply),
+                                       (res.events.switched_on_at, res.events.motor_off_at), strict=True):
+            if located is not None:
+                out[f"{name}:{r + 1}"] = float(true) - located
+    return out
 
 
 def coverage_summary(rows: list[dict]) -> dict:

@@ -39,6 +39,7 @@ Three things decide the accuracy of a sensitivity:
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import casadi as ca
@@ -130,7 +131,18 @@ class SensitivityIntegrator:
                                    self.model, self.k, n)
         return self._cache[n]
 
+    @functools.cached_property
+    def _state_rates(self) -> ca.Function:
+        m = self.model
+        t, x, u, p = (ca.MX.sym(name, s.numel()) for name, s in (("t", m.t), ("x", m.x), ("u", m.u), ("p", m.p)))
+        return ca.Function("state_rates", [t, x, u, p],
+                           [m.dae_function(t, x, m.acceleration_function(t, x, u, p), u, p)[0]])
+
     # ------------------------------------------------------------------ use
+    def state_rates(self, t: float, x, u, p) -> np.ndarray:
+        """x' at one point, the algebraics consistent with x (t: the time within the supply piece)."""
+        return np.asarray(self._state_rates(t, x, u, p)).ravel()
+
     def consistent_start(self, t: float, x, Xs, u, p, S) -> tuple[np.ndarray, np.ndarray]:
         """Accelerations z consistent with state x, and their sensitivities Z_s (nz, k)."""
         z, Zs = self._start(t, x, u, p, np.reshape(Xs, (len(x), self.k)), np.reshape(S, (len(p), self.k)))

@@ -17,7 +17,9 @@ square close to the noise level, and no structure in time. Two statistics per ch
   residuals take a few lattice values whose signs follow the model's distance to the nearest
   level, while their values are white once the noise is a third of the step or more (dither).
   Below that (the noise level at its floor, the resolution's q / sqrt(12)) the residual is the
-  rounding's own slow sawtooth, and whiteness cannot be tested: p_value is None.
+  rounding's own slow sawtooth, and whiteness cannot be tested: p_value is None. Nor can it at
+  the replay's accuracy (``estimate.replay_accuracy``), the floor of a noiseless recording's
+  noise level: its residual is the integrators' own smooth error.
 
 A channel with more than MAX_OUTLIER_SHARE outliers is not explained either: those are no
 longer single bad samples.
@@ -71,29 +73,32 @@ def whiteness(residual: np.ndarray) -> float:
     return math.erfc(abs(rho) * math.sqrt(len(r)) / math.sqrt(2.0))
 
 
-def channel_adequacy(residual: np.ndarray, noise: float, times: np.ndarray, resolution: float = 0.0
-                     ) -> ChannelAdequacy:
+def channel_adequacy(residual: np.ndarray, noise: float, times: np.ndarray, resolution: float = 0.0,
+                     floor: float = 0.0) -> ChannelAdequacy:
     """The adequacy statistics of one channel's residuals (model - data) at ``times``, its data
-    rounded to ``resolution`` (0: not rounded)."""
+    rounded to ``resolution`` (0: not rounded), replayed to within ``floor`` (0: exactly)."""
     residual, times = np.asarray(residual, dtype=float), np.asarray(times, dtype=float)
     finite = residual[np.isfinite(residual)]
     spread = max(noise, MAD_TO_SD * float(np.median(np.abs(finite - np.median(finite))))) if len(finite) else noise
     bad = ~(np.abs(residual) <= OUTLIER * spread)       # NaN and inf count as outliers too
     kept = residual[~bad]
     rms = math.sqrt(float(np.mean(kept**2))) if len(kept) else math.inf
-    dithered = noise > UNDITHERED * resolution / math.sqrt(12.0)
+    dithered = noise > UNDITHERED * max(resolution / math.sqrt(12.0), floor)
     return ChannelAdequacy(rms, float(noise), rms / noise, whiteness(kept) if dithered else None, len(residual),
                            int(np.sum(bad)),
                            sorted(float(t) for t in times[bad])[:20])
 
 
 def adequacy(residuals: dict[str, list[tuple[np.ndarray, np.ndarray]]], noise: dict[str, float],
-             resolutions: dict[str, float] | None = None) -> dict[str, ChannelAdequacy]:
-    """Per channel: its residuals over every recording ({channel: [(residual, times), ...]})."""
+             resolutions: dict[str, float] | None = None, floors: dict[str, float] | None = None
+             ) -> dict[str, ChannelAdequacy]:
+    """Per channel: its residuals over every recording ({channel: [(residual, times), ...]}), its
+    resolution and the replay's accuracy (``channel_adequacy``)."""
     out = {}
     for name, parts in residuals.items():
         out[name] = channel_adequacy(np.concatenate([r for r, _ in parts]), noise[name],
-                                     np.concatenate([t for _, t in parts]), (resolutions or {}).get(name, 0.0))
+                                     np.concatenate([t for _, t in parts]), (resolutions or {}).get(name, 0.0),
+                                     (floors or {}).get(name, 0.0))
     return out
 
 

@@ -194,7 +194,7 @@ def report(result, args, throws=(), written=()) -> str:
                      f"[{lo:.6g}, {hi:.6g}]{flag}")
     lines += ["", "  fit quality (RMS residual without outliers / noise level from the recording, whiteness p):"]
     lines += [f"    {s:14s} {c.rms_residual:.4g} / {c.noise:.4g} = {c.ratio:.3g}, "
-              + ("p untestable (below the resolution)" if c.p_value is None else f"p = {c.p_value:.2g}")
+              + ("p untestable (the noise at its floor)" if c.p_value is None else f"p = {c.p_value:.2g}")
               + (f", {c.outliers} outliers (first at {c.outlier_times[0]:.6g} s)" if c.outliers else "")
               for s, c in result.adequacy.items()]
     for d in result.determined:

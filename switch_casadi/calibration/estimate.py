@@ -51,7 +51,7 @@ from ..forward_sensitivity import SensitivityIntegrator
 from ..parameters import SwitchParameters, describe
 from .adequacy import ChannelAdequacy, adequacy, verdict
 from .noise import resolution
-from .replay import MeasuredThrow, Replay
+from .replay import EVENTS, MeasuredThrow, Replay, event_times
 from .static import PairStiffness, StaticData
 
 Z95 = 1.959963984540054          # two-sided 95 % normal quantile
@@ -68,6 +68,7 @@ STRONG = 0.99                     # |correlation| beyond which a pair is reporte
 NUISANCE = ("offset", "gain")     # sensor terms fitted as "offset:channel", "gain:channel"
 GAIN_RANGE = (0.5, 2.0)           # a sensor gain's range
 PRIOR = "prior:"                  # prefix of the pseudo-channels of parameters with a prior
+EVENT_RANGE = 1.0                 # sample intervals an event may move from where the supply located it
 
 
 class ConvergenceError(SwitchCasadiError):
@@ -141,6 +142,39 @@ def unknowns(names, start: SwitchParameters, bounds: dict | None = None,
             scale = abs(value) if value != 0 else 1.0
             out.append(Unknown(name, False, scale, lo / scale, hi / scale))
     return out
+
+
+def event_terms(throws: list[MeasuredThrow]) -> list[str]:
+    """The fit's names of the EVENTS the recordings' supplies have: "switch_on:1", "cut_off:1", ...
+    (the recording's number, from 1)."""
+    return [f"{kind}:{r + 1}" for r, th in enumerate(throws)
+            for kind, t in zip(EVENTS, event_times(th.supply), strict=True) if t is not None]
+
+
+def event_unknown(name: str, throws: list[MeasuredThrow]) -> Unknown:
+    """An event's time as a fitted term: theta its shift [s] from where the supply located it, phi
+    that shift in the recording's sample intervals, within EVENT_RANGE of them and short of the
+    supply's neighbouring knots (the event must stay between them)."""
+    kind, _, which = name.partition(":")
+    if not which.isdigit() or not 1 <= int(which) <= len(throws):
+        raise ParameterError(f"fit: {name!r}: name a recording by its number, 1 .. {len(throws)}")
+    r = int(which) - 1
+    supply = throws[r].supply
+    t = event_times(supply)[EVENTS.index(kind)]
+    if t is None:
+        raise ParameterError(f"fit: {name!r}: recording {r + 1} ({throws[r].source}) has no {kind.replace('_', '-')} "
+                             "located between its samples")
+    interval = float(np.median(np.diff(throws[r].t)))
+    if kind == "switch_on":
+        j = supply.switch_on
+        before, after = (supply.times[j - 1] if j > 0 else -np.inf), (supply.times[j + 2] if j + 2 < len(supply.times)
+                                                                      else np.inf)
+    else:
+        j = supply.cut_off
+        before, after = supply.times[j - 2], (supply.times[j + 1] if j + 1 < len(supply.times) else np.inf)
+    lo = max(-EVENT_RANGE, 0.99 * (before - t) / interval)
+    hi = min(EVENT_RANGE, 0.99 * (after - t) / interval)
+    return Unknown(name, False, interval, lo, hi, kind, str(r))
 
 
 def _sensor_term(name: str, scales: dict[str, float]) -> Unknown:
@@ -300,12 +334,21 @@ def sensitivity_integrator(model, directions: int, rtol: float, atol: float) -> 
     return cache[key]
 
 
-def recorded_noise(throws: list[MeasuredThrow], signal: str) -> float:
-    """A channel's noise level over the recordings: the root mean square of each recording's own
-    (``noise.noise_level``), at least 1e-9 of the channel's typical size (a noiseless channel)."""
-    levels = [th.noise[signal] for th in throws if signal in th.noise]
+def replay_accuracy(throws: list[MeasuredThrow], signal: str, settings: Settings = Settings()) -> float:
+    """How closely a replay reproduces a channel: IDAS keeps each variable's local error within
+    atol (relative to its nominal size) + rtol of its value, so a replay, or a recording made by
+    the model itself, is exact only to about (rtol + atol) times the channel's size (the 99th
+    percentile of |y|: no outlier sets it)."""
     size = max(float(np.nanpercentile(np.abs(th.signals[signal]), 99)) for th in throws if signal in th.signals)
-    return max(math.sqrt(float(np.mean(np.square(levels)))), 1e-9 * size, 1e-300)
+    return (settings.rtol + settings.atol) * size
+
+
+def recorded_noise(throws: list[MeasuredThrow], signal: str, settings: Settings = Settings()) -> float:
+    """A channel's noise level over the recordings: the root mean square of each recording's own
+    (``noise.noise_level``), at least the replay's accuracy (``replay_accuracy``): a noiseless
+    recording is not reproduced more exactly than that."""
+    levels = [th.noise[signal] for th in throws if signal in th.noise]
+    return max(math.sqrt(float(np.mean(np.square(levels)))), replay_accuracy(throws, signal, settings), 1e-300)
 
 
 class Problem:
@@ -328,22 +371,32 @@ class Problem:
                 raise ParameterError(f"noise: {key!r} is not a fitted signal; fitted: {', '.join(self.signals)}")
             if not (isinstance(value, int | float) and math.isfinite(value) and value > 0):
                 raise ParameterError(f"noise[{key!r}] = {value!r} must be a finite standard deviation > 0")
-        self.noise = {s: float(given.get(s, recorded_noise(self.throws, s))) for s in self.signals}
+        self.noise = {s: float(given.get(s, recorded_noise(self.throws, s, settings))) for s in self.signals}
         self.resolution = {s: max(resolution(th.signals[s]) for th in self.throws if s in th.signals)
                            for s in self.signals}
+        self.floor = {s: replay_accuracy(self.throws, s, settings) for s in self.signals}
         if static is not None:
             self.noise[STATIC] = float(given.get(STATIC, max(1e-3 * np.max(np.abs(static.force)), 1e-12)))
-        self.unknowns = unknowns(list(names), self.start, bounds, {s: self.noise[s] for s in self.signals})
+        names = list(names)
+        regular = iter(unknowns([n for n in names if n.partition(":")[0] not in EVENTS], self.start, bounds,
+                                {s: self.noise[s] for s in self.signals}))
+        self.unknowns = [event_unknown(n, self.throws) if n.partition(":")[0] in EVENTS else next(regular)
+                         for n in names]
+        if len(set(names)) < len(names):
+            raise ParameterError(f"fit: {next(n for n in names if names.count(n) > 1)!r} is named twice")
         self.p0 = model.parameter_vector(self.start)
         self._physical = [j for j, u in enumerate(self.unknowns) if u.kind == "parameter"]
         self._index = [model.parameters.index(self.unknowns[j].name) for j in self._physical]
-        self._sensor = {(u.kind, u.channel): j for j, u in enumerate(self.unknowns) if u.kind != "parameter"}
+        self._sensor = {(u.kind, u.channel): j for j, u in enumerate(self.unknowns) if u.kind in NUISANCE}
+        self._events = {(EVENTS.index(u.kind), int(u.channel)): j for j, u in enumerate(self.unknowns)
+                        if u.kind in EVENTS}
         self.priors = dict(priors or {})
         for name, sd in self.priors.items():
             if name not in names:
                 raise ParameterError(f"prior: {name!r} is not fitted")
             self.noise[PRIOR + name] = float(sd)
-        self._integrator = sensitivity_integrator(model, len(self._physical), settings.rtol, settings.atol) \
+        directions = len(self._physical) + (len(EVENTS) if self._events else 0)
+        self._integrator = sensitivity_integrator(model, directions, settings.rtol, settings.atol) \
             if self.throws else None
         self.replays = [Replay(model, th, self._integrator) for th in self.throws]
         self._stiffness = PairStiffness(model.n_elements, model.mesh.bars, model.mesh.tapered) if static else None
@@ -386,7 +439,8 @@ class Problem:
         self.evaluations += 1
         n = len(self.unknowns)
         blocks, outputs, stiffness = [], [], None
-        for th, (Y, dY) in zip(self.throws, self._replays(p, S), strict=True):
+        k = len(self._physical)
+        for r, (th, (Y, dY)) in enumerate(zip(self.throws, self._replays(p, S, self._shifts(phi)), strict=True)):
             recorded = {}
             for j, name in enumerate(th.signals):
                 gain, offset, jg, jo = self._sensor_values(phi, name)
@@ -394,7 +448,10 @@ class Problem:
                 ok = ~np.isnan(data)
                 recorded[name] = gain * Y[:, j] + offset
                 D = np.zeros((int(ok.sum()), n))
-                D[:, self._physical] = gain * dY[ok, j]
+                D[:, self._physical] = gain * dY[ok, j, :k]
+                for e in range(len(EVENTS)):                  # a shift phi (intervals) moves y by dY per interval
+                    if (e, r) in self._events:
+                        D[:, self._events[e, r]] = gain * dY[ok, j, k + e]
                 if jg is not None:
                     D[:, jg] = Y[ok, j] * self.unknowns[jg].dtheta_dphi(phi[jg])
                 if jo is not None:
@@ -415,10 +472,17 @@ class Problem:
             blocks.append(Block(PRIOR + name, np.array([phi[j] - start[j]]), row, np.zeros(1)))
         return blocks, outputs, stiffness
 
-    def _replays(self, p, S):
+    def _shifts(self, phi) -> list | None:
+        """Per recording, how far each of its EVENTS is moved (sample intervals); None if none is fitted."""
+        if not self._events:
+            return None
+        return [tuple(float(phi[self._events[e, r]]) if (e, r) in self._events else 0.0 for e in range(len(EVENTS)))
+                for r in range(len(self.throws))]
+
+    def _replays(self, p, S, shifts=None):
         if self._pool is not None:
-            return self._pool.evaluate(p, S)
-        return [r.evaluate(p, S) for r in self.replays]
+            return self._pool.evaluate(p, S, shifts)
+        return [r.evaluate(p, S, None if shifts is None else shifts[i]) for i, r in enumerate(self.replays)]
 
     def residuals(self, phi: np.ndarray, noise: dict | None = None) -> Evaluation:
         """The weighted residuals e and their Jacobian J at phi (with everything raw() gives)."""
@@ -502,13 +566,21 @@ def calibrate(model, throws: list[MeasuredThrow], fit, start: SwitchParameters |
     """Fit the parameters ``fit`` (names; sensor terms as "offset:current", "gain:toe_a") to the
     throws and static data; returns a Calibration (with its adequacy: whether it explains the data).
 
+    With L_m, the times of the supplies' switch-ons and cut-offs are fitted too (``event_terms``,
+    unless named): the few samples of the inrush and of the decay after the cut-off that determine
+    L_m determine those instants with it, and an instant held where the supply placed it (from
+    three samples) would leave its error out of the intervals.
+
     Raises ParameterError for a parameter with no influence on the data, ConvergenceError if
     the search does not converge (nothing of a half-done fit is returned).
     """
     wall = time.perf_counter()
-    if not list(fit):
+    fit = list(fit)
+    if not fit:
         raise ParameterError("fit: name at least one parameter to fit")
-    problem = Problem(model, throws, list(fit), start, static, noise, settings)
+    if "L_m" in fit:
+        fit += [n for n in event_terms(throws) if n not in fit]
+    problem = Problem(model, throws, fit, start, static, noise, settings)
     try:
         phi = problem.phi0()
         first = problem.residuals(phi)
@@ -598,7 +670,7 @@ def _explains(problem: Problem, search: _Search) -> bool:
     """Whether a search's end lies inside every bound and explains every channel."""
     lo, hi = np.array([u.lo for u in problem.unknowns]), np.array([u.hi for u in problem.unknowns])
     inside = not np.any(np.isclose(search.phi, lo) | np.isclose(search.phi, hi))
-    channels = adequacy(search.at.residuals_by_channel(), problem.noise, problem.resolution)
+    channels = adequacy(search.at.residuals_by_channel(), problem.noise, problem.resolution, problem.floor)
     return inside and all(c.adequate for c in channels.values())
 
 
@@ -642,7 +714,7 @@ def summarise(problem: Problem, phi, at: Evaluation, iterations: int, converged:
             involved |= {n for n, c in zip(names, v, strict=True) if abs(c) >= INVOLVED}
     unidentifiable = [n for n, s in zip(names, se_phi, strict=True) if s > MAX_LN_ERROR or n in involved]
     noise = {s: v for s, v in problem.noise.items() if not s.startswith(PRIOR)}
-    channels = adequacy(at.residuals_by_channel(), noise, problem.resolution)
+    channels = adequacy(at.residuals_by_channel(), noise, problem.resolution, problem.floor)
     rmse = {name: c.rms_residual for name, c in channels.items()}          # without the outliers
     return Calibration(names, estimates, std_errors, ci95, correlation, rmse, noise, iterations,
                        converged, unidentifiable, combinations, [float(s) for s in sv], float(e @ e), len(e),

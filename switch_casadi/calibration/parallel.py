@@ -42,8 +42,10 @@ def _gather(replies, n: int, what: str) -> list:
     return out
 
 
-def _evaluate(replays, p, seeds) -> list:
-    return [r.evaluate(p, seeds) for r in replays]
+def _evaluate(replays, p, seeds, shifts) -> list:
+    if shifts is None:
+        return [r.evaluate(p, seeds) for r in replays]
+    return [r.evaluate(p, seeds, shifts[i]) for i, r in enumerate(replays)]
 
 
 def _serve(conn, replays) -> None:
@@ -51,8 +53,8 @@ def _serve(conn, replays) -> None:
         task = conn.recv()
         if task is None:
             return
-        p, seeds = task
-        _reply(conn, _evaluate, replays, p, seeds)
+        p, seeds, shifts = task
+        _reply(conn, _evaluate, replays, p, seeds, shifts)
 
 
 class ReplayPool:
@@ -70,9 +72,10 @@ class ReplayPool:
             child.close()
             self._workers.append((parent, process, mine))
 
-    def evaluate(self, p, seeds) -> list:
-        for conn, _, _ in self._workers:
-            conn.send((p, seeds))
+    def evaluate(self, p, seeds, shifts=None) -> list:
+        """Each replay's (Y, dY) (``Replay.evaluate``); shifts: per replay, its events' (or None)."""
+        for conn, _, mine in self._workers:
+            conn.send((p, seeds, None if shifts is None else [shifts[i] for i in mine]))
         return _gather([(conn.recv(), mine) for conn, _, mine in self._workers], self.n, "a replay worker")
 
     def close(self) -> None:

@@ -42,6 +42,7 @@ REST_TOLERANCE = 0.1                # a toe within this fraction of the stroke o
 CALL_SIZES = (256, 1024, 2048)      # intervals per integrator call (each size is built once)
 END_STATE_STEP = 1e-6              # relative step of the end state's central differences
 ON_GRID = 1e-6                      # a time within this fraction of the interval of a grid time is on it
+EVENTS = ("switch_on", "cut_off")   # the supply's events whose times a fit may refine (``Replay.evaluate``)
 
 
 # ----------------------------------------------------------------------------- a measured throw
@@ -231,12 +232,12 @@ class _Grid:
     weights: np.ndarray         # (n, 4) their weights
 
 
-def _grid(model, throw: MeasuredThrow) -> _Grid:
+def _grid(model, throw: MeasuredThrow, supply: SupplyProfile) -> _Grid:
     t = throw.t
     dt = float(np.median(np.diff(t)))
     count = int(np.ceil((t[-1] - t[0]) / dt - ON_GRID)) + 1
     uniform = t[0] + dt * np.arange(count)
-    pieces = throw.supply.pieces(t[-1])
+    pieces = supply.pieces(t[-1])
     knots = np.array([a for a, *_ in pieces[1:]])
     near = np.abs(knots[:, None] - uniform[None, :]).min(axis=1) <= ON_GRID * dt if len(knots) else np.zeros(0, bool)
     times = np.unique(np.r_[uniform, knots[~near]])
@@ -276,10 +277,11 @@ def _reading(t: np.ndarray, times: np.ndarray, piece_starts: np.ndarray):
 
 class Replay:
     """One measured throw through one model: the fitted signals at its samples and their
-    sensitivities by the directions given as seeds.
+    sensitivities by the directions given as seeds, and by the times of the supply's EVENTS.
 
     integrator: a SensitivityIntegrator of this model with as many directions as the seeds have
-    columns (shared between replays; its integrators are built once per call size).
+    columns, or len(EVENTS) more (shared between replays; its integrators are built once per call
+    size).
     """
 
     def __init__(self, model, throw: MeasuredThrow, integrator: SensitivityIntegrator):
@@ -287,21 +289,48 @@ class Replay:
             raise ParameterError("integrator was built for another model")
         self.model, self.throw, self.integ = model, throw, integrator
         self.names = list(throw.signals)
-        self.grid = _grid(model, throw)
+        self.interval = float(np.median(np.diff(throw.t)))
+        self.located = event_times(throw.supply)
+        self.shifts = (0.0,) * len(EVENTS)
+        self.supply = throw.supply
+        self.grid = _grid(model, throw, self.supply)
         self._outputs = OutputSensitivities(model, self.names, integrator.k)
         self._sizes: np.ndarray | None = None     # each direction's sensitivity size at the last call
 
-    def evaluate(self, p: np.ndarray, seeds: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def evaluate(self, p: np.ndarray, seeds: np.ndarray, shifts=None) -> tuple[np.ndarray, np.ndarray]:
         """Y (n, m): the fitted signals at the samples; dY (n, m, k): their derivatives along the
         seeds (n_p, k). Directions are balanced by the sizes of the previous call (or unbalanced
-        the first time): their accuracy is then each relative to its own size."""
+        the first time): their accuracy is then each relative to its own size.
+
+        shifts: how far each of EVENTS is moved from where ``supply`` located it, in sample
+        intervals (None: not moved). With an integrator of len(EVENTS) more directions than the
+        seeds, dY's last columns are the derivatives by those shifts (zero for an event the
+        supply does not have): each event is a jump of the inputs, which moves the state's
+        sensitivity by x'(before) - x'(after) there."""
         k = self.integ.k
+        events = k - seeds.shape[1]
+        if events not in (0, len(EVENTS)):
+            raise ParameterError(f"the integrator has {k} directions for {seeds.shape[1]} seeds: give as many "
+                                 f"or {len(EVENTS)} more (the events' times)")
+        self._move(shifts)
+        seeds = np.c_[seeds, np.zeros((len(seeds), events))]
         balanced, factors = balanced_seeds(seeds, self._sizes) if self._sizes is not None else (seeds, np.ones(k))
-        Ym, dYm = self._model_times(p, balanced)
+        Ym, dYm = self._model_times(p, balanced, factors[k - events:] if events else None)
         g = self.grid
         Y = np.einsum("nr,nrm->nm", g.weights, Ym[g.rows])
         dY = np.einsum("nr,nrmk->nmk", g.weights, dYm[g.rows]) * factors
         return Y, dY
+
+    def _move(self, shifts) -> None:
+        """Replay with the events moved by ``shifts`` (intervals) from where they were located."""
+        shifts = (0.0,) * len(EVENTS) if shifts is None else tuple(float(s) for s in shifts)
+        if shifts == self.shifts:
+            return
+        moved = [None if t is None or s == 0 else t + s * self.interval
+                 for t, s in zip(self.located, shifts, strict=True)]
+        self.supply = self.throw.supply.with_events(*moved)
+        self.shifts = shifts
+        self.grid = _grid(self.model, self.throw, self.supply)
 
     def _start(self, p: np.ndarray, seeds: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The state the throw starts from and its sensitivities along the seeds: rest for a normal
@@ -321,7 +350,9 @@ class Replay:
             Xs[:, j] = (end(p + h * seeds[:, j]) - end(p - h * seeds[:, j])) / (2 * h)
         return end(p), Xs
 
-    def _model_times(self, p, seeds):
+    def _model_times(self, p, seeds, event_factors=None):
+        """Y, dY at the model times. event_factors: the balancing factors of the event directions
+        (the last columns of the seeds, zero), None if the integrator has none."""
         g, m = self.grid, self.model
         k = self.integ.k
         M = len(g.times) - 1
@@ -330,15 +361,24 @@ class Replay:
         z, Zs = self.integ.consistent_start(0.0, x, Xs, g.U[0], p, seeds)
         y0, dy0 = self._outputs(np.array([0.0]), Trajectory(x[None], z[None], Xs[None], Zs[None]), g.U[0], p, seeds)
         Y[0], dY[0] = y0[0], dy0[0]
+        jumps = {} if event_factors is None else {
+            int(np.flatnonzero(g.times == t)[0]): (k - len(EVENTS) + e, self.interval / event_factors[e])
+            for e, t in enumerate(event_times(self.supply)) if t is not None and t > g.times[0]}
         sizes = np.zeros(k)
         j = 0
         while j < M:
-            remaining = M - j
-            n = next((s for s in CALL_SIZES if s >= remaining), CALL_SIZES[-1])
+            if j in jumps:                                 # the inputs jump here: x' before minus x' after
+                column, scale = jumps[j]
+                before = self.integ.state_rates(g.times[j] - g.starts[j - 1], x, g.U[j - 1], p)
+                after = self.integ.state_rates(g.times[j] - g.starts[j], x, g.U[j], p)
+                Xs = Xs.copy()
+                Xs[:, column] += scale * (before - after)
+            remaining = min([i for i in jumps if i > j], default=M) - j
+            n = next((s for s in CALL_SIZES[::-1] if s <= remaining), CALL_SIZES[0])   # padding < CALL_SIZES[0]
             used = min(n, remaining)
             times, U, starts = g.times[j + 1:j + 1 + used], g.U[j:j + used], g.starts[j:j + used]
-            if used < n:                                   # past the end: the last inputs held
-                extra = g.times[-1] + (g.times[-1] - g.times[-2]) * np.arange(1, n - used + 1)
+            if used < n:                                   # past the chunk's end: its last inputs held
+                extra = times[-1] + (g.times[j + used] - g.times[j + used - 1]) * np.arange(1, n - used + 1)
                 times = np.r_[times, extra]
                 U, starts = np.r_[U, np.repeat(U[-1:], n - used, 0)], np.r_[starts, np.repeat(starts[-1], n - used)]
             traj = self.integ.run(x, Xs, p, seeds, g.times[j], times, U, starts)
@@ -350,3 +390,9 @@ class Replay:
             j += used
         self._sizes = sizes
         return Y, dY
+
+
+def event_times(supply: SupplyProfile) -> tuple[float | None, float | None]:
+    """The times of the supply's EVENTS: its switch-on and its cut-off (None where it has none)."""
+    on, off = supply.switch_on, supply.cut_off
+    return (None if on is None else float(supply.times[on]), None if off is None else float(supply.times[off]))

@@ -67,6 +67,61 @@ class SupplyProfile:
     def value_left(self, t: float) -> float:
         return self.line.value_left(t)
 
+    @property
+    def switch_on(self) -> int | None:
+        """Index j of the switch-on, the first jump up from zero (times[j] == times[j+1], values[j]
+        == 0 < values[j+1]), or None."""
+        jumps = np.flatnonzero((np.diff(self.times) == 0) & (self.values[:-1] == 0) & (self.values[1:] > 0))
+        return int(jumps[0]) if jumps.size else None
+
+    def switched_on_at(self, t_on: float) -> SupplyProfile:
+        """The profile with its switch-on moved to ``t_on``, the level after it moved along its first
+        piece's line (as ``compress_supply`` extends it back to the jump). t_on must lie after the
+        knot before the switch-on and before the one after its first piece's start."""
+        j = self.switch_on
+        if j is None:
+            raise ParameterError("the supply has no switch-on (a jump up from 0 V) to move")
+        times, values = self.times.copy(), self.values.copy()
+        lo = times[j - 1] if j > 0 else -np.inf
+        hi = times[j + 2] if j + 2 < len(times) else np.inf
+        if not lo < t_on < hi:
+            raise ParameterError(f"switch-on at {t_on!r} s: it must lie between the supply's knots at {lo:g} s "
+                                 f"and {hi:g} s")
+        if j + 2 < len(times):
+            values[j + 1] += (values[j + 2] - values[j + 1]) / (times[j + 2] - times[j + 1]) * (t_on - times[j + 1])
+        times[j] = times[j + 1] = t_on
+        return dataclasses.replace(self, times=times, values=values)
+
+    @property
+    def cut_off(self) -> int | None:
+        """Index j of the cut-off's jump to zero (times[j-1] == times[j] == off_at, values[j] == 0
+        after a level), or None."""
+        if self.off_at is None:
+            return None
+        jumps = np.flatnonzero((self.times[1:] == self.off_at) & (self.times[:-1] == self.off_at)
+                               & (self.values[1:] == 0)) + 1
+        return int(jumps[0]) if jumps.size and jumps[0] >= 2 else None
+
+    def cut_off_at(self, t_off: float) -> SupplyProfile:
+        """The profile with its cut-off moved to ``t_off``, the level before it moved along its last
+        piece's line. t_off must lie after that piece's start and before the next knot."""
+        j = self.cut_off
+        if j is None:
+            raise ParameterError("the supply has no cut-off (a jump to 0 V where the circuit opens) to move")
+        times, values = self.times.copy(), self.values.copy()
+        lo, hi = times[j - 2], times[j + 1] if j + 1 < len(times) else np.inf
+        if not lo < t_off < hi:
+            raise ParameterError(f"cut-off at {t_off!r} s: it must lie between the supply's knots at {lo:g} s "
+                                 f"and {hi:g} s")
+        values[j - 1] += (values[j - 1] - values[j - 2]) / (times[j - 1] - times[j - 2]) * (t_off - times[j - 1])
+        times[j - 1] = times[j] = t_off
+        return dataclasses.replace(self, times=times, values=values, off_at=float(t_off))
+
+    def with_events(self, switch_on: float | None = None, cut_off: float | None = None) -> SupplyProfile:
+        """The profile with its switch-on and cut-off moved to the times given (None: left)."""
+        out = self if switch_on is None else self.switched_on_at(switch_on)
+        return out if cut_off is None else out.cut_off_at(cut_off)
+
     def sampled(self, t: np.ndarray) -> np.ndarray:
         """The replayed voltage at sample times (a sample at a jump shows the level before it)."""
         return np.array([self.value_left(ti) for ti in t])
@@ -114,7 +169,7 @@ def compress_supply(t: np.ndarray, v: np.ndarray, tolerance: float | None = None
         else:
             kt, kv = _fit_stretch(t[a:b + 1], v[a:b + 1], tolerance)
         if a > 0:                                                  # the jump at the previous stretch's end
-            kt[0] = t[a - 1]
+            kt, kv = _extended_back(kt, kv, t[a - 1])
         times += list(kt)
         values += list(kv)
         zero.append(bool(np.all(kv == 0)))
@@ -130,6 +185,18 @@ def compress_supply(t: np.ndarray, v: np.ndarray, tolerance: float | None = None
     error = profile.sampled(t) - v
     profile.max_error, profile.rms_error = float(np.max(np.abs(error))), float(np.sqrt(np.mean(error**2)))
     return profile
+
+
+def _extended_back(kt: np.ndarray, kv: np.ndarray, t: float) -> tuple[np.ndarray, np.ndarray]:
+    """A stretch's knots with its first knot moved back to ``t`` (the jump before it) along the
+    stretch's first piece: the level just after a jump is the line of the first samples that show
+    it, extended (a supply that sags under the inrush is highest at switch-on, where no current
+    flows yet), not the first sample's level held back over the interval before it."""
+    kt, kv = kt.copy(), kv.copy()
+    if len(kt) > 1:
+        kv[0] += (kv[1] - kv[0]) / (kt[1] - kt[0]) * (t - kt[0])
+    kt[0] = t
+    return kt, kv
 
 
 def _is_zero(v: np.ndarray, band: float) -> bool:
@@ -165,15 +232,20 @@ def _smoothed(v: np.ndarray, window: int | None = None) -> np.ndarray:
 
 
 def _fit_stretch(t: np.ndarray, v: np.ndarray, tol: float) -> tuple[np.ndarray, np.ndarray]:
-    """Knots of a continuous piecewise-linear least-squares fit within tol of every smoothed sample."""
+    """Knots of a continuous piecewise-linear least-squares fit within tol of every smoothed sample
+    (within tol sqrt(SMOOTHING / m) where a mean averages only m samples, near the stretch's ends:
+    its noise is that much larger, and a knot there would follow the noise)."""
     if len(t) == 1:
         return t.copy(), v.copy()
     smooth = _smoothed(v)
-    knots = sorted(douglas_peucker(t, smooth, tol))
+    i = np.arange(len(t))
+    averaged = 2 * np.minimum(np.minimum(i, len(t) - 1 - i), min(SMOOTHING // 2, (len(t) - 1) // 2)) + 1
+    knots = sorted(douglas_peucker(t, smooth, tol * np.sqrt(SMOOTHING / averaged)))
     while True:
         idx = np.array(knots)
         values = _least_squares_knots(t, v, idx)
-        error = np.abs(_smoothed(np.interp(t, t[idx], values) - v))     # the line's local bias, not the blur
+        # the line's local bias, not the blur, against the noise of each mean (fewer samples near the ends)
+        error = np.abs(_smoothed(np.interp(t, t[idx], values) - v)) * np.sqrt(averaged / SMOOTHING)
         worst = int(np.argmax(error))
         if error[worst] <= tol or worst in knots:
             return t[idx], values
@@ -181,14 +253,16 @@ def _fit_stretch(t: np.ndarray, v: np.ndarray, tol: float) -> tuple[np.ndarray, 
 
 
 def douglas_peucker(t, v, tol) -> set[int]:
+    """Indices of the knots of a polyline within ``tol`` (a number, or one per sample) of v."""
+    tol = np.broadcast_to(np.asarray(tol, dtype=float), np.shape(v))
     keep, stack = {0, len(t) - 1}, [(0, len(t) - 1)]
     while stack:
         a, b = stack.pop()
         if b - a < 2:
             continue
         line = v[a] + (v[b] - v[a]) * (t[a + 1:b] - t[a]) / (t[b] - t[a])
-        k = int(np.argmax(np.abs(v[a + 1:b] - line))) + a + 1
-        if abs(v[k] - line[k - a - 1]) > tol:
+        k = int(np.argmax(np.abs(v[a + 1:b] - line) / tol[a + 1:b])) + a + 1
+        if abs(v[k] - line[k - a - 1]) > tol[k]:
             keep.add(k)
             stack += [(a, k), (k, b)]
     return keep
@@ -223,11 +297,10 @@ def locate_switch_on(supply: SupplyProfile, t: np.ndarray, current: np.ndarray, 
     over those two samples, is left as it is.
     """
     from ..simulate import simulate
-    times, values = supply.times.copy(), supply.values
-    jumps = np.flatnonzero((np.diff(times) == 0) & (values[:-1] == 0) & (values[1:] > 0))
-    if not jumps.size:
+    times, values = supply.times, supply.values
+    j = supply.switch_on
+    if j is None:
         return supply
-    j = int(jumps[0])
     k = int(np.searchsorted(t, times[j]))
     if k + 2 >= len(t) or t[k] != times[j] or np.any(times[j + 2:j + 3] < t[k + 1]):
         return supply
@@ -243,8 +316,7 @@ def locate_switch_on(supply: SupplyProfile, t: np.ndarray, current: np.ndarray, 
     observed = second / first
     late = float(np.interp(observed, ratio[::-1], candidates[::-1])) if np.all(np.diff(ratio) < 0) \
         else float(candidates[int(np.argmin(np.abs(ratio - observed)))])
-    times[j] = times[j + 1] = t[k + 1] - late
-    return dataclasses.replace(supply, times=times)
+    return supply.switched_on_at(float(t[k + 1] - late))
 
 
 def locate_cut_off(supply: SupplyProfile, t: np.ndarray, current: np.ndarray, params) -> SupplyProfile:
@@ -277,10 +349,7 @@ def locate_cut_off(supply: SupplyProfile, t: np.ndarray, current: np.ndarray, pa
     since = dt * np.log(first) / np.log(second)
     if not 0 < since <= dt:
         return supply
-    off = float(t[k + 1] - since)
-    times = supply.times.copy()
-    times[jump[0] - 1:jump[0] + 1] = off
-    return dataclasses.replace(supply, times=times, off_at=off)
+    return supply.cut_off_at(float(t[k + 1] - since))
 
 
 def step_supply(t, current, voltage: float, t_step, t_off) -> SupplyProfile:
