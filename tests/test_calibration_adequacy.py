@@ -82,3 +82,21 @@ def test_channels_over_recordings():
     out = adequacy(parts, {"current": 0.1})
     assert out["current"].samples == 1200
     assert verdict(out) == ""
+
+
+def test_a_recording_the_model_made_itself_is_explained():
+    """A noise-free throw as simulate --out writes it (rtol 1e-6), fitted from the truth's own
+    parameters: its differences give a noise of ~1e-10, which no replay reproduces; the floor at
+    the replay's accuracy makes it explained (and whiteness is not tested on the integrators' own
+    smooth error)."""
+    from switch_casadi import SwitchModel
+    from switch_casadi.calibration import calibrate, measured_throw, synthetic_recording
+    small = SwitchModel(n_elements=4)
+    rec = synthetic_recording(small, voltage=120.0, t_end=2.0, noise={}, rtol=1e-6,
+                              signals=("supply_voltage", "current", "toe_a", "toe_b"))
+    fit = calibrate(small, [measured_throw(rec, small)], ["R_m"])
+    assert fit.adequate, fit.inadequacy
+    assert fit.estimates["R_m"] == pytest.approx(small.params.R_m, rel=1e-5)
+    for name, c in fit.adequacy.items():
+        assert c.ratio < 1.0 and c.p_value is None and c.outliers == 0, name
+        assert c.noise < 1e-4 * np.percentile(np.abs(rec[name]), 99), name          # still far below any logger's
