@@ -13,10 +13,12 @@ terminal voltage is the replayed input):
 * coverage: --replicas fits of TRUTH (R_m, K_e, K_t, L_m, mu off the defaults) with independent
   logger noise, each to two recordings (110 V at 1 kHz with a 0.3 s pre-trigger, 95 V at 500 Hz
   with 0.1 s; 0.15 A and 0.2 mm noise, a 0.1 A current and 0.5 mm toe offset, one outlier each, a
-  0.3 ohm supply), the fit starting from the defaults with both offsets fitted (FIT). Per
-  parameter: the share of 95 % intervals holding the truth (target 90-99 %), its binomial half
-  width, the errors; per replica: chi^2 of the fit and chi^2 at the truth under the same weights
-  (a fit ending clearly above the truth's chi^2 is in a wrong basin) and whether it was adequate;
+  0.3 ohm supply), the fit starting from the defaults with both offsets fitted (FIT; with L_m,
+  calibrate also fits each recording's switch-on and cut-off instants). Per parameter: the share
+  of 95 % intervals holding the truth (target 90-99 %), its binomial half width, the errors; per
+  replica: the z-scores (of the instants too), chi^2 of the fit and chi^2 at the truth under the
+  same weights, the instants at the simulated ones (a fit ending clearly above the truth's chi^2
+  is in a wrong basin) and whether it was adequate;
 * diagnosis: CASES (every class at severities that are not the library's, healthy machines a few
   per cent off their file, rounded, with an outlier, an offset or a sagging supply, and faults
   outside the library: a winding fault R_m x 1.5, a gearbox drag, a stuck toe sensor), each
