@@ -81,7 +81,9 @@ def test_json_has_the_documented_shape(fitted):
     for key in ("estimates", "std_errors", "ci95", "correlation", "rmse", "iterations", "converged",
                 "unidentifiable"):
         assert key in out
-    assert set(out["correlation"]) == set(FIT) and out["correlation"]["R_m"]["R_m"] == pytest.approx(1.0)
+    # with L_m, each recording's switch-on and cut-off instants are fitted too
+    assert fitted.names == [*FIT, "switch_on:1", "cut_off:1", "switch_on:2", "cut_off:2"]
+    assert set(out["correlation"]) == set(fitted.names) and out["correlation"]["R_m"]["R_m"] == pytest.approx(1.0)
     assert all(len(out["ci95"][n]) == 2 for n in FIT)
 
 
