@@ -68,6 +68,7 @@ STRONG = 0.99                     # |correlation| beyond which a pair is reporte
 NUISANCE = ("offset", "gain")     # sensor terms fitted as "offset:channel", "gain:channel"
 GAIN_RANGE = (0.5, 2.0)           # a sensor gain's range
 PRIOR = "prior:"                  # prefix of the pseudo-channels of parameters with a prior
+STALL_GAIN = 0.25                 # chi^2 a search that no step improves may still be short of (its noise)
 EVENT_RANGE = 1.0                 # sample intervals an event may move from where the supply located it
 
 
@@ -513,6 +514,12 @@ def levenberg_marquardt(problem: Problem, phi: np.ndarray, free: np.ndarray | No
                         noise: dict | None = None, first: Evaluation | None = None, progress=None) -> _Search:
     """Minimise |e(phi)|^2 over the free components of phi (others held), projected onto the bounds.
 
+    Converged when a full Gauss-Newton step would gain less than chi2_tol, or when no damped step
+    lowers chi^2 while the full step would gain less than STALL_GAIN: the replays reproduce chi^2
+    only to their integration tolerance (a few tenths with the instants of the events fitted, whose
+    moves shift where the integrator restarts), and a gain of STALL_GAIN is a move of at most
+    sqrt(STALL_GAIN) = 0.5 standard errors along any direction.
+
     first: the evaluation at phi if already made; progress(text): told of each accepted step."""
     s = problem.settings
     free = np.ones(len(phi), bool) if free is None else free
@@ -522,7 +529,8 @@ def levenberg_marquardt(problem: Problem, phi: np.ndarray, free: np.ndarray | No
     for _ in range(s.max_iterations):
         Jf = search.at.J[:, free]
         g, H = Jf.T @ search.at.e, Jf.T @ Jf
-        if float(g @ (np.linalg.pinv(H) @ g)) < s.chi2_tol:     # a full Gauss-Newton step would gain nothing
+        gain = float(g @ (np.linalg.pinv(H) @ g))
+        if gain < s.chi2_tol:                                     # a full Gauss-Newton step would gain nothing
             search.converged = True
             return search
         D = np.diag(np.maximum(np.diag(H), 1e-12 * max(float(np.max(np.diag(H))), 1e-300)))
@@ -545,7 +553,8 @@ def levenberg_marquardt(problem: Problem, phi: np.ndarray, free: np.ndarray | No
             if rho > 1e-4:
                 break
             lam, nu = lam * nu, nu * 2
-            if lam > 1e16:
+            if lam > 1e16:                      # no step lowers chi^2: within its noise if the gain is that small
+                search.converged = gain < STALL_GAIN
                 return search
         search.phi, search.at, cost = trial, at, cost_t
         search.iterations += 1
