@@ -1,6 +1,7 @@
 """Calibration: recovery of known parameters from noisy synthetic throws, intervals, identifiability,
 profile likelihood, the Table 2 fit, and the failures (no influence, unknown names, no convergence)."""
 
+import hashlib
 import math
 
 import numpy as np
@@ -230,3 +231,37 @@ def test_a_strongly_correlated_pair_is_reported_as_what_the_data_fix(small):
     assert pair["value"] == pytest.approx(fit.estimates["E"] * fit.estimates["I"], rel=1e-9)
     lo, hi = pair["ci95"]
     assert lo < pair["value"] < hi and hi / lo < 1.5                     # known well, unlike E or I alone
+
+
+class _JitteryProblem:
+    """Linear least squares whose residuals are reproducible only to a jitter inside the model's
+    own directions (as a replay's chi^2 is only to its integration tolerance): e = A (phi + eps z) - b,
+    z a fixed pseudo-random vector for each phi, and the Jacobian A exact."""
+
+    def __init__(self, eps: float):
+        from switch_casadi.calibration.estimate import Settings, Unknown
+        rng = np.random.default_rng(5)
+        self.A, self.b, self.eps = rng.normal(size=(1000, 2)), rng.normal(size=1000), eps
+        self.settings = Settings()
+        self.unknowns = [Unknown(n, False, 1.0, -math.inf, math.inf) for n in "ab"]
+
+    def residuals(self, phi, noise=None):
+        from switch_casadi.calibration.estimate import Evaluation
+        key = int.from_bytes(hashlib.blake2b(np.asarray(phi).tobytes(), digest_size=8).digest(), "little")
+        z = np.random.default_rng(key).normal(size=2)
+        return Evaluation([], [], None, self.A @ (phi + self.eps * z) - self.b, self.A)
+
+
+@pytest.mark.parametrize(("eps", "converged"), [(0.005, True), (0.05, False)])
+def test_a_search_stalled_by_its_own_noise_has_converged_only_near_the_optimum(eps, converged):
+    """chi^2 jitters by ~1000 eps^2 (0.025 and 2.5): no step improves it near the optimum. The first
+    stalls within 0.5 standard errors of the least-squares optimum (converged); the second, whose
+    full step would still gain more than STALL_GAIN, is not called converged."""
+    from switch_casadi.calibration.estimate import levenberg_marquardt
+    problem = _JitteryProblem(eps)
+    search = levenberg_marquardt(problem, np.array([3.0, -2.0]))
+    assert search.converged is converged
+    if converged:
+        best = np.linalg.lstsq(problem.A, problem.b, rcond=None)[0]
+        se = np.sqrt(np.diag(np.linalg.inv(problem.A.T @ problem.A)))
+        assert np.all(np.abs(search.phi - best) < 0.5 * se)
