@@ -173,8 +173,11 @@ def event_unknown(name: str, throws: list[MeasuredThrow]) -> Unknown:
     else:
         j = supply.cut_off
         before, after = supply.times[j - 2], (supply.times[j + 1] if j + 1 < len(supply.times) else np.inf)
-    lo = max(-EVENT_RANGE, 0.99 * (before - t) / interval)
-    hi = min(EVENT_RANGE, 0.99 * (after - t) / interval)
+    samples = throws[r].t
+    k = max(int(np.searchsorted(samples, t, side="right")) - 1, 0)      # the last sample before the event
+    last, first = samples[k], samples[min(k + 1, len(samples) - 1)]
+    lo = max(-EVENT_RANGE, 0.99 * (before - t) / interval, (last - t) / interval)
+    hi = min(EVENT_RANGE, 0.99 * (after - t) / interval, 0.999 * (first - t) / interval)
     return Unknown(name, False, interval, lo, hi, kind, str(r))
 
 
@@ -678,7 +681,8 @@ def best_search(problem: Problem, phi: np.ndarray, first: Evaluation, progress=N
 def _explains(problem: Problem, search: _Search) -> bool:
     """Whether a search's end lies inside every bound and explains every channel."""
     lo, hi = np.array([u.lo for u in problem.unknowns]), np.array([u.hi for u in problem.unknowns])
-    inside = not np.any(np.isclose(search.phi, lo) | np.isclose(search.phi, hi))
+    held = np.array([u.kind not in EVENTS for u in problem.unknowns])     # an event at a sample is no warning
+    inside = not np.any(held & (np.isclose(search.phi, lo) | np.isclose(search.phi, hi)))
     channels = adequacy(search.at.residuals_by_channel(), problem.noise, problem.resolution, problem.floor)
     return inside and all(c.adequate for c in channels.values())
 
@@ -711,7 +715,7 @@ def summarise(problem: Problem, phi, at: Evaluation, iterations: int, converged:
         std_errors[u.name] = float(u.dtheta_dphi(f) * se_phi[j]) if se_phi[j] < MAX_SE else None
         lo, hi = max(f - Z95 * se_phi[j], u.lo), min(f + Z95 * se_phi[j], u.hi)   # clipped to the range
         ci95[u.name] = [float(u.to_theta(lo)), float(u.to_theta(hi))]
-        if np.isclose(f, u.lo) or np.isclose(f, u.hi):
+        if u.kind not in EVENTS and (np.isclose(f, u.lo) or np.isclose(f, u.hi)):
             at_bounds.append(u.name)
     combinations, involved = [], set()
     for k in range(len(sv)):
