@@ -77,6 +77,16 @@ def test_noise_levels_come_from_the_recordings_and_the_fit_explains_them(fitted,
     assert fitted.n_data == sum(len(th.t) * len(th.signals) for th in throws) - missing   # left out of the fit
 
 
+def test_a_switch_on_at_a_sample_is_fitted_without_a_second_search(fitted, throws):
+    """Both throws switch on exactly at a sample (0.5 s at 1 kHz): there the replay has a kink in the
+    switch-on instant (the sample's current is zero on one side), which the instant's bound at the
+    last sample at 0 V keeps the search from crossing."""
+    assert [(s["search"], s["converged"]) for s in fitted.searches] == [("direct", True)]
+    for r, th in enumerate(throws):
+        on = th.supply.times[th.supply.switch_on]
+        assert on + fitted.estimates[f"switch_on:{r + 1}"] >= 0.5 - 1e-12
+
+
 def test_json_has_the_documented_shape(fitted):
     out = fitted.to_json()
     for key in ("estimates", "std_errors", "ci95", "correlation", "rmse", "iterations", "converged",

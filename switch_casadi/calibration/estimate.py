@@ -154,8 +154,10 @@ def event_terms(throws: list[MeasuredThrow]) -> list[str]:
 
 def event_unknown(name: str, throws: list[MeasuredThrow]) -> Unknown:
     """An event's time as a fitted term: theta its shift [s] from where the supply located it, phi
-    that shift in the recording's sample intervals, within EVENT_RANGE of them and short of the
-    supply's neighbouring knots (the event must stay between them)."""
+    that shift in the recording's sample intervals, within EVENT_RANGE of them, short of the
+    supply's neighbouring knots (the event must stay between them) and between the two samples that
+    bracket it (whose voltages show it: beyond them the replay has a kink, a sample's current
+    leaving zero)."""
     kind, _, which = name.partition(":")
     if not which.isdigit() or not 1 <= int(which) <= len(throws):
         raise ParameterError(f"fit: {name!r}: name a recording by its number, 1 .. {len(throws)}")
@@ -519,8 +521,7 @@ def levenberg_marquardt(problem: Problem, phi: np.ndarray, free: np.ndarray | No
 
     Converged when a full Gauss-Newton step would gain less than chi2_tol, or when no damped step
     lowers chi^2 while the full step would gain less than STALL_GAIN: the replays reproduce chi^2
-    only to their integration tolerance (a few tenths with the instants of the events fitted, whose
-    moves shift where the integrator restarts), and a gain of STALL_GAIN is a move of at most
+    only to their integration tolerance, and a gain of STALL_GAIN is a move of at most
     sqrt(STALL_GAIN) = 0.5 standard errors along any direction.
 
     first: the evaluation at phi if already made; progress(text): told of each accepted step."""
