@@ -1,6 +1,7 @@
 """Calibration: recovery of known parameters from noisy synthetic throws, intervals, identifiability,
 profile likelihood, the Table 2 fit, and the failures (no influence, unknown names, no convergence)."""
 
+import hashlib
 import math
 
 import numpy as np
@@ -76,12 +77,24 @@ def test_noise_levels_come_from_the_recordings_and_the_fit_explains_them(fitted,
     assert fitted.n_data == sum(len(th.t) * len(th.signals) for th in throws) - missing   # left out of the fit
 
 
+def test_a_switch_on_at_a_sample_is_fitted_without_a_second_search(fitted, throws):
+    """Both throws switch on exactly at a sample (0.5 s at 1 kHz): there the replay has a kink in the
+    switch-on instant (the sample's current is zero on one side), which the instant's bound at the
+    last sample at 0 V keeps the search from crossing."""
+    assert [(s["search"], s["converged"]) for s in fitted.searches] == [("direct", True)]
+    for r, th in enumerate(throws):
+        on = th.supply.times[th.supply.switch_on]
+        assert on + fitted.estimates[f"switch_on:{r + 1}"] >= 0.5 - 1e-12
+
+
 def test_json_has_the_documented_shape(fitted):
     out = fitted.to_json()
     for key in ("estimates", "std_errors", "ci95", "correlation", "rmse", "iterations", "converged",
                 "unidentifiable"):
         assert key in out
-    assert set(out["correlation"]) == set(FIT) and out["correlation"]["R_m"]["R_m"] == pytest.approx(1.0)
+    # with L_m, each recording's switch-on and cut-off instants are fitted too
+    assert fitted.names == [*FIT, "switch_on:1", "cut_off:1", "switch_on:2", "cut_off:2"]
+    assert set(out["correlation"]) == set(fitted.names) and out["correlation"]["R_m"]["R_m"] == pytest.approx(1.0)
     assert all(len(out["ci95"][n]) == 2 for n in FIT)
 
 
@@ -268,3 +281,37 @@ def test_an_accepted_steps_jacobian_at_a_looser_tolerance_keeps_its_residuals(sm
     gains = [float(ev.e @ ev.J @ -step) for ev, step in zip((reference, at), steps, strict=True)]
     assert gains[1] == pytest.approx(gains[0], rel=1e-3)
     assert loose.residuals(phi + 0.01).chi2 == pytest.approx(exact.residuals(phi + 0.01).chi2, rel=1e-4)
+
+
+class _JitteryProblem:
+    """Linear least squares whose residuals are reproducible only to a jitter inside the model's
+    own directions (as a replay's chi^2 is only to its integration tolerance): e = A (phi + eps z) - b,
+    z a fixed pseudo-random vector for each phi, and the Jacobian A exact."""
+
+    def __init__(self, eps: float):
+        from switch_casadi.calibration.estimate import Settings, Unknown
+        rng = np.random.default_rng(5)
+        self.A, self.b, self.eps = rng.normal(size=(1000, 2)), rng.normal(size=1000), eps
+        self.settings = Settings()
+        self.unknowns = [Unknown(n, False, 1.0, -math.inf, math.inf) for n in "ab"]
+
+    def residuals(self, phi, noise=None, jacobian=True):
+        from switch_casadi.calibration.estimate import Evaluation
+        key = int.from_bytes(hashlib.blake2b(np.asarray(phi).tobytes(), digest_size=8).digest(), "little")
+        z = np.random.default_rng(key).normal(size=2)
+        return Evaluation([], [], None, self.A @ (phi + self.eps * z) - self.b, self.A)
+
+
+@pytest.mark.parametrize(("eps", "converged"), [(0.005, True), (0.05, False)])
+def test_a_search_stalled_by_its_own_noise_has_converged_only_near_the_optimum(eps, converged):
+    """chi^2 jitters by ~1000 eps^2 (0.025 and 2.5): no step improves it near the optimum. The first
+    stalls within 0.5 standard errors of the least-squares optimum (converged); the second, whose
+    full step would still gain more than STALL_GAIN, is not called converged."""
+    from switch_casadi.calibration.estimate import levenberg_marquardt
+    problem = _JitteryProblem(eps)
+    search = levenberg_marquardt(problem, np.array([3.0, -2.0]))
+    assert search.converged is converged
+    if converged:
+        best = np.linalg.lstsq(problem.A, problem.b, rcond=None)[0]
+        se = np.sqrt(np.diag(np.linalg.inv(problem.A.T @ problem.A)))
+        assert np.all(np.abs(search.phi - best) < 0.5 * se)

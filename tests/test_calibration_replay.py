@@ -271,7 +271,7 @@ def test_a_replay_balanced_from_known_sizes_gives_the_same_sensitivities(small, 
     for j, name in enumerate(NAMES):
         i = small.parameters.index(name)
         seeds[i, j] = p[i]
-    again = Replay(small, throw, replay.integ, replay.grid, sizes=replay.sizes)
+    again = Replay(small, throw, replay.integ, replay, sizes=replay.sizes)
     Y2, dY2 = again.evaluate(p, seeds)
     assert np.max(np.abs(Y2 - Y)) < 1e-6 * np.max(np.abs(Y))
     for j in range(len(NAMES)):

@@ -70,6 +70,61 @@ class SupplyProfile:
     def value_left(self, t: float) -> float:
         return self.line.value_left(t)
 
+    @property
+    def switch_on(self) -> int | None:
+        """Index j of the switch-on, the first jump up from zero (times[j] == times[j+1], values[j]
+        == 0 < values[j+1]), or None."""
+        jumps = np.flatnonzero((np.diff(self.times) == 0) & (self.values[:-1] == 0) & (self.values[1:] > 0))
+        return int(jumps[0]) if jumps.size else None
+
+    def switched_on_at(self, t_on: float) -> SupplyProfile:
+        """The profile with its switch-on moved to ``t_on``, the level after it moved along its first
+        piece's line (as ``compress_supply`` extends it back to the jump). t_on must lie after the
+        knot before the switch-on and before the one after its first piece's start."""
+        j = self.switch_on
+        if j is None:
+            raise ParameterError("the supply has no switch-on (a jump up from 0 V) to move")
+        times, values = self.times.copy(), self.values.copy()
+        lo = times[j - 1] if j > 0 else -np.inf
+        hi = times[j + 2] if j + 2 < len(times) else np.inf
+        if not lo < t_on < hi:
+            raise ParameterError(f"switch-on at {t_on!r} s: it must lie between the supply's knots at {lo:g} s "
+                                 f"and {hi:g} s")
+        if j + 2 < len(times):
+            values[j + 1] += (values[j + 2] - values[j + 1]) / (times[j + 2] - times[j + 1]) * (t_on - times[j + 1])
+        times[j] = times[j + 1] = t_on
+        return dataclasses.replace(self, times=times, values=values)
+
+    @property
+    def cut_off(self) -> int | None:
+        """Index j of the cut-off's jump to zero (times[j-1] == times[j] == off_at, values[j] == 0
+        after a level), or None."""
+        if self.off_at is None:
+            return None
+        jumps = np.flatnonzero((self.times[1:] == self.off_at) & (self.times[:-1] == self.off_at)
+                               & (self.values[1:] == 0)) + 1
+        return int(jumps[0]) if jumps.size and jumps[0] >= 2 else None
+
+    def cut_off_at(self, t_off: float) -> SupplyProfile:
+        """The profile with its cut-off moved to ``t_off``, the level before it moved along its last
+        piece's line. t_off must lie after that piece's start and before the next knot."""
+        j = self.cut_off
+        if j is None:
+            raise ParameterError("the supply has no cut-off (a jump to 0 V where the circuit opens) to move")
+        times, values = self.times.copy(), self.values.copy()
+        lo, hi = times[j - 2], times[j + 1] if j + 1 < len(times) else np.inf
+        if not lo < t_off < hi:
+            raise ParameterError(f"cut-off at {t_off!r} s: it must lie between the supply's knots at {lo:g} s "
+                                 f"and {hi:g} s")
+        values[j - 1] += (values[j - 1] - values[j - 2]) / (times[j - 1] - times[j - 2]) * (t_off - times[j - 1])
+        times[j - 1] = times[j] = t_off
+        return dataclasses.replace(self, times=times, values=values, off_at=float(t_off))
+
+    def with_events(self, switch_on: float | None = None, cut_off: float | None = None) -> SupplyProfile:
+        """The profile with its switch-on and cut-off moved to the times given (None: left)."""
+        out = self if switch_on is None else self.switched_on_at(switch_on)
+        return out if cut_off is None else out.cut_off_at(cut_off)
+
     def sampled(self, t: np.ndarray) -> np.ndarray:
         """The replayed voltage at sample times (a sample at a jump shows the level before it)."""
         return np.array([self.value_left(ti) for ti in t])
@@ -109,6 +164,7 @@ def compress_supply(t: np.ndarray, v: np.ndarray, tolerance: float | None = None
     elif not (isinstance(tolerance, int | float) and tolerance > 0):
         raise ParameterError(f"supply tolerance = {tolerance!r} V must be > 0")
     zero_band = max(tolerance, ZERO_BAND * smoothed_noise)       # no smoothed noise sample reaches it
+    noisy = _reached(len(t) / SMOOTHING) * smoothed_noise >= tolerance   # the noise sets the tolerance
     jump = max(10 * tolerance, 0.05 * peak)
     spikes = _spikes(v, jump)
     spiked_at = t[spikes]
@@ -120,9 +176,9 @@ def compress_supply(t: np.ndarray, v: np.ndarray, tolerance: float | None = None
         if _is_zero(v[a:b + 1], zero_band):                        # zero: its two ends are all it needs
             kt, kv = t[[a, b]] if b > a else t[[a]], np.zeros(2 if b > a else 1)
         else:
-            kt, kv = _fit_stretch(t[a:b + 1], v[a:b + 1], tolerance)
+            kt, kv = _fit_stretch(t[a:b + 1], v[a:b + 1], tolerance, noisy)
         if a > 0:                                                  # the jump at the previous stretch's end
-            kt[0] = t[a - 1]
+            kt, kv = _extended_back(kt, kv, t[a - 1])
         times += list(kt)
         values += list(kv)
         zero.append(bool(np.all(kv == 0)))
@@ -138,6 +194,18 @@ def compress_supply(t: np.ndarray, v: np.ndarray, tolerance: float | None = None
     error = profile.sampled(t) - v
     profile.max_error, profile.rms_error = float(np.max(np.abs(error))), float(np.sqrt(np.mean(error**2)))
     return profile
+
+
+def _extended_back(kt: np.ndarray, kv: np.ndarray, t: float) -> tuple[np.ndarray, np.ndarray]:
+    """A stretch's knots with its first knot moved back to ``t`` (the jump before it) along the
+    stretch's first piece: the level just after a jump is the line of the first samples that show
+    it, extended (a supply that sags under the inrush is highest at switch-on, where no current
+    flows yet), not the first sample's level held back over the interval before it."""
+    kt, kv = kt.copy(), kv.copy()
+    if len(kt) > 1:
+        kv[0] += (kv[1] - kv[0]) / (kt[1] - kt[0]) * (t - kt[0])
+    kt[0] = t
+    return kt, kv
 
 
 def _is_zero(v: np.ndarray, band: float) -> bool:
@@ -172,17 +240,21 @@ def _smoothed(v: np.ndarray, window: int | None = None) -> np.ndarray:
     return (c[i + reach + 1] - c[i - reach]) / (2 * reach + 1)
 
 
-def _fit_stretch(t: np.ndarray, v: np.ndarray, tol: float) -> tuple[np.ndarray, np.ndarray]:
+def _fit_stretch(t: np.ndarray, v: np.ndarray, tol: float, noisy: bool = True) -> tuple[np.ndarray, np.ndarray]:
     """Knots of a continuous piecewise-linear least-squares fit within tol of every smoothed sample:
-    Douglas-Peucker's on the smoothed samples, a knot added where the line's local bias exceeds tol,
-    then every knot the line does without dropped (a chord of Douglas-Peucker's ends on single noisy
-    samples, so on a noisy constant it splits at the noise's peaks; those knots are not needed)."""
+    Douglas-Peucker's on the smoothed samples (within tol sqrt(SMOOTHING / m) where a mean averages
+    only m samples, near the stretch's ends, if the noise sets tol: that noise is then that much
+    larger, and a knot there would follow it), a knot added where the line's local bias exceeds tol, then every knot the
+    line does without dropped (a chord of Douglas-Peucker's ends on single noisy samples, so on a
+    noisy constant it splits at the noise's peaks; those knots are not needed)."""
     if len(t) == 1:
         return t.copy(), v.copy()
-    knots = sorted(douglas_peucker(t, _smoothed(v), tol))
+    i = np.arange(len(t))
+    averaged = 2 * np.minimum(np.minimum(i, len(t) - 1 - i), min(SMOOTHING // 2, (len(t) - 1) // 2)) + 1
+    knots = sorted(douglas_peucker(t, _smoothed(v), tol * np.sqrt(SMOOTHING / averaged) if noisy else tol))
     while True:
-        values, error = _line(t, v, knots)
-        worst = int(np.argmax(np.where(np.isin(np.arange(len(t)), knots), 0.0, error)))
+        values, error = _line(t, v, knots, noisy)
+        worst = int(np.argmax(np.where(np.isin(i, knots), 0.0, error)))
         if error[worst] <= tol:
             break
         knots = sorted({*knots, worst})
@@ -190,7 +262,7 @@ def _fit_stretch(t: np.ndarray, v: np.ndarray, tol: float) -> tuple[np.ndarray, 
     k = 1
     while k < len(knots) - 1:
         trial = knots[:k] + knots[k + 1:]
-        fitted, error = _line(t, v, trial)
+        fitted, error = _line(t, v, trial, noisy)
         if np.all(error <= allowed):
             knots, values = trial, fitted
         else:
@@ -198,12 +270,13 @@ def _fit_stretch(t: np.ndarray, v: np.ndarray, tol: float) -> tuple[np.ndarray, 
     return t[np.array(knots)], values
 
 
-def _line(t: np.ndarray, v: np.ndarray, knots: list[int]) -> tuple[np.ndarray, np.ndarray]:
+def _line(t: np.ndarray, v: np.ndarray, knots: list[int], noisy: bool = True) -> tuple[np.ndarray, np.ndarray]:
     """The least-squares knot values and the line's local bias: its residual's moving averages over
     WINDOWS samples (a sag at switch-on lasts a few samples, a slow one's bias shows below the noise
     of a short mean), each scaled to the noise of a SMOOTHING-sample mean by the samples it averages
     (fewer near the stretch's ends) and to the level its noise reaches as often (fewer independent
-    means for a longer window), the largest of them."""
+    means for a longer window), the largest of them; not noisy (a tolerance the noise does not set):
+    the moving averages as they are."""
     idx = np.array(knots)
     values = _least_squares_knots(t, v, idx)
     residual = np.interp(t, t[idx], values) - v
@@ -214,7 +287,8 @@ def _line(t: np.ndarray, v: np.ndarray, knots: list[int]) -> tuple[np.ndarray, n
             break
         averaged = 2 * np.minimum(np.minimum(i, len(t) - 1 - i), min(window // 2, (len(t) - 1) // 2)) + 1
         level = _reached(len(t) / window) / _reached(len(t) / SMOOTHING)
-        bias = np.maximum(bias, np.abs(_smoothed(residual, window)) * np.sqrt(averaged / SMOOTHING) / level)
+        scale = np.sqrt(averaged / SMOOTHING) / level if noisy else 1.0     # else the tolerance is in volts
+        bias = np.maximum(bias, np.abs(_smoothed(residual, window)) * scale)
     return values, bias
 
 
@@ -225,14 +299,16 @@ def _reached(means: float) -> float:
 
 
 def douglas_peucker(t, v, tol) -> set[int]:
+    """Indices of the knots of a polyline within ``tol`` (a number, or one per sample) of v."""
+    tol = np.broadcast_to(np.asarray(tol, dtype=float), np.shape(v))
     keep, stack = {0, len(t) - 1}, [(0, len(t) - 1)]
     while stack:
         a, b = stack.pop()
         if b - a < 2:
             continue
         line = v[a] + (v[b] - v[a]) * (t[a + 1:b] - t[a]) / (t[b] - t[a])
-        k = int(np.argmax(np.abs(v[a + 1:b] - line))) + a + 1
-        if abs(v[k] - line[k - a - 1]) > tol:
+        k = int(np.argmax(np.abs(v[a + 1:b] - line) / tol[a + 1:b])) + a + 1
+        if abs(v[k] - line[k - a - 1]) > tol[k]:
             keep.add(k)
             stack += [(a, k), (k, b)]
     return keep
@@ -267,11 +343,10 @@ def locate_switch_on(supply: SupplyProfile, t: np.ndarray, current: np.ndarray, 
     over those two samples, is left as it is.
     """
     from ..simulate import simulate
-    times, values = supply.times.copy(), supply.values
-    jumps = np.flatnonzero((np.diff(times) == 0) & (values[:-1] == 0) & (values[1:] > 0))
-    if not jumps.size:
+    times, values = supply.times, supply.values
+    j = supply.switch_on
+    if j is None:
         return supply
-    j = int(jumps[0])
     k = int(np.searchsorted(t, times[j]))
     if k + 2 >= len(t) or t[k] != times[j] or np.any(times[j + 2:j + 3] < t[k + 1]):
         return supply
@@ -287,8 +362,7 @@ def locate_switch_on(supply: SupplyProfile, t: np.ndarray, current: np.ndarray, 
     observed = second / first
     late = float(np.interp(observed, ratio[::-1], candidates[::-1])) if np.all(np.diff(ratio) < 0) \
         else float(candidates[int(np.argmin(np.abs(ratio - observed)))])
-    times[j] = times[j + 1] = t[k + 1] - late
-    return dataclasses.replace(supply, times=times)
+    return supply.switched_on_at(float(t[k + 1] - late))
 
 
 def locate_cut_off(supply: SupplyProfile, t: np.ndarray, current: np.ndarray, params) -> SupplyProfile:
@@ -321,10 +395,7 @@ def locate_cut_off(supply: SupplyProfile, t: np.ndarray, current: np.ndarray, pa
     since = dt * np.log(first) / np.log(second)
     if not 0 < since <= dt:
         return supply
-    off = float(t[k + 1] - since)
-    times = supply.times.copy()
-    times[jump[0] - 1:jump[0] + 1] = off
-    return dataclasses.replace(supply, times=times, off_at=off)
+    return supply.cut_off_at(float(t[k + 1] - since))
 
 
 def step_supply(t, current, voltage: float, t_step, t_off) -> SupplyProfile:
