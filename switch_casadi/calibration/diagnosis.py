@@ -393,7 +393,7 @@ def _ranked(hyp: Hypothesis, problem: Problem, search, note: str) -> Ranked:
     at = search.at
     values = {u.name: u.to_theta(f) for u, f in zip(problem.unknowns, search.phi, strict=True)}
     severity = {name: values[name] for name in hyp.fit}
-    channels = adequacy(at.residuals_by_channel(), problem.noise, problem.resolution)
+    channels = adequacy(at.residuals_by_channel(), problem.noise, problem.resolution, problem.floor)
     drift = {name: math.log(values[name] / float(getattr(problem.start, name))) / problem.noise[PRIOR + name]
              for name in problem.priors}
     explained = all(c.adequate for c in channels.values()) and all(abs(z) <= PRIOR_LIMIT for z in drift.values())
