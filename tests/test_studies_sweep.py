@@ -506,7 +506,9 @@ def _kill_case_processes_while_running(client, out, spec) -> None:
     workers = list(client.run(os.getpid).values())
     sweep = threading.Thread(target=run_sweep, args=(spec, out), kwargs={"client": client, "progress": False})
     sweep.start()
+    deadline = time.monotonic() + 120.0
     while sweep.is_alive():
+        assert time.monotonic() < deadline, "the sweep did not record its killed case within 120 s"
         for pid in _children(workers):
             with contextlib.suppress(ProcessLookupError):
                 os.kill(pid, signal.SIGKILL)
