@@ -477,6 +477,41 @@ def _wait_for_worker_start(proc, timeout: float = 60.0) -> None:
         time.sleep(0.01)
 
 
+HELD_IN_A_SPAWNED_WORKER = """
+import multiprocessing, signal, threading
+from switch_casadi.studies.sweep import _sigint_held
+
+def report(conn):
+    conn.send(signal.SIGINT in signal.pthread_sigmask(signal.SIG_BLOCK, []))
+
+def start(ctx, conn, started):
+    started.append(ctx.Process(target=report, args=(conn,)))
+    started[0].start()
+
+if __name__ == "__main__":
+    ctx = multiprocessing.get_context("spawn")   # Dask's: its first start also starts the resource tracker
+    mine, theirs = ctx.Pipe()
+    with _sigint_held():
+        started = []
+        thread = threading.Thread(target=start, args=(ctx, theirs, started))   # as Dask starts a worker
+        thread.start()
+        thread.join()
+    print(mine.recv())
+    started[0].join()
+"""
+
+
+def test_sigint_stays_held_in_a_worker_started_by_another_thread(tmp_path):
+    """A process started from a thread while SIGINT is held starts with it held, even when that start is
+    the first and also starts multiprocessing's resource tracker (whose start unblocks SIGINT in its thread:
+    a Ctrl-C then printed a worker's traceback from its interpreter's start)."""
+    script = tmp_path / "held.py"
+    script.write_text(HELD_IN_A_SPAWNED_WORKER)
+    done = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.strip() == "True"
+
+
 @pytest.mark.slow
 def test_ctrl_c_while_the_workers_start_ends_the_sweep(tmp_path):
     """Ctrl-C pressed while the local workers start is answered once they exist: nothing is run."""

@@ -30,6 +30,7 @@ import time
 import uuid
 from collections.abc import Sequence
 from contextlib import ExitStack, contextmanager, suppress
+from multiprocessing import resource_tracker
 from pathlib import Path
 from typing import NamedTuple
 
@@ -545,6 +546,7 @@ def _sigint_held():
     if threading.current_thread() is not threading.main_thread():
         yield lambda: None
         return
+    resource_tracker.ensure_running()   # starting it unblocks SIGINT in the thread that starts it
     previous = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
     released = False
 
