@@ -9,6 +9,7 @@ import subprocess
 import sys
 import threading
 import time
+import types
 
 import numpy as np
 import pytest
@@ -535,6 +536,37 @@ def test_ctrl_c_while_the_workers_start_ends_the_sweep(tmp_path):
 ONE = FOUR.replace("values = [0.1, 0.2, 0.3, 0.4]", "values = [0.25]").replace("t_end = 1.0", "t_end = 3.0")
 
 
+def test_a_sweep_given_a_client_waits_on_that_client_not_the_default_one(tmp_path, client, monkeypatch):
+    """Another client left in the process (the default, its loop no longer running) made a sweep given
+    its own client wait for ever for results its workers had finished."""
+    import distributed.client
+    from tornado.ioloop import IOLoop
+    stale = IOLoop(make_current=False)     # never started: what a leaked client's stopped loop is
+    monkeypatch.setattr(distributed.client, "default_client", lambda: types.SimpleNamespace(loop=stale))
+    spec, out, counts = parse_spec(ONE), tmp_path / "out", {}
+    sweep = threading.Thread(target=lambda: counts.update(run_sweep(spec, out, client=client, progress=False)),
+                             daemon=True)
+    sweep.start()
+    sweep.join(timeout=60)
+    stale.close()
+    assert not sweep.is_alive(), f"the sweep still waits after 60 s: {_state(client)}"
+    assert (counts["done"], read_results(out)["status"].tolist()) == (1, ["done"])
+
+
+def _state(client) -> str:
+    """Where the sweep's tasks are, as the client, the scheduler and the workers see them."""
+    def on_scheduler(dask_scheduler):
+        return {key: (ts.state, ts.processing_on.address if ts.processing_on else None)
+                for key, ts in dask_scheduler.tasks.items()}
+    try:
+        return (f"client {({key: f.status for key, f in list(client.futures.items())})}; scheduler "
+                f"{client.run_on_scheduler(on_scheduler)}; workers "
+                f"{client.run(lambda dask_worker: {k: ts.state for k, ts in dask_worker.state.tasks.items()})}; "
+                f"their children {_children(list(client.run(os.getpid).values()))}")
+    except Exception as exc:   # the state is for the message only
+        return f"(state not available: {exc!r})"
+
+
 def _kill_case_processes_while_running(client, out, spec) -> None:
     """Run the sweep in a thread and SIGKILL (as the OOM killer does) every case process of the workers until
     its one case has come back."""
@@ -543,7 +575,7 @@ def _kill_case_processes_while_running(client, out, spec) -> None:
     sweep.start()
     deadline = time.monotonic() + 120.0
     while sweep.is_alive():
-        assert time.monotonic() < deadline, "the sweep did not record its killed case within 120 s"
+        assert time.monotonic() < deadline, f"the sweep did not record its killed case within 120 s: {_state(client)}"
         for pid in _children(workers):
             with contextlib.suppress(ProcessLookupError):
                 os.kill(pid, signal.SIGKILL)
@@ -551,8 +583,6 @@ def _kill_case_processes_while_running(client, out, spec) -> None:
     sweep.join()
 
 
-@pytest.mark.xfail(strict=False, reason="in the full suite its sweep has twice waited for a result that never "
-                                        "came (the worker had finished the killed case); being investigated")
 def test_a_case_whose_process_was_killed_runs_again_on_resume(tmp_path, client):
     """`kill -9` of a case's runner (what the OOM killer does) was recorded as a final failure: never run again."""
     spec, out = parse_spec(ONE), tmp_path / "out"

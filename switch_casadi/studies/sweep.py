@@ -661,7 +661,8 @@ def _run(client, spec: SweepSpec, todo, out: Path, counts: dict, progress: bool)
         case_of[future.key], pending[future.key] = case, future
         return future
 
-    queue = as_completed([submit(c) for c in itertools.islice(todo, window)])
+    # the client's own loop: the default client's (another one, perhaps no longer running) would never wake it
+    queue = as_completed([submit(c) for c in itertools.islice(todo, window)], loop=client.loop)
     writer = PartWriter(out, spec)
     bar = progress_bar(counts["cases"] - counts["skipped"], f"sweep {spec.name}", disable=not progress)
     try:
