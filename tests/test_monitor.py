@@ -84,10 +84,10 @@ def test_a_class_the_current_cannot_separate_is_ambiguous():
     from switch_casadi.monitor import FilterBank
     from switch_casadi.studies.faults import Structure
     m = SwitchModel(n_elements=8)                       # bars at the toe (node 8) and node 6
-    small = [h for h in hypotheses(m) if h.label in ("healthy", "stretcher_bar") or h.name == "obstruction 11 mm"]
+    small = [h for h in hypotheses(m) if h.label in ("healthy", "stretcher_bar", "obstruction")]
     bank = FilterBank(m, bank=small)
     assert bank.ambiguous == ("stretcher_bar", "lock")
-    assert bank.evidence["obstruction 11 mm"] > 50
+    assert bank.evidence["obstruction (gap tracked)"] > 15
     # the same evidence from the full model: the toe bar's loss moves the current by a few mA, and the
     # healthy machine's constants, unknown within the healthy filter's prior, take most of that up
     healthy = bank.filters[0]
@@ -132,14 +132,22 @@ def test_weak_supply_is_flagged_soon_after_switch_on(small_monitor, model):
     assert 0.1 < out["alarm_at_s"] < 0.1 + 0.1
 
 
-def test_obstruction_is_flagged_before_the_toe_would_reach_its_rail(model):
-    bank = [Hypothesis("healthy", "healthy"), Hypothesis("obstruction", "stone 9 mm", {"obstruction_gap": 0.009})]
-    monitor = Monitor(model, "normal", compiled=False, bank=bank)
-    rec, res = _recording(model, model.params.replace(obstruction_gap=0.009), t_end=4.5)
+@pytest.mark.parametrize("gap", [0.006, 0.009])
+def test_obstruction_is_flagged_before_the_toe_would_reach_its_rail_and_its_gap_found(model, gap):
+    stone = next(h for h in hypotheses(model) if h.label == "obstruction")    # one filter, the gap tracked
+    assert stone.changes["obstruction_gap"] != gap
+    monitor = Monitor(model, "normal", compiled=False, bank=[Hypothesis("healthy", "healthy"), stone])
+    rec, res = _recording(model, model.params.replace(obstruction_gap=gap), t_end=4.5)
     out = monitor.replay(rec)
     assert out["alarm_fault"] == "obstruction"
     assert res.events.obstruction_contact_at < out["alarm_at_s"] < res.events.obstruction_contact_at + 0.6
     assert res.events.closed_at is None
+    f, memory, at = monitor.bank.filters[1], monitor.memory, monitor.bank.layout.slices
+    log_sd = np.sqrt(memory[at["P1"]][-1])                  # the gap is the last tracked entry: P's last element
+    _, prior_sd = f.prior.log_moments()
+    found = f.base[-1] * np.exp(memory[at["z1"]][-1])
+    assert log_sd < prior_sd[-1] / 1.5                       # learnt from the stall: known to the toe's accuracy
+    assert abs(np.log(found / gap)) < 2 * log_sd            # and the stone within its band
 
 
 def test_update_refuses_bad_samples(small_monitor):

@@ -91,6 +91,23 @@ def test_noise_and_prior_settings_refuse_bad_values():
         Prior.healthy(L_m=(1.0, 0.1))
 
 
+def test_filter_holds_its_prior_as_the_log_normal_of_the_prior_moments():
+    from switch_casadi import SwitchModel
+    from switch_casadi.monitor.filter import HypothesisFilter
+    from switch_casadi.monitor.reduced import ReducedSwitch
+    model = SwitchModel(n_elements=8, bars=None)
+    prior = Prior.healthy(mu=(2.0, 0.6))
+    f = HypothesisFilter(ReducedSwitch(model), model.params, prior, NoiseSettings())
+    z, P = f.start()
+    theta = np.random.default_rng(5).multivariate_normal(z[f.nx:], P[f.nx:, f.nx:], 400_000)
+    ratio = np.exp(theta)                                   # the filter's parameters are exp(theta) times its own
+    np.testing.assert_allclose(ratio.mean(axis=0), prior.mean, rtol=3e-3)
+    np.testing.assert_allclose(ratio.std(axis=0), prior.sd, rtol=1e-2)
+    t = ca.SX.sym("t", f.nt)
+    p = np.asarray(ca.Function("p", [t], [f.parameters(t)])(np.zeros(f.nt)))
+    assert p.ravel()[model.parameters.index("mu")] == pytest.approx(model.params.mu)
+
+
 def test_step_is_second_order_and_l_stable():
     from switch_casadi.monitor.reduced import rosenbrock_step
     x = ca.SX.sym("x")

@@ -105,7 +105,7 @@ class FilterBank:
             key = id(m)
             if key not in reduced:
                 reduced[key] = ReducedSwitch(m, self.direction, n_elements)
-            self.filters.append(HypothesisFilter(reduced[key], self.baseline.replace(**h.changes), self.baseline,
+            self.filters.append(HypothesisFilter(reduced[key], self.baseline.replace(**h.changes),
                                                  h.prior, self.noise, self.signals))
         # classes whose physics does not act during a throw's travel share the healthy filter (hypotheses.SHARED)
         self.members = self.hypotheses + [Hypothesis(label, name) for label, name in SHARED.items() if label in known]
@@ -199,14 +199,16 @@ class FilterBank:
                            ["memory", "t", "V", "y", "mask"], ["memory_next", "out"])
 
     def _parameters(self, f: HypothesisFilter, z, P):
-        """PARAMETERS as a filter sees them (SI units): its estimates where it tracks them, else its
-        own values (standard deviation 0)."""
+        """PARAMETERS as a filter sees them (SI units): its estimates' means where it tracks them, else
+        its own values (standard deviation 0)."""
         values, sds = [], []
         for name in PARAMETERS:
             if name in f.prior.names:
                 j = f.prior.names.index(name)
-                values.append(z[f.nx + j] * f.base[j])
-                sds.append(ca.sqrt(P[f.nx + j, f.nx + j]) * f.base[j])
+                var = P[f.nx + j, f.nx + j]                  # theta = ln(ratio): the log-normal's moments
+                mean = ca.exp(z[f.nx + j] + var / 2) * f.base[j]
+                values.append(mean)
+                sds.append(mean * ca.sqrt(ca.expm1(var)))
             else:
                 values.append(float(f.p_values[f.reduced.model.parameters.index(name)]))
                 sds.append(0.0)

@@ -1,9 +1,12 @@
 """One hypothesis's extended Kalman filter on the reduced model, as one CasADi Function per sample.
 
 The filter's state is the reduced model's (reduced.ReducedSwitch) augmented with the slowly
-varying parameters it tracks (``TRACKED``), each as its ratio theta to the baseline value, a
-random walk. Between samples (h seconds, the supply held at the sample's value) x steps by ROS2
-(reduced.rosenbrock_step) and the covariance by that step's Jacobian:
+varying parameters it tracks (``TRACKED``), each as theta, the logarithm of its ratio to the
+hypothesis's value, a random walk. A constant that enters as a product with a state (K_e omega,
+K_t i) drifts, held as the ratio itself, with the current's noise: the noise pushes K_e up and the
+toe behind (docs/monitor.md); its logarithm drifts far less. Between samples (h seconds, the
+supply held at the sample's value) x steps by reduced.rosenbrock_step and the covariance by that
+step's Jacobian:
 
     F  = [[dx+/dx, dx+/dtheta], [0, I]],   P+ = F P F' + h Q
 
@@ -26,6 +29,7 @@ from .reduced import MEASURED, ReducedSwitch, rosenbrock_step
 # healthy machine's spread about its file; a fault hypothesis widens its own (PARAMETERS: all the monitor reports)
 TRACKED = (("mu", 0.06), ("E", 0.03), ("K_e", 0.03), ("K_t", 0.02), ("R_m", 0.03), ("J_m", 0.03))
 PARAMETERS = ("mu", "E", "K_e", "K_t", "R_m", "J_m")
+TRACKABLE = (*PARAMETERS, "obstruction_gap", "obstruction_gap_b")    # and an obstruction's hypothesis its stone
 # signals each filter reports with a standard deviation, and how they are named in the output vector
 REPORTED = ("toe_a", "toe_b", "actuator_force")
 
@@ -67,7 +71,7 @@ class NoiseSettings:
 @dataclass(frozen=True)
 class Prior:
     """The tracked parameters (names) and their prior: mean and standard deviation of each one's
-    ratio to the baseline value."""
+    ratio to the hypothesis's value (the filter holds it as the log-normal of these moments)."""
 
     names: tuple
     mean: tuple
@@ -78,11 +82,17 @@ class Prior:
         """TRACKED at the baseline, with some moved or added: {name: (mean ratio, sd ratio)}."""
         table = {name: (1.0, sd) for name, sd in TRACKED}
         for name, value in changes.items():
-            if name not in PARAMETERS:
-                raise ParameterError(f"tracked parameter {name!r} is not one of {', '.join(PARAMETERS)}")
+            if name not in TRACKABLE:
+                raise ParameterError(f"tracked parameter {name!r} is not one of {', '.join(TRACKABLE)}")
             table[name] = value
-        names = tuple(n for n in PARAMETERS if n in table)
+        names = tuple(n for n in TRACKABLE if n in table)
         return cls(names, tuple(table[n][0] for n in names), tuple(table[n][1] for n in names))
+
+    def log_moments(self) -> tuple[np.ndarray, np.ndarray]:
+        """Mean and standard deviation of ln(ratio) for the log-normal with the prior's mean and sd."""
+        mean, sd = np.array(self.mean, dtype=float), np.array(self.sd, dtype=float)
+        var = np.log1p((sd / mean) ** 2)
+        return np.log(mean) - var / 2, np.sqrt(var)
 
 
 class HypothesisFilter:
@@ -93,22 +103,22 @@ class HypothesisFilter:
     MEASURED, in that order); reported = REPORTED at the updated state.
     """
 
-    def __init__(self, reduced: ReducedSwitch, params, baseline, prior: Prior, noise: NoiseSettings,
+    def __init__(self, reduced: ReducedSwitch, params, prior: Prior, noise: NoiseSettings,
                  signals: tuple[str, ...] = ("current",)):
         self.reduced, self.prior, self.noise, self.signals = reduced, prior, noise, check_signals(signals)
         model = reduced.model
         self.p_values = model.parameter_vector(params)
-        self.base = np.array([getattr(baseline, name) for name in prior.names])
+        self.base = np.array([getattr(params, name) for name in prior.names])
         self.index = [model.parameters.index(name) for name in prior.names]
         self.nx, self.nt = reduced.nx, len(prior.names)
         self.nz = self.nx + self.nt
         self.step = self._build()
 
     def parameters(self, theta):
-        """The full parameter vector with the tracked ones at theta times the baseline."""
+        """The full parameter vector with the tracked ones at exp(theta) times their value."""
         p = ca.SX(ca.DM(self.p_values))
         for j, i in enumerate(self.index):
-            p[i] = theta[j] * self.base[j]
+            p[i] = ca.exp(theta[j]) * self.base[j]
         return p
 
     def _build(self) -> ca.Function:
@@ -141,8 +151,8 @@ class HypothesisFilter:
         toe_gain = np.max(np.abs(red.phi[[red.model.mesh.dof(b, red.model.n_elements) for b in ("A", "B")]]), axis=0)
         var_x = np.r_[np.full(r, (self.noise.toe_start / np.max(toe_gain)) ** 2), np.full(r, 1e-12),
                       np.full(red.nx - 2 * r, 1e-6)]
-        P0 = np.diag(np.r_[var_x, np.square(self.prior.sd)])
-        return np.r_[x0, self.prior.mean], P0
+        mean, sd = self.prior.log_moments()
+        return np.r_[x0, mean], np.diag(np.r_[var_x, sd**2])
 
 
 def ekf_step_function(z, u, nx: int, f, measured, reported, q, r, timing: float = 0.0, relative=None) -> ca.Function:

@@ -2,8 +2,8 @@
 
 Each class of ``studies.faults`` becomes one or more hypotheses on the monitored machine's own
 structure: a parameter fault as a tracked parameter whose prior covers the library's severities
-(chair friction mu, blade stiffness E), an obstruction at each of a grid of gaps before the
-closing rail, a stretcher-bar fault as the model without that bar (loose bars, which lag, look
+(chair friction mu, blade stiffness E; an obstruction's gap before the closing rail, the same
+way), a stretcher-bar fault as the model without that bar (loose bars, which lag, look
 like it), a failed drive (machines with several) as the model with that drive's
 supply lost. The supply and lock classes have no filter of their own (SHARED): the supply is an
 input, so its evidence is the recorded voltage's level (bank.py), and the lock brakes only a
@@ -21,11 +21,14 @@ from ..studies.faults import FAULTS
 from ..variants import FailedDriveModel
 from .filter import Prior
 
-OBSTRUCTION_GAPS_M = (0.004, 0.007, 0.011)   # stones before the closing rail, the monitor's grid
 # classes that share the healthy filter, with why: what tells them apart is not in the dynamics of a throw
 SHARED = {"supply": "weak supply",     # the supply is an input: its evidence is the recorded level (bank.py)
           "lock": "weak lock"}         # the lock brakes only back-drive, after cut-off
 OWN_EVIDENCE = ("supply",)             # shared classes the bank weighs by evidence of their own
+# The stone's contact in its hypothesis: in series with the linkage (K_b) the drive feels it 3 % softer than
+# a rigid one, and the filter's linearisation holds over the toe's uncertainty of a millimetre or two, which a
+# 1e9 N/m stone turns into a meganewton: a filter whose toe met its stone that early would lose all weight.
+STONE_OVER_LINKAGE = 30.0
 
 
 @dataclass(frozen=True)
@@ -54,8 +57,7 @@ def hypotheses(model: SwitchModel, direction="normal") -> list[Hypothesis]:
     out = [Hypothesis("healthy", "healthy")]
     out.append(_tracked("chair_friction", "mu", model))
     out.append(_tracked("blade_stiffness", "E", model))
-    out += [Hypothesis("obstruction", f"obstruction {1e3 * gap:g} mm", {d.obstruction: gap})
-            for gap in OBSTRUCTION_GAPS_M]
+    out.append(_obstruction(model, d))
     out += _bars_lost(model)
     if len(model.actuators) > 1:
         out += [Hypothesis("actuator", f"drive {j} failed", model=_failed(model, j))
@@ -70,6 +72,18 @@ def _tracked(label: str, name: str, model: SwitchModel) -> Hypothesis:
     ratios = np.array(levels) / base
     spread = max(float(np.std(ratios)), float(ratios.mean() - 1) / 2)
     return Hypothesis(label, f"{label} ({name} tracked)", prior=Prior.healthy(**{name: (float(ratios.mean()), spread)}))
+
+
+def _obstruction(model: SwitchModel, d) -> Hypothesis:
+    """A stone in the closing blade's gap, its distance to the rail tracked, the prior spanning the library's
+    stones beyond the detection gap (a thinner one lets the detection contact make, as in a healthy throw),
+    its contact STONE_OVER_LINKAGE times as stiff as the drive's linkage it is in series with."""
+    levels = np.array([level["obstruction_gap"] for f in FAULTS.values() if f.label == "obstruction"
+                       for level in f.levels if level["obstruction_gap"] > model.params.detection_gap])
+    gap = float(levels.mean())
+    stiffness = min(model.params.K_obstruction, STONE_OVER_LINKAGE * model.params.K_b)
+    return Hypothesis("obstruction", "obstruction (gap tracked)", {d.obstruction: gap, "K_obstruction": stiffness},
+                      prior=Prior.healthy(**{d.obstruction: (1.0, float(levels.std()) / gap)}))
 
 
 def _bars_lost(model: SwitchModel) -> list[Hypothesis]:
