@@ -42,7 +42,7 @@ class BankSettings:
     the sampling rate (Hz) at which a class must be separable from healthy to raise an alarm."""
 
     prior_healthy: float = 0.8
-    forgetting_rate: float = 0.1
+    forgetting_rate: float = 0.02      # a fault gaining 1 nat/s can still reach 1 - 0.02 * 0.8 = 0.98
     alarm_probability: float = 0.9
     alarm_hold_s: float = 0.03
     rated_voltage: float = 120.0
