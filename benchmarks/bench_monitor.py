@@ -122,6 +122,20 @@ class Linearised:
         unknown = 0.5 * (d @ d - d @ S @ np.linalg.solve(small, S.T @ d)) / NOISE_A**2
         return float(np.sqrt(np.mean(d**2))), float(np.max(np.abs(d))), float(known), float(unknown)
 
+    def recording_evidence(self, rate, rec, other, until):
+        """The log-likelihood ratio of ``rec``'s current between the throw ``other`` (a fault at a known
+        severity, the defaults otherwise) and the nominal one, the constants marginalised over PERTURBED
+        (first order), from switch-on to the earlier detection or ``until``: what this recording carries."""
+        base, sens = self.at(rate)
+        w = self.travel(rate, other) & (base.t <= until)
+        y = np.asarray(rec["current"])[: len(base.t)][w]
+        S = sens["current"][w]
+        small = NOISE_A**2 * np.eye(S.shape[1]) + S.T @ S
+
+        def quad(r):
+            return (r @ r - r @ S @ np.linalg.solve(small, S.T @ r)) / NOISE_A**2
+        return 0.5 * float(quad(y - np.asarray(base["current"])[w]) - quad(y - np.asarray(other["current"])[w]))
+
     def best_estimate(self, rate, rec, res):
         """The first-order Bayes estimate of the constants (in prior standard deviations) from the
         recorded current over travel; the toes it gives against the truth: (RMS error (m), 2-sigma coverage)."""
@@ -170,10 +184,12 @@ def healthy_runs(monitor, model, n, rng, lin):
         travel = (res.t >= ev.switched_on_at) & (res.t <= (ev.detected_at or res.t[-1]))
         err = {b: out[b] - res[b] for b in ("toe_a", "toe_b")}
         cover = np.mean([np.abs(err[b][travel]) <= 2 * out[f"{b}_sd"][travel] for b in ("toe_a", "toe_b")])
+        band = np.median(np.r_[out["toe_a_sd"][travel], out["toe_b_sd"][travel]])
         best_rms, best_cover = lin.best_estimate(rate, rec, res)
         rows.append({"rate_hz": rate, "toe_a_rms_mm": 1e3 * float(np.sqrt(np.mean(err["toe_a"][travel] ** 2))),
                      "toe_b_rms_mm": 1e3 * float(np.sqrt(np.mean(err["toe_b"][travel] ** 2))),
-                     "coverage_2sd": float(cover), "alarm_at_s": out["alarm_at_s"], "alarm_fault": out["alarm_fault"],
+                     "coverage_2sd": float(cover), "toe_sd_median_mm": 1e3 * float(band),
+                     "alarm_at_s": out["alarm_at_s"], "alarm_fault": out["alarm_fault"],
                      "p_healthy_end": float(out["p_healthy"][-1]),
                      "best_rms_mm": 1e3 * best_rms, "best_coverage_2sd": best_cover,
                      "params": {k: getattr(params, k) for k in PERTURBED}})
@@ -183,8 +199,9 @@ def healthy_runs(monitor, model, n, rng, lin):
     return rows, times
 
 
-def fault_runs(monitors, model, repeats, rng):
-    """monitors: {signals beside the current: Monitor}."""
+def fault_runs(monitors, model, repeats, rng, lin):
+    """monitors: {signals beside the current: Monitor}; a dry-chair row has the evidence its recording
+    carries (Linearised.recording_evidence, the severity known) up to the motor's cut-off."""
     rows, times = [], []
     for c, (name, label, structure, changes, voltage, extra) in enumerate(FAULT_CASES):
         plant = structure.build(model.params) if structure else model
@@ -196,7 +213,12 @@ def fault_runs(monitors, model, repeats, rng):
             ev = res.events
             onset = ev.obstruction_contact_at if label == "obstruction" else ev.switched_on_at
             at = out["alarm_at_s"]
-            rows.append({"case": name, "class": label, "rate_hz": rate, "alarm_at_s": at,
+            evidence = None
+            if label == "chair_friction":
+                nominal = simulate(model, voltage=120.0, t_step=0.3, t_end=4.5, dt=1.0 / rate,
+                                   params=model.params.replace(**changes))
+                evidence = lin.recording_evidence(rate, rec, nominal, ev.motor_off_at)
+            rows.append({"evidence_nats": evidence, "case": name, "class": label, "rate_hz": rate, "alarm_at_s": at,
                          "alarm_fault": out["alarm_fault"],
                          "onset_s": onset, "motor_off_s": ev.motor_off_at, "off_reason": ev.off_reason,
                          "right_class": out["alarm_fault"] == label,
@@ -296,7 +318,7 @@ def main(argv=None) -> int:
     lin = Linearised(model)
     healthy, times = healthy_runs(monitor, model, args.healthy, rng, lin)
     with_toe = Monitor(model, "normal", signals=("current", "toe_b"))
-    faults, fault_times = fault_runs({(): monitor, ("toe_b",): with_toe}, model, args.faults, rng)
+    faults, fault_times = fault_runs({(): monitor, ("toe_b",): with_toe}, model, args.faults, rng, lin)
     allt = np.concatenate([cpu for cpu, _ in times + fault_times]) * 1e6
     wall = np.concatenate([w for _, w in times + fault_times]) * 1e6
     rec, _ = throw(model, model.params, 120.0, 1000.0, rng, 1.0)
@@ -341,11 +363,14 @@ def markdown_tables(results: dict | None = None) -> dict[str, str]:
     rms = [max(row["toe_a_rms_mm"], row["toe_b_rms_mm"]) for row in h]
     alarms = sum(row["alarm_at_s"] is not None for row in h)
     worst = int(np.argmax(rms))
+    band = np.median([row["toe_sd_median_mm"] for row in h])
     healthy = ("| estimate | toe RMS error in travel, mm (all / median / worst) "
-               "| 2-sigma coverage (all / median / worst) | recordings with an alarm |\n|---|---|---|---|\n"
-               f"| the monitor, {len(h)} recordings | {stats(rms, [row['coverage_2sd'] for row in h])} | {alarms} |\n"
+               "| 2-sigma coverage (all / median / worst) | toe standard deviation in travel, mm (median) "
+               "| recordings with an alarm |\n|---|---|---|---|---|\n"
+               f"| the monitor, {len(h)} recordings | {stats(rms, [row['coverage_2sd'] for row in h])} "
+               f"| {band:.2f} | {alarms} |\n"
                f"| first-order Bayes estimate from the current, the same recordings "
-               f"| {stats([row['best_rms_mm'] for row in h], [row['best_coverage_2sd'] for row in h])} | |\n\n"
+               f"| {stats([row['best_rms_mm'] for row in h], [row['best_coverage_2sd'] for row in h])} | | |\n\n"
                "*All: the recordings pooled (each weighted alike); a recording's error is the larger of its two toes'. "
                "First-order Bayes estimate: the constants estimated from the whole throw's current, linearised "
                "about the defaults, under the recordings' own prior (a reference computed from the full model alone). "
@@ -353,16 +378,21 @@ def markdown_tables(results: dict | None = None) -> dict[str, str]:
                f"{rms[worst]:.2f} mm, coverage {h[worst]['coverage_2sd']:.3f}; the reference on it: "
                f"{h[worst]['best_rms_mm']:.2f} mm, coverage {h[worst]['best_coverage_2sd']:.3f}.*\n\n{prov}")
     lines = ["| fault | rate, Hz | alarm class | alarm at, s | onset, s | latency, ms | motor off, s "
-             "| right class before cut-off |",
-             "|---|---|---|---|---|---|---|---|"]
+             "| right class before cut-off | evidence in the recording, nats |",
+             "|---|---|---|---|---|---|---|---|---|"]
     for row in r["faults"]:
         lat = "-" if row["latency_s"] is None else f"{1e3 * row['latency_s']:.0f}"
         at = "-" if row["alarm_at_s"] is None else f"{row['alarm_at_s']:.3f}"
         off = "-" if row["motor_off_s"] is None else f"{row['motor_off_s']:.3f}"
         onset = "-" if row["onset_s"] is None else f"{row['onset_s']:.3f}"
+        nats = "-" if row.get("evidence_nats") is None else f"{row['evidence_nats']:.1f}"
         lines.append(f"| {row['case']} | {row['rate_hz']:g} | {row['alarm_fault'] or 'none'} | {at} | {onset} | {lat} "
-                     f"| {off} | {'yes' if row['before_cutoff'] and row['right_class'] else 'no'} |")
-    faults = "\n".join(lines) + f"\n\n{prov}"
+                     f"| {off} | {'yes' if row['before_cutoff'] and row['right_class'] else 'no'} | {nats} |")
+    needed = {row["class"]: row["needed_nats"] for row in r["observability"]}
+    faults = ("\n".join(lines) + "\n\n*Evidence in the recording (dry chairs): the log-likelihood ratio of its "
+              "current up to the cut-off between the fault at its severity and healthy, the constants marginalised "
+              "over the recordings' own spread, to first order (the full model alone, none of the monitor's code); "
+              f"the alarm needs {needed['chair_friction']:.1f} nats.*\n\n{prov}")
     t = r["timing"]
     timing = ("| step | CPU per sample, us (median) | p99 | max |\n|---|---|---|---|\n"
               f"| compiled C, {t['filters']} filters of {t['filter_states']} states | {t['per_sample_us_median']:.0f} "
