@@ -73,12 +73,11 @@ def serial(cases, throw) -> tuple[float, list[float]]:
 
 def on_dask(client, cases, throw) -> tuple[float, list[float]]:
     """Wall time of the batch on the client's workers, and each case's time inside its worker."""
-    from distributed import wait
     futures = client.map(run_case_limited, cases, throw=throw, timeout=CASE_TIMEOUT_S, pure=False)
     start = time.perf_counter()
-    wait(futures)
+    results = client.gather(futures)   # this client's own (distributed.wait would use the default client)
     wall = time.perf_counter() - start
-    rows = [f.result()[0] for f in futures]
+    rows = [row for row, _ in results]
     assert all(r["status"] == "done" for r in rows), [r["error"] for r in rows if r["status"] != "done"]
     return wall, [r["case_wall_s"] for r in rows]
 
@@ -100,9 +99,9 @@ def runner_round_trip(calls: int = 500) -> float:
 
 def warm(client, cases, throw, workers: int) -> None:
     """One case per worker first, so every worker has built its model and integrators."""
-    from distributed import wait
     for address in list(client.scheduler_info()["workers"])[:workers]:
-        wait(client.submit(run_case_limited, cases[0], throw, timeout=CASE_TIMEOUT_S, pure=False, workers=[address]))
+        client.gather(client.submit(run_case_limited, cases[0], throw, timeout=CASE_TIMEOUT_S, pure=False,
+                                    workers=[address]))
 
 
 def measure(cases, throw, repeats: int) -> tuple[dict, dict]:

@@ -131,19 +131,19 @@ class Integrator:
     size); options: CasADi integrator options on top; compiled: the DAE as generated C (idas);
     energy: how the energy terms are integrated ("controlled", "uncontrolled", "off": module doc).
     Safe to share between threads: each call reuses the same input and output buffers, so calls
-    from several threads take turns (a lock). That costs little throughput: CasADi holds Python's
-    GIL through a call, so threads never run two calls at once even with an Integrator each
-    (docs/performance.md, Threads); processes run side by side.
+    from several threads take turns (a lock). CasADi releases Python's GIL during a call, so
+    threads with an Integrator each run side by side (docs/performance.md, Threads).
     """
 
     @classmethod
     def shared(cls, model: SwitchModel, solver: str = "idas", rtol: float = 1e-6, atol: float = 1e-6) -> Integrator:
-        """The Integrator of these settings that every caller without one of its own shares, kept with
-        the model: built on first use (about 0.25 s at 20 elements), its CasADi integrators then serve
-        every later throw. Threads that share it take turns (see the class doc)."""
+        """The Integrator of these settings that every caller in this thread without one of its own
+        shares, kept with the model: built on first use (about 0.25 s at 20 elements), its CasADi
+        integrators then serve every later throw. One per thread, so that threads throw side by side
+        instead of taking turns (see the class doc)."""
         with _SHARED_LOCK:
             shared = vars(model).setdefault("_shared_integrators", {})
-            key = (solver, rtol, atol)
+            key = (solver, rtol, atol, threading.get_ident())
             if key not in shared:
                 shared[key] = cls(model, solver, rtol, atol)
             return shared[key]

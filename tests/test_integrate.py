@@ -1,5 +1,7 @@
 """The integrator's internals against plain CasADi calls: same solution, fewer costs, same failures."""
 
+import threading
+
 import casadi as ca
 import numpy as np
 import pytest
@@ -212,6 +214,11 @@ def test_simulate_without_an_integrator_shares_one_per_model_and_settings():
     shared = Integrator.shared(model)
     assert Integrator.shared(model) is shared and Integrator.shared(model, rtol=1e-8) is not shared
     assert Integrator.shared(SwitchModel(n_elements=4)) is not shared        # kept with its model
+    in_thread = []
+    other = threading.Thread(target=lambda: in_thread.extend([Integrator.shared(model), Integrator.shared(model)]))
+    other.start()
+    other.join()
+    assert in_thread[0] is in_thread[1] and in_thread[0] is not shared       # one per thread: no turns to take
     first = simulate(model, t_end=5.0)
     calls = shared.stats["calls"]
     again = simulate(model, t_end=5.0, params=model.params.replace(mu=0.3))
@@ -384,8 +391,8 @@ def test_buffered_accelerations_match_the_model(model, throw):
 
 @pytest.mark.parametrize("shared", [True, False], ids=["simulate-default", "one-explicit-integrator"])
 def test_threads_on_one_model_give_the_serial_results(shared):
-    """Two threads throwing on one model, through the integrator simulate() shares or through one
-    Integrator handed to both (its CasADi buffers are its own: the calls take turns), get exactly
+    """Two threads throwing on one model, through the integrators simulate() keeps (one per thread) or
+    through one Integrator handed to both (its CasADi buffers are its own: the calls take turns), get exactly
     what the same throws give one after the other; without the turns the first such run crashed."""
     from concurrent.futures import ThreadPoolExecutor
     model = SwitchModel(n_elements=6)

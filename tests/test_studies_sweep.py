@@ -200,9 +200,15 @@ def test_missing_optional_packages_are_named():
         require("no_such_package_xyz")
 
 
-def test_bad_scheduler_address_is_one_clear_error():
-    with pytest.raises(ParameterError, match="cannot connect"), dask_client("tcp://127.0.0.1:9", timeout=0.5):
+@pytest.mark.parametrize("address", ["tcp://127.0.0.1:9", "not a url"])
+def test_bad_scheduler_address_is_one_clear_error(address):
+    """... and leaves no half-made client behind as the process's default: "not a url" left one, whose
+    loop stopped once it was collected, and a later sweep waited on that loop for ever."""
+    from distributed.client import _get_global_client
+    before = _get_global_client()
+    with pytest.raises(ParameterError, match="cannot connect"), dask_client(address, timeout=0.5):
         pass
+    assert _get_global_client() is before
 
 
 def test_commands_without_the_optional_packages_say_what_to_install(tmp_path, monkeypatch, capsys):

@@ -506,13 +506,14 @@ def dask_client(scheduler: str | None = None, workers: int | None = None, timeou
     The local workers (and their case processes) ignore SIGINT, so Ctrl-C at a terminal, which
     reaches the whole process group, is met by this process alone: on it the case processes are
     killed and the cluster closed within CLOSE_TIMEOUT_S (_abandon), so an interrupted sweep ends
-    in seconds whatever its cases are doing.
+    in seconds whatever its cases are doing. The client is not made the process's default: a
+    caller's own default client stays the default, and a failed connection leaves nothing behind.
     """
     require("distributed")
     from distributed import Client, LocalCluster
     if scheduler:
         try:
-            client = Client(scheduler, timeout=f"{timeout}s")
+            client = Client(scheduler, timeout=f"{timeout}s", set_as_default=False)
         except (OSError, TimeoutError, ValueError) as exc:   # ValueError: not an address at all
             raise ParameterError(f"--scheduler {scheduler!r}: cannot connect ({exc})") from None
         with client:
@@ -524,7 +525,7 @@ def dask_client(scheduler: str | None = None, workers: int | None = None, timeou
                                silence_logs=40, preload=[PRELOAD])
         try:
             release()   # a Ctrl-C pressed while the workers started is answered here
-            client = Client(cluster)
+            client = Client(cluster, set_as_default=False)
         except BaseException:
             _abandon(cluster, None)
             raise
