@@ -28,7 +28,7 @@ Timing: rounds interleave the solvers (the order rotates each round), each figur
 default are reported, wall and process CPU time (CPU time is what other processes on a shared
 machine inflate least). Counts per run: steps, residual and Jacobian evaluations, Newton iterations
 and linear-solver setups (a Jacobian and an LU each), as each solver reports them. A threads section
-measures two threads throwing on one model, with one Integrator each or sharing one. Thread pools
+measures two threads throwing on one model: one Integrator each, sharing one, or simulate()'s own. Thread pools
 are pinned to one thread (OMP, OpenBLAS, MKL: the script runs itself again with them set); the load is recorded with the
 provenance.
 """
@@ -353,8 +353,9 @@ def bench_case(phase: Phase, reference: np.ndarray, rtol: float, rounds: int, re
 
 
 def bench_threads(n_elements: int = 20, throws: int = 3, rounds: int = 3) -> dict:
-    """Two threads throwing on one model (one Integrator each, or sharing one) against the same throws
-    one after the other: CasADi holds the GIL through a call, so threads add no throughput."""
+    """Two threads throwing on one model (one Integrator each, sharing one, or simulate()'s default)
+    against the same throws one after the other: CasADi releases the GIL during a call, so threads
+    with their own integrators run side by side while one shared Integrator takes its calls in turn."""
     model = SwitchModel(n_elements=n_elements)
     own, shared = Integrator(model), Integrator(model)
     for integ in (*[own, shared], Integrator(model)):
@@ -363,6 +364,13 @@ def bench_threads(n_elements: int = 20, throws: int = 3, rounds: int = 3) -> dic
     def work(integ):
         for _ in range(throws):
             simulate(model, integrator=integ)
+
+    def warm_default():   # each thread's own default integrator, built before the timing
+        pool = [threading.Thread(target=simulate, args=(model,)) for _ in range(2)]
+        for th in pool:
+            th.start()
+        for th in pool:
+            th.join()
 
     def two_threads(a, b):
         pool = [threading.Thread(target=work, args=(i,)) for i in (a, b)]
@@ -375,7 +383,7 @@ def bench_threads(n_elements: int = 20, throws: int = 3, rounds: int = 3) -> dic
 
     other = Integrator(model)
     simulate(model, integrator=other)
-    times = {"serial": [], "threads_own_integrators": [], "threads_one_shared": []}
+    times = {"serial": [], "threads_own_integrators": [], "threads_one_shared": [], "threads_default": []}
     for _ in range(rounds):
         start = time.perf_counter()
         work(own)
@@ -383,10 +391,13 @@ def bench_threads(n_elements: int = 20, throws: int = 3, rounds: int = 3) -> dic
         times["serial"].append(time.perf_counter() - start)
         times["threads_own_integrators"].append(two_threads(own, other))
         times["threads_one_shared"].append(two_threads(shared, shared))
+        warm_default()   # thread identities are reused, so a new pair may need its integrators built
+        times["threads_default"].append(two_threads(None, None))
     med = {k: statistics.median(v) for k, v in times.items()}
     return {"elements": n_elements, "throws_per_thread": throws, **{f"{k}_s": v for k, v in med.items()},
             "speedup_own_integrators": med["serial"] / med["threads_own_integrators"],
-            "speedup_one_shared": med["serial"] / med["threads_one_shared"]}
+            "speedup_one_shared": med["serial"] / med["threads_one_shared"],
+            "speedup_default": med["serial"] / med["threads_default"]}
 
 
 # ---------------------------------------------------------------- tables
@@ -443,6 +454,8 @@ def markdown_tables(results: dict | None = None) -> dict[str, str]:
             f"| two threads, an Integrator each | {t['threads_own_integrators_s']:.2f} | "
             f"{t['speedup_own_integrators']:.2f} |",
             f"| two threads sharing one Integrator | {t['threads_one_shared_s']:.2f} | {t['speedup_one_shared']:.2f} |",
+            f"| two threads calling simulate() without an integrator | {t['threads_default_s']:.2f} | "
+            f"{t['speedup_default']:.2f} |",
             "", line])
     return tables
 
