@@ -253,7 +253,7 @@ def estimator_costs(monitor, rec):
     vm_s = np.median(out["per_sample_s"])
     f = monitor.bank.filters[0]
     fun = ca.Function("f", [f.reduced.x, f.reduced.V], [ca.substitute(f.reduced.f, f.reduced.p, ca.DM(f.p_values))])
-    ekf, model, n = f.step.n_instructions(), fun.n_instructions(), f.nz
+    ekf, model, n = f.predict.n_instructions() + f.update.n_instructions(), fun.n_instructions(), f.nz
     # an unscented step: 2n + 1 model evaluations, the Cholesky factor, the sigma points' covariance
     ukf = (2 * n + 1) * model + n**3 // 3 + 2 * (2 * n + 1) * n * n
     return {"vm_per_sample_us_median": 1e6 * float(vm_s), "filters": len(monitor.bank.filters), "filter_states": n,

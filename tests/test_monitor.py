@@ -150,8 +150,51 @@ def test_obstruction_is_flagged_before_the_toe_would_reach_its_rail_and_its_gap_
     assert abs(np.log(found / gap)) < 2 * log_sd            # and the stone within its band
 
 
+def _replaced(rec, **signals) -> Recording:
+    return Recording(rec.t, {**rec.signals, **signals}, rec.units, "changed")
+
+
+def test_a_sample_no_hypothesis_explains_is_set_aside_as_a_missing_one_would_be(small_monitor, model):
+    """One 500 A current sample on a healthy throw raised a chair-friction alarm: it is now an outlier,
+    and the monitor goes on exactly as if that sample had no current."""
+    rec, _ = _recording(model)
+    k = len(rec.t) // 2
+    spiked, missing = rec["current"].copy(), rec["current"].copy()
+    spiked[k], missing[k] = 500.0, math.nan
+    a, b = small_monitor.replay(_replaced(rec, current=spiked)), small_monitor.replay(_replaced(rec, current=missing))
+    assert np.flatnonzero(a["outlier"]).tolist() == [k] and not np.any(b["outlier"])
+    for name in ("toe_a", "toe_a_sd", "load", "p_healthy", "p_obstruction", "mu", "alarm"):
+        np.testing.assert_array_equal(a[name], b[name])
+    assert a["alarm_at_s"] is None
+
+
+def test_a_run_of_outliers_is_taken_in_once_it_has_lasted_the_hold(small_monitor, model):
+    """A machine the bank does not explain (here +20 A from 0.6 s on) is not set aside for ever: after
+    outlier_hold_s its samples reach the filters and the probabilities."""
+    rec, _ = _recording(model)
+    start = int(np.searchsorted(rec.t, 0.6))
+    shifted = rec["current"].copy()
+    shifted[start:] += 20.0
+    out = small_monitor.replay(_replaced(rec, current=shifted))
+    hold = small_monitor.bank.settings.outlier_hold_s
+    held = int(np.ceil(hold * 250.0 - 1e-9))                    # samples 4 ms apart until the run has lasted it
+    assert out["outlier"][start - 1] == 0 and np.all(out["outlier"][start:start + held] == 1)
+    assert out["outlier"][start + held] == 0                    # taken in
+
+
+def test_a_recording_that_starts_with_the_supply_on_is_refused(small_monitor, model):
+    """A recording begun mid-throw (the motor fed, the toe on its way) raised a chair-friction alarm: the
+    filters start at rest, so the first sample must come before the switch-on."""
+    rec, _ = _recording(model)
+    late = rec.t >= 0.5
+    with pytest.raises(ParameterError, match="pre-trigger"):
+        small_monitor.replay(Recording(rec.t[late], {k: v[late] for k, v in rec.signals.items()}, rec.units, "r"))
+
+
 def test_update_refuses_bad_samples(small_monitor):
     small_monitor.reset()
+    with pytest.raises(ParameterError, match="before its switch-on"):
+        small_monitor.update(0.0, 120.0, 0.3)                  # a throw's first sample with the motor fed
     est = small_monitor.update(0.0, 0.0, 0.0)
     assert sum(est.probabilities.values()) == pytest.approx(1.0)
     assert est.alarm is False and est.alarm_class is None
@@ -206,11 +249,12 @@ def test_cli_replays_a_recording_and_writes_the_timeline(tmp_path, capsys, model
     assert info["ambiguous_with_healthy"] == ["stretcher_bar", "lock"]
     assert 0 < info["per_sample_us_median"] <= info["per_sample_us_max"]
     header = out.read_text().splitlines()[0].split(",")
-    assert header[:7] == ["t [s]", "toe_a_est [m]", "toe_a_sd [m]", "toe_b_est [m]", "toe_b_sd [m]", "load_est [N]",
-                          "alarm"]
-    assert {"p_healthy", "p_obstruction", "p_supply", "p_chair_friction"} <= set(header[7:])
+    assert header[:8] == ["t [s]", "toe_a_est [m]", "toe_a_sd [m]", "toe_b_est [m]", "toe_b_sd [m]", "load_est [N]",
+                          "alarm", "outlier"]
+    assert {"p_healthy", "p_obstruction", "p_supply", "p_chair_friction"} <= set(header[8:])
     rows = np.loadtxt(out, delimiter=",", skiprows=1)
-    np.testing.assert_allclose(rows[:, 7:].sum(axis=1), 1.0, atol=1e-6)
+    np.testing.assert_allclose(rows[:, 8:].sum(axis=1), 1.0, atol=1e-6)
+    assert info["outliers"] == 0 and not np.any(rows[:, 7])
     assert (tmp_path / "t.png").stat().st_size > 0
 
 

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from switch_casadi.errors import ParameterError
-from switch_casadi.monitor.filter import TRACKED, NoiseSettings, Prior, ekf_step_function
+from switch_casadi.monitor.filter import TRACKED, NoiseSettings, Prior, ekf_functions
 
 # a damped oscillator driven by u, with one random-walk parameter b scaling the input
 A = np.array([[0.0, 1.0], [-40.0, -3.0]])
@@ -20,7 +20,12 @@ def _linear_step():
     z, u = ca.SX.sym("z", 3), ca.SX.sym("u")
     f = ca.mtimes(A, z[:2]) + B * 0.5 * u       # b does not enter: the filter is exactly linear
     outputs = ca.mtimes(C, z)
-    return ekf_step_function(z, u, 2, f, outputs, z[0], Q, R)
+    predict, update = ekf_functions(z, u, 2, f, outputs, z[0], Q, R)
+
+    def step(z, P, u, h, y, mask):
+        z_pred, P_pred, y_hat, H, r = predict(z, P, u, h)
+        return update(z_pred, P_pred, u, y_hat, H, r, y, mask)
+    return step
 
 
 def _transition(h):

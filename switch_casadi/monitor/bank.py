@@ -11,6 +11,12 @@ level while the motor is fed: normal about the rated voltage within the regulati
 every other class, about a weak supply for it (diagnosis.py's reading). The reported toes, load and
 parameters are the probability-weighted mixture of the filters' (mean and variance of the mixture).
 
+A sample that no hypothesis explains is set aside before any filter takes it in: a signal whose
+innovation at every filter's prediction is beyond ``outlier_sigma`` standard deviations (a logger's
+spike, a dropped bit) updates neither the states nor the probabilities, and the sample is reported
+as an ``outlier``. Such a run that lasts ``outlier_hold_s`` is no longer one bad sample but a machine
+the bank does not explain: its samples are taken in again, for the probabilities to show it.
+
 The alarm is raised when, with the motor fed, a fault class's probability has stayed at or above
 ``alarm_probability`` for ``alarm_hold_s``, for the likeliest fault, and stays raised (with that class) until the
 monitor is reset. A class the measured signals cannot tell from healthy (separability.py: a throw
@@ -33,13 +39,16 @@ from .filter import PARAMETERS, REPORTED, HypothesisFilter, NoiseSettings, check
 from .hypotheses import OWN_EVIDENCE, SHARED, Hypothesis, classes, hypotheses
 from .reduced import ReducedSwitch
 
+FED_FRACTION = 0.3      # a supply above this fraction of the rating feeds the motor
+
 
 @dataclass(frozen=True)
 class BankSettings:
     """Prior probability of the healthy class (the rest shared equally by the fault classes), the
     forgetting rate (1/s), the alarm's probability and hold time (s), the rated supply (V), its
-    regulation tolerance (fraction), the weak supply's level and spread (fractions of the rating) and
-    the sampling rate (Hz) at which a class must be separable from healthy to raise an alarm."""
+    regulation tolerance (fraction), the weak supply's level and spread (fractions of the rating),
+    the sampling rate (Hz) at which a class must be separable from healthy to raise an alarm, and
+    the outlier gate: standard deviations, and how long (s) a run of outliers is set aside."""
 
     prior_healthy: float = 0.8
     forgetting_rate: float = 0.02      # a fault gaining 1 nat/s can still reach 1 - 0.02 * 0.8 = 0.98
@@ -50,27 +59,31 @@ class BankSettings:
     weak_supply: float = 0.8
     weak_supply_spread: float = 0.1
     separation_rate_hz: float = 2000.0
+    outlier_sigma: float = 6.0
+    outlier_hold_s: float = 0.02
 
     def __post_init__(self):
         for name in ("prior_healthy", "alarm_probability"):
             if not 0 < getattr(self, name) < 1:
                 raise ParameterError(f"{name} = {getattr(self, name)!r} must lie strictly between 0 and 1")
-        for name in ("forgetting_rate", "alarm_hold_s"):
+        for name in ("forgetting_rate", "alarm_hold_s", "outlier_hold_s"):
             if not (math.isfinite(getattr(self, name)) and getattr(self, name) >= 0):
                 raise ParameterError(f"{name} = {getattr(self, name)!r} must be a number >= 0")
-        for name in ("rated_voltage", "supply_tolerance", "weak_supply", "weak_supply_spread", "separation_rate_hz"):
+        for name in ("rated_voltage", "supply_tolerance", "weak_supply", "weak_supply_spread", "separation_rate_hz",
+                     "outlier_sigma"):
             if not (math.isfinite(getattr(self, name)) and getattr(self, name) > 0):
                 raise ParameterError(f"{name} = {getattr(self, name)!r} must be a number > 0")
 
 
 class _Layout:
     """The bank's memory as one vector: each filter's z and P, the hypotheses' log-probabilities,
-    the last sample's time and voltage, the supply level's running sum and count, the alarm clock."""
+    the last sample's time, the supply level's running sum and count, the alarm clock and class, and
+    how long the samples have been outliers."""
 
     def __init__(self, sizes: list[int], n_hyp: int):
         parts = [(f"z{i}", n) for i, n in enumerate(sizes)] + [(f"P{i}", n * n) for i, n in enumerate(sizes)]
         parts += [("logw", n_hyp), ("t", 1), ("level_sum", 1), ("level_count", 1), ("above", 1),
-                  ("alarm_class", 1)]
+                  ("alarm_class", 1), ("outlying", 1)]
         self.slices, start = {}, 0
         for name, n in parts:
             self.slices[name] = slice(start, start + n)
@@ -117,7 +130,7 @@ class FilterBank:
         self.layout = _Layout([f.nz for f in self.filters], len(self.members))
         self.output_names = (["toe_a", "toe_a_sd", "toe_b", "toe_b_sd", "load", "load_sd"]
                              + list(PARAMETERS) + [f"{n}_sd" for n in PARAMETERS]
-                             + [f"p_{c}" for c in self.classes] + ["alarm", "alarm_class"])
+                             + [f"p_{c}" for c in self.classes] + ["alarm", "alarm_class", "outlier"])
         self.step = self._build_step()
         self._start = self._start_memory()
 
@@ -158,9 +171,11 @@ class FilterBank:
         m = L.split(mem)
         h = t - m["t"]
         new, loglik, reported, sds, thetas, theta_sds = {}, [], [], [], [], []
+        predicted = [f.predict(m[f"z{i}"], ca.reshape(m[f"P{i}"], f.nz, f.nz), V, h)
+                     for i, f in enumerate(self.filters)]
+        used, outlier = self._gate(predicted, y, mask, m["outlying"], h, new)
         for i, f in enumerate(self.filters):
-            nz = f.nz
-            z, P, ll, rep, sd = f.step(m[f"z{i}"], ca.reshape(m[f"P{i}"], nz, nz), V, h, y, mask)
+            z, P, ll, rep, sd = f.update(*predicted[i][:2], V, *predicted[i][2:], y, used)
             new[f"z{i}"], new[f"P{i}"] = z, ca.vec(P)
             loglik.append(ll)
             reported.append(rep)
@@ -176,7 +191,7 @@ class FilterBank:
         eps = 1 - ca.exp(-st.forgetting_rate * h)
         p = (1 - eps) * ca.exp(logw) + eps * self.prior
         new["logw"] = ca.log(p)
-        fed = ca.fabs(V) > 0.3 * st.rated_voltage
+        fed = ca.fabs(V) > FED_FRACTION * st.rated_voltage
         new["level_sum"] = m["level_sum"] + ca.if_else(fed, ca.fabs(V), 0)
         new["level_count"] = m["level_count"] + ca.if_else(fed, 1, 0)
         q = p * ca.exp(self._supply_evidence(new["level_sum"], new["level_count"]))
@@ -193,10 +208,22 @@ class FilterBank:
         alarm = new["alarm_class"] > 0
         which = new["alarm_class"]
         new["t"] = t
-        out = ca.vertcat(mix, theta, theta_sd, p_class, alarm, which)
+        out = ca.vertcat(mix, theta, theta_sd, p_class, alarm, which, outlier)
         memory_next = ca.vertcat(*[new[name] for name in L.slices])
         return ca.Function("monitor_step", [mem, t, V, y, mask], [memory_next, out],
                            ["memory", "t", "V", "y", "mask"], ["memory_next", "out"])
+
+    def _gate(self, predicted, y, mask, outlying, h, new):
+        """The signals of this sample to take in (mask without the outliers), whether any was an
+        outlier, and (into new) how long the samples have been outliers: a signal is one when its
+        squared innovation at every filter's prediction exceeds outlier_sigma^2 times its variance
+        there, set aside until such a run has lasted outlier_hold_s."""
+        st = self.settings
+        d2 = ca.horzcat(*[(y - y_hat) ** 2 / (ca.sum2(ca.mtimes(H, P) * H) + r) for _, P, y_hat, H, r in predicted])
+        unexplained = ca.vertcat(*[mask[j] * (ca.mmin(d2[j, :]) > st.outlier_sigma**2) for j in range(y.numel())])
+        new["outlying"] = ca.if_else(ca.mmax(unexplained) > 0, outlying + h, 0)
+        rejected = unexplained * (outlying < st.outlier_hold_s)
+        return mask * (1 - rejected), ca.mmax(rejected)
 
     def _parameters(self, f: HypothesisFilter, z, P):
         """PARAMETERS as a filter sees them (SI units): its estimates' means where it tracks them, else

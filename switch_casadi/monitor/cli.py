@@ -14,6 +14,7 @@ from ..cli import output_file_arg, plot_file_arg, positive_int, print_json
 
 COLUMNS = (("toe_a", "toe_a_est [m]"), ("toe_a_sd", "toe_a_sd [m]"), ("toe_b", "toe_b_est [m]"),
            ("toe_b_sd", "toe_b_sd [m]"), ("load", "load_est [N]"))
+FLAGS = ("alarm", "outlier")     # 0/1 columns
 
 
 def direction_of(recording, requested: str) -> str:
@@ -26,13 +27,15 @@ def direction_of(recording, requested: str) -> str:
 
 
 def timeline_csv(result: dict, classes: list[str]) -> str:
-    """The timeline as CSV text: t, the toes and their deviations, the load, alarm, p_<class>."""
+    """The timeline as CSV text: t, the toes and their deviations, the load, alarm, outlier (the
+    sample was set aside: no hypothesis explains it), p_<class>."""
     cols = [("t [s]", result["t"])] + [(header, result[name]) for name, header in COLUMNS]
-    cols += [("alarm", result["alarm"].astype(int))] + [(f"p_{c}", result[f"p_{c}"]) for c in classes]
+    cols += [("alarm", result["alarm"].astype(int)), ("outlier", result["outlier"].astype(int))]
+    cols += [(f"p_{c}", result[f"p_{c}"]) for c in classes]
     buf = io.StringIO()
     buf.write(",".join(h for h, _ in cols) + "\n")
     for k in range(len(result["t"])):
-        buf.write(",".join(str(int(v[k])) if h == "alarm" else f"{v[k]:.9g}" for h, v in cols) + "\n")
+        buf.write(",".join(str(int(v[k])) if h in FLAGS else f"{v[k]:.9g}" for h, v in cols) + "\n")
     return buf.getvalue()
 
 
@@ -41,7 +44,7 @@ def summary(result: dict) -> dict:
     return {"alarm_at_s": result["alarm_at_s"], "alarm_fault": result["alarm_fault"],
             "ambiguous_with_healthy": result["ambiguous"],
             "per_sample_us_median": float(np.median(per)), "per_sample_us_max": float(np.max(per)),
-            "samples": len(per)}
+            "samples": len(per), "outliers": int(np.sum(result["outlier"] > 0.5))}
 
 
 def cmd_monitor(args) -> int:
@@ -67,6 +70,8 @@ def cmd_monitor(args) -> int:
         alarm = "no alarm" if at is None else f"alarm at {at:.3f} s: {info['alarm_fault']}"
         if info["ambiguous_with_healthy"]:
             alarm += f" (not told from healthy by these signals: {', '.join(info['ambiguous_with_healthy'])})"
+        if info["outliers"]:
+            alarm += f"; {info['outliers']} sample(s) set aside as outliers"
         print(f"{alarm}; {info['samples']} samples, per sample {info['per_sample_us_median']:.0f} us median, "
               f"{info['per_sample_us_max']:.0f} us max; timeline in {args.out}")
     return code
@@ -89,5 +94,6 @@ def register(subparsers) -> None:
                      help="the throw's direction (default auto: the sign of the recorded supply)")
     par.add_argument("--no-compile", action="store_true", help="run CasADi's virtual machine instead of compiled C")
     par.add_argument("--json", action="store_true",
-                     help='print {"alarm_at_s", "alarm_fault", "ambiguous_with_healthy", "per_sample_us_median", ...}')
+                     help='print {"alarm_at_s", "alarm_fault", "ambiguous_with_healthy", "outliers", '
+                          '"per_sample_us_median", ...}')
     par.set_defaults(func=cmd_monitor)

@@ -12,7 +12,9 @@ step's Jacobian:
 
 then each measured signal y_j (masked out when the sample has none) is taken in by a scalar
 update with its innovation nu_j, variance S_j = H_j P H_j' + R_j and log-likelihood
--(nu_j^2 / S_j + ln 2 pi S_j) / 2: the evidence a bank of filters weighs hypotheses by.
+-(nu_j^2 / S_j + ln 2 pi S_j) / 2: the evidence a bank of filters weighs hypotheses by. The
+prediction and the update are separate Functions, so that a bank can judge a sample against every
+filter's prediction before any filter takes it in (bank.py: a sample no hypothesis explains).
 """
 
 from __future__ import annotations
@@ -98,9 +100,11 @@ class Prior:
 class HypothesisFilter:
     """The EKF of one hypothesis: its reduced model, its parameter values and the tracked prior.
 
-    ``step`` is (z, P, V, h, y, mask) -> (z+, P+, loglik, reported, reported_sd): predict over h with
-    the supply V held, then the masked scalar updates of ``signals`` (the ones the machine has, of
-    MEASURED, in that order); reported = REPORTED at the updated state.
+    ``predict`` is (z, P, V, h) -> (z_pred, P_pred, y_hat, H, r): over h with the supply V held, the
+    state, its covariance, and ``signals`` (the ones the machine has, of MEASURED, in that order)
+    predicted with their Jacobian and noise variances; ``update`` is (z_pred, P_pred, V, y_hat, H, r,
+    y, mask) -> (z+, P+, loglik, reported, reported_sd), the masked scalar updates, reported =
+    REPORTED at the updated state (ekf_functions).
     """
 
     def __init__(self, reduced: ReducedSwitch, params, prior: Prior, noise: NoiseSettings,
@@ -112,7 +116,7 @@ class HypothesisFilter:
         self.index = [model.parameters.index(name) for name in prior.names]
         self.nx, self.nt = reduced.nx, len(prior.names)
         self.nz = self.nx + self.nt
-        self.step = self._build()
+        self.predict, self.update = self._build()
 
     def parameters(self, theta):
         """The full parameter vector with the tracked ones at exp(theta) times their value."""
@@ -121,7 +125,7 @@ class HypothesisFilter:
             p[i] = ca.exp(theta[j]) * self.base[j]
         return p
 
-    def _build(self) -> ca.Function:
+    def _build(self) -> tuple[ca.Function, ca.Function]:
         red = self.reduced
         z = ca.SX.sym("z", self.nz)
         V = ca.SX.sym("V")
@@ -130,8 +134,8 @@ class HypothesisFilter:
         f, outputs = (ca.substitute(e, symbols, values) for e in (red.f, red.outputs))
         rows = [MEASURED.index(name) for name in self.signals]
         shown = [MEASURED.index(name) for name in REPORTED]
-        return ekf_step_function(z, V, self.nx, f, outputs[rows], outputs[shown], self.process_noise(),
-                                 self.noise.variances()[rows], self.noise.timing, np.array(self.noise.relative)[rows])
+        return ekf_functions(z, V, self.nx, f, outputs[rows], outputs[shown], self.process_noise(),
+                             self.noise.variances()[rows], self.noise.timing, np.array(self.noise.relative)[rows])
 
     def process_noise(self) -> np.ndarray:
         """Q (per second): the toes' modal coordinates, their rates, the drives' states, the parameters."""
@@ -155,33 +159,40 @@ class HypothesisFilter:
         return np.r_[x0, mean], np.diag(np.r_[var_x, sd**2])
 
 
-def ekf_step_function(z, u, nx: int, f, measured, reported, q, r, timing: float = 0.0, relative=None) -> ca.Function:
-    """(z, P, u, h, y, mask) -> (z+, P+, loglik, reported, reported_sd): the EKF of the module
-    docstring for a state z whose first nx entries follow x' = f(z, u) and the rest are random
-    walks, measured as ``measured`` (SX of z and u) with noise variances r; q: Q's diagonal (per s).
+def ekf_functions(z, u, nx: int, f, measured, reported, q, r, timing: float = 0.0,
+                  relative=None) -> tuple[ca.Function, ca.Function]:
+    """The EKF of the module docstring, as predict (z, P, u, h) -> (z_pred, P_pred, y_hat, H, r) and
+    update (z_pred, P_pred, u, y_hat, H, r, y, mask) -> (z+, P+, loglik, reported, reported_sd), for
+    a state z whose first nx entries follow x' = f(z, u) and the rest are random walks, measured as
+    ``measured`` (SX of z and u) with noise variances r; q: Q's diagonal (per s).
     timing: the standard deviation (s) of when a sample was taken relative to its time stamp: each
     measurement's variance grows by (timing * its rate of change)^2; relative: a model error in
     proportion to each measurement (the few per cent the machine's constants may be off), whose
     variance (relative * predicted value)^2 is added too."""
-    nz, nt = z.numel(), z.numel() - nx
+    nz, nt, ny = z.numel(), z.numel() - nx, measured.numel()
     P, h = ca.SX.sym("P", nz, nz), ca.SX.sym("h")
-    y, mask = ca.SX.sym("y", measured.numel()), ca.SX.sym("mask", measured.numel())
     x, theta = z[:nx], z[nx:]
     x_next, F_x, F_theta = rosenbrock_step(f, x, h, theta)
     F = ca.blockcat([[F_x, F_theta], [ca.SX.zeros(nt, nx), ca.SX.eye(nt)]]) if nt else F_x
     z_pred = ca.vertcat(x_next, theta)
     P_pred = ca.mtimes([F, P, F.T]) + h * ca.diag(q)
     out = ca.Function("out", [z, u], [measured])
-    H_all = ca.Function("H", [z, u], [ca.jacobian(measured, z)])
+    H_all = ca.Function("H", [z, u], [ca.densify(ca.jacobian(measured, z))])
     y_hat, H = out(z_pred, u), H_all(z_pred, u)
     rate = ca.mtimes(H[:, :nx], ca.substitute(f, z, z_pred))
-    r = r + (timing * rate) ** 2 + (np.zeros(measured.numel()) if relative is None else relative * y_hat) ** 2
-    zk, Pk, loglik = z_pred, P_pred, 0
-    for j in range(measured.numel()):
-        Hj = H[j, :]
+    r_pred = r + (timing * rate) ** 2 + (np.zeros(ny) if relative is None else relative * y_hat) ** 2
+    predict = ca.Function("ekf_predict", [z, P, u, h], [z_pred, P_pred, y_hat, H, r_pred],
+                          ["z", "P", "V", "h"], ["z_pred", "P_pred", "y_hat", "H", "r"])
+
+    zp, Pp = ca.SX.sym("z_pred", nz), ca.SX.sym("P_pred", nz, nz)
+    yh, Hs, rs = ca.SX.sym("y_hat", ny), ca.SX.sym("H", ny, nz), ca.SX.sym("r", ny)
+    y, mask = ca.SX.sym("y", ny), ca.SX.sym("mask", ny)
+    zk, Pk, loglik = zp, Pp, 0
+    for j in range(ny):
+        Hj = Hs[j, :]
         PH = ca.mtimes(Pk, Hj.T)
-        S = ca.mtimes(Hj, PH) + r[j]
-        nu = y[j] - y_hat[j] - ca.mtimes(Hj, zk - z_pred)
+        S = ca.mtimes(Hj, PH) + rs[j]
+        nu = y[j] - yh[j] - ca.mtimes(Hj, zk - zp)
         gain = mask[j] * PH / S
         zk = zk + gain * nu
         Pk = Pk - ca.mtimes(gain, PH.T)
@@ -190,8 +201,10 @@ def ekf_step_function(z, u, nx: int, f, measured, reported, q, r, timing: float 
     shown = ca.Function("shown", [z, u], [reported, ca.jacobian(reported, z)])
     value, Hr = shown(zk, u)
     sd = ca.sqrt(ca.diag(ca.mtimes([Hr, Pk, Hr.T])))
-    return ca.Function("ekf_step", [z, P, u, h, y, mask], [zk, Pk, loglik, value, sd],
-                       ["z", "P", "V", "h", "y", "mask"], ["z_next", "P_next", "loglik", "reported", "sd"])
+    update = ca.Function("ekf_update", [zp, Pp, u, yh, Hs, rs, y, mask], [zk, Pk, loglik, value, sd],
+                         ["z_pred", "P_pred", "V", "y_hat", "H", "r", "y", "mask"],
+                         ["z_next", "P_next", "loglik", "reported", "sd"])
+    return predict, update
 
 
 def check_signals(signals) -> tuple[str, ...]:

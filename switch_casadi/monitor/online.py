@@ -17,9 +17,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from .. import compiled
+from ..calibration.replay import check_at_rest
 from ..errors import ParameterError
 from ..model import SwitchModel
-from .bank import BankSettings, FilterBank
+from .bank import FED_FRACTION, BankSettings, FilterBank
 from .filter import PARAMETERS, NoiseSettings
 from .native import NativeFunction
 from .reduced import MEASURED
@@ -112,10 +113,20 @@ class Monitor:
             raise ParameterError(f"an infinite measurement at t = {t} s: {measured}")
         mask = [0.0 if math.isnan(v) else 1.0 for v in values]
         if not self.started:
+            self._check_before_switch_on(t, voltage)
             self._runner.start(self.bank.start(t))
             self.started = True
         self.t_last = t
         return self._runner.step(t, voltage, [0.0 if math.isnan(v) else v for v in values], mask)
+
+    def _check_before_switch_on(self, t: float, voltage: float) -> None:
+        """A throw's first sample must come before its switch-on: the filters start at rest, which
+        a switch already fed (and perhaps moving) is not."""
+        fed = FED_FRACTION * self.bank.settings.rated_voltage
+        if abs(voltage) > fed:
+            raise ParameterError(f"the first sample of the throw (t = {t:.6g} s) has the supply on ({voltage:.4g} V, "
+                                 f"above {fed:.4g} V): the monitor watches a throw from before its switch-on; "
+                                 "record from before it (a pre-trigger)")
 
     @property
     def output_names(self) -> list[str]:
@@ -133,10 +144,12 @@ class Monitor:
     def replay(self, recording) -> dict:
         """Stream a Recording through the monitor from a fresh start: {"t", each output name: array,
         "per_sample_s": the CPU time of each update (this thread's), "wall_s": its wall time,
-        "alarm_at_s", "alarm_fault", "ambiguous": the classes these signals cannot tell from healthy}."""
+        "alarm_at_s", "alarm_fault", "ambiguous": the classes these signals cannot tell from healthy}.
+        A recording that starts with the switch already moving is refused (check_at_rest)."""
         if "supply_voltage" not in recording or "current" not in recording:
             raise ParameterError(f"{recording.source}: the monitor needs supply_voltage and current; "
                                  f"it has {', '.join(recording.names) or 'none'}")
+        check_at_rest(recording, self.bank.model, self.bank.direction.name)   # the filters start at rest
         self.reset()
         present = [name for name in self.signals[1:] if name in recording]
         V, I = recording["supply_voltage"], recording["current"]
