@@ -8,7 +8,8 @@ off the defaults (independent normal factors, PERTURBED), with seeds the tests n
 SEED0). The monitor sees the supply voltage and the current only and knows the defaults.
 
 1. Healthy throws: the toes' RMS error during travel (switch-on to detection), the share of
-   samples whose 2-sigma band covers the true toe, and whether any alarm was raised.
+   samples whose 2-sigma band covers the true toe, and whether any alarm was raised; the same
+   throws degraded (the current quantised, one sample in travel a spike: ``degraded``) too.
 2. Faults (obstruction, dry chairs, a lost stretcher bar, a weak supply, at severities between the
    library's): the alarm's class and time against the fault's onset (switch-on; for an obstruction
    the toe meeting the stone) and against the motor's cut-off.
@@ -50,6 +51,7 @@ RATES_HZ = (500.0, 1000.0, 2000.0)
 NOISE_A = 0.1
 SEED0 = 9000
 TOE_NOISE_M = 1e-4      # the toe B sensor of the one case that has it
+DEGRADED_STEP_A, DEGRADED_SPIKE_A = 0.05, 500.0     # a coarser logger: its current's resolution, one bad sample
 FAULT_CASES = (   # (name, class, structure, changes, voltage, signals beside the current)
     ("obstruction 6 mm", "obstruction", None, {"obstruction_gap": 0.006}, 120.0, ()),
     ("obstruction 9 mm", "obstruction", None, {"obstruction_gap": 0.009}, 120.0, ()),
@@ -173,6 +175,14 @@ def observability(lin, model, bank):
     return rows
 
 
+def degraded(rec, travel, rng):
+    """The recording as a worse logger gives it: the current rounded to DEGRADED_STEP_A, and one
+    sample in travel read as DEGRADED_SPIKE_A (a spike, a flipped bit)."""
+    current = np.round(rec["current"] / DEGRADED_STEP_A) * DEGRADED_STEP_A
+    current[rng.choice(np.flatnonzero(travel))] = DEGRADED_SPIKE_A
+    return Recording(rec.t, {**rec.signals, "current": current}, rec.units, f"{rec.source} degraded")
+
+
 def healthy_runs(monitor, model, n, rng, lin):
     rows, times = [], []
     for k in range(n):
@@ -186,12 +196,17 @@ def healthy_runs(monitor, model, n, rng, lin):
         cover = np.mean([np.abs(err[b][travel]) <= 2 * out[f"{b}_sd"][travel] for b in ("toe_a", "toe_b")])
         band = np.median(np.r_[out["toe_a_sd"][travel], out["toe_b_sd"][travel]])
         best_rms, best_cover = lin.best_estimate(rate, rec, res)
+        bad = monitor.replay(degraded(rec, travel, rng))
+        bad_err = max(float(np.sqrt(np.mean((bad[b] - res[b])[travel] ** 2))) for b in ("toe_a", "toe_b"))
         rows.append({"rate_hz": rate, "toe_a_rms_mm": 1e3 * float(np.sqrt(np.mean(err["toe_a"][travel] ** 2))),
                      "toe_b_rms_mm": 1e3 * float(np.sqrt(np.mean(err["toe_b"][travel] ** 2))),
                      "coverage_2sd": float(cover), "toe_sd_median_mm": 1e3 * float(band),
                      "alarm_at_s": out["alarm_at_s"], "alarm_fault": out["alarm_fault"],
                      "p_healthy_end": float(out["p_healthy"][-1]),
                      "best_rms_mm": 1e3 * best_rms, "best_coverage_2sd": best_cover,
+                     "degraded": {"toe_rms_mm": 1e3 * bad_err, "alarm_fault": bad["alarm_fault"],
+                                  "outliers": int(np.sum(bad["outlier"] > 0.5)),
+                                  "outliers_clean": int(np.sum(out["outlier"] > 0.5))},
                      "params": {k: getattr(params, k) for k in PERTURBED}})
         times.append((out["per_sample_s"], out["wall_s"]))
         print(f"  healthy {k}: {rows[-1]['toe_a_rms_mm']:.2f} mm, cover {cover:.3f}, alarm {out['alarm_fault']}",
@@ -364,13 +379,21 @@ def markdown_tables(results: dict | None = None) -> dict[str, str]:
     alarms = sum(row["alarm_at_s"] is not None for row in h)
     worst = int(np.argmax(rms))
     band = np.median([row["toe_sd_median_mm"] for row in h])
+    bad_rms = [row["degraded"]["toe_rms_mm"] for row in h]
+    bad_alarms = sum(row["degraded"]["alarm_fault"] is not None for row in h)
+    bad_out = [row["degraded"]["outliers"] for row in h]
     healthy = ("| estimate | toe RMS error in travel, mm (all / median / worst) "
                "| 2-sigma coverage (all / median / worst) | toe standard deviation in travel, mm (median) "
                "| recordings with an alarm |\n|---|---|---|---|---|\n"
                f"| the monitor, {len(h)} recordings | {stats(rms, [row['coverage_2sd'] for row in h])} "
                f"| {band:.2f} | {alarms} |\n"
                f"| first-order Bayes estimate from the current, the same recordings "
-               f"| {stats([row['best_rms_mm'] for row in h], [row['best_coverage_2sd'] for row in h])} | | |\n\n"
+               f"| {stats([row['best_rms_mm'] for row in h], [row['best_coverage_2sd'] for row in h])} | | |\n"
+               f"| the monitor, the same recordings degraded (current in {DEGRADED_STEP_A:g} A steps, one sample "
+               f"{DEGRADED_SPIKE_A:g} A) | {np.sqrt(np.mean(np.square(bad_rms))):.2f} / {np.median(bad_rms):.2f} / "
+               f"{max(bad_rms):.2f} | | | {bad_alarms} |\n\n"
+               f"*Degraded: samples set aside as outliers per recording {min(bad_out)}-{max(bad_out)} "
+               f"({max(row['degraded']['outliers_clean'] for row in h)} at most in the recordings as they were).* "
                "*All: the recordings pooled (each weighted alike); a recording's error is the larger of its two toes'. "
                "First-order Bayes estimate: the constants estimated from the whole throw's current, linearised "
                "about the defaults, under the recordings' own prior (a reference computed from the full model alone). "
