@@ -196,7 +196,7 @@ def healthy_runs(monitor, model, n, rng, lin):
         cover = np.mean([np.abs(err[b][travel]) <= 2 * out[f"{b}_sd"][travel] for b in ("toe_a", "toe_b")])
         band = np.median(np.r_[out["toe_a_sd"][travel], out["toe_b_sd"][travel]])
         best_rms, best_cover = lin.best_estimate(rate, rec, res)
-        bad = monitor.replay(degraded(rec, travel, rng))
+        bad = monitor.replay(degraded(rec, travel, np.random.default_rng(SEED0 + 500 + k)))   # the main stream untouched
         bad_err = max(float(np.sqrt(np.mean((bad[b] - res[b])[travel] ** 2))) for b in ("toe_a", "toe_b"))
         rows.append({"rate_hz": rate, "toe_a_rms_mm": 1e3 * float(np.sqrt(np.mean(err["toe_a"][travel] ** 2))),
                      "toe_b_rms_mm": 1e3 * float(np.sqrt(np.mean(err["toe_b"][travel] ** 2))),
