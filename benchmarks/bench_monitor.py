@@ -1,6 +1,6 @@
 """The online monitor on simulated recordings it has never seen: accuracy, false alarms, fault alarms, timing.
 
-Run: .venv/bin/python benchmarks/bench_monitor.py [--healthy 20] [--faults 2] [--out FILE.json]
+Run: .venv/bin/python benchmarks/bench_monitor.py [--healthy 40] [--faults 2] [--out FILE.json]
 
 Recordings are full-model throws (20 elements, supervisor on) sampled at 500 Hz, 1 kHz or 2 kHz,
 the current with 0.1 A of Gaussian noise, each with the machine's parameters drawn a few per cent
@@ -196,7 +196,7 @@ def healthy_runs(monitor, model, n, rng, lin):
         cover = np.mean([np.abs(err[b][travel]) <= 2 * out[f"{b}_sd"][travel] for b in ("toe_a", "toe_b")])
         band = np.median(np.r_[out["toe_a_sd"][travel], out["toe_b_sd"][travel]])
         best_rms, best_cover = lin.best_estimate(rate, rec, res)
-        bad = monitor.replay(degraded(rec, travel, np.random.default_rng(SEED0 + 500 + k)))   # the main stream untouched
+        bad = monitor.replay(degraded(rec, travel, np.random.default_rng(SEED0 + 500 + k)))   # main stream untouched
         bad_err = max(float(np.sqrt(np.mean((bad[b] - res[b])[travel] ** 2))) for b in ("toe_a", "toe_b"))
         rows.append({"rate_hz": rate, "toe_a_rms_mm": 1e3 * float(np.sqrt(np.mean(err["toe_a"][travel] ** 2))),
                      "toe_b_rms_mm": 1e3 * float(np.sqrt(np.mean(err["toe_b"][travel] ** 2))),
@@ -321,10 +321,13 @@ def c_timing(monitor, rec) -> dict:
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--healthy", type=int, default=20)
+    ap.add_argument("--healthy", type=int, default=40, help="healthy recordings (default 40)")
     ap.add_argument("--faults", type=int, default=2, help="recordings per fault case")
     ap.add_argument("--out", default=str(RESULTS))
     args = ap.parse_args(argv)
+    settings = {"healthy": args.healthy, "faults_per_case": args.faults, "rates_hz": RATES_HZ, "noise_A": NOISE_A,
+                "perturbed_sd": PERTURBED, "seed0": SEED0, "elements": 20, "signals": ["supply_voltage", "current"]}
+    prov = provenance(settings)   # the code measured: taken before the run
     rng = np.random.default_rng(SEED0)
     model = SwitchModel()
     t0 = time.perf_counter()
@@ -341,9 +344,7 @@ def main(argv=None) -> int:
     costs.update(c_timing(monitor, throw(model, model.params, 120.0, 1000.0, rng, 4.5)[0]))
     costs["ukf_per_sample_us_estimate"] = float(np.median(allt)) * costs["ukf_instructions_estimate"] / costs[
         "ekf_instructions"]
-    settings = {"healthy": args.healthy, "faults_per_case": args.faults, "rates_hz": RATES_HZ, "noise_A": NOISE_A,
-                "perturbed_sd": PERTURBED, "seed0": SEED0, "elements": 20, "signals": ["supply_voltage", "current"]}
-    results = {"provenance": provenance(settings), "build_s": build_s, "healthy": healthy, "faults": faults,
+    results = {"provenance": prov, "build_s": build_s, "healthy": healthy, "faults": faults,
                "timing": {"per_sample_us_median": float(np.median(allt)),
                           "per_sample_us_p99": float(np.percentile(allt, 99)),
                           "per_sample_us_max": float(np.max(allt)), "samples": len(allt),
