@@ -7,8 +7,8 @@ the current with 0.1 A of Gaussian noise, each with the machine's parameters dra
 off the defaults (independent normal factors, PERTURBED), with seeds the tests never use (from
 SEED0). The monitor sees the supply voltage and the current only and knows the defaults.
 
-1. Healthy throws: the toes' RMS error during travel (switch-on to detection), the share of
-   samples whose 2-sigma band covers the true toe, and whether any alarm was raised; the same
+1. Healthy throws: the toes' and the load's RMS error during travel (switch-on to detection), the
+   share of samples whose 2-sigma band covers the truth, and whether any alarm was raised; the same
    throws degraded (the current quantised, one sample in travel a spike: ``degraded``) too.
 2. Faults (obstruction, dry chairs, a lost stretcher bar, a weak supply, at severities between the
    library's): the alarm's class and time against the fault's onset (switch-on; for an obstruction
@@ -195,12 +195,16 @@ def healthy_runs(monitor, model, n, rng, lin):
         err = {b: out[b] - res[b] for b in ("toe_a", "toe_b")}
         cover = np.mean([np.abs(err[b][travel]) <= 2 * out[f"{b}_sd"][travel] for b in ("toe_a", "toe_b")])
         band = np.median(np.r_[out["toe_a_sd"][travel], out["toe_b_sd"][travel]])
+        load_err = (out["load"] - res["actuator_force"])[travel]
         best_rms, best_cover = lin.best_estimate(rate, rec, res)
         bad = monitor.replay(degraded(rec, travel, np.random.default_rng(SEED0 + 500 + k)))   # main stream untouched
         bad_err = max(float(np.sqrt(np.mean((bad[b] - res[b])[travel] ** 2))) for b in ("toe_a", "toe_b"))
         rows.append({"rate_hz": rate, "toe_a_rms_mm": 1e3 * float(np.sqrt(np.mean(err["toe_a"][travel] ** 2))),
                      "toe_b_rms_mm": 1e3 * float(np.sqrt(np.mean(err["toe_b"][travel] ** 2))),
                      "coverage_2sd": float(cover), "toe_sd_median_mm": 1e3 * float(band),
+                     "load_rms_N": float(np.sqrt(np.mean(load_err**2))),
+                     "load_true_rms_N": float(np.sqrt(np.mean(res["actuator_force"][travel] ** 2))),
+                     "load_coverage_2sd": float(np.mean(np.abs(load_err) <= 2 * out["load_sd"][travel])),
                      "alarm_at_s": out["alarm_at_s"], "alarm_fault": out["alarm_fault"],
                      "p_healthy_end": float(out["p_healthy"][-1]),
                      "best_rms_mm": 1e3 * best_rms, "best_coverage_2sd": best_cover,
@@ -383,6 +387,10 @@ def markdown_tables(results: dict | None = None) -> dict[str, str]:
     bad_rms = [row["degraded"]["toe_rms_mm"] for row in h]
     bad_alarms = sum(row["degraded"]["alarm_fault"] is not None for row in h)
     bad_out = [row["degraded"]["outliers"] for row in h]
+    load_rms = np.sqrt(np.mean([row["load_rms_N"] ** 2 for row in h]))
+    load_true = np.sqrt(np.mean([row["load_true_rms_N"] ** 2 for row in h]))
+    load_cover = np.mean([row["load_coverage_2sd"] for row in h])
+    load_cover_min = min(row["load_coverage_2sd"] for row in h)
     healthy = ("| estimate | toe RMS error in travel, mm (all / median / worst) "
                "| 2-sigma coverage (all / median / worst) | toe standard deviation in travel, mm (median) "
                "| recordings with an alarm |\n|---|---|---|---|---|\n"
@@ -393,6 +401,9 @@ def markdown_tables(results: dict | None = None) -> dict[str, str]:
                f"| the monitor, the same recordings degraded (current in {DEGRADED_STEP_A:g} A steps, one sample "
                f"{DEGRADED_SPIKE_A:g} A) | {np.sqrt(np.mean(np.square(bad_rms))):.2f} / {np.median(bad_rms):.2f} / "
                f"{max(bad_rms):.2f} | | | {bad_alarms} |\n\n"
+               f"*The load (actuator force) in travel: RMS error {load_rms:.0f} N pooled, against the force's own "
+               f"RMS of {load_true:.0f} N; 2-sigma coverage {load_cover:.3f} pooled, {load_cover_min:.3f} on the "
+               "worst recording.* "
                f"*Degraded: samples set aside as outliers per recording {min(bad_out)}-{max(bad_out)} "
                f"({max(row['degraded']['outliers_clean'] for row in h)} at most in the recordings as they were).* "
                "*All: the recordings pooled (each weighted alike); a recording's error is the larger of its two toes'. "
