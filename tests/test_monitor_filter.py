@@ -71,6 +71,20 @@ def test_ekf_step_is_the_kalman_filter_on_a_linear_system(mask):
         assert float(sd) == pytest.approx(np.sqrt(Pr[0, 0]), rel=1e-9)
 
 
+def test_a_reported_signal_carries_its_relative_model_error():
+    """The reported standard deviation adds (relative x value)^2 to the state's variance: the constants
+    the filter does not track, which the state's covariance knows nothing of."""
+    z, u = ca.SX.sym("z", 3), ca.SX.sym("u")
+    predict, update = ekf_functions(z, u, 2, ca.mtimes(A, z[:2]) + B * 0.5 * u, ca.mtimes(C, z), z[0], Q, R,
+                                    reported_relative=np.array([0.03]))
+    z0, P0 = np.array([0.4, -0.2, 1.0]), np.diag([0.01, 0.1, 0.04])
+    z_pred, P_pred, y_hat, H, r = predict(z0, P0, 1.0, 1e-3)
+    z_next, P_next, _, rep, sd = update(z_pred, P_pred, 1.0, y_hat, H, r, np.array([0.3, 0.0]), np.array([1.0, 1.0]))
+    value = float(np.asarray(z_next)[0, 0])
+    assert float(rep) == pytest.approx(value, rel=1e-12)
+    assert float(sd) == pytest.approx(np.sqrt(float(np.asarray(P_next)[0, 0]) + (0.03 * value) ** 2), rel=1e-12)
+
+
 def test_no_measurement_is_a_pure_prediction():
     step = _linear_step()
     z, P = np.array([0.1, -0.2, 1.0]), np.diag([0.01, 0.1, 0.04])

@@ -104,7 +104,8 @@ class HypothesisFilter:
     state, its covariance, and ``signals`` (the ones the machine has, of MEASURED, in that order)
     predicted with their Jacobian and noise variances; ``update`` is (z_pred, P_pred, V, y_hat, H, r,
     y, mask) -> (z+, P+, loglik, reported, reported_sd), the masked scalar updates, reported =
-    REPORTED at the updated state (ekf_functions).
+    REPORTED at the updated state, each with its standard deviation: the state's, and the signal's
+    relative model error (NoiseSettings.relative: the constants no filter tracks) (ekf_functions).
     """
 
     def __init__(self, reduced: ReducedSwitch, params, prior: Prior, noise: NoiseSettings,
@@ -135,7 +136,8 @@ class HypothesisFilter:
         rows = [MEASURED.index(name) for name in self.signals]
         shown = [MEASURED.index(name) for name in REPORTED]
         return ekf_functions(z, V, self.nx, f, outputs[rows], outputs[shown], self.process_noise(),
-                             self.noise.variances()[rows], self.noise.timing, np.array(self.noise.relative)[rows])
+                             self.noise.variances()[rows], self.noise.timing, np.array(self.noise.relative)[rows],
+                             np.array(self.noise.relative)[shown])
 
     def process_noise(self) -> np.ndarray:
         """Q (per second): the toes' modal coordinates, their rates, the drives' states, the parameters."""
@@ -160,7 +162,7 @@ class HypothesisFilter:
 
 
 def ekf_functions(z, u, nx: int, f, measured, reported, q, r, timing: float = 0.0,
-                  relative=None) -> tuple[ca.Function, ca.Function]:
+                  relative=None, reported_relative=None) -> tuple[ca.Function, ca.Function]:
     """The EKF of the module docstring, as predict (z, P, u, h) -> (z_pred, P_pred, y_hat, H, r) and
     update (z_pred, P_pred, u, y_hat, H, r, y, mask) -> (z+, P+, loglik, reported, reported_sd), for
     a state z whose first nx entries follow x' = f(z, u) and the rest are random walks, measured as
@@ -168,7 +170,8 @@ def ekf_functions(z, u, nx: int, f, measured, reported, q, r, timing: float = 0.
     timing: the standard deviation (s) of when a sample was taken relative to its time stamp: each
     measurement's variance grows by (timing * its rate of change)^2; relative: a model error in
     proportion to each measurement (the few per cent the machine's constants may be off), whose
-    variance (relative * predicted value)^2 is added too."""
+    variance (relative * predicted value)^2 is added too; reported_relative: the same for the reported
+    signals, whose standard deviations then hold what the filter's constants leave out as well."""
     nz, nt, ny = z.numel(), z.numel() - nx, measured.numel()
     P, h = ca.SX.sym("P", nz, nz), ca.SX.sym("h")
     x, theta = z[:nx], z[nx:]
@@ -200,7 +203,8 @@ def ekf_functions(z, u, nx: int, f, measured, reported, q, r, timing: float = 0.
     Pk = (Pk + Pk.T) / 2
     shown = ca.Function("shown", [z, u], [reported, ca.jacobian(reported, z)])
     value, Hr = shown(zk, u)
-    sd = ca.sqrt(ca.diag(ca.mtimes([Hr, Pk, Hr.T])))
+    extra = np.zeros(reported.numel()) if reported_relative is None else reported_relative * value
+    sd = ca.sqrt(ca.diag(ca.mtimes([Hr, Pk, Hr.T])) + extra**2)
     update = ca.Function("ekf_update", [zp, Pp, u, yh, Hs, rs, y, mask], [zk, Pk, loglik, value, sd],
                          ["z_pred", "P_pred", "V", "y_hat", "H", "r", "y", "mask"],
                          ["z_next", "P_next", "loglik", "reported", "sd"])
