@@ -205,6 +205,7 @@ def healthy_runs(monitor, model, n, rng, lin):
                      "load_rms_N": float(np.sqrt(np.mean(load_err**2))),
                      "load_true_rms_N": float(np.sqrt(np.mean(res["actuator_force"][travel] ** 2))),
                      "load_coverage_2sd": float(np.mean(np.abs(load_err) <= 2 * out["load_sd"][travel])),
+                     "load_sd_median_N": float(np.median(out["load_sd"][travel])),
                      "alarm_at_s": out["alarm_at_s"], "alarm_fault": out["alarm_fault"],
                      "p_healthy_end": float(out["p_healthy"][-1]),
                      "best_rms_mm": 1e3 * best_rms, "best_coverage_2sd": best_cover,
@@ -391,6 +392,7 @@ def markdown_tables(results: dict | None = None) -> dict[str, str]:
     load_true = np.sqrt(np.mean([row["load_true_rms_N"] ** 2 for row in h]))
     load_cover = np.mean([row["load_coverage_2sd"] for row in h])
     load_cover_min = min(row["load_coverage_2sd"] for row in h)
+    load_sd = np.median([row["load_sd_median_N"] for row in h])
     healthy = ("| estimate | toe RMS error in travel, mm (all / median / worst) "
                "| 2-sigma coverage (all / median / worst) | toe standard deviation in travel, mm (median) "
                "| recordings with an alarm |\n|---|---|---|---|---|\n"
@@ -402,8 +404,8 @@ def markdown_tables(results: dict | None = None) -> dict[str, str]:
                f"{DEGRADED_SPIKE_A:g} A) | {np.sqrt(np.mean(np.square(bad_rms))):.2f} / {np.median(bad_rms):.2f} / "
                f"{max(bad_rms):.2f} | | | {bad_alarms} |\n\n"
                f"*The load (actuator force) in travel: RMS error {load_rms:.0f} N pooled, against the force's own "
-               f"RMS of {load_true:.0f} N; 2-sigma coverage {load_cover:.3f} pooled, {load_cover_min:.3f} on the "
-               "worst recording.* "
+               f"RMS of {load_true:.0f} N; its standard deviation {load_sd:.0f} N (median); 2-sigma coverage "
+               f"{load_cover:.3f} pooled, {load_cover_min:.3f} on the worst recording.* "
                f"*Degraded: samples set aside as outliers per recording {min(bad_out)}-{max(bad_out)} "
                f"({max(row['degraded']['outliers_clean'] for row in h)} at most in the recordings as they were).* "
                "*All: the recordings pooled (each weighted alike); a recording's error is the larger of its two toes'. "
