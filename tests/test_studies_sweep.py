@@ -421,6 +421,10 @@ def test_a_scheduler_that_is_not_an_address_is_one_line_and_leaves_nothing(tmp_p
 
 
 TEN = FOUR.replace("values = [0.1, 0.2, 0.3, 0.4]", "low = 0.1\nhigh = 0.5\nnum = 10")
+# long enough that a signal sent after its first recorded case finds most still to run (on a quiet machine
+# ten 1 s throws of 4 elements all finished between the first part and the signal)
+FORTY = FOUR.replace("values = [0.1, 0.2, 0.3, 0.4]", "low = 0.1\nhigh = 0.5\nnum = 40").replace(
+    "t_end = 1.0", "t_end = 3.0")
 
 
 def _start_sweep(spec_file, out, workers: str = "1") -> subprocess.Popen:
@@ -453,7 +457,7 @@ def test_sigint_ends_a_sweep_within_seconds_in_one_line_and_it_resumes(tmp_path,
     """Ctrl-C printed about 99 lines of worker tracebacks; a large sweep still burned CPU in Cluster.close 10
     minutes after SIGINT."""
     out, spec_file = tmp_path / "interrupted", tmp_path / "interrupted.toml"
-    spec_file.write_text(TEN)
+    spec_file.write_text(FORTY)
     proc = _start_sweep(spec_file, out)
     try:
         _wait_for_parts(out, 1, proc)
@@ -470,10 +474,10 @@ def test_sigint_ends_a_sweep_within_seconds_in_one_line_and_it_resumes(tmp_path,
                         r"same command again to resume", err.strip())
     assert _session_processes(proc.pid, wait=3.0) == [], "no worker or case process outlives the sweep by 3 s"
     before = read_results(out)
-    assert 1 <= len(before) < 10, "the run should be interrupted part-way"
-    counts = run_sweep(parse_spec(TEN), out, client=client, progress=False)
-    assert counts["skipped"] == len(before) and counts["done"] == 10 - len(before)
-    assert read_results(out)["case"].tolist() == list(range(10))   # nothing lost, nothing twice
+    assert 1 <= len(before) < 40, "the run should be interrupted part-way"
+    counts = run_sweep(parse_spec(FORTY), out, client=client, progress=False)
+    assert counts["skipped"] == len(before) and counts["done"] == 40 - len(before)
+    assert read_results(out)["case"].tolist() == list(range(40))   # nothing lost, nothing twice
 
 
 def _wait_for_worker_start(proc, timeout: float = 60.0) -> None:
