@@ -24,7 +24,7 @@ def _linear_step():
 
     def step(z, P, u, h, y, mask):
         z_pred, P_pred, y_hat, H, r = predict(z, P, u, h)
-        return update(z_pred, P_pred, u, y_hat, H, r, y, mask)
+        return update(z_pred, P_pred, y_hat, H, r, u, y, mask)
     return step
 
 
@@ -79,7 +79,7 @@ def test_a_reported_signal_carries_its_relative_model_error():
                                     reported_relative=np.array([0.03]))
     z0, P0 = np.array([0.4, -0.2, 1.0]), np.diag([0.01, 0.1, 0.04])
     z_pred, P_pred, y_hat, H, r = predict(z0, P0, 1.0, 1e-3)
-    z_next, P_next, _, rep, sd = update(z_pred, P_pred, 1.0, y_hat, H, r, np.array([0.3, 0.0]), np.array([1.0, 1.0]))
+    z_next, P_next, _, rep, sd = update(z_pred, P_pred, y_hat, H, r, 1.0, np.array([0.3, 0.0]), np.array([1.0, 1.0]))
     value = float(np.asarray(z_next)[0, 0])
     assert float(rep) == pytest.approx(value, rel=1e-12)
     assert float(sd) == pytest.approx(np.sqrt(float(np.asarray(P_next)[0, 0]) + (0.03 * value) ** 2), rel=1e-12)

@@ -173,9 +173,9 @@ class FilterBank:
         new, loglik, reported, sds, thetas, theta_sds = {}, [], [], [], [], []
         predicted = [f.predict(m[f"z{i}"], ca.reshape(m[f"P{i}"], f.nz, f.nz), V, h)
                      for i, f in enumerate(self.filters)]
-        used, outlier = self._gate(predicted, y, mask, m["outlying"], h, new)
+        used, outlier, new["outlying"] = self._gate(predicted, y, mask, m["outlying"], h)
         for i, f in enumerate(self.filters):
-            z, P, ll, rep, sd = f.update(*predicted[i][:2], V, *predicted[i][2:], y, used)
+            z, P, ll, rep, sd = f.update(*predicted[i], V, y, used)
             new[f"z{i}"], new[f"P{i}"] = z, ca.vec(P)
             loglik.append(ll)
             reported.append(rep)
@@ -213,17 +213,16 @@ class FilterBank:
         return ca.Function("monitor_step", [mem, t, V, y, mask], [memory_next, out],
                            ["memory", "t", "V", "y", "mask"], ["memory_next", "out"])
 
-    def _gate(self, predicted, y, mask, outlying, h, new):
+    def _gate(self, predicted, y, mask, outlying, h):
         """The signals of this sample to take in (mask without the outliers), whether any was an
-        outlier, and (into new) how long the samples have been outliers: a signal is one when its
+        outlier, and how long the samples have now been outliers: a signal is one when its
         squared innovation at every filter's prediction exceeds outlier_sigma^2 times its variance
         there, set aside until such a run has lasted outlier_hold_s."""
         st = self.settings
         d2 = ca.horzcat(*[(y - y_hat) ** 2 / (ca.sum2(ca.mtimes(H, P) * H) + r) for _, P, y_hat, H, r in predicted])
         unexplained = ca.vertcat(*[mask[j] * (ca.mmin(d2[j, :]) > st.outlier_sigma**2) for j in range(y.numel())])
-        new["outlying"] = ca.if_else(ca.mmax(unexplained) > 0, outlying + h, 0)
         rejected = unexplained * (outlying < st.outlier_hold_s)
-        return mask * (1 - rejected), ca.mmax(rejected)
+        return mask * (1 - rejected), ca.mmax(rejected), ca.if_else(ca.mmax(unexplained) > 0, outlying + h, 0)
 
     def _parameters(self, f: HypothesisFilter, z, P):
         """PARAMETERS as a filter sees them (SI units): its estimates' means where it tracks them, else

@@ -102,7 +102,7 @@ class HypothesisFilter:
 
     ``predict`` is (z, P, V, h) -> (z_pred, P_pred, y_hat, H, r): over h with the supply V held, the
     state, its covariance, and ``signals`` (the ones the machine has, of MEASURED, in that order)
-    predicted with their Jacobian and noise variances; ``update`` is (z_pred, P_pred, V, y_hat, H, r,
+    predicted with their Jacobian and noise variances; ``update`` is (z_pred, P_pred, y_hat, H, r, V,
     y, mask) -> (z+, P+, loglik, reported, reported_sd), the masked scalar updates, reported =
     REPORTED at the updated state, each with its standard deviation: the state's, and the signal's
     relative model error (NoiseSettings.relative: the constants no filter tracks) (ekf_functions).
@@ -164,7 +164,7 @@ class HypothesisFilter:
 def ekf_functions(z, u, nx: int, f, measured, reported, q, r, timing: float = 0.0,
                   relative=None, reported_relative=None) -> tuple[ca.Function, ca.Function]:
     """The EKF of the module docstring, as predict (z, P, u, h) -> (z_pred, P_pred, y_hat, H, r) and
-    update (z_pred, P_pred, u, y_hat, H, r, y, mask) -> (z+, P+, loglik, reported, reported_sd), for
+    update (z_pred, P_pred, y_hat, H, r, u, y, mask) -> (z+, P+, loglik, reported, reported_sd), for
     a state z whose first nx entries follow x' = f(z, u) and the rest are random walks, measured as
     ``measured`` (SX of z and u) with noise variances r; q: Q's diagonal (per s).
     timing: the standard deviation (s) of when a sample was taken relative to its time stamp: each
@@ -205,8 +205,8 @@ def ekf_functions(z, u, nx: int, f, measured, reported, q, r, timing: float = 0.
     value, Hr = shown(zk, u)
     extra = np.zeros(reported.numel()) if reported_relative is None else reported_relative * value
     sd = ca.sqrt(ca.diag(ca.mtimes([Hr, Pk, Hr.T])) + extra**2)
-    update = ca.Function("ekf_update", [zp, Pp, u, yh, Hs, rs, y, mask], [zk, Pk, loglik, value, sd],
-                         ["z_pred", "P_pred", "V", "y_hat", "H", "r", "y", "mask"],
+    update = ca.Function("ekf_update", [zp, Pp, yh, Hs, rs, u, y, mask], [zk, Pk, loglik, value, sd],
+                         ["z_pred", "P_pred", "y_hat", "H", "r", "V", "y", "mask"],
                          ["z_next", "P_next", "loglik", "reported", "sd"])
     return predict, update
 
