@@ -9,7 +9,9 @@ time: x' = f(x, z), 0 = g(x, z) with the algebraic rows scaled), at the same rto
 per-variable absolute tolerances (Integrator.absolute_tolerances):
 
 * project: Integrator(compiled=True) with its default energy balance (energy="controlled": the
-  energy terms integrated under the error test), on the 1 ms grid as simulate() runs it (chunks);
+  energy terms integrated under the error test), on the 1 ms grid as simulate() runs it (chunks), with
+  its default driver (IDAS and KLU driven from C, native.py, where SUNDIALS is installed) and, as
+  project_casadi_driver, with CasADi's IDAS on the same compiled DAE;
   the same with energy="uncontrolled" and "off" for the cost of the balance; and the whole default
   throw (simulate(), 6 s) on the same integrator, for what the rest and the coasting add to the phase;
 * IDAKLU (pybammsolvers, the [bench] extra): IDAS with the KLU sparse LU, fed the residual, the
@@ -87,12 +89,14 @@ class Phase:
 class Project:
     """The project's Integrator over the phase, on the 1 ms grid as simulate() runs it."""
 
-    def __init__(self, phase: Phase, rtol: float, energy: str = "controlled", compiled: bool = True):
+    def __init__(self, phase: Phase, rtol: float, energy: str = "controlled", compiled: bool = True,
+                 driver: str = "auto"):
         ph = self.phase = phase
         self.rtol = rtol
-        self.integ = Integrator(ph.model, rtol=rtol, atol=rtol, compiled=compiled, energy=energy)
+        self.integ = Integrator(ph.model, rtol=rtol, atol=rtol, compiled=compiled, energy=energy, driver=driver)
         if compiled and not self.integ.compiled:
             raise RuntimeError(f"the project's DAE did not compile: {self.integ.compile_status}")
+        self.driver = self.integ.driver
 
     def run(self) -> tuple[np.ndarray, dict]:
         ph, integ = self.phase, self.integ
@@ -104,40 +108,31 @@ class Project:
 
 
 def profile_project(phase: Phase, rtol: float, repeats: int = 5, thinning: int = 32) -> dict:
-    """Where the project's phase run spends its CPU time (medians over repeats): the residual and
-    Jacobian evaluations (CasADi's own timers of the compiled functions), the energy terms (the run
-    with energy="off" against the default), the output samples (the same call with every
-    ``thinning``-th sample: the same steps, fewer outputs), and the rest (SUNDIALS, the sparse LU and
-    CasADi's integrator around them)."""
+    """Where the project's phase run spends its CPU time (medians over repeats): the energy terms (the run
+    with energy="off" against the default), the output samples (the same call with every ``thinning``-th
+    sample: the same steps, fewer outputs), and the rest (the steps: SUNDIALS, the sparse LU, the compiled
+    residual and Jacobian, and the driver around them)."""
     ph = phase
     n = call_size(len(ph.grid))
-    runs = {"default": Integrator(ph.model, rtol=rtol, atol=rtol, compiled=True),
-            "energy_off": Integrator(ph.model, rtol=rtol, atol=rtol, compiled=True, energy="off")}
+    runs = {"default": Project(ph, rtol).integ, "energy_off": Project(ph, rtol, "off").integ}
     cpu = {name: [] for name in (*runs, "thinned")}
-    timers = {"residual": [], "jacobian": []}
     for _ in range(repeats):
         for name, integ in runs.items():
             integ.run(ph.x0, ph.z0, ph.u, ph.p, T_ON, T_ON + n * DT, n)   # warm (built on first use)
-            raw0 = dict(integ._cache[n].buf.stats())
             c = time.process_time()
             integ.run(ph.x0, ph.z0, ph.u, ph.p, T_ON, T_ON + n * DT, n)
             cpu[name].append(time.process_time() - c)
-            if name == "default":
-                raw = integ._cache[n].buf.stats()
-                timers["residual"].append(raw["t_proc_daeF"] - raw0["t_proc_daeF"])
-                timers["jacobian"].append(raw["t_proc_jacF"] - raw0["t_proc_jacF"])
         integ = runs["default"]
         integ.run(ph.x0, ph.z0, ph.u, ph.p, T_ON, T_ON + n * DT, n // thinning)
         c = time.process_time()
         integ.run(ph.x0, ph.z0, ph.u, ph.p, T_ON, T_ON + n * DT, n // thinning)
         cpu["thinned"].append(time.process_time() - c)
-    med = {k: statistics.median(v) * 1e3 for k, v in {**cpu, **timers}.items()}
+    med = {k: statistics.median(v) * 1e3 for k, v in cpu.items()}
     outputs = med["default"] - med["thinned"]
-    return {"samples": n, "call_ms": med["default"], "residual_ms": med["residual"], "jacobian_ms": med["jacobian"],
-            "energy_terms_ms": med["default"] - med["energy_off"], "output_samples_ms": outputs,
-            "output_us_per_sample": outputs * 1e3 / (n - n // thinning),
-            "rest_ms": med["default"] - med["residual"] - med["jacobian"] - outputs
-            - (med["default"] - med["energy_off"])}
+    energy = med["default"] - med["energy_off"]
+    return {"samples": n, "driver": runs["default"].driver, "call_ms": med["default"], "energy_terms_ms": energy,
+            "output_samples_ms": outputs, "output_us_per_sample": outputs * 1e3 / (n - n // thinning),
+            "rest_ms": med["default"] - outputs - energy}
 
 
 class FullThrow:
@@ -297,6 +292,7 @@ def solvers_for(phase: Phase, reference: np.ndarray, rtol: float, scipy_methods)
     toe error is within ACCURACY_FACTOR of the project's (when its own at rtol is not)."""
     project = Project(phase, rtol)
     solvers = {"project": project, "project_full_throw": FullThrow(project),
+               "project_casadi_driver": Project(phase, rtol, driver="casadi"),
                "project_energy_uncontrolled": Project(phase, rtol, "uncontrolled"),
                "project_energy_off": Project(phase, rtol, "off"),
                "idaklu_compiled": Idaklu(phase, rtol, compiled=True),
@@ -338,7 +334,8 @@ def bench_case(phase: Phase, reference: np.ndarray, rtol: float, rounds: int, re
             "wall_ms": statistics.median(r["wall"]) * 1e3, "cpu_ms": statistics.median(r["cpu"]) * 1e3,
             "wall_ratio_to_project": [w / b for w, b in zip(r["wall"], base["wall"], strict=True)],
             "cpu_ratio_to_project": [c / b for c, b in zip(r["cpu"], base["cpu"], strict=True)],
-            "toe_error_m": errors[name], "counts": counts[name], "rtol": getattr(solvers[name], "rtol", rtol)}
+            "toe_error_m": errors[name], "counts": counts[name], "rtol": getattr(solvers[name], "rtol", rtol),
+            "driver": getattr(solvers[name], "driver", None)}
     for s in out["solvers"].values():
         s["median_cpu_ratio_to_project"] = statistics.median(s["cpu_ratio_to_project"])
         s["median_wall_ratio_to_project"] = statistics.median(s["wall_ratio_to_project"])
@@ -437,11 +434,10 @@ def markdown_tables(results: dict | None = None) -> dict[str, str]:
         frows.append(f"| {c['elements']} | {c['rtol']:g} | {phase['cpu_ms']:.1f} | {full['cpu_ms']:.1f} | "
                      f"{c['full_throw_to_phase_cpu']:.2f} | 1.3 | {phase['counts']['steps']} / "
                      f"{full['counts']['steps']} |")
-    phead = ("| elements | rtol | call CPU ms | residuals | Jacobians | energy terms | output samples "
-             "(us each) | the rest: SUNDIALS, LU, CasADi |\n|---|---|---|---|---|---|---|---|")
-    prows = [f"| {c['elements']} | {c['rtol']:g} | {q['call_ms']:.1f} | {q['residual_ms']:.1f} | "
-             f"{q['jacobian_ms']:.1f} | {q['energy_terms_ms']:.1f} | {q['output_samples_ms']:.1f} "
-             f"({q['output_us_per_sample']:.2f}) | {q['rest_ms']:.1f} |"
+    phead = ("| elements | rtol | driver | call CPU ms | energy terms | output samples (us each) | "
+             "the steps: SUNDIALS, KLU, residuals, Jacobians |\n|---|---|---|---|---|---|---|")
+    prows = [f"| {c['elements']} | {c['rtol']:g} | {q['driver']} | {q['call_ms']:.1f} | {q['energy_terms_ms']:.1f} | "
+             f"{q['output_samples_ms']:.1f} ({q['output_us_per_sample']:.2f}) | {q['rest_ms']:.1f} |"
              for c in r["cases"] if (q := c.get("profile"))]
     tables = {"profile": "\n".join([phead, *prows, "", line]), "peers": peers,
               "speedup": "\n".join([shead, *srows, "", line]),

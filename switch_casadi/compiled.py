@@ -32,6 +32,7 @@ import sys
 import tempfile
 import time
 from collections.abc import Callable, Sequence
+from dataclasses import dataclass
 from datetime import datetime
 from pathlib import Path
 
@@ -52,24 +53,43 @@ class _BuildError(Exception):
     """A build that did not produce a loadable library; the message says why."""
 
 
+@dataclass(frozen=True)
+class Native:
+    """C of the project's own compiled with the generated functions into one library, and how it is
+    loaded (e.g. ctypes.CDLL) instead of as CasADi externals: sources, and the compiler's extra flags
+    (include folders, libraries to link)."""
+
+    sources: tuple[Path, ...]
+    flags: tuple[str, ...]
+    load: Callable[[Path], object]
+
+    def key(self) -> bytes:
+        return b"\0".join([*(p.read_bytes() for p in self.sources), " ".join(self.flags).encode()])
+
+
 def cache_dir() -> Path:
     """Where compiled libraries are kept: $SWITCH_CASADI_CACHE, else ~/.cache/switch_casadi."""
     return Path(os.environ.get("SWITCH_CASADI_CACHE") or Path.home() / ".cache" / "switch_casadi")
 
 
 def library(stem: str, key: bytes, functions: Callable[[], Sequence[ca.Function]],
-            names: Sequence[str]) -> tuple[dict | None, str]:
+            names: Sequence[str], native: Native | None = None) -> tuple[dict | object | None, str]:
     """The functions ``names`` of a compiled library as {name: Function}, and a one-line status;
     or (None, why not), and CasADi's virtual machine is to be used.
 
     key identifies what the library holds (e.g. the serialised functions); the library is
     ``cache_dir()/<stem>_<digest>.so``, the digest covering key, compiler flags, CasADi version
     and platform. functions() gives what to generate C for; it is called only to compile.
+    native: the project's own C compiled in, and the library then loaded by native.load (what it gives
+    is returned instead of the dict).
     """
+    if native is not None:
+        key += native.key()
     path = library_path(stem, key)
     name, folder = path.stem, path.parent
+    build = _Build(functions, names, native)
     if _problem(path) is None:
-        loaded = _load(path, names)
+        loaded = build.load(path)
         if loaded is not None:
             return loaded, f"loaded {path}"
     why = _unusable(folder)
@@ -77,10 +97,10 @@ def library(stem: str, key: bytes, functions: Callable[[], Sequence[ca.Function]
         try:
             with held(folder / f"{name}.lock",
                       on_wait=lambda holder: log.info("waiting for %s, which is compiling %s", describe(holder), name)):
-                return _load_or_build(folder, name, functions, names)
+                return _load_or_build(folder, name, build)
         except OSError as exc:   # the folder exists but takes no files (read-only, full)
             why = f"cannot be written ({exc.strerror or exc})"
-    return _build_privately(name, functions, names, f"cache folder '{folder}' {why}")
+    return _build_privately(name, build, f"cache folder '{folder}' {why}")
 
 
 def library_path(stem: str, key: bytes) -> Path:
@@ -88,13 +108,31 @@ def library_path(stem: str, key: bytes) -> Path:
     return cache_dir() / f"{stem}_{_digest(key)}.so"
 
 
-def _load_or_build(folder: Path, name: str, functions, names) -> tuple[dict | None, str]:
+@dataclass(frozen=True)
+class _Build:
+    """What a library holds and how it is loaded."""
+
+    functions: Callable[[], Sequence[ca.Function]]
+    names: Sequence[str]
+    native: Native | None
+
+    def load(self, path: Path):
+        if self.native is None:
+            return _load(path, self.names)
+        try:
+            return self.native.load(path)
+        except OSError as exc:
+            log.warning("compiled library %s does not load: %s", path, exc)
+            return None
+
+
+def _load_or_build(folder: Path, name: str, build: _Build) -> tuple[dict | None, str]:
     """Under the library's lock: load it if it is sound (another process may just have built
     it), else remove what killed builds left, compile it and load it."""
     path = folder / f"{name}.so"
     problem = _problem(path)
     if problem is None:
-        loaded = _load(path, names)
+        loaded = build.load(path)
         if loaded is not None:
             return loaded, f"loaded {path}"
         problem = "does not load"
@@ -107,16 +145,16 @@ def _load_or_build(folder: Path, name: str, functions, names) -> tuple[dict | No
         return None, f"{before}no C compiler found (set CC): CasADi's virtual machine is used"
     _remove_debris(folder, name)
     try:
-        _build(folder, name, functions, compiler)
+        _build(folder, name, build, compiler)
     except _BuildError as exc:
         return None, f"{before}{exc}: CasADi's virtual machine is used"
-    loaded = _load(path, names)
+    loaded = build.load(path)
     if loaded is None:
         return None, f"the library built at {path} does not load: CasADi's virtual machine is used"
     return loaded, (f"rebuilt {path} (the cached copy {problem})" if damaged else f"compiled {path}")
 
 
-def _build_privately(name: str, functions, names, why: str) -> tuple[dict | None, str]:
+def _build_privately(name: str, build: _Build, why: str) -> tuple[dict | None, str]:
     """Compile into a temporary folder, load, and remove the folder (the loaded code stays mapped)."""
     compiler = _compiler()
     if compiler is None:
@@ -127,8 +165,8 @@ def _build_privately(name: str, functions, names, why: str) -> tuple[dict | None
     except OSError as exc:
         return None, f"{why}, and no temporary folder ({exc.strerror or exc}): CasADi's virtual machine is used"
     try:
-        _build(folder, name, functions, compiler)
-        loaded = _load(folder / f"{name}.so", names)
+        _build(folder, name, build, compiler)
+        loaded = build.load(folder / f"{name}.so")
     except (_BuildError, OSError) as exc:
         return None, f"{exc} ({why}): CasADi's virtual machine is used"
     finally:
@@ -178,21 +216,22 @@ def _unusable(folder: Path) -> str | None:
 
 
 # ----------------------------------------------------------------------------- building
-def _build(folder: Path, name: str, functions, compiler: str) -> None:
+def _build(folder: Path, name: str, build: _Build, compiler: str) -> None:
     """Generate C, compile it and check that it loads, in a folder of its own; then publish
     ``folder/name.so`` with its record beside it. Raises _BuildError."""
     work = Path(tempfile.mkdtemp(prefix=f"{name}.build-", dir=folder))
     try:
         log.info("generating C for %s (once per model structure)", name)
         gen = ca.CodeGenerator(f"{name}.c")
-        for f in functions():
+        for f in build.functions():
             gen.add(f)
         try:
             gen.generate(str(work) + os.sep)
         except RuntimeError as exc:   # e.g. a full disk
             raise _BuildError(f"generating C failed ({str(exc).strip().splitlines()[-1][:200]})") from None
         partial = work / f"{name}.so"
-        _compile(compiler, work / f"{name}.c", partial)
+        native = build.native or Native((), (), ctypes_load)
+        _compile(compiler, [work / f"{name}.c", *native.sources], partial, native.flags)
         _probe(partial)
         record = {"sha256": _sha256(partial), "size": partial.stat().st_size, "compiler": compiler,
                   "flags": list(COMPILE_FLAGS), "casadi": ca.__version__,
@@ -204,15 +243,16 @@ def _build(folder: Path, name: str, functions, compiler: str) -> None:
         shutil.rmtree(work, ignore_errors=True)
 
 
-def _compile(compiler: str, source: Path, target: Path) -> None:
+def _compile(compiler: str, sources: Sequence[Path], target: Path, flags: Sequence[str] = ()) -> None:
     """Run the C compiler, with a status line every STATUS_EVERY_S; the compiler is stopped if
     this process is interrupted."""
     # imported here: only compiling needs it, not every process that loads a library
     import subprocess
+    source = sources[0]
     log.info("compiling %s with %s %s", source.name, compiler, " ".join(COMPILE_FLAGS))
     start = time.monotonic()
     try:
-        proc = subprocess.Popen([compiler, *COMPILE_FLAGS, str(source), "-o", str(target)],
+        proc = subprocess.Popen([compiler, *COMPILE_FLAGS, *map(str, sources), "-o", str(target), *flags],
                                 stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     except OSError as exc:
         raise _BuildError(f"compiler {compiler!r} could not run ({exc})") from None
@@ -267,6 +307,12 @@ def _remove(entry: Path) -> None:
         shutil.rmtree(entry, ignore_errors=True)
     else:
         entry.unlink(missing_ok=True)
+
+
+def ctypes_load(path: Path):
+    """The library as ctypes loads it (every symbol resolved now)."""
+    import ctypes
+    return ctypes.CDLL(str(path), mode=os.RTLD_NOW)
 
 
 def _compiler() -> str | None:

@@ -72,7 +72,7 @@ import casadi as ca
 import numpy as np
 
 from . import compiled as compiled_code
-from . import model_cache
+from . import model_cache, native
 from .errors import ParameterError, SimulationError
 
 if TYPE_CHECKING:
@@ -94,6 +94,7 @@ ROUNDING_MARGIN = 10.0   # an acceleration's absolute tolerance is at least this
 EVENT_ITERATIONS = 8     # steps to an event time (locate) before giving up
 ENERGY_NOMINAL = 10.0    # J: the energy terms' absolute tolerance is atol times this
 ENERGY_MODES = ("controlled", "uncontrolled", "off")
+DRIVERS = ("auto", "idas-klu", "casadi")
 EVENT_ACCEPT = 2e-5      # s: a correction this small from the step's own state is final (see locate)
 # CasADi's cumulative timers of an integrator -> names in Integrator.stats (per-call shares summed)
 _TIMERS = {"n_call_daeF": "residual_evals", "t_wall_daeF": "residual_s",
@@ -130,6 +131,10 @@ class Integrator:
     rtol, atol: relative and absolute tolerances (atol relative to each variable's nominal
     size); options: CasADi integrator options on top; compiled: the DAE as generated C (idas);
     energy: how the energy terms are integrated ("controlled", "uncontrolled", "off": module doc).
+    driver: who drives IDAS on the compiled DAE. "auto": IDAS with KLU from C (native.py: the same DAE,
+    tolerances and error test, without CasADi's loop) where SUNDIALS' libraries are installed and no
+    options are given, else CasADi's integrator; "idas-klu" insists on the former, "casadi" the latter.
+    The attribute ``driver`` says which one runs, compile_status why.
     Safe to share between threads: each call reuses the same input and output buffers, so calls
     from several threads take turns (a lock). CasADi releases Python's GIL during a call, so
     threads with an Integrator each run side by side (docs/performance.md, Threads).
@@ -149,7 +154,8 @@ class Integrator:
             return shared[key]
 
     def __init__(self, model: SwitchModel, solver: str = "idas", rtol: float = 1e-6, atol: float = 1e-6,
-                 options: dict | None = None, compiled: bool = False, energy: str = "controlled") -> None:
+                 options: dict | None = None, compiled: bool = False, energy: str = "controlled",
+                 driver: str = "auto") -> None:
         if solver not in SOLVERS:
             raise ParameterError(f"solver = {solver!r} is not available; allowed: {', '.join(SOLVERS)}")
         check_tolerances(rtol, atol)
@@ -160,6 +166,10 @@ class Integrator:
         if energy not in ENERGY_MODES:
             raise ParameterError(f"energy = {energy!r} is not allowed; use one of: {', '.join(ENERGY_MODES)}")
         self.energy_mode = energy
+        if driver not in DRIVERS:
+            raise ParameterError(f"driver = {driver!r} is not allowed; use one of: {', '.join(DRIVERS)}")
+        if driver == "idas-klu" and (not compiled or solver != "idas" or self.options):
+            raise ParameterError("driver = 'idas-klu' needs compiled=True, solver 'idas' and no options")
         self.energy = energy != "off"   # the energy terms (model.powers) are integrated as quadratures
         self._lock = threading.RLock()
         self._cache: dict[int, _Call] = {}
@@ -171,6 +181,7 @@ class Integrator:
         # compiled: the DAE as generated C (idas only), built once per model structure and cached
         # on disk; without a C compiler it falls back to CasADi's virtual machine (compile_status says)
         self.compiled, self.compile_status, self.compile_s = False, "not asked", 0.0
+        self.driver, self._native = "casadi", None
         residual, accelerations = model.dae_function, model.acceleration_function
         if compiled and solver != "idas":
             self.compile_status = "not compiled: compiled code is for idas only"
@@ -178,11 +189,15 @@ class Integrator:
             start = time.perf_counter()
             points = (_renamed(residual, "point_residual"), _renamed(accelerations, "point_accelerations"))
             library, self.compile_status = compiled_dae(self._scaled, self._dae_key, points)
-            self.compile_s = time.perf_counter() - start
             if library is not None:
                 self._cache.clear()   # integrators built on the virtual machine's DAE
-                self._scaled, self.compiled = library["switch_dae"], True
+                expressions, self._scaled, self.compiled = self._scaled, library["switch_dae"], True
                 residual, accelerations = library["point_residual"], library["point_accelerations"]
+                if driver != "casadi" and not self.options:
+                    self._use_native(expressions)
+            self.compile_s = time.perf_counter() - start
+        if driver == "idas-klu" and self._native is None:
+            raise ParameterError(f"driver = 'idas-klu' is not available: {self.compile_status}")
         self._residual = PointEvaluator(residual)
         self._accelerations = PointEvaluator(accelerations)
         self._events = PointEvaluator(model.event_function)
@@ -191,6 +206,17 @@ class Integrator:
         self.stats = {"calls": 0, "steps": 0, "build_s": 0.0, "solver_s": 0.0}
         if self.options:
             self._check_options()
+
+    def _use_native(self, expressions: dict) -> None:
+        """Drive IDAS from C (native.py) where its library builds; compile_status says which is used."""
+        lib, status = native.build(expressions, self._dae_key)
+        if lib is None:
+            self.compile_status += f"; CasADi's IDAS drives it (the IDAS+KLU driver: {status})"
+            return
+        self._native = native.Solver(lib, expressions, self.rtol, self.absolute_tolerances(), self.energy_mode,
+                                     self.atol * ENERGY_NOMINAL)
+        self.driver = "idas-klu"
+        self.compile_status += f"; IDAS+KLU driver {status}"
 
     def _check_options(self) -> None:
         """Options CasADi does not know, or of the wrong type, are bad input now rather than a
@@ -247,14 +273,32 @@ class Integrator:
             self._absolute_tolerances = np.r_[self.atol * x_nom, np.maximum(self.atol * z_nom, rounding)]
         return self._absolute_tolerances.copy()
 
-    def _call(self, n: int, first_step: float = SHORT_CALL_FIRST_STEP, retry: bool = False) -> _Call:
-        """The integrator for n output intervals (built on first use, then cached); first_step: a
-        one-sample call's first step as a fraction of its length at rtol = 1e-3 (rule below); with
-        retry, the first step of the call at any tolerance."""
+    def _call(self, n: int, first_step: float = SHORT_CALL_FIRST_STEP, retry: bool = False) -> _Call | _NativeCall:
+        """The call for n output intervals: the C driver's (native.py), or CasADi's integrator (built on first
+        use, then cached); first_step and retry: see _first_step."""
+        if self._native is not None:
+            return _NativeCall(self._native, n, self._first_step(n, first_step, retry) or 0.0)
+        return self._casadi_call(n, first_step, retry)
+
+    def _first_step(self, n: int, first_step: float, retry: bool) -> float | None:
+        """A call's first step as a fraction of its length, or None for IDAS's own choice. first_step: a
+        one-sample call's first step at rtol = 1e-3; with retry, the first step of the call at any tolerance.
+
+        The short calls at events: IDAS's own first step, 1/1000 of the call, then needs ~10 doublings, each
+        with a new Jacobian and LU. The first step's error estimate is about h |x'|: the step that passes
+        scales with the tolerance, and below rtol = 1e-5 IDAS's own choice is the safer one."""
+        if retry:
+            return first_step
+        if n == 1 and self.rtol > 1e-5:
+            return first_step * min(1.0, self.rtol / 1e-3)
+        return None
+
+    def _casadi_call(self, n: int, first_step: float = SHORT_CALL_FIRST_STEP, retry: bool = False) -> _Call:
+        """CasADi's integrator for n output intervals (built on first use, then cached)."""
         key = n if (first_step, retry) == (SHORT_CALL_FIRST_STEP, False) else (n, first_step, retry)
         if key not in self._cache:
             t0 = time.perf_counter()
-            opts = {"reltol": self.rtol, "max_num_steps": 200000, "linear_solver": "csparse"}
+            opts = {"reltol": self.rtol, "max_num_steps": native.MAX_STEPS, "linear_solver": "csparse"}
             if self.solver == "idas":
                 # z0 is always consistent (inputs enter only the differential equations), and
                 # IDACalcIC is what fails first at fine meshes, so it is not called
@@ -263,14 +307,9 @@ class Integrator:
                     opts.update(quad_err_con=True, abstol=self.atol * ENERGY_NOMINAL)   # abstol: the quadratures'
             else:  # cvodes takes one absolute tolerance: that of a 0.01-sized variable
                 opts.update(abstol=self.atol * 1e-2, quad_err_con=self.energy_mode == "controlled")
-            if retry:   # this first step, not IDAS's own choice
-                opts["step0"] = first_step
-            elif n == 1 and self.rtol > 1e-5:
-                # the short calls at events: IDAS's first step, 1/1000 of the call, then needs ~10
-                # doublings, each with a new Jacobian and LU. CasADi starts IDAS with x' = 0, so the
-                # first step's error estimate is about h |x'|: the step that passes scales with the
-                # tolerance, and below rtol = 1e-5 IDAS's own choice is the safer one
-                opts["step0"] = first_step * min(1.0, self.rtol / 1e-3)
+            step0 = self._first_step(n, first_step, retry)
+            if step0 is not None:
+                opts["step0"] = step0
             opts.update(self.options)
             grid = np.arange(1, n + 1) / n
             F = ca.integrator(f"switch_{self.solver}_{n}", self.solver, self._scaled, 0.0, grid, opts)
@@ -287,7 +326,7 @@ class Integrator:
     @_serialised
     def function(self, n: int) -> ca.Function:
         """The CasADi integrator for n output intervals (built on first use, then cached)."""
-        return self._call(n).F
+        return self._casadi_call(n).F
 
     @property
     def scaled_dae(self) -> dict:
@@ -334,9 +373,15 @@ class Integrator:
         try:
             with solver_output(self.solver, t0, t1 - t0) as printed:
                 stats = call(x0, z0, u, p, t1 - t0, X, Z, Q)
+        except native.CallFailedError as exc:
+            said = f"{exc.flag}: {_in_real_time(exc.said, t0, t1 - t0)}" if exc.said else exc.flag
+            raise SimulationError(t0 + (t1 - t0) * exc.reached, self.solver, said) from None
         except RuntimeError as exc:
             raise SimulationError(_time_reached(printed.text, t0, t1 - t0), self.solver,
                                   _solver_message(str(exc), printed.text, t0, t1 - t0)) from None
+        said = stats.pop("said", "")
+        if said:   # what IDAS said in a call that succeeded (the C driver's; CasADi's is in solver_output)
+            log.warning("%s: %s", self.solver, _in_real_time(said, t0, t1 - t0))
         if self.solver != "idas":   # cvodes has no algebraic variables: zeros stand in (no output needs them)
             Z[:] = 0.0
         if not self.energy:
@@ -519,6 +564,21 @@ class _Call:
             total = raw.get(key, 0.0)
             out[name], self._totals[key] = total - self._totals[key], total
         return out
+
+
+class _NativeCall:
+    """A call of the C driver (native.Solver) with _Call's interface."""
+
+    def __init__(self, solver: native.Solver, n: int, first_step: float):
+        self.solver, self.n, self.first_step = solver, n, first_step
+
+    def __call__(self, x0, z0, u, p, h: float, X, Z, Q) -> dict:
+        for r, width in ((X, self.solver.nx), (Z, self.solver.nz), (Q, self.solver.nq)):
+            if r.shape[:1] != (self.n,) or (width and r.size != self.n * width) or not r.flags.c_contiguous:
+                raise ValueError(f"out: needs C-contiguous arrays of {self.n} rows")
+        wall = time.perf_counter()
+        counts = self.solver.run(x0, z0, u, np.r_[p, h], self.n, self.first_step, X, Z, Q)
+        return {**counts, "solver_s": time.perf_counter() - wall}
 
 
 class PointEvaluator:

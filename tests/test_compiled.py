@@ -37,7 +37,7 @@ def built(small, tmp_path_factory):
     cache = tmp_path_factory.mktemp("cache")
     with pytest.MonkeyPatch.context() as mp:
         mp.setenv("SWITCH_CASADI_CACHE", str(cache))
-        integ = Integrator(small, rtol=1e-4, atol=1e-4, compiled=True)
+        integ = Integrator(small, rtol=1e-4, atol=1e-4, compiled=True, driver="casadi")
     assert integ.compile_status.startswith("compiled")
     return cache
 
@@ -127,7 +127,7 @@ def test_an_unusable_cache_folder_compiles_into_a_temporary_one(small, tmp_path,
     monkeypatch.setenv("SWITCH_CASADI_CACHE", str(cache))
     if kind != "through a file":     # one real compilation is enough; the others stop at the compiler
         monkeypatch.setenv("CC", "false")
-    integ = Integrator(small, rtol=1e-4, atol=1e-4, compiled=True)
+    integ = Integrator(small, rtol=1e-4, atol=1e-4, compiled=True, driver="casadi")
     why = {"through a file": "cannot be created (Not a directory)", "a file": "is not a folder",
            "read-only parent": "cannot be created (Permission denied)"}[kind]
     assert f"cache folder '{cache}' {why}" in integ.compile_status
@@ -148,7 +148,7 @@ def test_a_real_read_only_parent_falls_back(small, tmp_path, monkeypatch):
     monkeypatch.setenv("SWITCH_CASADI_CACHE", str(parent / "cache"))
     monkeypatch.setenv("CC", "false")
     try:
-        integ = Integrator(small, compiled=True)
+        integ = Integrator(small, compiled=True, driver="casadi")
     finally:
         parent.chmod(0o700)
     assert "cannot be created (Permission denied)" in integ.compile_status
@@ -169,7 +169,7 @@ def test_a_killed_build_leaves_nothing_behind_after_the_next_build(small, tmp_pa
     fake = tmp_path / "fake-cc"
     fake.write_text(FAKE_CC.format(marker=marker))
     fake.chmod(0o755)
-    code = f"from switch_casadi import *; Integrator(SwitchModel(n_elements={ELEMENTS}), compiled=True)"
+    code = f"from switch_casadi import *; Integrator(SwitchModel(n_elements={ELEMENTS}), compiled=True, driver='casadi')"
     proc = subprocess.Popen([sys.executable, "-c", code], start_new_session=True, stderr=subprocess.DEVNULL,
                             env={**os.environ, "SWITCH_CASADI_CACHE": str(cache), "CC": str(fake),
                                  "TMPDIR": str(scratch)})
@@ -189,7 +189,7 @@ def test_a_killed_build_leaves_nothing_behind_after_the_next_build(small, tmp_pa
     monkeypatch.setenv("SWITCH_CASADI_CACHE", str(cache))
     monkeypatch.setenv("CC", "false")
     monkeypatch.setattr(tempfile, "tempdir", str(scratch))
-    integ = Integrator(small, compiled=True)
+    integ = Integrator(small, compiled=True, driver="casadi")
     assert "compilation failed" in integ.compile_status
     assert debris() == []
 
@@ -198,7 +198,7 @@ CONCURRENT = """
 import json, sys
 from switch_casadi import Integrator, SwitchModel, simulate
 model = SwitchModel(n_elements={n})
-integ = Integrator(model, rtol=1e-4, atol=1e-4, compiled=True)
+integ = Integrator(model, rtol=1e-4, atol=1e-4, compiled=True, driver="casadi")
 res = simulate(model, integrator=integ, t_end=1.5)
 print(json.dumps({{"status": integ.compile_status, "compiled": integ.compiled, "toe": res["toe_a"].tolist()}}))
 """

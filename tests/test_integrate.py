@@ -348,9 +348,9 @@ def small():
 
 def test_compiled_dae_gives_the_same_throw_and_is_cached(small, tmp_path, monkeypatch):
     monkeypatch.setenv("SWITCH_CASADI_CACHE", str(tmp_path))
-    first = Integrator(small, rtol=1e-4, atol=1e-4, compiled=True)
+    first = Integrator(small, rtol=1e-4, atol=1e-4, compiled=True, driver="casadi")
     assert first.compiled and first.compile_status.startswith("compiled")
-    second = Integrator(small, rtol=1e-4, atol=1e-4, compiled=True)
+    second = Integrator(small, rtol=1e-4, atol=1e-4, compiled=True, driver="casadi")
     assert second.compiled and second.compile_status.startswith("loaded") and len(list(tmp_path.glob("*.so"))) == 1
     # IDAS calls the library's own residual and Jacobian functions, not CasADi wrappers around them
     assert {second.function(8).get_function(f).class_name() for f in ("daeF", "jacF", "quadF")} == {"External"}

@@ -89,13 +89,13 @@ def test_a_throw_on_a_cached_model_is_the_derived_models_throw(cache):
 def test_expressions_derived_again_find_the_compiled_library(cache):
     """The compiled library is named by what the expressions are, not by the code's text: entries
     derived again (deleted here, as a change to a docstring would re-key them) load it, no compiling."""
-    first = Integrator(SwitchModel(n_elements=2), rtol=1e-4, atol=1e-4, compiled=True)
+    first = Integrator(SwitchModel(n_elements=2), rtol=1e-4, atol=1e-4, compiled=True, driver="casadi")
     assert first.compile_status.startswith("compiled")
     for entry in cache.glob("expressions_*.json"):
         entry.unlink()
-    again = Integrator(SwitchModel(n_elements=2), rtol=1e-4, atol=1e-4, compiled=True)
+    again = Integrator(SwitchModel(n_elements=2), rtol=1e-4, atol=1e-4, compiled=True, driver="casadi")
     assert again.compile_status.startswith("loaded") and len(list(cache.glob("*.so"))) == 1
-    other = Integrator(SwitchModel(n_elements=3), rtol=1e-4, atol=1e-4, compiled=True)
+    other = Integrator(SwitchModel(n_elements=3), rtol=1e-4, atol=1e-4, compiled=True, driver="casadi")
     assert other.compile_status.startswith("compiled") and len(list(cache.glob("*.so"))) == 2
 
 

@@ -1,0 +1,107 @@
+"""The IDAS+KLU driver in C (native.py) against CasADi's IDAS on the same compiled DAE and a tight reference.
+
+CI installs SUNDIALS and KLU (.ci/run), so there these tests run; elsewhere they are skipped when the
+libraries are missing, and the fallback is tested by hiding them.
+"""
+
+import os
+
+import numpy as np
+import pytest
+
+from switch_casadi import Integrator, ParameterError, SimulationError, SwitchModel, native, simulate
+
+pytestmark = pytest.mark.filterwarnings("ignore::DeprecationWarning")
+
+
+@pytest.fixture(scope="module")
+def small():
+    return SwitchModel(n_elements=4)
+
+
+@pytest.fixture(scope="module")
+def available():
+    flags, why = native.compile_flags()
+    if flags is None:
+        if os.environ.get("CI"):
+            pytest.fail(f"CI installs SUNDIALS and KLU, yet: {why}")
+        pytest.skip(why)
+
+
+@pytest.fixture(scope="module")
+def reference(small):
+    return simulate(small, rtol=1e-10, atol=1e-10)
+
+
+def _toe_error(res, reference) -> float:
+    return float(np.max(np.abs(np.interp(reference.t, res.t, res["toe_a"]) - reference["toe_a"])))
+
+
+@pytest.mark.parametrize("tol", [1e-3, 1e-6])
+def test_the_driver_is_as_accurate_as_casadis_idas(small, available, reference, tol):
+    """Both against a 1e-10 reference: the driver's toe error is within a factor 2 of CasADi's (plus a
+    floor far below either at 1e-3), the throw closes and cuts off at the same time to the tolerance, and
+    the energy balance holds to its 1e-4 at 1e-6 (test_energy.py's limit at the default tolerance; at 1e-3
+    both drivers' balances are 0.4-2.5e-3 out, measured on 4 and 20 elements)."""
+    fast = Integrator(small, rtol=tol, atol=tol, compiled=True)
+    casadi = Integrator(small, rtol=tol, atol=tol, compiled=True, driver="casadi")
+    assert fast.driver == "idas-klu" and casadi.driver == "casadi"
+    a, b = simulate(small, integrator=fast), simulate(small, integrator=casadi)
+    assert _toe_error(a, reference) <= 2 * _toe_error(b, reference) + 10 * tol * 1e-3
+    for key in ("closed_at_s", "motor_off_at_s"):
+        assert a.summary()[key] == pytest.approx(reference.summary()[key], abs=max(1e-5, 20 * tol))
+    assert abs(a.energy_balance()["relative_residual"]) < max(1e-4, 5 * tol)
+
+
+def test_the_driver_writes_every_sample_and_the_energy_terms(small, available):
+    """One call of 64 samples against the same call of CasADi's IDAS at 1e-9: states, accelerations and
+    energy terms at every sample (the driver's interpolation of each, and the quadratures' own)."""
+    p, u = small.parameter_vector(), small.input_vector(120.0)
+    x0 = small.rest_state()
+    z0 = small.consistent_algebraics(x0, u, p)
+    runs = {}
+    for driver in ("idas-klu", "casadi"):
+        integ = Integrator(small, rtol=1e-9, atol=1e-9, compiled=True, driver=driver)
+        out = (np.empty((64, len(x0))), np.empty((64, len(z0))), np.empty((64, len(small.powers))))
+        integ.run(x0, z0, u, p, 1.0, 1.32, 64, out=out)
+        runs[driver] = out
+    x_nom, z_nom = small.nominal_magnitudes()
+    (Xa, Za, Qa), (Xb, Zb, Qb) = runs["idas-klu"], runs["casadi"]
+    assert np.max(np.abs(Xa - Xb) / x_nom) < 1e-6
+    assert np.max(np.abs(Za - Zb) / z_nom) < 1e-5
+    supply = small.powers.index("supply")
+    assert Qa[-1, supply] > 10.0 and np.max(np.abs(Qa - Qb)) < 1e-6 * Qa[-1, supply]
+
+
+def test_a_failed_call_names_the_time_reached_and_the_flag(small, available, monkeypatch):
+    monkeypatch.setattr(native, "MAX_STEPS", 50)
+    integ = Integrator(small, rtol=1e-4, atol=1e-4, compiled=True, driver="idas-klu")
+    p, u = small.parameter_vector(), small.input_vector(120.0)
+    x0 = small.rest_state()
+    with pytest.raises(SimulationError) as err:
+        integ.run(x0, small.consistent_algebraics(x0, u, p), u, p, 1.0, 3.0, 1)
+    t = err.value.t_reached
+    assert 1.0 < t < 3.0
+    assert str(err.value) == (f"idas failed after t = {t:.6g} s: IDASolve returned \"IDA_TOO_MUCH_WORK\": "
+                              f"at t = {t:.6g} s, max_num_steps steps taken before reaching tout")
+
+
+def test_without_sundials_casadi_drives_and_says_why(small, monkeypatch, tmp_path):
+    monkeypatch.setenv("SWITCH_CASADI_CACHE", str(tmp_path))
+    monkeypatch.setattr(native, "HEADERS", ("idas/no_such_header.h",))
+    integ = Integrator(small, rtol=1e-4, atol=1e-4, compiled=True)
+    assert integ.compiled and integ.driver == "casadi"
+    assert "CasADi's IDAS drives it" in integ.compile_status and "libsundials-dev" in integ.compile_status
+    assert simulate(small, integrator=integ, t_end=1.5).t[-1] == pytest.approx(1.5)
+    with pytest.raises(ParameterError, match="driver = 'idas-klu' is not available: .*no_such_header"):
+        Integrator(small, rtol=1e-4, atol=1e-4, compiled=True, driver="idas-klu")
+
+
+@pytest.mark.parametrize("kwargs,match", [
+    (dict(driver="klu"), "driver = 'klu' is not allowed"),
+    (dict(driver="idas-klu"), "needs compiled=True"),
+    (dict(driver="idas-klu", compiled=True, options={"max_num_steps": 10}), "no options"),
+])
+def test_bad_driver_choices(small, kwargs, match):
+    with pytest.raises(ParameterError, match=match):
+        Integrator(small, **kwargs)
