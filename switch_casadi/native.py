@@ -55,7 +55,7 @@ def compile_flags() -> tuple[tuple[str, ...] | None, str]:
             return None, f"static library lib{name}.a not found: {INSTALL_HINT}"
         archives.append(str(found))
     klu = next((d for d in (include / "suitesparse", include) if (d / "klu.h").exists()), include)
-    return (f"-I{include}", f"-I{klu}", "-O3", "-Wl,--exclude-libs,ALL", *archives, "-lm"), "found"
+    return (f"-I{include}", f"-I{klu}", "-Wl,--exclude-libs,ALL", *archives, "-lm"), "found"
 
 
 def functions(dae: dict) -> list[ca.Function]:
@@ -143,7 +143,8 @@ class Solver:
         said = self.lib.sc_message(self._handle).decode().strip()
         if flag < 0:
             name = self.lib.sc_flag_name(flag).decode()
-            raise CallFailedError(f"IDASolve returned \"{name}\"", said.splitlines()[-1].strip() if said else "", reached)
+            last = said.splitlines()[-1].strip() if said else ""
+            raise CallFailedError(f"IDASolve returned \"{name}\"", last, reached)
         return {"steps": int(steps), "residual_evals": int(residuals), "jacobian_evals": int(jacobians),
                 "said": said}
 

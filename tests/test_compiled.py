@@ -169,7 +169,8 @@ def test_a_killed_build_leaves_nothing_behind_after_the_next_build(small, tmp_pa
     fake = tmp_path / "fake-cc"
     fake.write_text(FAKE_CC.format(marker=marker))
     fake.chmod(0o755)
-    code = f"from switch_casadi import *; Integrator(SwitchModel(n_elements={ELEMENTS}), compiled=True, driver='casadi')"
+    code = (f"from switch_casadi import *; "
+            f"Integrator(SwitchModel(n_elements={ELEMENTS}), compiled=True, driver='casadi')")
     proc = subprocess.Popen([sys.executable, "-c", code], start_new_session=True, stderr=subprocess.DEVNULL,
                             env={**os.environ, "SWITCH_CASADI_CACHE": str(cache), "CC": str(fake),
                                  "TMPDIR": str(scratch)})

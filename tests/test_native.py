@@ -93,7 +93,7 @@ def test_without_sundials_casadi_drives_and_says_why(small, monkeypatch, tmp_pat
     assert integ.compiled and integ.driver == "casadi"
     assert "CasADi's IDAS drives it" in integ.compile_status and "libsundials-dev" in integ.compile_status
     assert simulate(small, integrator=integ, t_end=1.5).t[-1] == pytest.approx(1.5)
-    with pytest.raises(ParameterError, match="driver = 'idas-klu' is not available: .*no_such_header"):
+    with pytest.raises(ParameterError, match=r"driver = 'idas-klu' is not available: .*no_such_header"):
         Integrator(small, rtol=1e-4, atol=1e-4, compiled=True, driver="idas-klu")
 
 

@@ -7,6 +7,8 @@ y = [x; z], in compressed columns). A call starts IDAS from the exact x' (z' = 0
 excluded from the error test), steps to each sample k / n with IDAS's own interpolation, and writes the
 states, the algebraics and the energy terms of the samples into the caller's rows.
 */
+/* this file at -O3 (its vector loops vectorised), the generated functions beside it at compiled.py's flags */
+#pragma GCC optimize("O3")
 #include <math.h>
 #include <stdio.h>
 #include <stdlib.h>
@@ -84,31 +86,97 @@ static void fast_linearsum(double a, N_Vector x, double b, N_Vector y, N_Vector 
   for (i = 0; i < n; ++i) zd[i] = a * xd[i] + b * yd[i];
 }
 
+/* z = sum_j c_j X_j in one pass for up to six terms (IDAS's predictor, interpolation and phi updates use
+   up to the order plus one); z may be X_0 */
 static int fast_linearcombination(int k, double *c, N_Vector *X, N_Vector z) {
   double *zd = DAT(z);
+  const double *x[6];
   sunindextype i, n = LEN(z);
-  int j;
+  int j, done;
   if (k < 1) return -1;
-  if (X[0] == z) {   /* z += sum_{j >= 1} c_j X_j after scaling z by c_0 */
-    if (c[0] != 1.0) for (i = 0; i < n; ++i) zd[i] *= c[0];
-  } else {
-    const double *x0 = DAT(X[0]);
-    for (i = 0; i < n; ++i) zd[i] = c[0] * x0[i];
-  }
-  for (j = 1; j + 1 < k; j += 2) {
-    const double *a = DAT(X[j]), *b = DAT(X[j + 1]);
-    double ca = c[j], cb = c[j + 1];
-    for (i = 0; i < n; ++i) zd[i] += ca * a[i] + cb * b[i];
-  }
-  if (j < k) {
-    const double *a = DAT(X[j]);
-    double ca = c[j];
-    for (i = 0; i < n; ++i) zd[i] += ca * a[i];
+  for (done = 0; done < k; done += 6) {
+    int m = k - done < 6 ? k - done : 6;
+    const double *cc = c + done;
+    for (j = 0; j < m; ++j) x[j] = DAT(X[done + j]);
+    if (done > 0 || X[0] == z) {   /* accumulate into z (after the first block, or z is X_0 itself) */
+      double c0 = done > 0 ? 1.0 : cc[0];
+      int first = done > 0 ? 0 : 1;
+      if (c0 != 1.0) for (i = 0; i < n; ++i) zd[i] *= c0;
+      for (j = first; j < m; ++j) {
+        const double *a = x[j];
+        double cj = cc[j];
+        for (i = 0; i < n; ++i) zd[i] += cj * a[i];
+      }
+      continue;
+    }
+    switch (m) {
+      case 1: for (i = 0; i < n; ++i) zd[i] = cc[0] * x[0][i]; break;
+      case 2: for (i = 0; i < n; ++i) zd[i] = cc[0] * x[0][i] + cc[1] * x[1][i]; break;
+      case 3: for (i = 0; i < n; ++i) zd[i] = cc[0] * x[0][i] + cc[1] * x[1][i] + cc[2] * x[2][i]; break;
+      case 4:
+        for (i = 0; i < n; ++i) zd[i] = cc[0] * x[0][i] + cc[1] * x[1][i] + cc[2] * x[2][i] + cc[3] * x[3][i];
+        break;
+      case 5:
+        for (i = 0; i < n; ++i)
+          zd[i] = cc[0] * x[0][i] + cc[1] * x[1][i] + cc[2] * x[2][i] + cc[3] * x[3][i] + cc[4] * x[4][i];
+        break;
+      default:
+        for (i = 0; i < n; ++i)
+          zd[i] = cc[0] * x[0][i] + cc[1] * x[1][i] + cc[2] * x[2][i] + cc[3] * x[3][i] + cc[4] * x[4][i] +
+                  cc[5] * x[5][i];
+    }
   }
   return 0;
 }
 
+static void fast_abs(N_Vector x, N_Vector z) {
+  const double *xd = DAT(x);
+  double *zd = DAT(z);
+  sunindextype i, n = LEN(x);
+  for (i = 0; i < n; ++i) zd[i] = fabs(xd[i]);
+}
+
+static void fast_inv(N_Vector x, N_Vector z) {
+  const double *xd = DAT(x);
+  double *zd = DAT(z);
+  sunindextype i, n = LEN(x);
+  for (i = 0; i < n; ++i) zd[i] = 1.0 / xd[i];
+}
+
+static void fast_scale(double c, N_Vector x, N_Vector z) {
+  const double *xd = DAT(x);
+  double *zd = DAT(z);
+  sunindextype i, n = LEN(x);
+  if (x == z) { for (i = 0; i < n; ++i) zd[i] *= c; }
+  else if (c == 1.0) memcpy(zd, xd, sizeof(double) * (size_t)n);
+  else for (i = 0; i < n; ++i) zd[i] = c * xd[i];
+}
+
+static void fast_const(double c, N_Vector z) {
+  double *zd = DAT(z);
+  sunindextype i, n = LEN(z);
+  for (i = 0; i < n; ++i) zd[i] = c;
+}
+
+static int fast_linearsumvectorarray(int k, double a, N_Vector *X, double b, N_Vector *Y, N_Vector *Z) {
+  int j;
+  for (j = 0; j < k; ++j) fast_linearsum(a, X[j], b, Y[j], Z[j]);
+  return 0;
+}
+
+static int fast_scalevectorarray(int k, double *c, N_Vector *X, N_Vector *Z) {
+  int j;
+  for (j = 0; j < k; ++j) fast_scale(c[j], X[j], Z[j]);
+  return 0;
+}
+
 static void use_fast_operations(N_Vector v) {
+  v->ops->nvscale = fast_scale;
+  v->ops->nvabs = fast_abs;
+  v->ops->nvinv = fast_inv;
+  v->ops->nvconst = fast_const;
+  v->ops->nvlinearsumvectorarray = fast_linearsumvectorarray;
+  v->ops->nvscalevectorarray = fast_scalevectorarray;
   v->ops->nvwsqrsumlocal = fast_wsqrsum;
   v->ops->nvwsqrsummasklocal = fast_wsqrsummask;
   v->ops->nvwrmsnorm = fast_wrmsnorm;
