@@ -160,7 +160,10 @@ def cmd_simulate(args) -> int:
     check_mesh_for_tolerances(args.elements, args.rtol, args.atol)
     status(f"building the model ({args.elements} elements per blade)")
     model = SwitchModel(params, n_elements=args.elements)
-    integ = Integrator(model, args.solver, args.rtol, args.atol, compiled=args.compiled, energy=args.energy)
+    if args.driver != "auto" and not args.compiled:
+        raise ParameterError(f"--driver {args.driver} drives compiled code: add --compiled")
+    integ = Integrator(model, args.solver, args.rtol, args.atol, compiled=args.compiled, energy=args.energy,
+                       driver=args.driver)
     status(f"simulating {args.t_end:g} s")
     res = simulate(model, voltage=voltage, t_step=args.t_step, t_end=args.t_end, dt=args.dt, integrator=integ,
                    direction=args.direction)
@@ -358,6 +361,9 @@ def build_parser() -> argparse.ArgumentParser:
                      help="run the DAE as generated C (idas; compiled once per model structure, cached in "
                           "~/.cache/switch_casadi or $SWITCH_CASADI_CACHE, a damaged library rebuilt; an unusable "
                           "cache compiles into a temporary folder; without a C compiler it runs as usual)")
+    sim.add_argument("--driver", choices=("auto", "idas-klu", "casadi"), default="auto",
+                     help="with --compiled, who drives IDAS: auto (default: IDAS with KLU from C where SUNDIALS and "
+                          "KLU are installed, else CasADi's IDAS), idas-klu (that driver or an error), casadi")
     sim.add_argument("--energy", choices=("controlled", "uncontrolled", "off"), default="controlled",
                      help="the energy terms of the balance: integrated within the error test (default), "
                           "outside it (no extra steps, as the benchmark's fast configuration), or not at all")

@@ -188,13 +188,16 @@ class Integrator:
         elif compiled:
             start = time.perf_counter()
             points = (_renamed(residual, "point_residual"), _renamed(accelerations, "point_accelerations"))
-            library, self.compile_status = compiled_dae(self._scaled, self._dae_key, points)
+            library = self._native_library(points) if driver != "casadi" and not self.options else None
+            if library is None:
+                library, status = compiled_dae(self._scaled, self._dae_key, points)
+                self.compile_status = "; ".join(x for x in (status, self.compile_status) if x != "not asked")
+                if library is not None:
+                    self._scaled = library["switch_dae"]
             if library is not None:
                 self._cache.clear()   # integrators built on the virtual machine's DAE
-                expressions, self._scaled, self.compiled = self._scaled, library["switch_dae"], True
+                self.compiled = True
                 residual, accelerations = library["point_residual"], library["point_accelerations"]
-                if driver != "casadi" and not self.options:
-                    self._use_native(expressions)
             self.compile_s = time.perf_counter() - start
         if driver == "idas-klu" and self._native is None:
             raise ParameterError(f"driver = 'idas-klu' is not available: {self.compile_status}")
@@ -207,16 +210,18 @@ class Integrator:
         if self.options:
             self._check_options()
 
-    def _use_native(self, expressions: dict) -> None:
-        """Drive IDAS from C (native.py) where its library builds; compile_status says which is used."""
-        lib, status = native.build(expressions, self._dae_key)
-        if lib is None:
-            self.compile_status += f"; CasADi's IDAS drives it (the IDAS+KLU driver: {status})"
-            return
-        self._native = native.Solver(lib, expressions, self.rtol, self.absolute_tolerances(), self.energy_mode,
+    def _native_library(self, points: tuple[ca.Function, ...]) -> dict | None:
+        """The C driver (native.py) with the point functions compiled beside it, as {name: Function}, its
+        Solver set up; or None (compile_status says why) and CasADi's IDAS is to drive the compiled DAE."""
+        built, status = native.build(self._scaled, _content_key(self._dae_key, self._scaled, points), points)
+        if built is None:
+            self.compile_status = f"CasADi's IDAS drives it (the IDAS+KLU driver: {status})"
+            return None
+        lib, functions = built
+        self._native = native.Solver(lib, self._scaled, self.rtol, self.absolute_tolerances(), self.energy_mode,
                                      self.atol * ENERGY_NOMINAL)
-        self.driver = "idas-klu"
-        self.compile_status += f"; IDAS+KLU driver {status}"
+        self.driver, self.compile_status = "idas-klu", f"IDAS+KLU driver {status}"
+        return functions
 
     def _check_options(self) -> None:
         """Options CasADi does not know, or of the wrong type, are bad input now rather than a
@@ -742,18 +747,29 @@ def compiled_dae(dae: dict, key: str, point_functions: tuple[ca.Function, ...] =
     another Integrator of the same model, loads it from the cache (compiled.py) instead of
     generating and compiling C again, without serialising the functions to find it.
     """
-    oracle = ca.Function("switch_dae", [dae[k] for k in ca.dyn_in()],
-                         [dae.get(k, ca.SX(0, 1)) for k in ca.dyn_out()], ca.dyn_in(), ca.dyn_out())
+    oracle = _oracle(dae)
 
     def functions():
         probe = ca.integrator("switch_dae_probe", "idas", dae, 0.0, [1.0], {"calc_ic": False})
         quad = (probe.get_function("quadF"),) if dae.get("quad") is not None else ()   # the energy terms
         return (oracle, probe.get_function("daeF"), probe.get_function("jacF"), *quad, *point_functions)
 
-    if not model_cache.enabled():   # no entries (a mutation run: one source text, many mutants): the functions name it
-        key += " " + hashlib.sha256("".join(f.serialize() for f in (oracle, *point_functions)).encode()).hexdigest()
-    return compiled_code.library("switch_dae", key.encode(), functions,
+    return compiled_code.library("switch_dae", _content_key(key, dae, point_functions).encode(), functions,
                                  [oracle.name(), *(f.name() for f in point_functions)])
+
+
+def _oracle(dae: dict) -> ca.Function:
+    return ca.Function("switch_dae", [dae[k] for k in ca.dyn_in()], [dae.get(k, ca.SX(0, 1)) for k in ca.dyn_out()],
+                       ca.dyn_in(), ca.dyn_out())
+
+
+def _content_key(key: str, dae: dict, point_functions: tuple[ca.Function, ...]) -> str:
+    """What names a library of the DAE and the point functions: key, and where there are no cache entries
+    (a mutation run: one source text, many mutants) the functions' serialised content too."""
+    if model_cache.enabled():
+        return key
+    content = "".join(f.serialize() for f in (_oracle(dae), *point_functions))
+    return f"{key} {hashlib.sha256(content.encode()).hexdigest()}"
 
 
 def _renamed(f: ca.Function, name: str) -> ca.Function:

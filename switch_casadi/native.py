@@ -75,7 +75,8 @@ def functions(dae: dict) -> list[ca.Function]:
             ca.Function("sc_jac", [t, x, z, u, p, cj], [newton], [*names, "cj"], ["J"])]
 
 
-def _load(path: Path) -> ctypes.CDLL:
+def _load(path: Path, names: tuple[str, ...]) -> tuple[ctypes.CDLL, dict]:
+    """The driver's entry points by ctypes, and the functions ``names`` compiled beside it as CasADi externals."""
     lib = compiled_code.ctypes_load(path)
     lib.sc_create.restype = ctypes.c_void_p
     lib.sc_create.argtypes = [ctypes.c_int, ctypes.c_int, ctypes.c_int, ctypes.c_double, _F64, ctypes.c_int,
@@ -88,16 +89,23 @@ def _load(path: Path) -> ctypes.CDLL:
     lib.sc_message.argtypes = [ctypes.c_void_p]
     lib.sc_flag_name.restype = ctypes.c_char_p
     lib.sc_flag_name.argtypes = [ctypes.c_int]
-    return lib
+    try:
+        functions = {n: ca.external(n, str(path)) for n in names}
+    except RuntimeError as exc:
+        raise OSError(str(exc).strip().splitlines()[-1]) from None
+    return lib, functions
 
 
-def build(dae: dict, key: str) -> tuple[ctypes.CDLL | None, str]:
-    """The driver's library for the scaled DAE (built, or loaded from the cache), or (None, why not)."""
+def build(dae: dict, key: str, extra: tuple[ca.Function, ...] = ()) -> tuple[tuple[ctypes.CDLL, dict] | None, str]:
+    """The driver's library for the scaled DAE, built or loaded from the cache, with ``extra`` functions
+    compiled beside it: (the library, {name: extra Function}), or None and why not. key: what names the
+    DAE and the extra functions (the caller's content digest)."""
     flags, why = compile_flags()
     if flags is None:
         return None, why
-    native = compiled_code.Native((SOURCE,), flags, _load)
-    return compiled_code.library("switch_idas_klu", key.encode(), lambda: functions(dae), (), native)
+    names = tuple(f.name() for f in extra)
+    native = compiled_code.Native((SOURCE,), flags, lambda path: _load(path, names))
+    return compiled_code.library("switch_idas_klu", key.encode(), lambda: [*functions(dae), *extra], names, native)
 
 
 class CallFailedError(Exception):

@@ -22,8 +22,8 @@ from switch_casadi import compiled as compiled_code
 from switch_casadi.cli import main
 
 ELEMENTS = 4
-SIMULATE = ["simulate", "--compiled", "--elements", str(ELEMENTS), "--t-end", "1.5", "--rtol", "1e-4",
-            "--atol", "1e-4"]
+SIMULATE = ["simulate", "--compiled", "--driver", "casadi", "--elements", str(ELEMENTS), "--t-end", "1.5",
+            "--rtol", "1e-4", "--atol", "1e-4"]
 
 
 @pytest.fixture(scope="module")

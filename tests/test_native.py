@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 from switch_casadi import Integrator, ParameterError, SimulationError, SwitchModel, native, simulate
+from switch_casadi.cli import main
 
 pytestmark = pytest.mark.filterwarnings("ignore::DeprecationWarning")
 
@@ -105,3 +106,13 @@ def test_without_sundials_casadi_drives_and_says_why(small, monkeypatch, tmp_pat
 def test_bad_driver_choices(small, kwargs, match):
     with pytest.raises(ParameterError, match=match):
         Integrator(small, **kwargs)
+
+
+def test_the_command_line_chooses_the_driver(available, capsys):
+    args = ["simulate", "--compiled", "--elements", "4", "--t-end", "1.5", "--rtol", "1e-4", "--atol", "1e-4"]
+    assert main([*args, "--driver", "idas-klu"]) == 0
+    assert "IDAS+KLU driver" in capsys.readouterr().out
+    assert main([*args, "--driver", "casadi"]) == 0
+    assert "IDAS+KLU" not in capsys.readouterr().out
+    assert main(["simulate", "--elements", "4", "--driver", "casadi"]) == 2
+    assert "--driver casadi drives compiled code: add --compiled" in capsys.readouterr().err
