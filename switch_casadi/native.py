@@ -90,9 +90,10 @@ def _load(path: Path, names: tuple[str, ...]) -> tuple[ctypes.CDLL, dict]:
     lib.sc_flag_name.restype = ctypes.c_char_p
     lib.sc_flag_name.argtypes = [ctypes.c_int]
     try:
-        functions = {n: ca.external(n, str(path)) for n in names}
+        functions = {n: ca.external(n, str(path)) for n in (*names, "sc_jac")}
     except RuntimeError as exc:
         raise OSError(str(exc).strip().splitlines()[-1]) from None
+    lib.jacobian_sparsity = functions.pop("sc_jac").sparsity_out(0)   # the Newton matrix's, as compiled
     return lib, functions
 
 
@@ -125,7 +126,7 @@ class Solver:
         self.lib = lib
         self.nx, self.nz = dae["x"].numel(), dae["z"].numel()
         self.nq = dae["quad"].numel() if dae.get("quad") is not None else 0
-        sparsity = functions(dae)[2].sparsity_out(0)
+        sparsity = lib.jacobian_sparsity
         colptr = np.array(sparsity.colind(), dtype=np.int64)
         rows = np.array(sparsity.row(), dtype=np.int64)
         mode = QUAD_MODES[energy] if self.nq else 0
