@@ -43,8 +43,6 @@ typedef struct {
   long max_steps;   /* per call (IDAS's own limit counts per IDASolve, one step each here) */
   double quad_rtol, quad_atol;
   const double *u, *p;   /* this call's inputs */
-  sunindextype nnz;
-  sunindextype *colptr, *rows;   /* the Newton matrix's pattern (SUNDIALS zeroes the matrix's own) */
   const casadi_real **arg;
   casadi_real **res;
   casadi_int *iw;
@@ -55,10 +53,15 @@ typedef struct {
 /* The vector operations IDAS spends most of its own time in, with four partial sums where SUNDIALS'
    serial vectors add one term after another (a chain of dependent additions the compiler may not reorder);
    the same values to rounding. */
+#if defined(__GNUC__) && !defined(__clang__) && defined(__x86_64__) && defined(__linux__)
+#define SC_SIMD __attribute__((target_clones("avx2", "default")))   /* chosen by the CPU it runs on */
+#else
+#define SC_SIMD
+#endif
 #define LEN(v) NV_LENGTH_S(v)
 #define DAT(v) NV_DATA_S(v)
 
-static double sq_sum(N_Vector x, N_Vector w, N_Vector id) {
+SC_SIMD static double sq_sum(N_Vector x, N_Vector w, N_Vector id) {
   const double *a = DAT(x), *b = DAT(w), *m = id ? DAT(id) : NULL;
   sunindextype i, n = LEN(x);
   double s0 = 0.0, s1 = 0.0, s2 = 0.0, s3 = 0.0;
@@ -79,7 +82,7 @@ static double fast_wsqrsummask(N_Vector x, N_Vector w, N_Vector id) { return sq_
 static double fast_wrmsnorm(N_Vector x, N_Vector w) { return sqrt(sq_sum(x, w, NULL) / LEN(x)); }
 static double fast_wrmsnormmask(N_Vector x, N_Vector w, N_Vector id) { return sqrt(sq_sum(x, w, id) / LEN(x)); }
 
-static void fast_linearsum(double a, N_Vector x, double b, N_Vector y, N_Vector z) {
+SC_SIMD static void fast_linearsum(double a, N_Vector x, double b, N_Vector y, N_Vector z) {
   const double *xd = DAT(x), *yd = DAT(y);
   double *zd = DAT(z);
   sunindextype i, n = LEN(x);
@@ -88,7 +91,7 @@ static void fast_linearsum(double a, N_Vector x, double b, N_Vector y, N_Vector 
 
 /* z = sum_j c_j X_j in one pass for up to six terms (IDAS's predictor, interpolation and phi updates use
    up to the order plus one); z may be X_0 */
-static int fast_linearcombination(int k, double *c, N_Vector *X, N_Vector z) {
+SC_SIMD static int fast_linearcombination(int k, double *c, N_Vector *X, N_Vector z) {
   double *zd = DAT(z);
   const double *x[6];
   sunindextype i, n = LEN(z);
@@ -129,21 +132,21 @@ static int fast_linearcombination(int k, double *c, N_Vector *X, N_Vector z) {
   return 0;
 }
 
-static void fast_abs(N_Vector x, N_Vector z) {
+SC_SIMD static void fast_abs(N_Vector x, N_Vector z) {
   const double *xd = DAT(x);
   double *zd = DAT(z);
   sunindextype i, n = LEN(x);
   for (i = 0; i < n; ++i) zd[i] = fabs(xd[i]);
 }
 
-static void fast_inv(N_Vector x, N_Vector z) {
+SC_SIMD static void fast_inv(N_Vector x, N_Vector z) {
   const double *xd = DAT(x);
   double *zd = DAT(z);
   sunindextype i, n = LEN(x);
   for (i = 0; i < n; ++i) zd[i] = 1.0 / xd[i];
 }
 
-static void fast_scale(double c, N_Vector x, N_Vector z) {
+SC_SIMD static void fast_scale(double c, N_Vector x, N_Vector z) {
   const double *xd = DAT(x);
   double *zd = DAT(z);
   sunindextype i, n = LEN(x);
@@ -152,7 +155,7 @@ static void fast_scale(double c, N_Vector x, N_Vector z) {
   else for (i = 0; i < n; ++i) zd[i] = c * xd[i];
 }
 
-static void fast_const(double c, N_Vector z) {
+SC_SIMD static void fast_const(double c, N_Vector z) {
   double *zd = DAT(z);
   sunindextype i, n = LEN(z);
   for (i = 0; i < n; ++i) zd[i] = c;
@@ -228,9 +231,14 @@ static int jacobian(realtype t, realtype cj, N_Vector y, N_Vector yp, N_Vector r
   sc_solver *s = (sc_solver *)data;
   const double *Y = N_VGetArrayPointer(y);
   (void)yp; (void)r; (void)t1; (void)t2; (void)t3;
-  memcpy(SUNSparseMatrix_IndexPointers(J), s->colptr, sizeof(sunindextype) * (size_t)(s->nx + s->nz + 1));
-  memcpy(SUNSparseMatrix_IndexValues(J), s->rows, sizeof(sunindextype) * (size_t)s->nnz);
   return eval(s, sc_jac, t, Y, Y + s->nx, cj, SUNSparseMatrix_Data(J)) ? -1 : 0;
+}
+
+/* IDAS zeroes the Newton matrix before every evaluation, pattern included; sc_jac writes every value of the
+   fixed pattern set at the start, so the zeroing is skipped */
+static int keep_pattern(SUNMatrix A) {
+  (void)A;
+  return 0;
 }
 
 static void work_size(int (*size)(casadi_int *, casadi_int *, casadi_int *, casadi_int *), casadi_int *most) {
@@ -249,7 +257,7 @@ sc_solver *sc_create(int nx, int nz, int nq, double rtol, const double *abstol, 
   int n = nx + nz, i, ok = 1;
   casadi_int most[4] = {6, 1, 0, 0};
   if (!s) return NULL;
-  s->nx = nx; s->nz = nz; s->nq = nq; s->quad_mode = quad_mode; s->nnz = nnz;
+  s->nx = nx; s->nz = nz; s->nq = nq; s->quad_mode = quad_mode;
   s->quad_rtol = quad_rtol; s->quad_atol = quad_atol; s->max_steps = max_steps;
   if (SUNContext_Create(NULL, &s->ctx)) { free(s); return NULL; }
   work_size(sc_ode_work, most);
@@ -260,8 +268,6 @@ sc_solver *sc_create(int nx, int nz, int nq, double rtol, const double *abstol, 
   s->iw = (casadi_int *)calloc((size_t)most[2] + 1, sizeof(casadi_int));
   s->w = (casadi_real *)calloc((size_t)most[3] + 1, sizeof(casadi_real));
   s->ode = (casadi_real *)calloc((size_t)n, sizeof(casadi_real));
-  s->colptr = (sunindextype *)malloc(sizeof(sunindextype) * (size_t)(n + 1));
-  s->rows = (sunindextype *)malloc(sizeof(sunindextype) * (size_t)nnz);
   s->y = N_VNew_Serial(n, s->ctx);
   /* one pass for IDAS's linear combinations (the interpolation of every sample) instead of one per term;
      IDAS's own vectors are clones of y and inherit it */
@@ -274,10 +280,11 @@ sc_solver *sc_create(int nx, int nz, int nq, double rtol, const double *abstol, 
   if (s->q) { N_VEnableFusedOps_Serial(s->q, SUNTRUE); use_fast_operations(s->q); }
   s->ida = IDACreate(s->ctx);
   s->J = SUNSparseMatrix(n, n, nnz, CSC_MAT, s->ctx);
-  if (!(s->arg && s->res && s->iw && s->w && s->ode && s->colptr && s->rows && s->y && s->yp && s->sample && s->id &&
+  if (!(s->arg && s->res && s->iw && s->w && s->ode && s->y && s->yp && s->sample && s->id &&
         s->abstol && s->q && s->ida && s->J)) { sc_free(s); return NULL; }
-  memcpy(s->colptr, colptr, sizeof(sunindextype) * (size_t)(n + 1));
-  memcpy(s->rows, rows, sizeof(sunindextype) * (size_t)nnz);
+  memcpy(SUNSparseMatrix_IndexPointers(s->J), colptr, sizeof(sunindextype) * (size_t)(n + 1));
+  memcpy(SUNSparseMatrix_IndexValues(s->J), rows, sizeof(sunindextype) * (size_t)nnz);
+  s->J->ops->zero = keep_pattern;
   for (i = 0; i < n; ++i) {
     NV_Ith_S(s->id, i) = i < nx ? 1.0 : 0.0;
     NV_Ith_S(s->abstol, i) = abstol[i];
@@ -316,7 +323,7 @@ void sc_free(sc_solver *s) {
   if (s->id) N_VDestroy(s->id);
   if (s->abstol) N_VDestroy(s->abstol);
   if (s->q) N_VDestroy(s->q);
-  free((void *)s->arg); free(s->res); free(s->iw); free(s->w); free(s->ode); free(s->colptr); free(s->rows);
+  free((void *)s->arg); free(s->res); free(s->iw); free(s->w); free(s->ode);
   if (s->ctx) SUNContext_Free(&s->ctx);
   free(s);
 }
