@@ -170,10 +170,14 @@ def bench_accuracy(model, sizes: Sizes) -> tuple[list[dict], object]:
 
 
 def bench_linear_solvers(model, sizes: Sizes) -> list[dict]:
-    """The FAST throw with each of CasADi's sparse and dense linear solvers for IDAS's Newton matrix."""
+    """The FAST throw with each of CasADi's sparse and dense linear solvers for IDAS's Newton matrix (CasADi's
+    IDAS drives them), and with KLU in the project's own driver (native.py) where it is built."""
+    integs = {solver: Integrator(model, **FAST, options={"linear_solver": solver}) for solver in sizes.linear_solvers}
+    native = Integrator(model, **FAST)
+    if native.driver == "idas-klu":
+        integs["klu (IDAS+KLU driver)"] = native
     rows = []
-    for solver in sizes.linear_solvers:
-        integ = Integrator(model, **FAST, options={"linear_solver": solver})
+    for solver, integ in integs.items():
         wall, res = median_time(lambda integ=integ: throw_case(model, integ, sizes), max(1, sizes.repeats // 3), 2)
         rows.append({"linear_solver": solver, "wall_s": wall, "closed_at_s": res.summary()["closed_at_s"]})
     return rows
@@ -345,7 +349,7 @@ def bench_thread_map(model, cases) -> float:
     The call is the first second of the motor-on piece (1000 output samples), the batch's parameters
     and voltages as the map's columns: the part of a throw that needs no Python between steps.
     """
-    F = Integrator(model, **FAST).function(1000)
+    F = Integrator(model, **FAST, driver="casadi").function(1000)   # a CasADi integrator on the compiled DAE
     ps = np.column_stack([np.r_[model.parameter_vector(model.params.replace(**ch)), 1.0] for _, ch in cases])
     us = np.column_stack([np.tile(model.input_vector(v)[:, None], (1, 1000)) for v, _ in cases])
     x0 = model.rest_state()

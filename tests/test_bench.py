@@ -5,7 +5,7 @@ import json
 import numpy as np
 import pytest
 
-from switch_casadi import bench
+from switch_casadi import bench, native
 from switch_casadi.cli import main
 
 TINY = bench.Sizes(repeats=1, scipy_repeats=1, meshes=(4, 6), mesh_repeats=1, batch=2, batch_repeats=1,
@@ -48,8 +48,9 @@ def test_batch_and_mesh_rows(report):
 
 def test_linear_solvers_are_compared_on_the_same_throw(report):
     rows = report["linear_solvers"]
-    assert [r["linear_solver"] for r in rows] == ["csparse", "qr"] and all(r["wall_s"] > 0 for r in rows)
-    assert rows[0]["closed_at_s"] == pytest.approx(rows[1]["closed_at_s"], abs=1e-3)
+    names = ["csparse", "qr"] + (["klu (IDAS+KLU driver)"] if native.compile_flags()[0] is not None else [])
+    assert [r["linear_solver"] for r in rows] == names and all(r["wall_s"] > 0 for r in rows)
+    assert all(r["closed_at_s"] == pytest.approx(rows[0]["closed_at_s"], abs=1e-3) for r in rows)
 
 
 def test_fit_exponent_recovers_a_power_law():
