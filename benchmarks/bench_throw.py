@@ -2,6 +2,7 @@
 
     python benchmarks/bench_throw.py [--quick] [--json]
     python benchmarks/bench_throw.py --requirements [--elements 20 80] [--rtol 1e-3 1e-6] [--rounds 7]
+    python benchmarks/bench_throw.py --store        (the full run, stored with its provenance for the docs)
 
 is ``switch-casadi bench``: the default throw with the fastest configuration, scipy's
 solve_ivp (BDF, Radau, LSODA) on the same equations, a mesh sweep 10-160 elements per
@@ -151,8 +152,28 @@ def requirements(argv) -> int:
     return 0
 
 
+def stored(argv) -> int:
+    """``switch-casadi bench`` on the full sizes, its report printed and stored in RESULTS with the provenance
+    (the docs' tables come from it)."""
+    if any(os.environ.get(name) != "1" for name in PINNED):
+        os.execve(sys.executable, [sys.executable, *sys.argv], {**os.environ, **dict.fromkeys(PINNED, "1")})
+    from switch_casadi.bench import FULL, format_report, run_all
+    ap = argparse.ArgumentParser(description="the speed benchmark, stored with its provenance")
+    ap.add_argument("--store", action="store_true")
+    ap.add_argument("--out", type=Path, default=RESULTS)
+    args = ap.parse_args(argv)
+    start = provenance({"sizes": "FULL"})
+    result = run_all(FULL, progress=True)
+    print(format_report(result))
+    result["provenance"] = {**provenance({"sizes": "FULL"}), "load_average_at_start": start["load_average_1_5_15"]}
+    write_results(args.out, result)
+    return 0
+
+
 if __name__ == "__main__":
     if "--requirements" in sys.argv[1:]:
         sys.exit(requirements(sys.argv[1:]))
+    if "--store" in sys.argv[1:]:
+        sys.exit(stored(sys.argv[1:]))
     from switch_casadi.cli import main
     sys.exit(main(["bench", *sys.argv[1:]]))
