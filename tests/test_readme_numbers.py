@@ -60,7 +60,7 @@ def test_the_throw_benchmark_tables_skip_what_a_run_did_not_store():
     rows = bench.headline_table({"throw_wall_s": 0.0115, "speedup_vs_scipy": "n/a"}).splitlines()
     assert rows[2:] == ["| default throw, fastest configuration | 11.5 ms |"]
     assert bench.accuracy_table({"accuracy": [{"rtol": 1e-3, "wall_s": 0.01}]}).count("\n") == 1
-    assert "provenance unknown" in bench.markdown_tables()["headline"]   # the stored run predates provenance
+    assert "Measured at commit" in bench.markdown_tables()["headline"]   # the stored run (--store) has its provenance
 
 
 def test_the_validation_tables_read_lengths_in_mm():
