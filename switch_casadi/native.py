@@ -88,7 +88,7 @@ def _load(path: Path, names: tuple[str, ...]) -> tuple[ctypes.CDLL, dict]:
     lib.sc_message.restype = ctypes.c_char_p
     lib.sc_message.argtypes = [ctypes.c_void_p]
     lib.sc_flag_name.restype = ctypes.c_char_p
-    lib.sc_flag_name.argtypes = [ctypes.c_int]
+    lib.sc_flag_name.argtypes = [ctypes.c_void_p, ctypes.c_int]
     try:
         functions = {n: ca.external(n, str(path)) for n in (*names, "sc_jac")}
     except RuntimeError as exc:
@@ -151,7 +151,7 @@ class Solver:
         steps, residuals, jacobians, reached = self._stats
         said = self.lib.sc_message(self._handle).decode().strip()
         if flag < 0:
-            name = self.lib.sc_flag_name(flag).decode()
+            name = self.lib.sc_flag_name(self._handle, flag).decode()
             last = said.splitlines()[-1].strip() if said else ""
             raise CallFailedError(f"IDASolve returned \"{name}\"", last, reached)
         return {"steps": int(steps), "residual_evals": int(residuals), "jacobian_evals": int(jacobians),

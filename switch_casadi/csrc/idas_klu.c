@@ -47,7 +47,7 @@ typedef struct {
   casadi_real **res;
   casadi_int *iw;
   casadi_real *w, *ode;
-  char message[MESSAGE_SIZE];
+  char message[MESSAGE_SIZE], flag_name[64];
 } sc_solver;
 
 /* The vector operations IDAS spends most of its own time in, with four partial sums where SUNDIALS'
@@ -386,4 +386,10 @@ int sc_run(sc_solver *s, const double *x0, const double *z0, const double *u, co
 
 const char *sc_message(const sc_solver *s) { return s->message; }
 
-const char *sc_flag_name(int flag) { return IDAGetReturnFlagName(flag); }
+/* IDAS's name of a return flag (its string is allocated: copied here and freed) */
+const char *sc_flag_name(sc_solver *s, int flag) {
+  char *name = IDAGetReturnFlagName(flag);
+  snprintf(s->flag_name, sizeof s->flag_name, "%s", name ? name : "IDA_UNKNOWN");
+  free(name);
+  return s->flag_name;
+}
