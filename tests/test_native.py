@@ -116,3 +116,21 @@ def test_the_command_line_chooses_the_driver(available, capsys):
     assert "IDAS+KLU" not in capsys.readouterr().out
     assert main(["simulate", "--elements", "4", "--driver", "casadi"]) == 2
     assert "--driver casadi drives compiled code: add --compiled" in capsys.readouterr().err
+
+
+def test_threads_with_a_driver_each_get_the_serial_results(small, available):
+    """Each Integrator has its own IDAS memory; ctypes releases the GIL during a call."""
+    import threading
+    integs = [Integrator(small, rtol=1e-5, atol=1e-5, compiled=True) for _ in range(2)]
+    serial = [simulate(small, integrator=i, t_end=2.0)["toe_a"] for i in integs]
+    out = [None, None]
+
+    def throw(k):
+        for _ in range(3):
+            out[k] = simulate(small, integrator=integs[k], t_end=2.0)["toe_a"]
+    pool = [threading.Thread(target=throw, args=(k,)) for k in range(2)]
+    for th in pool:
+        th.start()
+    for th in pool:
+        th.join()
+    assert all(np.array_equal(a, b) for a, b in zip(out, serial, strict=True))
