@@ -7,12 +7,13 @@ parameter: x' = h f(h tau, ...). Any stretch of a uniform grid is then covered b
 few sizes (call_size: powers of two up to CALL_STEP, then multiples of CALL_STEP up to
 MAX_CHUNK), each integrator built once, and inputs stay constant within each call.
 
-What keeps a throw cheap (benchmarks/bench_throw.py measures each of these; the README's
-performance section has the numbers):
+What keeps a throw cheap (benchmarks/bench_throw.py and bench_peers.py measure each of these;
+docs/performance.md has the numbers):
 
-* IDAS calls compiled code directly (compiled=True, compiled.py): the library holds the
-  residual and the Jacobian blocks under the names CasADi looks up ("daeF", "jacF"), so no
-  MX wrapper runs per Newton matrix;
+* compiled=True: IDAS driven from C with KLU (native.py: a whole call in one C function, the
+  samples by IDAS's interpolation) where SUNDIALS is installed; else CasADi's IDAS on compiled
+  code (compiled.py: the library holds the residual and the Jacobian blocks under the names
+  CasADi looks up, "daeF" and "jacF", so no MX wrapper runs per Newton matrix);
 * calls as long as the consumer needs: every call restarts IDAS at order 1 with a tiny step
   (many early steps with a new Jacobian and LU), so a consumer that knows when it will
   decide next (the supervisor's predicted cut-off, ``horizon``) gets one call up to just
