@@ -7,7 +7,7 @@ with the residual, in compressed columns), each sample written by IDAS's own int
 the caller's rows. It solves the same scaled DAE as the CasADi integrator (Integrator._scaled, normalised
 time), with the same tolerances and error test.
 
-It needs SUNDIALS 6 (IDAS and its KLU interface; Debian 12 has 6.4) and SuiteSparse's KLU with their headers
+It needs SUNDIALS 6 or 7 (IDAS and its KLU interface; Debian 12 has 6.4) and SuiteSparse's KLU with their headers
 and static libraries, e.g. Debian's libsundials-dev and libsuitesparse-dev, and GCC or a compatible linker
 (GNU ld's --exclude-libs); where they are missing, or no C compiler is found, the build fails
 and Integrator falls back to CasADi's IDAS (its compile_status says which and why). The library is built
@@ -28,8 +28,8 @@ from . import compiled as compiled_code
 SOURCE = Path(__file__).with_name("csrc") / "idas_klu.c"
 # linked statically, their symbols kept inside the library: CasADi's own (older) SUNDIALS is loaded in the
 # same process and exports the same names, which a shared SUNDIALS would bind to
-ARCHIVES = ("sundials_idas", "sundials_sunlinsolklu", "sundials_sunmatrixsparse", "sundials_nvecserial", "klu",
-            "amd", "colamd", "btf", "suitesparseconfig")
+ARCHIVES = ("sundials_idas", "sundials_sunlinsolklu", "sundials_sunmatrixsparse", "sundials_nvecserial",
+            "sundials_core?", "klu", "amd", "colamd", "btf", "suitesparseconfig")   # ?: SUNDIALS 7 only
 SEARCH = ("/usr/lib/x86_64-linux-gnu", "/usr/lib/aarch64-linux-gnu", "/usr/lib64", "/usr/lib", "/usr/local/lib")
 HEADERS = ("idas/idas.h", "sunlinsol/sunlinsol_klu.h")
 INSTALL_HINT = "install SUNDIALS and KLU with their headers and static libraries (Debian: libsundials-dev " \
@@ -50,12 +50,16 @@ def compile_flags() -> tuple[tuple[str, ...] | None, str]:
     if include is None:
         return None, f"SUNDIALS headers ({', '.join(HEADERS)}) not found: {INSTALL_HINT}"
     archives = []
-    for name in ARCHIVES:
+    for entry in ARCHIVES:
+        name = entry.rstrip("?")
         found = next((d / f"lib{name}.a" for d in folders if (d / f"lib{name}.a").exists()), None)
-        if found is None:
+        if found is None and not entry.endswith("?"):
             return None, f"static library lib{name}.a not found: {INSTALL_HINT}"
-        archives.append(str(found))
-    klu = next((d for d in (include / "suitesparse", include) if (d / "klu.h").exists()), include)
+        archives += [str(found)] if found else []
+    klu = next((d / sub for d in (include, *includes) for sub in ("suitesparse", ".") if (d / sub / "klu.h").exists()),
+               None)
+    if klu is None:
+        return None, f"KLU's header klu.h not found: {INSTALL_HINT}"
     return (f"-I{include}", f"-I{klu}", "-Wl,--exclude-libs,ALL", *archives, "-lm"), "found"
 
 

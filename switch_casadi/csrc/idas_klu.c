@@ -14,6 +14,7 @@ states, the algebraics and the energy terms of the samples into the caller's row
 #include <stdlib.h>
 #include <string.h>
 
+#include <sundials/sundials_config.h>
 #include <idas/idas.h>
 #include <nvector/nvector_serial.h>
 #include <sunlinsol/sunlinsol_klu.h>
@@ -188,13 +189,26 @@ static void use_fast_operations(N_Vector v) {
   v->ops->nvlinearcombination = fast_linearcombination;
 }
 
-static void on_error(int code, const char *module, const char *function, char *msg, void *data) {
-  sc_solver *s = (sc_solver *)data;
+/* What IDAS says (errors and warnings) is collected into the solver's message, not printed. SUNDIALS 7
+   reports through its context's handlers, SUNDIALS 6 through IDAS's own. */
+static void collect(sc_solver *s, const char *function, const char *msg) {
   size_t used = strlen(s->message);
-  (void)code;
   if (used + 8 < MESSAGE_SIZE)
-    snprintf(s->message + used, MESSAGE_SIZE - used, "[%s ERROR]  %s\n  %s\n", module, function, msg);
+    snprintf(s->message + used, MESSAGE_SIZE - used, "[IDAS ERROR]  %s\n  %s\n", function, msg);
 }
+
+#if SUNDIALS_VERSION_MAJOR >= 7
+static void on_error(int line, const char *function, const char *file, const char *msg, SUNErrCode code,
+                     void *data, SUNContext ctx) {
+  (void)line; (void)file; (void)code; (void)ctx;
+  collect((sc_solver *)data, function, msg);
+}
+#else
+static void on_error(int code, const char *module, const char *function, char *msg, void *data) {
+  (void)code; (void)module;
+  collect((sc_solver *)data, function, msg);
+}
+#endif
 
 /* CasADi's calling convention: inputs (tau, x, z, u, p[, cj]) and one output. */
 static int eval(sc_solver *s, casadi_fn f, double t, const double *x, const double *z, double cj, double *out) {
@@ -209,7 +223,7 @@ static int eval(sc_solver *s, casadi_fn f, double t, const double *x, const doub
   return f(s->arg, s->res, s->iw, s->w, 0);
 }
 
-static int residual(realtype t, N_Vector y, N_Vector yp, N_Vector r, void *data) {
+static int residual(sunrealtype t, N_Vector y, N_Vector yp, N_Vector r, void *data) {
   sc_solver *s = (sc_solver *)data;
   const double *Y = N_VGetArrayPointer(y), *YP = N_VGetArrayPointer(yp);
   double *R = N_VGetArrayPointer(r);
@@ -219,14 +233,14 @@ static int residual(realtype t, N_Vector y, N_Vector yp, N_Vector r, void *data)
   return 0;
 }
 
-static int quadrature(realtype t, N_Vector y, N_Vector yp, N_Vector rq, void *data) {
+static int quadrature(sunrealtype t, N_Vector y, N_Vector yp, N_Vector rq, void *data) {
   sc_solver *s = (sc_solver *)data;
   const double *Y = N_VGetArrayPointer(y);
   (void)yp;
   return eval(s, sc_quad, t, Y, Y + s->nx, 0.0, N_VGetArrayPointer(rq)) ? -1 : 0;
 }
 
-static int jacobian(realtype t, realtype cj, N_Vector y, N_Vector yp, N_Vector r, SUNMatrix J, void *data,
+static int jacobian(sunrealtype t, sunrealtype cj, N_Vector y, N_Vector yp, N_Vector r, SUNMatrix J, void *data,
                     N_Vector t1, N_Vector t2, N_Vector t3) {
   sc_solver *s = (sc_solver *)data;
   const double *Y = N_VGetArrayPointer(y);
@@ -259,7 +273,13 @@ sc_solver *sc_create(int nx, int nz, int nq, double rtol, const double *abstol, 
   if (!s) return NULL;
   s->nx = nx; s->nz = nz; s->nq = nq; s->quad_mode = quad_mode;
   s->quad_rtol = quad_rtol; s->quad_atol = quad_atol; s->max_steps = max_steps;
+#if SUNDIALS_VERSION_MAJOR >= 7
+  if (SUNContext_Create(SUN_COMM_NULL, &s->ctx)) { free(s); return NULL; }
+  SUNContext_ClearErrHandlers(s->ctx);   /* the default handler prints to stderr */
+  SUNContext_PushErrHandler(s->ctx, on_error, s);
+#else
   if (SUNContext_Create(NULL, &s->ctx)) { free(s); return NULL; }
+#endif
   work_size(sc_ode_work, most);
   work_size(sc_quad_work, most);
   work_size(sc_jac_work, most);
@@ -292,7 +312,9 @@ sc_solver *sc_create(int nx, int nz, int nq, double rtol, const double *abstol, 
     NV_Ith_S(s->yp, i) = 0.0;
   }
   N_VConst(0.0, s->q);
+#if SUNDIALS_VERSION_MAJOR < 7
   ok = ok && !IDASetErrHandlerFn(s->ida, on_error, s);
+#endif
   ok = ok && !IDAInit(s->ida, residual, 0.0, s->y, s->yp);
   ok = ok && !IDASVtolerances(s->ida, rtol, s->abstol);
   ok = ok && !IDASetUserData(s->ida, s);
