@@ -113,6 +113,17 @@ def test_a_class_the_current_cannot_separate_is_ambiguous():
     assert "stretcher_bar" not in FilterBank(m, noise=fine, bank=small).ambiguous         # a current 100x finer does
 
 
+def test_the_probabilities_hold_after_the_cut_off(small_monitor, model):
+    """The braking after the cut-off moved a healthy throw's probabilities towards a fault (no alarm is
+    decided there); they are now the motor-fed throw's evidence, and the toe is still tracked."""
+    rec, res = _recording(model, t_end=4.0)
+    out = small_monitor.replay(rec)
+    after = res.t >= res.events.motor_off_at + 0.01
+    assert after.sum() > 100 and np.ptp(out["p_healthy"][after]) == 0.0
+    assert np.ptp(out["p_healthy"][(res.t > 0.2) & ~after]) > 0.0          # they moved while the motor was fed
+    assert np.max(np.abs(out["toe_a"][after] - res["toe_a"][after])) < 2e-3
+
+
 def test_healthy_throw_tracks_the_toe_with_no_alarm(small_monitor, model):
     rec, res = _recording(model)
     out = small_monitor.replay(rec)

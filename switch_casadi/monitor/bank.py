@@ -17,6 +17,11 @@ spike, a dropped bit) updates neither the states nor the probabilities, and the 
 as an ``outlier``. Such a run that lasts ``outlier_hold_s`` is no longer one bad sample but a machine
 the bank does not explain: its samples are taken in again, for the probabilities to show it.
 
+The probabilities move only while the motor is fed, and are held while it is not (before the switch-on,
+after the cut-off): the hypotheses differ in how the motor drives the switch, the alarm is decided on
+that evidence alone, and the braking and coasting after the cut-off moved the probabilities of replayed
+healthy throws towards a fault with no fault to find. The filters' states go on with every sample.
+
 The alarm is raised when, with the motor fed, a fault class's probability has stayed at or above
 ``alarm_probability`` for ``alarm_hold_s``, for the likeliest fault, and stays raised (with that class) until the
 monitor is reset. A class the measured signals cannot tell from healthy (separability.py: a throw
@@ -189,9 +194,10 @@ class FilterBank:
         logw = m["logw"] + ca.vertcat(*loglik)
         logw = logw - _logsumexp(logw)
         eps = 1 - ca.exp(-st.forgetting_rate * h)
-        p = (1 - eps) * ca.exp(logw) + eps * self.prior
-        new["logw"] = ca.log(p)
         fed = ca.fabs(V) > FED_FRACTION * st.rated_voltage
+        # the weights move only while the motor is fed (module doc): after the cut-off they are held
+        new["logw"] = ca.if_else(fed, ca.log((1 - eps) * ca.exp(logw) + eps * self.prior), m["logw"])
+        p = ca.exp(new["logw"])
         new["level_sum"] = m["level_sum"] + ca.if_else(fed, ca.fabs(V), 0)
         new["level_count"] = m["level_count"] + ca.if_else(fed, 1, 0)
         q = p * ca.exp(self._supply_evidence(new["level_sum"], new["level_count"]))
