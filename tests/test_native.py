@@ -1,7 +1,7 @@
 """The IDAS+KLU driver in C (native.py) against CasADi's IDAS on the same compiled DAE and a tight reference.
 
-CI installs SUNDIALS and KLU (.ci/run), so there these tests run; elsewhere they are skipped when the
-libraries are missing, and the fallback is tested by hiding them.
+CI installs SUNDIALS and KLU (.ci/run) and then sets SWITCH_CASADI_REQUIRE_DRIVER: there these tests must
+run; elsewhere they are skipped when the libraries are missing, and the fallback is tested by hiding them.
 """
 
 import os
@@ -24,8 +24,8 @@ def small():
 def available():
     flags, why = native.compile_flags()
     if flags is None:
-        if os.environ.get("CI"):
-            pytest.fail(f"CI installs SUNDIALS and KLU, yet: {why}")
+        if os.environ.get("SWITCH_CASADI_REQUIRE_DRIVER"):
+            pytest.fail(f"SUNDIALS and KLU are installed, yet: {why}")
         pytest.skip(why)
 
 
