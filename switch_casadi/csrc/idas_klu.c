@@ -365,7 +365,10 @@ int sc_run(sc_solver *s, const double *x0, const double *z0, const double *u, co
   s->p = p;
   memcpy(Y, x0, sizeof(double) * (size_t)s->nx);
   memcpy(Y + s->nx, z0, sizeof(double) * (size_t)s->nz);
-  if (eval(s, sc_ode, 0.0, Y, Y + s->nx, 0.0, s->ode)) { snprintf(s->message, MESSAGE_SIZE, "the residual failed at the start"); return -8; }
+  if (eval(s, sc_ode, 0.0, Y, Y + s->nx, 0.0, s->ode)) {
+    snprintf(s->message, MESSAGE_SIZE, "the residual failed at the start");
+    return IDA_RES_FAIL;
+  }
   memcpy(YP, s->ode, sizeof(double) * (size_t)s->nx);
   memset(YP + s->nx, 0, sizeof(double) * (size_t)s->nz);
   flag = IDAReInit(s->ida, 0.0, s->y, s->yp);
@@ -386,13 +389,13 @@ int sc_run(sc_solver *s, const double *x0, const double *z0, const double *u, co
     }
     for (; k <= n && (double)k / n <= tret * (1.0 + 1e-15); ++k) {
       const double *row = k == n && flag == IDA_TSTOP_RETURN ? Y : S;
-      if (row == S) IDAGetDky(s->ida, (double)k / n, 0, s->sample);
+      int got = row == S ? IDAGetDky(s->ida, (double)k / n, 0, s->sample) : IDA_SUCCESS;
+      if (got == IDA_SUCCESS && s->quad_mode) got = IDAGetQuadDky(s->ida, (double)k / n, 0, s->q);
+      if (got != IDA_SUCCESS) { flag = got; break; }   /* a sample outside the last step (not expected) */
       memcpy(X + (size_t)(k - 1) * s->nx, row, sizeof(double) * (size_t)s->nx);
       memcpy(Z + (size_t)(k - 1) * s->nz, row + s->nx, sizeof(double) * (size_t)s->nz);
-      if (s->quad_mode) {
-        IDAGetQuadDky(s->ida, (double)k / n, 0, s->q);
+      if (s->quad_mode)
         memcpy(Q + (size_t)(k - 1) * s->nq, N_VGetArrayPointer(s->q), sizeof(double) * (size_t)s->nq);
-      }
     }
   }
   IDAGetNumSteps(s->ida, &steps);
