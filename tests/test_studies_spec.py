@@ -132,3 +132,12 @@ def test_a_spec_starting_with_a_bom_is_read(tmp_path):
     path = tmp_path / "bom.toml"
     path.write_bytes("\ufeff".encode() + GOOD.encode())
     assert load_spec(path).digest == parse_spec(GOOD).digest
+
+
+def test_compiled_throws_are_an_optional_setting_outside_the_digest_when_absent():
+    plain = parse_spec(GOOD)
+    assert "compiled" not in plain.throw_settings          # absent: the digests of earlier specs are unchanged
+    fast = parse_spec(GOOD.replace("dt = 0.01", "dt = 0.01\ncompiled = true"))
+    assert fast.throw_settings["compiled"] is True and fast.digest != plain.digest
+    with pytest.raises(ParameterError, match=r"throw.compiled = 'yes'; allowed: true, false"):
+        parse_spec(GOOD.replace("dt = 0.01", 'dt = 0.01\ncompiled = "yes"'))

@@ -620,3 +620,14 @@ def test_a_case_killed_at_every_attempt_is_recorded_failed_with_the_signal(tmp_p
                             "sweep.max_attempts = 2, not run again")
     counts = run_sweep(spec, out, client=client, progress=False)
     assert (counts["skipped"], counts["done"], counts["failed"]) == (1, 0, 0)
+
+
+def test_a_compiled_case_gives_the_plain_case_to_the_tolerance():
+    """throw.compiled = true: the case's Integrator runs the generated C (the driver where SUNDIALS is)."""
+    text = SMALL.replace('"healthy", "drive_failed"', '"healthy"').replace("t_end = 1.5", "t_end = 4.0")
+    spec = parse_spec(text.replace("dt = 0.01", "dt = 0.01\nn_elements = 4\ncompiled = true"))
+    case = expand(spec)[0]
+    plain, _ = run_case(case, {**spec.throw_settings, "compiled": False})
+    fast, _ = run_case(case, spec.throw_settings)
+    assert plain["status"] == fast["status"] == "done" and plain["closed"] and fast["closed"]
+    assert fast["closed_at_s"] == pytest.approx(plain["closed_at_s"], abs=1e-4)

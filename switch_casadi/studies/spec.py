@@ -17,6 +17,8 @@
     [throw]                      # simulate() settings shared by every case
     t_end = 8.0
     dt = 0.002
+    compiled = true              # optional: the DAE as generated C (Integrator(compiled=True): IDAS with
+                                 # KLU driven from C where SUNDIALS is installed), built once per machine
 
     [parameters.mu]              # any model parameter, or "voltage"
     low = 0.1
@@ -45,6 +47,8 @@ from .faults import THROW_SETTINGS, scenario
 METHODS = ("grid", "random", "lhs")
 THROW_KEYS = {"voltage": 120.0, "t_step": 1.0, "t_end": 8.0, "dt": 2e-3, "solver": "idas", "rtol": 1e-6,
               "atol": 1e-6, "n_elements": 20}
+# settings a spec may give but need not: absent, they are absent from the throw settings (and the digest)
+OPTIONAL_THROW_KEYS = ("compiled",)
 SWEEP_KEYS = ("name", "method", "samples", "seed", "scenarios", "traces", "trace_rate", "trace_signals",
               "flush_every", "case_timeout", "max_attempts")
 CASE_TIMEOUT_S = 600.0   # default: generous (a healthy 20-element throw takes about a second)
@@ -220,11 +224,15 @@ def _trace_signals(value, origin: str) -> tuple[str, ...]:
 
 
 def _throw(table: dict, origin: str) -> tuple[tuple[str, object], ...]:
-    _only(table, tuple(THROW_KEYS), origin, "[throw]")
+    _only(table, (*THROW_KEYS, *OPTIONAL_THROW_KEYS), origin, "[throw]")
     out = dict(THROW_KEYS)
     for key, value in table.items():
         where = f"{origin}: throw.{key}"
-        if key == "solver":
+        if key == "compiled":
+            if not isinstance(value, bool):
+                raise ParameterError(f"{where} = {value!r}; allowed: true, false")
+            out[key] = value
+        elif key == "solver":
             if value not in ("idas", "cvodes"):
                 raise ParameterError(f"{where} = {value!r}; allowed: idas, cvodes")
             out[key] = value

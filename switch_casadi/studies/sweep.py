@@ -122,14 +122,15 @@ def check_size(spec: SweepSpec, max_cases: int = DEFAULT_MAX_CASES, max_gb: floa
 
 
 # ----------------------------------------------------------------------------- worker side
-_SIMULATORS: dict = {}   # per process running cases: (structure, solver, rtol, atol) -> (model, Integrator)
+_SIMULATORS: dict = {}   # per process running cases: (structure, solver, rtol, atol, compiled) -> (model, Integrator)
 
 
 def _simulator(structure, throw: dict):
-    key = (structure.with_elements(throw["n_elements"]), throw["solver"], throw["rtol"], throw["atol"])
+    compiled = throw.get("compiled", False)
+    key = (structure.with_elements(throw["n_elements"]), throw["solver"], throw["rtol"], throw["atol"], compiled)
     if key not in _SIMULATORS:
         model = key[0].build()
-        _SIMULATORS[key] = (model, Integrator(model, throw["solver"], throw["rtol"], throw["atol"]))
+        _SIMULATORS[key] = (model, Integrator(model, throw["solver"], throw["rtol"], throw["atol"], compiled=compiled))
     return _SIMULATORS[key]
 
 
