@@ -47,6 +47,8 @@ def compile_flags() -> tuple[tuple[str, ...] | None, str]:
     includes = [*(p / "include" for p in prefixes), Path("/usr/include"), Path("/usr/local/include")]
     folders = [*(p / "lib" for p in prefixes), *(p / "lib64" for p in prefixes), *map(Path, SEARCH)]
     include = next((d for d in includes if all((d / h).exists() for h in HEADERS)), None)
+    if prefixes and include != prefixes[0] / "include":   # a SUNDIALS_DIR without SUNDIALS: say so, not the system's
+        return None, f"SUNDIALS_DIR = {str(prefixes[0])!r} has no include/{HEADERS[0]}: {INSTALL_HINT}"
     if include is None:
         return None, f"SUNDIALS headers ({', '.join(HEADERS)}) not found: {INSTALL_HINT}"
     archives = []

@@ -98,6 +98,12 @@ def test_without_sundials_casadi_drives_and_says_why(small, monkeypatch, tmp_pat
         Integrator(small, rtol=1e-4, atol=1e-4, compiled=True, driver="idas-klu")
 
 
+def test_a_sundials_dir_without_sundials_is_named_not_passed_over(monkeypatch, tmp_path):
+    monkeypatch.setenv("SUNDIALS_DIR", str(tmp_path / "nowhere"))
+    flags, why = native.compile_flags()
+    assert flags is None and f"SUNDIALS_DIR = '{tmp_path / 'nowhere'}' has no include/idas/idas.h" in why
+
+
 @pytest.mark.parametrize("kwargs,match", [
     (dict(driver="klu"), "driver = 'klu' is not allowed"),
     (dict(driver="idas-klu"), "needs compiled=True"),
