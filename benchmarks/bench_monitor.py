@@ -11,8 +11,9 @@ SEED0). The monitor sees the supply voltage and the current only and knows the d
    share of samples whose 2-sigma band covers the truth, and whether any alarm was raised; the same
    throws degraded (the current quantised, one sample in travel a spike: ``degraded``) too.
 2. Faults (obstruction, dry chairs, a lost stretcher bar, a weak supply, at severities between the
-   library's): the alarm's class and time against the fault's onset (switch-on; for an obstruction
-   the toe meeting the stone) and against the motor's cut-off.
+   library's, and four faults of the motor outside the library, whose right class is "unexplained"):
+   the alarm's class and time against the fault's onset (switch-on; for an obstruction the toe
+   meeting the stone) and against the motor's cut-off.
 3. What the current carries, from the full model alone (none of the monitor's code): for each fault
    case, the current's difference from healthy during travel and the expected log-likelihood ratio
    of one throw, with the machine's constants known and with them unknown (marginalised over the
@@ -41,11 +42,13 @@ from switch_casadi.blade import StretcherBar
 from switch_casadi.drivetrain import Actuator
 from switch_casadi.model import SwitchModel
 from switch_casadi.monitor import Monitor, ReducedSwitch, reduction_error
+from switch_casadi.parameters import SwitchParameters
 from switch_casadi.recording import Recording
 from switch_casadi.simulate import simulate
 from switch_casadi.studies.faults import Structure
 
 RESULTS = Path(__file__).with_name("bench_monitor_results.json")
+DEFAULTS = SwitchParameters()
 PERTURBED = {"mu": 0.05, "E": 0.03, "R_m": 0.02, "K_e": 0.02, "K_t": 0.02, "D_m": 0.03, "J_m": 0.03, "mass": 0.03}
 RATES_HZ = (500.0, 1000.0, 2000.0)
 NOISE_A = 0.1
@@ -61,6 +64,13 @@ FAULT_CASES = (   # (name, class, structure, changes, voltage, signals beside th
     ("toe bar lost, toe B measured", "stretcher_bar", Structure(bars=(15,)), {}, 120.0, ("toe_b",)),
     ("weak supply 100 V", "supply", None, {}, 100.0, ()),
     ("weak supply 90 V", "supply", None, {}, 90.0, ()),
+    # outside the library (the right answer is "unexplained"): a winding fault, a drag on the rotor, weakened
+    # magnets, a dragging motor bearing
+    ("winding R_m x1.5", "unexplained", None, {"R_m": 1.5 * DEFAULTS.R_m}, 120.0, ()),
+    ("rotor drag J_m x3", "unexplained", None, {"J_m": 3.0 * DEFAULTS.J_m}, 120.0, ()),
+    ("magnets K_t, K_e x0.85", "unexplained", None, {"K_t": 0.85 * DEFAULTS.K_t, "K_e": 0.85 * DEFAULTS.K_e},
+     120.0, ()),
+    ("bearing D_m x3", "unexplained", None, {"D_m": 3.0 * DEFAULTS.D_m}, 120.0, ()),
 )
 
 

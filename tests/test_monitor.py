@@ -193,6 +193,23 @@ def test_a_run_of_outliers_is_taken_in_once_it_has_lasted_the_hold(small_monitor
     assert out["outlier"][start + held] == 0                    # taken in
 
 
+def test_the_unexplained_class_weighs_the_best_filter_widened(small_monitor):
+    """ln L_u = max_i (ln L_i + (1 - 1/w^2) nis_i / 2) - n ln w, by hand: w = 4, two filters, one signal."""
+    assert small_monitor.bank.settings.unexplained_width == 4.0
+    value = small_monitor.bank._unexplained([-3.0, -5.0], [10.0, 2.0], 1.0)
+    assert float(value) == pytest.approx(-3.0 + 15 / 16 * 5.0 - math.log(4.0), rel=1e-12)
+
+
+@pytest.mark.parametrize("changes", [{"R_m": 1.5}, {"J_m": 3.0}])     # a winding fault, a drag on the rotor
+def test_a_fault_outside_the_library_is_reported_unexplained(small_monitor, model, changes):
+    params = model.params.replace(**{k: getattr(model.params, k) * f for k, f in changes.items()})
+    rec, _ = _recording(model, params)
+    out = small_monitor.replay(rec)
+    assert out["alarm_fault"] == "unexplained" and 0.1 < out["alarm_at_s"] < 0.1 + 0.1   # within the inrush
+    healthy = small_monitor.replay(_recording(model)[0])
+    assert np.max(healthy["p_unexplained"]) <= small_monitor.bank.prior[-1] * (1 + 1e-9)  # never above its prior
+
+
 def test_a_recording_that_starts_with_the_supply_on_is_refused(small_monitor, model):
     """A recording begun mid-throw (the motor fed, the toe on its way) raised a chair-friction alarm: the
     filters start at rest, so the first sample must come before the switch-on."""
@@ -224,6 +241,10 @@ def test_update_refuses_bad_samples(small_monitor):
 def test_settings_refuse_bad_values(model):
     with pytest.raises(ParameterError, match="alarm_probability"):
         BankSettings(alarm_probability=1.0)
+    with pytest.raises(ParameterError, match=r"unexplained_width = 1\.0"):
+        BankSettings(unexplained_width=1.0)
+    with pytest.raises(ParameterError, match=r"prior_healthy \+ prior_unexplained"):
+        BankSettings(prior_healthy=0.9, prior_unexplained=0.1)
     with pytest.raises(ParameterError, match="signals"):
         Monitor(model, compiled=False, bank=[Hypothesis("healthy", "healthy")], signals=("toe_a",))
     with pytest.raises(ParameterError, match="unknown classes"):

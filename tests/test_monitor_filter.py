@@ -48,8 +48,9 @@ def _kalman(z, P, u, h, y, mask):
     S = H @ P_pred @ H.T + Rm
     K = P_pred @ H.T @ np.linalg.inv(S)
     nu = y[rows] - H @ z_pred
-    loglik = -0.5 * (nu @ np.linalg.solve(S, nu) + np.log(np.linalg.det(2 * np.pi * S)))
-    return z_pred + K @ nu, (np.eye(3) - K @ H) @ P_pred, loglik
+    nis = nu @ np.linalg.solve(S, nu)
+    loglik = -0.5 * (nis + np.log(np.linalg.det(2 * np.pi * S)))
+    return z_pred + K @ nu, (np.eye(3) - K @ H) @ P_pred, loglik, nis
 
 
 @pytest.mark.parametrize("mask", [(1.0, 1.0), (1.0, 0.0), (0.0, 1.0)])
@@ -61,12 +62,13 @@ def test_ekf_step_is_the_kalman_filter_on_a_linear_system(mask):
     mask = np.array(mask)
     for k in range(25):
         u, h, y = float(np.sin(k)), 1e-3 * (1 + k % 3), rng.normal(0, 0.3, 2)
-        z_next, P_next, ll, rep, sd = step(z, P, u, h, y, mask)
-        zr, Pr, llr = _kalman(zr, Pr, u, h, y, mask)
+        z_next, P_next, ll, nis, rep, sd = step(z, P, u, h, y, mask)
+        zr, Pr, llr, nisr = _kalman(zr, Pr, u, h, y, mask)
         z, P = np.asarray(z_next).ravel(), np.asarray(P_next)
         np.testing.assert_allclose(z, zr, rtol=1e-9, atol=1e-12)
         np.testing.assert_allclose(P, Pr, rtol=1e-9, atol=1e-14)
         assert float(ll) == pytest.approx(llr, rel=1e-9, abs=1e-9)
+        assert float(nis) == pytest.approx(nisr, rel=1e-9, abs=1e-12)   # scalar updates: the joint form
         assert float(rep) == pytest.approx(zr[0], rel=1e-12)
         assert float(sd) == pytest.approx(np.sqrt(Pr[0, 0]), rel=1e-9)
 
@@ -79,7 +81,7 @@ def test_a_reported_signal_carries_its_relative_model_error():
                                     reported_relative=np.array([0.03]))
     z0, P0 = np.array([0.4, -0.2, 1.0]), np.diag([0.01, 0.1, 0.04])
     z_pred, P_pred, y_hat, H, r = predict(z0, P0, 1.0, 1e-3)
-    z_next, P_next, _, rep, sd = update(z_pred, P_pred, y_hat, H, r, 1.0, np.array([0.3, 0.0]), np.array([1.0, 1.0]))
+    z_next, P_next, _, _, rep, sd = update(z_pred, P_pred, y_hat, H, r, 1.0, np.array([0.3, 0.0]), np.array([1.0, 1.0]))
     value = float(np.asarray(z_next)[0, 0])
     assert float(rep) == pytest.approx(value, rel=1e-12)
     assert float(sd) == pytest.approx(np.sqrt(float(np.asarray(P_next)[0, 0]) + (0.03 * value) ** 2), rel=1e-12)
@@ -88,12 +90,12 @@ def test_a_reported_signal_carries_its_relative_model_error():
 def test_no_measurement_is_a_pure_prediction():
     step = _linear_step()
     z, P = np.array([0.1, -0.2, 1.0]), np.diag([0.01, 0.1, 0.04])
-    z_next, P_next, ll, _, _ = step(z, P, 2.0, 1e-3, np.zeros(2), np.zeros(2))
+    z_next, P_next, ll, nis, _, _ = step(z, P, 2.0, 1e-3, np.zeros(2), np.zeros(2))
     Phi = np.eye(3)
     Phi[:2, :2], G = _transition(1e-3)
     np.testing.assert_allclose(np.asarray(z_next).ravel(), Phi @ z + np.r_[G @ B, 0.0], rtol=1e-12)
     np.testing.assert_allclose(np.asarray(P_next), Phi @ P @ Phi.T + 1e-3 * np.diag(Q), rtol=1e-12)
-    assert float(ll) == 0.0
+    assert float(ll) == 0.0 and float(nis) == 0.0
 
 
 def test_noise_and_prior_settings_refuse_bad_values():

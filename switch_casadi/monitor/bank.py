@@ -22,6 +22,14 @@ after the cut-off): the hypotheses differ in how the motor drives the switch, th
 that evidence alone, and the braking and coasting after the cut-off moved the probabilities of replayed
 healthy throws towards a fault with no fault to find. The filters' states go on with every sample.
 
+One more class, ``unexplained``, is the throw no class of the library explains (a winding fault, a
+drag in the gearbox, a sensor gone wrong). It has no filter: its likelihood of a sample is that of
+the filter that predicted it best with its innovation variance widened ``unexplained_width``^2 times,
+ln L_u = max_i (ln L_i + (1 - 1/w^2) nis_i / 2) - n ln w (nis: the squared normalised innovations of
+the n signals taken in). Where some hypothesis explains the samples (nis about 1 per signal) it loses
+ln w - (1 - 1/w^2) / 2 nats per signal and sample to it; where none does (nis above
+2 ln w / (1 - 1/w^2) for every filter) it gains, and the bank can say that nothing it knows fits.
+
 The alarm is raised when, with the motor fed, a fault class's probability has stayed at or above
 ``alarm_probability`` for ``alarm_hold_s``, for the likeliest fault, and stays raised (with that class) until the
 monitor is reset. A class the measured signals cannot tell from healthy (separability.py: a throw
@@ -45,17 +53,20 @@ from .hypotheses import OWN_EVIDENCE, SHARED, Hypothesis, classes, hypotheses
 from .reduced import ReducedSwitch
 
 FED_FRACTION = 0.3      # a supply above this fraction of the rating feeds the motor
+UNEXPLAINED = "unexplained"     # the class of a throw no hypothesis explains (module docstring)
 
 
 @dataclass(frozen=True)
 class BankSettings:
-    """Prior probability of the healthy class (the rest shared equally by the fault classes), the
-    forgetting rate (1/s), the alarm's probability and hold time (s), the rated supply (V), its
+    """Prior probabilities of the healthy and the unexplained class (the rest shared equally by the
+    fault classes), the forgetting rate (1/s), the alarm's probability and hold time (s), the rated supply (V), its
     regulation tolerance (fraction), the weak supply's level and spread (fractions of the rating),
-    the sampling rate (Hz) at which a class must be separable from healthy to raise an alarm, and
-    the outlier gate: standard deviations, and how long (s) a run of outliers is set aside."""
+    the sampling rate (Hz) at which a class must be separable from healthy to raise an alarm, the
+    outlier gate: standard deviations, and how long (s) a run of outliers is set aside, and how many
+    times wider than the best filter's the unexplained class's innovations are."""
 
-    prior_healthy: float = 0.8
+    prior_healthy: float = 0.79
+    prior_unexplained: float = 0.01
     forgetting_rate: float = 0.02      # a fault gaining 1 nat/s can still reach 1 - 0.02 * 0.8 = 0.98
     alarm_probability: float = 0.9
     alarm_hold_s: float = 0.03
@@ -66,11 +77,15 @@ class BankSettings:
     separation_rate_hz: float = 2000.0
     outlier_sigma: float = 6.0
     outlier_hold_s: float = 0.02
+    unexplained_width: float = 4.0
 
     def __post_init__(self):
-        for name in ("prior_healthy", "alarm_probability"):
+        for name in ("prior_healthy", "prior_unexplained", "alarm_probability"):
             if not 0 < getattr(self, name) < 1:
                 raise ParameterError(f"{name} = {getattr(self, name)!r} must lie strictly between 0 and 1")
+        if self.prior_healthy + self.prior_unexplained >= 1:
+            raise ParameterError(f"prior_healthy + prior_unexplained = {self.prior_healthy + self.prior_unexplained!r} "
+                                 "must be below 1 (the fault classes share the rest)")
         for name in ("forgetting_rate", "alarm_hold_s", "outlier_hold_s"):
             if not (math.isfinite(getattr(self, name)) and getattr(self, name) >= 0):
                 raise ParameterError(f"{name} = {getattr(self, name)!r} must be a number >= 0")
@@ -78,6 +93,8 @@ class BankSettings:
                      "outlier_sigma"):
             if not (math.isfinite(getattr(self, name)) and getattr(self, name) > 0):
                 raise ParameterError(f"{name} = {getattr(self, name)!r} must be a number > 0")
+        if not (math.isfinite(self.unexplained_width) and self.unexplained_width > 1):
+            raise ParameterError(f"unexplained_width = {self.unexplained_width!r} must be a number > 1")
 
 
 class _Layout:
@@ -127,7 +144,8 @@ class FilterBank:
                                                  h.prior, self.noise, self.signals))
         # classes whose physics does not act during a throw's travel share the healthy filter (hypotheses.SHARED)
         self.members = self.hypotheses + [Hypothesis(label, name) for label, name in SHARED.items() if label in known]
-        self.classes = [c for c in known if any(h.label == c for h in self.members)]
+        self.members.append(Hypothesis(UNEXPLAINED, "no class of the library"))
+        self.classes = [c for c in [*known, UNEXPLAINED] if any(h.label == c for h in self.members)]
         self.prior = self._prior()
         self.evidence = separability.evidence(self, self.direction.sign * self.settings.rated_voltage,
                                               self.settings.separation_rate_hz)
@@ -140,17 +158,19 @@ class FilterBank:
         self._start = self._start_memory()
 
     def _prior(self) -> np.ndarray:
-        """pi0: healthy prior_healthy, each fault class an equal share, split equally in the class."""
-        faults = [c for c in self.classes if c != "healthy"]
-        share = {c: (self.settings.prior_healthy if c == "healthy" else (1 - self.settings.prior_healthy) / len(faults))
-                 for c in self.classes}
+        """pi0: healthy prior_healthy, unexplained prior_unexplained, each fault class an equal share of
+        the rest, split equally in the class."""
+        st = self.settings
+        faults = [c for c in self.classes if c not in ("healthy", UNEXPLAINED)]
+        share = {c: (1 - st.prior_healthy - st.prior_unexplained) / len(faults) for c in faults}
+        share.update(healthy=st.prior_healthy, **{UNEXPLAINED: st.prior_unexplained})
         counts = {c: sum(h.label == c for h in self.members) for c in self.classes}
         return np.array([share[h.label] / counts[h.label] for h in self.members])
 
     def _ambiguous(self) -> tuple[str, ...]:
         """The fault classes none of whose hypotheses the signals separate from healthy (separability.py);
-        the classes with evidence of their own (hypotheses.OWN_EVIDENCE) never are."""
-        return tuple(c for c in self.classes[1:] if c not in OWN_EVIDENCE
+        the classes with evidence of their own (hypotheses.OWN_EVIDENCE, unexplained) never are."""
+        return tuple(c for c in self.classes[1:] if c not in (*OWN_EVIDENCE, UNEXPLAINED)
                      and all(self.evidence.get(h.name, 0.0) < separability.needed(self, c)
                              for h in self.members if h.label == c))
 
@@ -175,14 +195,15 @@ class FilterBank:
                               ca.MX.sym("y", len(self.signals)), ca.MX.sym("mask", len(self.signals)))
         m = L.split(mem)
         h = t - m["t"]
-        new, loglik, reported, sds, thetas, theta_sds = {}, [], [], [], [], []
+        new, loglik, nis, reported, sds, thetas, theta_sds = {}, [], [], [], [], [], []
         predicted = [f.predict(m[f"z{i}"], ca.reshape(m[f"P{i}"], f.nz, f.nz), V, h)
                      for i, f in enumerate(self.filters)]
         used, outlier, new["outlying"] = self._gate(predicted, y, mask, m["outlying"], h)
         for i, f in enumerate(self.filters):
-            z, P, ll, rep, sd = f.update(*predicted[i], V, y, used)
+            z, P, ll, nis_i, rep, sd = f.update(*predicted[i], V, y, used)
             new[f"z{i}"], new[f"P{i}"] = z, ca.vec(P)
             loglik.append(ll)
+            nis.append(nis_i)
             reported.append(rep)
             sds.append(sd)
             value, sd = self._parameters(f, z, P)
@@ -191,6 +212,7 @@ class FilterBank:
         for _ in self.members[len(self.filters):]:          # the shared hypotheses: the healthy filter's
             for lst in (loglik, reported, sds, thetas, theta_sds):
                 lst.append(lst[0])
+        loglik[-1] = self._unexplained(loglik[:len(self.filters)], nis, ca.sum1(used))
         logw = m["logw"] + ca.vertcat(*loglik)
         logw = logw - _logsumexp(logw)
         eps = 1 - ca.exp(-st.forgetting_rate * h)
@@ -218,6 +240,12 @@ class FilterBank:
         memory_next = ca.vertcat(*[new[name] for name in L.slices])
         return ca.Function("monitor_step", [mem, t, V, y, mask], [memory_next, out],
                            ["memory", "t", "V", "y", "mask"], ["memory_next", "out"])
+
+    def _unexplained(self, loglik, nis, n):
+        """ln L of the unexplained class (module docstring) from the filters' ln L and nis over n signals."""
+        w = self.settings.unexplained_width
+        widened = ca.vertcat(*[ll + (1 - w**-2) * s / 2 for ll, s in zip(loglik, nis, strict=True)])
+        return ca.mmax(widened) - n * math.log(w)
 
     def _gate(self, predicted, y, mask, outlying, h):
         """The signals of this sample to take in (mask without the outliers), whether any was an

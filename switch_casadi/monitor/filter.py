@@ -164,7 +164,8 @@ class HypothesisFilter:
 def ekf_functions(z, u, nx: int, f, measured, reported, q, r, timing: float = 0.0,
                   relative=None, reported_relative=None) -> tuple[ca.Function, ca.Function]:
     """The EKF of the module docstring, as predict (z, P, u, h) -> (z_pred, P_pred, y_hat, H, r) and
-    update (z_pred, P_pred, y_hat, H, r, u, y, mask) -> (z+, P+, loglik, reported, reported_sd), for
+    update (z_pred, P_pred, y_hat, H, r, u, y, mask) -> (z+, P+, loglik, nis, reported, reported_sd)
+    (nis: the sum of the squared normalised innovations nu_j^2 / S_j of the signals taken in), for
     a state z whose first nx entries follow x' = f(z, u) and the rest are random walks, measured as
     ``measured`` (SX of z and u) with noise variances r; q: Q's diagonal (per s).
     timing: the standard deviation (s) of when a sample was taken relative to its time stamp: each
@@ -190,7 +191,7 @@ def ekf_functions(z, u, nx: int, f, measured, reported, q, r, timing: float = 0.
     zp, Pp = ca.SX.sym("z_pred", nz), ca.SX.sym("P_pred", nz, nz)
     yh, Hs, rs = ca.SX.sym("y_hat", ny), ca.SX.sym("H", ny, nz), ca.SX.sym("r", ny)
     y, mask = ca.SX.sym("y", ny), ca.SX.sym("mask", ny)
-    zk, Pk, loglik = zp, Pp, 0
+    zk, Pk, loglik, nis = zp, Pp, 0, 0
     for j in range(ny):
         Hj = Hs[j, :]
         PH = ca.mtimes(Pk, Hj.T)
@@ -200,14 +201,15 @@ def ekf_functions(z, u, nx: int, f, measured, reported, q, r, timing: float = 0.
         zk = zk + gain * nu
         Pk = Pk - ca.mtimes(gain, PH.T)
         loglik += mask[j] * -0.5 * (nu**2 / S + ca.log(2 * np.pi * S))
+        nis += mask[j] * nu**2 / S
     Pk = (Pk + Pk.T) / 2
     shown = ca.Function("shown", [z, u], [reported, ca.jacobian(reported, z)])
     value, Hr = shown(zk, u)
     extra = np.zeros(reported.numel()) if reported_relative is None else reported_relative * value
     sd = ca.sqrt(ca.diag(ca.mtimes([Hr, Pk, Hr.T])) + extra**2)
-    update = ca.Function("ekf_update", [zp, Pp, yh, Hs, rs, u, y, mask], [zk, Pk, loglik, value, sd],
+    update = ca.Function("ekf_update", [zp, Pp, yh, Hs, rs, u, y, mask], [zk, Pk, loglik, nis, value, sd],
                          ["z_pred", "P_pred", "y_hat", "H", "r", "V", "y", "mask"],
-                         ["z_next", "P_next", "loglik", "reported", "sd"])
+                         ["z_next", "P_next", "loglik", "nis", "reported", "sd"])
     return predict, update
 
 
