@@ -8,7 +8,7 @@ import pytest
 from switch_casadi import SwitchModel
 from switch_casadi.errors import ParameterError
 from switch_casadi.monitor import BankSettings, Monitor, NoiseSettings, ReducedSwitch, reduction_error
-from switch_casadi.monitor.hypotheses import SHARED, Hypothesis, hypotheses
+from switch_casadi.monitor.hypotheses import OFF_FILE, SHARED, Hypothesis, hypotheses
 from switch_casadi.monitor.reduced import coarse_elements, static_shapes
 from switch_casadi.recording import Recording
 from switch_casadi.simulate import simulate
@@ -77,7 +77,8 @@ def test_reduced_model_of_a_reverse_throw_starts_at_the_normal_end(model):
 def test_bank_for_the_default_switch_covers_every_class():
     m = SwitchModel(n_elements=8)
     labels = {h.label for h in hypotheses(m)} | set(SHARED)
-    assert labels == {"healthy", "chair_friction", "obstruction", "stretcher_bar", "lock", "supply", "blade_stiffness"}
+    assert labels == {"healthy", "chair_friction", "obstruction", "stretcher_bar", "lock", "supply", "blade_stiffness",
+                      "unexplained"}
 
 
 def test_a_class_the_current_cannot_separate_is_ambiguous():
@@ -208,6 +209,21 @@ def test_a_fault_outside_the_library_is_reported_unexplained(small_monitor, mode
     assert out["alarm_fault"] == "unexplained" and 0.1 < out["alarm_at_s"] < 0.1 + 0.1   # within the inrush
     healthy = small_monitor.replay(_recording(model)[0])
     assert np.max(healthy["p_unexplained"]) <= small_monitor.bank.prior[-1] * (1 + 1e-9)  # never above its prior
+
+
+def test_a_winding_fault_is_held_unexplained_with_its_resistance_found(model):
+    """The filter of the drive's constants off their file keeps the weight a winding fault earns at the
+    inrush (the catch-all alone gives it back once the healthy filter has learnt R_m), and finds R_m."""
+    drive = next(h for h in hypotheses(model) if h.label == "unexplained")
+    assert dict(zip(drive.prior.names, drive.prior.sd, strict=True))["R_m"] == OFF_FILE["R_m"]
+    monitor = Monitor(model, "normal", compiled=False, bank=[Hypothesis("healthy", "healthy"), drive])
+    rec, _ = _recording(model, model.params.replace(R_m=1.5 * model.params.R_m))
+    out = monitor.replay(rec)
+    fed = rec["supply_voltage"] > 36.0
+    assert out["alarm_fault"] == "unexplained" and out["p_unexplained"][fed][-1] > 0.9
+    assert out["R_m"][fed][-1] == pytest.approx(1.5 * model.params.R_m, rel=0.03)
+    healthy = monitor.replay(_recording(model)[0])
+    assert healthy["alarm_at_s"] is None and healthy["p_unexplained"][fed][-1] < 0.01
 
 
 def test_a_recording_that_starts_with_the_supply_on_is_refused(small_monitor, model):

@@ -49,11 +49,10 @@ from ..errors import ParameterError
 from ..model import SwitchModel, as_direction
 from . import separability
 from .filter import PARAMETERS, REPORTED, HypothesisFilter, NoiseSettings, check_signals
-from .hypotheses import OWN_EVIDENCE, SHARED, Hypothesis, classes, hypotheses
+from .hypotheses import OWN_EVIDENCE, SHARED, UNEXPLAINED, Hypothesis, classes, hypotheses
 from .reduced import ReducedSwitch
 
 FED_FRACTION = 0.3      # a supply above this fraction of the rating feeds the motor
-UNEXPLAINED = "unexplained"     # the class of a throw no hypothesis explains (module docstring)
 
 
 @dataclass(frozen=True)
@@ -128,7 +127,7 @@ class FilterBank:
         self.noise, self.settings = noise or NoiseSettings(), settings or BankSettings()
         self.baseline = params if params is not None else model.params
         self.hypotheses = bank if bank is not None else hypotheses(model, self.direction)
-        known = classes(model)
+        known = [*classes(model), UNEXPLAINED]
         unknown = {h.label for h in self.hypotheses} - set(known)
         if unknown or self.hypotheses[0].label != "healthy":
             raise ParameterError(f"hypotheses of unknown classes {sorted(unknown)} or not healthy first; known: "
@@ -144,8 +143,8 @@ class FilterBank:
                                                  h.prior, self.noise, self.signals))
         # classes whose physics does not act during a throw's travel share the healthy filter (hypotheses.SHARED)
         self.members = self.hypotheses + [Hypothesis(label, name) for label, name in SHARED.items() if label in known]
-        self.members.append(Hypothesis(UNEXPLAINED, "no class of the library"))
-        self.classes = [c for c in [*known, UNEXPLAINED] if any(h.label == c for h in self.members)]
+        self.members.append(Hypothesis(UNEXPLAINED, "no hypothesis within its noise"))
+        self.classes = [c for c in known if any(h.label == c for h in self.members)]
         self.prior = self._prior()
         self.evidence = separability.evidence(self, self.direction.sign * self.settings.rated_voltage,
                                               self.settings.separation_rate_hz)

@@ -7,7 +7,13 @@ way), a stretcher-bar fault as the model without that bar (loose bars, which lag
 like it), a failed drive (machines with several) as the model with that drive's
 supply lost. The supply and lock classes have no filter of their own (SHARED): the supply is an
 input, so its evidence is the recorded voltage's level (bank.py), and the lock brakes only a
-back-drive, which a throw's travel never is; both run on the healthy filter's dynamics.
+back-drive, which a throw's travel never is; both run on the healthy filter's dynamics. One more
+filter is not of the library: the healthy model with the drive's constants R_m and J_m off their file
+by far more than a healthy machine's spread (OFF_FILE), a class of its own, ``unexplained``, with the
+bank's catch-all (bank.py): a winding fault or a dragging rotor is learnt by the healthy filter at the
+inrush, which leaves the probabilities nothing to tell them by afterwards, and this filter keeps the
+weight they earned there. K_e and K_t are not widened: free, they let the toe's progress drift, and
+the filter took the weight of an obstruction's stall from the obstruction's own.
 """
 
 from __future__ import annotations
@@ -25,6 +31,10 @@ from .filter import Prior
 SHARED = {"supply": "weak supply",     # the supply is an input: its evidence is the recorded level (bank.py)
           "lock": "weak lock"}         # the lock brakes only back-drive, after cut-off
 OWN_EVIDENCE = ("supply",)             # shared classes the bank weighs by evidence of their own
+UNEXPLAINED = "unexplained"            # a throw no class of the library explains
+# the drive's constants of the unexplained class's filter, with prior standard deviations (fractions) wide
+# enough for a winding fault (R_m), a drag or damage on the rotor (J_m), weakened magnets (K_t, K_e)
+OFF_FILE = {"R_m": 0.3, "J_m": 0.5}
 # The stone's contact in its hypothesis: in series with the linkage (K_b) the drive feels it 3 % softer than
 # a rigid one, and the filter's linearisation holds over the toe's uncertainty of a millimetre or two, which a
 # 1e9 N/m stone turns into a meganewton: a filter whose toe met its stone that early would lose all weight.
@@ -62,6 +72,8 @@ def hypotheses(model: SwitchModel, direction="normal") -> list[Hypothesis]:
     if len(model.actuators) > 1:
         out += [Hypothesis("actuator", f"drive {j} failed", model=_failed(model, j))
                 for j in range(len(model.actuators))]
+    out.append(Hypothesis(UNEXPLAINED, "drive constants off their file",
+                          prior=Prior.healthy(**{name: (1.0, sd) for name, sd in OFF_FILE.items()})))
     return out
 
 
