@@ -297,13 +297,35 @@ def test_cli_replays_a_recording_and_writes_the_timeline(tmp_path, capsys, model
     assert info["ambiguous_with_healthy"] == ["stretcher_bar", "lock"]
     assert 0 < info["per_sample_us_median"] <= info["per_sample_us_max"]
     header = out.read_text().splitlines()[0].split(",")
-    assert header[:8] == ["t [s]", "toe_a_est [m]", "toe_a_sd [m]", "toe_b_est [m]", "toe_b_sd [m]", "load_est [N]",
-                          "alarm", "outlier"]
-    assert {"p_healthy", "p_obstruction", "p_supply", "p_chair_friction"} <= set(header[8:])
+    assert header[:6] == ["t [s]", "toe_a_est [m]", "toe_a_sd [m]", "toe_b_est [m]", "toe_b_sd [m]", "load_est [N]"]
+    assert header[6:10] == ["mu_est [-]", "mu_sd [-]", "E_est [Pa]", "E_sd [Pa]"]
+    assert header[16:20] == ["J_m_est [kg*m^2]", "J_m_sd [kg*m^2]", "alarm", "outlier"]
+    assert {"p_healthy", "p_obstruction", "p_supply", "p_chair_friction", "p_unexplained"} <= set(header[20:])
     rows = np.loadtxt(out, delimiter=",", skiprows=1)
-    np.testing.assert_allclose(rows[:, 8:].sum(axis=1), 1.0, atol=1e-6)
-    assert info["outliers"] == 0 and not np.any(rows[:, 7])
+    np.testing.assert_allclose(rows[:, 20:].sum(axis=1), 1.0, atol=1e-6)
+    assert info["outliers"] == 0 and not np.any(rows[:, 19])
+    r_m = info["constants"]["R_m"]          # the machine at its file: R_m learnt from the inrush, no constant off
+    assert r_m["estimate"] == pytest.approx(model.params.R_m, rel=0.01) and r_m["sd"] < 0.01 * model.params.R_m
+    assert r_m["ratio_to_file"] == pytest.approx(r_m["estimate"] / model.params.R_m) and info["off_file"] == {}
+    assert rows[-1, header.index("R_m_est [ohm]")] == pytest.approx(r_m["estimate"], rel=1e-8)
     assert (tmp_path / "t.png").stat().st_size > 0
+
+
+def test_cli_names_the_constant_an_unexplained_throw_moved(tmp_path, capsys, model):
+    import json
+
+    from switch_casadi.cli import main
+    res = simulate(model, voltage=120.0, t_step=0.1, t_end=0.6, dt=1 / 500,
+                   params=model.params.replace(R_m=1.5 * model.params.R_m))
+    rec = tmp_path / "rec.csv"
+    res.to_csv(rec, signals=["supply_voltage", "current"])
+    args = ["monitor", str(rec), "--out", str(tmp_path / "timeline.csv"), "--no-compile", "--elements", "8"]
+    assert main([*args, "--json"]) == 0
+    info = json.loads(capsys.readouterr().out)
+    assert info["alarm_fault"] == "unexplained" and list(info["off_file"]) == ["R_m"]
+    assert info["off_file"]["R_m"] == pytest.approx(1.5, rel=0.02)
+    assert main(args) == 0
+    assert "unexplained" in (text := capsys.readouterr().out) and "off the machine's file: R_m x" in text
 
 
 def test_cli_refuses_a_recording_without_current(tmp_path, capsys):
