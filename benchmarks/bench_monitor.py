@@ -124,15 +124,20 @@ class Linearised:
 
     def evidence(self, rate, other):
         """(RMS and largest current difference (A) of ``other`` from the nominal throw in travel, the
-        log-likelihood ratio of one throw with the constants known, and with them marginalised)."""
+        log-likelihood ratio of one throw with the constants known, with them all marginalised, and
+        with the chair friction alone marginalised: a calibrated machine, whose mu the weather moves)."""
         base, sens = self.at(rate)
         w = self.travel(rate, other)
         d = (np.asarray(other["current"]) - np.asarray(base["current"]))[w]
         S = sens["current"][w]
+
+        def marginalised(S):
+            small = NOISE_A**2 * np.eye(S.shape[1]) + S.T @ S          # Woodbury: (s^2 I + S S')^-1
+            return float(0.5 * (d @ d - d @ S @ np.linalg.solve(small, S.T @ d)) / NOISE_A**2)
         known = 0.5 * d @ d / NOISE_A**2
-        small = NOISE_A**2 * np.eye(S.shape[1]) + S.T @ S          # Woodbury: (s^2 I + S S')^-1
-        unknown = 0.5 * (d @ d - d @ S @ np.linalg.solve(small, S.T @ d)) / NOISE_A**2
-        return float(np.sqrt(np.mean(d**2))), float(np.max(np.abs(d))), float(known), float(unknown)
+        mu = list(PERTURBED).index("mu")
+        return (float(np.sqrt(np.mean(d**2))), float(np.max(np.abs(d))), float(known), marginalised(S),
+                marginalised(S[:, mu:mu + 1]))
 
     def recording_evidence(self, rate, rec, other, until):
         """The log-likelihood ratio of ``rec``'s current between the throw ``other`` (a fault at a known
@@ -177,9 +182,10 @@ def observability(lin, model, bank):
         for rate in RATES_HZ:
             res = simulate(plant, voltage=120.0, t_step=0.3, t_end=4.5, dt=1.0 / rate,
                            params=model.params.replace(**changes))
-            rms, peak, known, unknown = lin.evidence(rate, res)
+            rms, peak, known, unknown, mu_unknown = lin.evidence(rate, res)
             rows.append({"case": name, "class": label, "rate_hz": rate, "current_rms_mA": 1e3 * rms,
                          "current_max_mA": 1e3 * peak, "evidence_known_nats": known, "evidence_nats": unknown,
+                         "evidence_mu_unknown_nats": mu_unknown,
                          "needed_nats": float(np.log(a / (1 - a)) + np.log(prior["healthy"] / prior[label]))})
             print(f"  observability {name} {rate:g} Hz: {rows[-1]}", file=sys.stderr)
     return rows
@@ -459,12 +465,14 @@ def markdown_tables(results: dict | None = None) -> dict[str, str]:
                      f"| {det} |")
     reduction = "\n".join(lines) + f"\n\n{prov}"
     lines = ["| fault | rate, Hz | current difference in travel, RMS / max, mA | evidence of one throw, "
-             "constants known, nats | the same, constants unknown, nats | the alarm needs, nats |",
-             "|---|---|---|---|---|---|"]
+             "constants known, nats | the same, only μ unknown (a calibrated machine), nats "
+             "| the same, constants unknown, nats | the alarm needs, nats |",
+             "|---|---|---|---|---|---|---|"]
     for row in r["observability"]:
         lines.append(f"| {row['case']} | {row['rate_hz']:g} "
                      f"| {row['current_rms_mA']:.1f} / {row['current_max_mA']:.1f} "
-                     f"| {row['evidence_known_nats']:.2f} | {row['evidence_nats']:.2f} | {row['needed_nats']:.1f} |")
+                     f"| {row['evidence_known_nats']:.2f} | {row['evidence_mu_unknown_nats']:.2f} "
+                     f"| {row['evidence_nats']:.2f} | {row['needed_nats']:.1f} |")
     amb = r["ambiguous"]
     observability = ("\n".join(lines) + "\n\n*Ambiguous with healthy for the monitor (its own reckoning, "
                      "separability.py): from the current alone " + (", ".join(amb["current"]) or "none")
