@@ -10,8 +10,8 @@ SEED0). The monitor sees the supply voltage and the current only and knows the d
 1. Healthy throws: the toes' and the load's RMS error during travel (switch-on to detection), the
    share of samples whose 2-sigma band covers the truth, and whether any alarm was raised; the same
    throws degraded (the current quantised, one sample in travel a spike: ``degraded``) too.
-2. Faults (obstruction, dry chairs, a lost stretcher bar, a weak supply, at severities between the
-   library's, and four faults of the motor outside the library, whose right class is "unexplained"):
+2. Faults (obstruction, dry chairs, a lost stretcher bar, a weak supply, stiff blades, at severities
+   between the library's, and four faults of the motor outside the library, whose right class is "unexplained"):
    the alarm's class and time against the fault's onset (switch-on; for an obstruction the toe
    meeting the stone) and against the motor's cut-off.
 3. What the current carries, from the full model alone (none of the monitor's code): for each fault
@@ -64,6 +64,7 @@ FAULT_CASES = (   # (name, class, structure, changes, voltage, signals beside th
     ("toe bar lost, toe B measured", "stretcher_bar", Structure(bars=(15,)), {}, 120.0, ("toe_b",)),
     ("weak supply 100 V", "supply", None, {}, 100.0, ()),
     ("weak supply 90 V", "supply", None, {}, 90.0, ()),
+    ("stiff blades E 3.0e11", "blade_stiffness", None, {"E": 3.0e11}, 120.0, ()),
     # outside the library (the right answer is "unexplained"): a winding fault, a drag on the rotor, weakened
     # magnets, a dragging motor bearing
     ("winding R_m x1.5", "unexplained", None, {"R_m": 1.5 * DEFAULTS.R_m}, 120.0, ()),
