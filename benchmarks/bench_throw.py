@@ -93,6 +93,15 @@ def whole_throw_table(results: dict) -> str:
         lines.append(f"| {r['elements']} | {r['rtol']:g} | {r['phase_cpu_s'] * 1e3:.1f} | {r['whole_cpu_s'] * 1e3:.1f} "
                      f"| {rounds} | {r['ratio']:.2f} | {WHOLE_TARGET} | {r['phase_steps']} / {r['whole_steps']} "
                      f"| {r['motor_off_at_s']:.3f} | {r['settled_at_s']:.3f} |")
+    lines += ["", "| elements | rtol | steps of the whole throw: to the cut-off (event searches included) "
+              "| 0.1 s after it (the motor braking) | 0.1 s from the lock's engagement (at s) | the rest |",
+              "|---|---|---|---|---|---|"]
+    for r in results.get("whole_throw") or []:
+        w = r.get("steps_by_stretch")
+        if w:
+            at = "-" if w["lock_at_s"] is None else f"{w['lock_at_s']:.3f}"
+            lines.append(f"| {r['elements']} | {r['rtol']:g} | {w['to_cut_off']} | {w['braking']} "
+                         f"| {w['lock']} ({at}) | {w['settled']} |")
     return "\n".join(lines)
 
 

@@ -31,6 +31,7 @@ sides alike. ``switch-casadi bench [--quick] [--json]`` and ``benchmarks/bench_t
 from __future__ import annotations
 
 import json
+import math
 import multiprocessing
 import os
 import platform
@@ -46,7 +47,7 @@ import casadi as ca
 import numpy as np
 
 from .integrate import Integrator, PointEvaluator
-from .model import SwitchModel
+from .model import SwitchModel, as_direction
 from .parameters import SwitchParameters
 from .simulate import simulate
 
@@ -491,11 +492,35 @@ def bench_whole_throw(model, rtol: float, rounds: int = 7, repeats: int = 3) -> 
     phase_steps, _ = steps(phase)
     whole_steps, res = steps(whole)
     ratios = [w / p for p, w in rows]
+    where = where_steps_go(integ, whole) if integ.driver == "idas-klu" else None
     return {"rtol": rtol, "elements": model.n_elements, "compiled": integ.compiled,
             "phase_cpu_s": statistics.median(p for p, _ in rows), "whole_cpu_s": statistics.median(w for _, w in rows),
             "ratio_runs": ratios, "ratio": statistics.median(ratios), "phase_steps": phase_steps,
             "whole_steps": whole_steps, "motor_off_at_s": res.events.motor_off_at,
-            "settled_at_s": settled_at(res, integ), "t_end_s": float(res.t[-1])}
+            "settled_at_s": settled_at(res, integ), "t_end_s": float(res.t[-1]), "steps_by_stretch": where}
+
+
+STRETCH_S = 0.1    # the braking after the cut-off, and the lock's engagement, are counted over this long
+
+
+def where_steps_go(integ, run) -> dict:
+    """Where one run() of a throw (a SimulationResult) spends the driver's steps: up to the motor's cut-off
+    (the event searches included), in the STRETCH_S after it (the shorted motor braking), in the
+    STRETCH_S from the lock's engagement (the last sample after the cut-off before the screw's speed
+    falls into the lock's smoothing band, lock_smoothing: the load back-drives it into its one-way lock)
+    and in the rest, where the switch settles."""
+    with integ.step_ends() as ends:
+        res = run()
+    t, p = np.array(ends), integ.model.params
+    off = res.events.motor_off_at
+    screw = np.asarray(res["motor_speed"]) * as_direction(res.events.direction).sign / p.n_gear
+    slow = np.flatnonzero((res.t > off) & (screw <= p.lock_smoothing))
+    lock = float(res.t[slow[0] - 1]) if len(slow) else math.inf
+    stretches = {"to_cut_off": t <= off, "braking": (t > off) & (t <= off + STRETCH_S),
+                 "lock": (t > max(lock, off + STRETCH_S)) & (t <= lock + STRETCH_S)}
+    counts = {name: int(np.sum(mask)) for name, mask in stretches.items()}
+    counts["settled"] = len(t) - sum(counts.values())
+    return {**counts, "lock_at_s": lock if math.isfinite(lock) else None}
 
 
 # ---------------------------------------------------------------- all of it

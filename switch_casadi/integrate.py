@@ -77,6 +77,8 @@ from . import model_cache, native
 from .errors import ParameterError, SimulationError
 
 if TYPE_CHECKING:
+    from collections.abc import Iterator
+
     from .model import SwitchModel
 
 log = logging.getLogger(__name__)
@@ -208,8 +210,25 @@ class Integrator:
         # calls, steps, build_s; time inside SUNDIALS (solver_s) and in the residual and
         # Jacobian evaluations it made (residual_s, jacobian_s, with their counts)
         self.stats = {"calls": 0, "steps": 0, "build_s": 0.0, "solver_s": 0.0}
+        self._step_log = None
         if self.options:
             self._check_options()
+
+    @contextmanager
+    def step_ends(self) -> Iterator[list[float]]:
+        """The times (s) at which the integrator's steps end, in every call made within the block, in
+        order: where an integration spends its steps. Only the IDAS+KLU driver reports them."""
+        if self._native is None:
+            raise ParameterError(f"step_ends needs the IDAS+KLU driver; this integrator's is {self.driver!r}")
+        with self._lock:
+            self._step_log = []
+            self._native.record_steps(True)
+        try:
+            yield self._step_log
+        finally:
+            with self._lock:
+                self._native.record_steps(False)
+                self._step_log = None
 
     def _native_library(self, points: tuple[ca.Function, ...]) -> dict | None:
         """The C driver (native.py) with the point functions compiled beside it, as {name: Function}, its
@@ -386,6 +405,9 @@ class Integrator:
             raise SimulationError(_time_reached(printed.text, t0, t1 - t0), self.solver,
                                   _solver_message(str(exc), printed.text, t0, t1 - t0)) from None
         said = stats.pop("said", "")
+        ends = stats.pop("step_ends", None)
+        if ends is not None and self._step_log is not None:
+            self._step_log.extend((t0 + (t1 - t0) * ends).tolist())
         if said:   # what IDAS said in a call that succeeded (the C driver's; CasADi's is in solver_output)
             log.warning("%s: %s", self.solver, _in_real_time(said, t0, t1 - t0))
         if self.solver != "idas":   # cvodes has no algebraic variables: zeros stand in (no output needs them)

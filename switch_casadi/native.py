@@ -96,6 +96,9 @@ def _load(path: Path, names: tuple[str, ...]) -> tuple[ctypes.CDLL, dict]:
     lib.sc_message.argtypes = [ctypes.c_void_p]
     lib.sc_flag_name.restype = ctypes.c_char_p
     lib.sc_flag_name.argtypes = [ctypes.c_void_p, ctypes.c_int]
+    lib.sc_record_steps.argtypes = [ctypes.c_void_p, ctypes.c_void_p, ctypes.c_long]
+    lib.sc_recorded.restype = ctypes.c_long
+    lib.sc_recorded.argtypes = [ctypes.c_void_p]
     try:
         functions = {n: ca.external(n, str(path)) for n in (*names, "sc_jac")}
     except RuntimeError as exc:
@@ -143,15 +146,23 @@ class Solver:
             raise MemoryError("IDAS could not be set up for the native driver")
         self._stats = np.zeros(4)
         self._empty = np.zeros(1)
+        self._step_ends = None
 
     def __del__(self):
         handle, self._handle = getattr(self, "_handle", None), None
         if handle:
             self.lib.sc_free(handle)
 
+    def record_steps(self, on: bool) -> None:
+        """Whether the following calls report where each of their steps ended (``step_ends`` in run's dict)."""
+        self._step_ends = np.zeros(MAX_STEPS) if on else None
+        self.lib.sc_record_steps(self._handle, None if self._step_ends is None else self._step_ends.ctypes.data,
+                                 MAX_STEPS)
+
     def run(self, x0, z0, u, p, n: int, first_step: float, X, Z, Q) -> dict:
         """One call of n samples into X, Z, Q (first_step: a fraction of the call, 0 for IDAS's own choice):
-        the call's counts and what IDAS said (``said``: warnings). Raises CallFailedError."""
+        the call's counts, what IDAS said (``said``: warnings) and, when recording, ``step_ends`` (each
+        step's end as a fraction of the call). Raises CallFailedError."""
         q = Q if self.nq else self._empty
         flag = self.lib.sc_run(self._handle, _vector(x0), _vector(z0), _vector(u), _vector(p), n, first_step,
                                X, Z, q, self._stats)
@@ -161,8 +172,11 @@ class Solver:
             name = self.lib.sc_flag_name(self._handle, flag).decode()
             last = said.splitlines()[-1].strip() if said else ""
             raise CallFailedError(f"IDASolve returned \"{name}\"", last, reached)
-        return {"steps": int(steps), "residual_evals": int(residuals), "jacobian_evals": int(jacobians),
-                "said": said}
+        counts = {"steps": int(steps), "residual_evals": int(residuals), "jacobian_evals": int(jacobians),
+                  "said": said}
+        if self._step_ends is not None:
+            counts["step_ends"] = self._step_ends[:self.lib.sc_recorded(self._handle)].copy()
+        return counts
 
 
 def _vector(a) -> np.ndarray:

@@ -76,3 +76,22 @@ def test_report_text(report):
 def test_cli_bad_elements(capsys):
     assert main(["bench", "--elements", "1"]) == 2
     assert "--elements = 1" in capsys.readouterr().err
+
+
+def test_where_a_throws_steps_go_adds_up(monkeypatch, tmp_path):
+    """Every step of the throw is in exactly one stretch; the lock engages after the cut-off, when the
+    screw has slowed into the lock's band (read from the result, not from the step times)."""
+    from switch_casadi import Integrator, SwitchModel, simulate
+    if native.compile_flags()[0] is None:
+        pytest.skip("no IDAS+KLU driver here")
+    monkeypatch.setenv("SWITCH_CASADI_CACHE", str(tmp_path))
+    model = SwitchModel(n_elements=4)
+    integ = Integrator(model, rtol=1e-3, atol=1e-3, compiled=True)
+    before = integ.stats["steps"]
+    where = bench.where_steps_go(integ, lambda: simulate(model, integrator=integ))
+    counts = [where[k] for k in ("to_cut_off", "braking", "lock", "settled")]
+    assert sum(counts) == integ.stats["steps"] - before and min(counts) > 0
+    res = simulate(model, integrator=integ)
+    screw = np.asarray(res["motor_speed"]) / model.params.n_gear
+    k = int(np.searchsorted(res.t, where["lock_at_s"]))
+    assert res.events.motor_off_at < res.t[k] and screw[k] > model.params.lock_smoothing >= screw[k + 1]

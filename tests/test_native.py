@@ -74,6 +74,29 @@ def test_the_driver_writes_every_sample_and_the_energy_terms(small, available):
     assert Qa[-1, supply] > 10.0 and np.max(np.abs(Qa - Qb)) < 1e-6 * Qa[-1, supply]
 
 
+def test_the_driver_reports_where_its_steps_end(small, available):
+    """step_ends: one time per step IDAS counted, increasing through a call, the last one at the call's
+    end (its stop time); two calls in order; none once the block is left; CasADi's driver has none."""
+    integ = Integrator(small, rtol=1e-6, atol=1e-6, compiled=True)
+    p, u = small.parameter_vector(), small.input_vector(120.0)
+    x0 = small.rest_state()
+    z0 = small.consistent_algebraics(x0, u, p)
+    before = integ.stats["steps"]
+    with integ.step_ends() as ends:
+        X, Z = integ.run(x0, z0, u, p, 1.0, 1.32, 64)
+        first = len(ends)
+        integ.run(X[-1], Z[-1], u, p, 1.32, 1.4, 8)
+    assert len(ends) == integ.stats["steps"] - before and first > 20
+    t = np.array(ends)
+    assert np.all(np.diff(t[:first]) > 0) and np.all(np.diff(t[first:]) > 0)
+    assert t[0] > 1.0 and t[first - 1] == pytest.approx(1.32, abs=1e-12) and t[-1] == pytest.approx(1.4, abs=1e-12)
+    integ.run(x0, z0, u, p, 1.0, 1.32, 64)
+    assert len(ends) == len(t)                       # left the block: nothing more recorded
+    casadi = Integrator(small, compiled=True, driver="casadi")
+    with pytest.raises(ParameterError, match=r"step_ends needs the IDAS\+KLU driver"), casadi.step_ends():
+        pass
+
+
 def test_a_failed_call_names_the_time_reached_and_the_flag(small, available, monkeypatch):
     monkeypatch.setattr(native, "MAX_STEPS", 50)
     integ = Integrator(small, rtol=1e-4, atol=1e-4, compiled=True, driver="idas-klu")

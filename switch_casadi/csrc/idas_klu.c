@@ -48,6 +48,8 @@ typedef struct {
   casadi_real **res;
   casadi_int *iw;
   casadi_real *w, *ode;
+  double *step_ends;            /* where the calls record the end (tau) of each step, if asked */
+  long step_capacity, steps_recorded;
   char message[MESSAGE_SIZE], flag_name[64];
 } sc_solver;
 
@@ -361,6 +363,7 @@ int sc_run(sc_solver *s, const double *x0, const double *z0, const double *u, co
   long steps = 0, res = 0, jac = 0, resls = 0;
   int k, flag = 0;
   s->message[0] = '\0';
+  s->steps_recorded = 0;
   s->u = u;
   s->p = p;
   memcpy(Y, x0, sizeof(double) * (size_t)s->nx);
@@ -380,6 +383,7 @@ int sc_run(sc_solver *s, const double *x0, const double *z0, const double *u, co
   for (k = 1; k <= n && flag >= 0;) {
     flag = IDASolve(s->ida, 1.0, &tret, s->y, s->yp, IDA_ONE_STEP);
     if (flag < 0) break;
+    if (s->step_ends && s->steps_recorded < s->step_capacity) s->step_ends[s->steps_recorded++] = tret;
     IDAGetNumSteps(s->ida, &steps);
     if (steps >= s->max_steps && (double)k / n > tret * (1.0 + 1e-15)) {
       snprintf(s->message, MESSAGE_SIZE, "[IDAS ERROR]  IDASolve\n  At t = %.17g, mxstep steps taken before "
@@ -408,6 +412,16 @@ int sc_run(sc_solver *s, const double *x0, const double *z0, const double *u, co
   stats[3] = tret;
   return flag;
 }
+
+/* Each following call records the end (tau) of its steps into ends[0..capacity) (NULL: none); sc_recorded
+   says how many the last call recorded. */
+void sc_record_steps(sc_solver *s, double *ends, long capacity) {
+  s->step_ends = ends;
+  s->step_capacity = ends ? capacity : 0;
+  s->steps_recorded = 0;
+}
+
+long sc_recorded(const sc_solver *s) { return s->steps_recorded; }
 
 const char *sc_message(const sc_solver *s) { return s->message; }
 
