@@ -1,6 +1,7 @@
 """The plant's FMU in FMPy: export time, both throws' simulation time and accuracy, where the time goes.
 
 Run: .venv/bin/python benchmarks/bench_fmu.py [--repeats 5] [--elements 10 20 40] [--out FILE.json]
+(stored in bench_fmu_results.json with its provenance unless --out says otherwise)
 For each mesh: the FMU is exported (code generation, then compilation), one untimed FMPy run
 warms up, then the Fig 7 throw (120 V at 1 s, 6 s, 1 ms output) is simulated by FMPy's CVode
 (BDF, dense difference-quotient Jacobian; FMPy does not call fmi2GetDirectionalDerivative) at the
@@ -31,6 +32,7 @@ import casadi as ca
 import numpy as np
 from fmpy import extract, read_model_description, simulate_fmu
 from fmpy.fmi2 import FMU2Model
+from provenance import provenance, provenance_line, write_results
 
 from switch_casadi import Integrator, SwitchModel, SwitchParameters, simulate
 from switch_casadi.fmu import export_fmu, plant_functions
@@ -200,8 +202,10 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeats", type=int, default=5, help="timed runs per configuration (default 5)")
     ap.add_argument("--elements", type=int, nargs="+", default=[10, 20], help="meshes (default 10 20)")
-    ap.add_argument("--out", metavar="FILE.json", help="also write the figures as JSON")
+    ap.add_argument("--out", metavar="FILE.json", default=str(RESULTS),
+                    help="where the figures are stored, with their provenance (default the docs' results file)")
     args = ap.parse_args()
+    prov = provenance({"repeats": args.repeats, "elements": args.elements})   # the code measured: taken before the run
     load_before = os.getloadavg()[0]
     with tempfile.TemporaryDirectory() as tmp:
         rows = [bench_mesh(n, args.repeats, Path(tmp)) for n in args.elements]
@@ -232,8 +236,7 @@ def main() -> None:
             done = ", ".join(f"{s['rtol']:g} "
                              + (f"trip {s['motor_off_error_s']:+.1e} s" if s["completed"] else "failed") for s in runs)
             print(f"  stone, trip {case['trip_current']:g} A: {done}")
-    if args.out:
-        Path(args.out).write_text(json.dumps({**load, "rows": rows}, indent=2) + "\n")
+    write_results(args.out, {"provenance": prov, **load, "rows": rows})
 
 
 RESULTS = Path(__file__).with_name("bench_fmu_results.json")
@@ -256,7 +259,6 @@ def speed_table(results: dict) -> str:
 
 def markdown_tables() -> dict[str, str]:
     """The docs' tables of the stored run (benchmarks/readme_numbers.py)."""
-    from provenance import provenance_line
     results = json.loads(RESULTS.read_text(encoding="utf-8"))
     load = results.get("load_average_before")
     note = f"Load average {load:.1f} (1 min) at the start of the run.\n\n" if load is not None else ""
