@@ -23,7 +23,8 @@ that evidence alone, and the braking and coasting after the cut-off moved the pr
 healthy throws towards a fault with no fault to find. The filters' states go on with every sample.
 
 One more class, ``unexplained``, is the throw no class of the library explains (a winding fault, a
-drag in the gearbox, a sensor gone wrong). It has no filter: its likelihood of a sample is that of
+drag in the gearbox, a sensor gone wrong). Besides its filter of the drive's constants off their file
+(hypotheses.py) it has a catch-all member without a filter: its likelihood of a sample is that of
 the filter that predicted it best with its innovation variance widened ``unexplained_width``^2 times,
 ln L_u = max_i (ln L_i + (1 - 1/w^2) nis_i / 2) - n ln w (nis: the squared normalised innovations of
 the n signals taken in). Where some hypothesis explains the samples (nis about 1 per signal) it loses
