@@ -257,12 +257,41 @@ def speed_table(results: dict) -> str:
     return "\n".join(lines)
 
 
+def cost_table(results: dict) -> str:
+    """Per mesh: where FMPy's throw goes (its calls into the FMU, the derivatives' share) (docs/fmu.md)."""
+    lines = ["| elements per blade | FMPy throw, rtol 1e-6 | calls: derivatives / event indicators / set states "
+             "| fmi2GetDerivatives per call | of the throw | derivatives, mass matrix factored per call / once |",
+             "|---|---|---|---|---|---|"]
+    for r in results.get("rows", []):
+        c = r["calls"]
+        inside = c["getDerivatives"] * r["get_derivatives_us"] * 1e-6
+        lines.append(f"| {r['elements']} | {r['fmpy_rtol_1e-06']['s']:.2f} s | {c['getDerivatives']} / "
+                     f"{c['getEventIndicators']} / {c['setContinuousStates']} | {r['get_derivatives_us']:.1f} us "
+                     f"| {inside * 1e3:.0f} ms | {r['factored_per_call_us']:.1f} / {r['factored_once_us']:.1f} us |")
+    return "\n".join(lines)
+
+
+def stones_table(results: dict) -> str:
+    """Per mesh and trip setting: which of FMPy's runs on a toe pressed on a stone complete (docs/fmu.md)."""
+    lines = ["| elements per blade | trip | " + " | ".join(f"rtol {t:g}" for t in STONE_TOLERANCES) + " |",
+             "|---|---|" + "---|" * len(STONE_TOLERANCES)]
+    for r in results.get("rows", []):
+        for case in STONES:
+            runs = {s["rtol"]: s for s in r["stone_robustness"] if all(s[k] == v for k, v in case.items())}
+            cells = [("cut-off " + f"{runs[t]['motor_off_error_s']:+.1e} s") if runs[t]["completed"] else "failed"
+                     for t in STONE_TOLERANCES if t in runs]
+            lines.append(f"| {r['elements']} | {case['trip_current']:g} A | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
 def markdown_tables() -> dict[str, str]:
     """The docs' tables of the stored run (benchmarks/readme_numbers.py)."""
     results = json.loads(RESULTS.read_text(encoding="utf-8"))
     load = results.get("load_average_before")
     note = f"Load average {load:.1f} (1 min) at the start of the run.\n\n" if load is not None else ""
-    return {"speed": f"{speed_table(results)}\n\n{note}{provenance_line(results.get('provenance'))}"}
+    line = provenance_line(results.get("provenance"))
+    return {"speed": f"{speed_table(results)}\n\n{note}{line}", "cost": f"{cost_table(results)}\n\n{line}",
+            "stones": f"{stones_table(results)}\n\n{line}"}
 
 
 if __name__ == "__main__":
