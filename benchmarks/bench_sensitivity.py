@@ -38,6 +38,7 @@ from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 import numpy as np
+from provenance import provenance, provenance_line
 
 from switch_casadi.io import write_text_atomic
 from switch_casadi.model import SwitchModel
@@ -87,6 +88,7 @@ def main(argv=None) -> int:
     if args.tabulate:
         return tabulate(Path(args.out))
     names = args.names.split(",") if args.names else parameter_names()
+    prov = provenance({"elements": args.elements, "names": args.names, "workers": args.workers})   # before the run
     model = SwitchModel(n_elements=args.elements)
     p = model.parameter_vector()
     differentiable = [n for n in names if n not in BRANCH_POINTS]
@@ -129,7 +131,7 @@ def main(argv=None) -> int:
                          "sensitivity": s, "reference": f, "reference_error": f_err,
                          "relative_error": abs(s - f) / abs(f) if f else (0.0 if s == 0 else float("inf")),
                          "elasticity": s * scale / value, "status": verdict(s, f, f_err, value, scale)})
-    summary = {"elements": args.elements, "closed_at_s": nominal["closed_at_s"], "rows": rows,
+    summary = {"provenance": prov, "elements": args.elements, "closed_at_s": nominal["closed_at_s"], "rows": rows,
                "sensitivity_timings": timings, "reference_s": reference_s, "workers": args.workers,
                "L_m_independence": independence, "cpu_count": os.cpu_count(),
                "counts": {s: sum(r["status"] == s for r in rows) for s in {r["status"] for r in rows}}}
@@ -198,7 +200,6 @@ def summary_table(summary: dict) -> str:
 
 def markdown_tables() -> dict[str, str]:
     """The docs' tables of the stored run (benchmarks/readme_numbers.py)."""
-    from provenance import provenance_line
     summary = json.loads(RESULTS.read_text(encoding="utf-8"))
     line = provenance_line(summary.get("provenance"))
     return {"summary": f"{summary_table(summary)}\n\n{line}", "parameters": f"{table(summary['rows'])}\n\n{line}"}
