@@ -18,6 +18,10 @@ class SimulationError(SwitchCasadiError, RuntimeError):
         self.solver_message = message
         super().__init__(f"{solver} failed after t = {t_reached:.6g} s: {message}")
 
+    def __reduce__(self):
+        """Rebuilt from its three fields: a worker process's failure (a process pool, Dask) reaches the parent whole."""
+        return type(self), (self.t_reached, self.solver, self.solver_message)
+
 
 class OutputError(SwitchCasadiError, OSError):
     """An output path cannot be written (a folder, a FIFO, a missing folder, a full disk, ...)."""

@@ -31,6 +31,9 @@ class LockHeldError(Exception):
         self.path, self.holder = path, holder
         super().__init__(f"{path} is held by {describe(holder)}")
 
+    def __reduce__(self):
+        return type(self), (self.path, self.holder)
+
 
 def describe(holder: dict) -> str:
     """'pid 123 on host h since 2026-12-15 07:20:53', or what is known of it."""
