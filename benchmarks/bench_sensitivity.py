@@ -40,6 +40,7 @@ from pathlib import Path
 import numpy as np
 from provenance import provenance, provenance_line
 
+from switch_casadi.errors import SimulationError
 from switch_casadi.io import write_text_atomic
 from switch_casadi.model import SwitchModel
 from switch_casadi.parameters import names as parameter_names
@@ -62,7 +63,10 @@ def _reference_row(args):
         _worker.update(model=model, ref=ReferenceClosure(model))
     model, ref = _worker["model"], _worker["ref"]
     start = time.perf_counter()
-    fd = reference_derivatives(ref, model.parameter_vector(), name, h)
+    try:
+        fd = reference_derivatives(ref, model.parameter_vector(), name, h)
+    except SimulationError as exc:      # the parameter it failed on, for the parent's traceback
+        raise SimulationError(exc.t_reached, exc.solver, f"the reference for {name}: {exc.solver_message}") from None
     return name, fd, time.perf_counter() - start
 
 
