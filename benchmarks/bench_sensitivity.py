@@ -49,7 +49,8 @@ from switch_casadi.studies.sensitivity import AT_CLOSURE, ClosureSensitivity, Re
 GROUP = 8
 RELATIVE = 1e-3
 RESOLUTION = 1e-7   # elasticity below which neither computation resolves a derivative (100 x the sensitivities' rtol)
-BRANCH_POINTS = {"obstruction_gap": "no derivative at 0: any positive gap puts an obstacle in the toe's way"}
+BRANCH_POINTS = {"obstruction_gap": "no derivative at 0: any positive gap puts an obstacle in the toe's way",
+                 "obstruction_gap_b": "no derivative at 0: any positive gap puts an obstacle where blade B starts"}
 METRICS = ("closed_at_s", *AT_CLOSURE)
 
 _worker: dict = {}
