@@ -21,7 +21,7 @@ For the default throw (120 V at 1 s, 2 x 20 elements) and each scalar parameter:
   relative accuracy to check (and the reference resolves such a change, 1e-9 of the metric over
   its steps, only to a few per cent); otherwise "FAIL". A parameter on a
   branch point of the model (obstruction_gap = 0: any positive value puts an obstacle in the toe's
-  way) has no derivative and is listed as such.
+  way; obstruction_gap_b = 0 one where blade B starts) has no derivative and is listed as such.
 
 Results (one row per parameter and metric) are written to --out as JSON, and a markdown table to
 stdout. Targets: every row "ok", "zero" or "unresolved".
