@@ -16,7 +16,8 @@ next process the derivation.
 
 SWITCH_CASADI_MODEL_CACHE=off derives every time and keeps nothing; so does a mutation-testing run
 (mutmut's MUTANT_UNDER_TEST set), whose mutants share one source text and would otherwise share
-the first one's entry.
+the first one's entry, unless SWITCH_CASADI_MODEL_CACHE=on (the cache's own tests, each in a folder
+of its own, so that the cache's keys are tested under mutants too).
 """
 
 from __future__ import annotations
@@ -98,7 +99,8 @@ def expressions(kind: str, key: str, symbols, derive: Callable[[], tuple[dict, d
 
 def enabled() -> bool:
     """False where entries are neither loaded nor kept (module doc)."""
-    return os.environ.get("SWITCH_CASADI_MODEL_CACHE", "").lower() != "off" and "MUTANT_UNDER_TEST" not in os.environ
+    setting = os.environ.get("SWITCH_CASADI_MODEL_CACHE", "").lower()
+    return setting == "on" or (setting != "off" and "MUTANT_UNDER_TEST" not in os.environ)
 
 
 def _evaluate(f: ca.Function, names, symbols) -> dict:

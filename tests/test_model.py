@@ -588,3 +588,15 @@ def test_end_states_with_rigid_bars_are_static_equilibria(params, direction, pre
     toe, sign = (y["toe_a"], 1.0) if direction == "normal" else (y["toe_b"], -1.0)
     assert y["actuator_force"] == pytest.approx(pair_toe_force(params, toe, 10, bars=bars) + sign * preload,
                                                 rel=1e-9, abs=1e-6)
+
+
+@pytest.mark.parametrize("failed", [(0,), (1,)])
+def test_the_supply_a_logger_records_is_a_supplied_drives(failed):
+    """supply_voltage is the voltage at a drive that is fed: with one of two drives failed (0 V), the other's."""
+    from switch_casadi.variants import FailedDriveModel
+    m = FailedDriveModel(n_elements=4, actuators=(Actuator("A", 4), Actuator("B", 4)), failed=failed)
+    u, p = m.input_vector(120.0), m.parameter_vector()
+    y = dict(zip(m.outputs.names, np.asarray(m.output_function(
+        0.0, m.rest_state(), np.zeros(len(m.algebraics)), u, p)).ravel(), strict=True))
+    assert y["supply_voltage"] == 120.0
+    assert u[m.inputs.index(f"act{failed[0]}.voltage")] == 0.0

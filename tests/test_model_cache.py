@@ -14,7 +14,9 @@ POINTS = 3
 
 @pytest.fixture
 def cache(tmp_path, monkeypatch):
+    """The cache on, in a folder of this test's own (also under mutation testing: module doc)."""
     monkeypatch.setenv("SWITCH_CASADI_CACHE", str(tmp_path))
+    monkeypatch.setenv("SWITCH_CASADI_MODEL_CACHE", "on")
     return tmp_path
 
 
@@ -119,6 +121,7 @@ def test_switched_off_the_cache_neither_loads_nor_keeps(cache, monkeypatch, env)
     model = SwitchModel(n_elements=3)
     (entry,) = cache.glob("expressions_switch_model_*.json")
     entry.write_text("not an entry")   # would be reported (and replaced) if it were read
+    monkeypatch.delenv("SWITCH_CASADI_MODEL_CACHE")
     for name, value in env.items():
         monkeypatch.setenv(name, value)
     again = SwitchModel(n_elements=3)
@@ -150,3 +153,22 @@ def test_models_differing_only_in_which_drive_failed_do_not_share_an_entry(cache
         x, p = model.rest_state(), model.parameter_vector()
         y = np.asarray(model.output_function(0.0, x, model.consistent_algebraics(x, u, p), u, p)).ravel()
         assert y[model.outputs.index("supply_voltage")] == pytest.approx(120.0), failed
+
+
+def test_the_keys_tell_structures_apart_and_name_a_model_class_outside_the_package_by_its_source(
+        tmp_path, monkeypatch):
+    """Equal structures share their keys, other structures do not; a subclass defined outside the package
+    is keyed by its module's text, so editing it derives its expressions again."""
+    import importlib
+    a, b, c = SwitchModel(n_elements=4), SwitchModel(n_elements=4), SwitchModel(n_elements=5)
+    assert a.cache_key == b.cache_key != c.cache_key and len(a.cache_key) == 24
+    assert a.functions_digest == b.functions_digest != c.functions_digest
+    source = tmp_path / "custom_switch_model.py"
+    header = "from switch_casadi import SwitchModel\n\n\nclass Custom(SwitchModel):\n"
+    source.write_text(header + "    pass\n")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    module = importlib.import_module("custom_switch_model")
+    first = module.Custom(n_elements=4).cache_key
+    source.write_text(header + "    \"\"\"Edited.\"\"\"\n")
+    edited = importlib.reload(module).Custom(n_elements=4).cache_key
+    assert len({first, edited, a.cache_key}) == 3

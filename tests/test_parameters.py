@@ -153,6 +153,14 @@ def test_toml_text_has_a_header_and_one_commented_line_per_parameter():
     assert sum(" = " in line and not line.startswith("#") for line in lines) == len(names())
 
 
+def test_a_saved_file_keeps_the_sources_it_is_given(tmp_path):
+    """What a fit writes beside its values (calibrate's --out) replaces the default source comment."""
+    path = tmp_path / "fitted.toml"
+    SwitchParameters(mu=0.31).save(path, {"mu": "fitted to log.csv"})
+    lines = path.read_text().splitlines()
+    assert "mu = 0.31  # [-] fitted to log.csv" in lines and "R_m = 2.6  # [ohm] Table 1" in lines
+
+
 def test_toml_integers_are_read_as_floats():
     p = SwitchParameters.from_toml("[drive]\nn_gear = 20\n")
     assert p.n_gear == 20.0 and isinstance(p.n_gear, float)
