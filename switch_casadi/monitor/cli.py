@@ -12,7 +12,6 @@ import numpy as np
 
 from ..cli import output_file_arg, plot_file_arg, positive_int, print_json
 from ..parameters import describe
-from .filter import PARAMETERS, TRACKED
 
 COLUMNS = (("toe_a", "toe_a_est [m]"), ("toe_a_sd", "toe_a_sd [m]"), ("toe_b", "toe_b_est [m]"),
            ("toe_b_sd", "toe_b_sd [m]"), ("load", "load_est [N]"))
@@ -36,6 +35,7 @@ def _unit(name: str) -> str:
 def timeline_csv(result: dict, classes: list[str]) -> str:
     """The timeline as CSV text: t, the toes and their deviations, the load, the tracked constants
     and their deviations, alarm, outlier (the sample was set aside: no hypothesis explains it), p_<class>."""
+    from .filter import PARAMETERS  # here, not at import: --help lists the commands without CasADi
     cols = [("t [s]", result["t"])] + [(header, result[name]) for name, header in COLUMNS]
     cols += [(f"{n}{suffix} [{_unit(n)}]", result[f"{n}{key}"]) for n in PARAMETERS
              for suffix, key in (("_est", ""), ("_sd", "_sd"))]
@@ -52,6 +52,7 @@ def summary(result: dict, baseline) -> dict:
     """The JSON summary; ``constants``: each tracked constant at the last sample (its estimate, standard
     deviation and ratio to the machine's file ``baseline``), which says what an unexplained throw moved;
     ``off_file``: the ratios of those beyond OFF_FILE_SPREADS times a healthy machine's spread (TRACKED)."""
+    from .filter import PARAMETERS, TRACKED
     per = np.asarray(result["per_sample_s"]) * 1e6
     constants = {n: {"estimate": float(result[n][-1]), "sd": float(result[f"{n}_sd"][-1]),
                      "ratio_to_file": float(result[n][-1] / getattr(baseline, n))} for n in PARAMETERS}
