@@ -14,12 +14,12 @@ from ..errors import SimulationError
 
 
 def _reply(conn, work, *args) -> None:
-    """Send work(*args)'s results, or its failure (a SimulationError whole; anything else by its
-    message, reported in the parent rather than lost in the worker)."""
+    """Send work(*args)'s results, or its failure (a SimulationError whole: it pickles; anything else by
+    its message, reported in the parent rather than lost in the worker)."""
     try:
         conn.send(("ok", work(*args)))
     except SimulationError as exc:
-        conn.send(("simulation", (exc.t_reached, exc.solver, exc.solver_message)))
+        conn.send(("simulation", exc))
     except Exception as exc:
         conn.send(("error", f"{type(exc).__name__}: {exc}"))
 
@@ -37,7 +37,7 @@ def _gather(replies, n: int, what: str) -> list:
     if failure is not None:
         status, payload = failure
         if status == "simulation":
-            raise SimulationError(*payload)
+            raise payload
         raise RuntimeError(f"{what} failed: {payload}")
     return out
 
